@@ -1,0 +1,18 @@
+//! sta-tfm: calibration-free multi-view 3D human pose lifting (STA-TFM) on a
+//! hand-written WGSL compute engine, with a plain-Rust CPU twin of every kernel.
+//!
+//! Data path: `shaders/` -> [`gpu`] -> [`ops`] -> [`autograd`] -> [`nn`].
+//! Dimension letters used throughout: B batch, V views, T frames, J joints,
+//! C channels, H heads, hd head dim, N/M/K matrix sizes, R rows.
+
+pub mod autograd;
+pub mod error;
+pub mod gpu;
+pub mod nn;
+pub mod ops;
+pub mod real;
+pub mod selftest;
+pub mod tensor;
+
+pub use error::{Error, Result};
+pub use tensor::{Device, Tensor};

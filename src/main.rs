@@ -1,0 +1,107 @@
+//! The `sta-tfm` command line: parse, call one library function, report.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use sta_tfm::selftest::{self, CaseResult};
+use sta_tfm::Device;
+
+#[derive(Parser)]
+#[command(name = "sta-tfm", version, about = "Calibration-free multi-view 3D human pose lifting (STA-TFM) on WGSL compute kernels")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Check every kernel, forward and backward, on a device against the CPU reference (f64).
+    Selftest {
+        /// `gpu` (best adapter), `cpu` (the CPU backend), or part of an adapter name.
+        /// Defaults to $STA_TFM_DEVICE, else the best GPU, else the CPU.
+        #[arg(long)]
+        device: Option<String>,
+        /// Only kernels whose name contains this text.
+        #[arg(long)]
+        kernel: Option<String>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the GPU adapters wgpu can see.
+    Devices,
+}
+
+fn open_device(choice: Option<&str>) -> Result<Device> {
+    match choice {
+        Some(c) => Device::from_choice(c).with_context(|| format!("--device {c}")),
+        None => {
+            let (d, notice) = Device::default_device();
+            if let Some(n) = notice {
+                eprintln!("note: {n}");
+            }
+            Ok(d)
+        }
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Selftest { device, kernel, json } => {
+            let dev = open_device(device.as_deref())?;
+            let filter = |k: &str| kernel.as_deref().is_none_or(|f| k.contains(f));
+            let results = selftest::run(&dev, &filter)?;
+            let failed = results.iter().filter(|r| !r.ok).count();
+            if json {
+                let obj = serde_json::json!({
+                    "device": dev.name(),
+                    "results": results,
+                    "passed": results.len() - failed,
+                    "failed": failed,
+                });
+                println!("{}", serde_json::to_string_pretty(&obj)?);
+            } else {
+                print_table(&dev, &results);
+            }
+            if failed > 0 {
+                std::process::exit(1);
+            }
+            Ok(())
+        }
+        Cmd::Devices => {
+            let list = sta_tfm::gpu::list_adapters();
+            if list.is_empty() {
+                println!("no GPU adapters found (the CPU backend is always available: --device cpu)");
+            }
+            for a in list {
+                println!("{a}");
+            }
+            Ok(())
+        }
+    }
+}
+
+fn print_table(dev: &Device, results: &[CaseResult]) {
+    println!("device: {}", dev.name());
+    println!("{:<16} {:<9} {:<52} {:>11} {:>11}  result", "kernel", "pass", "shape", "max abs err", "max rel err");
+    for r in results {
+        let pass = match r.pass {
+            selftest::Pass::Forward => "forward",
+            selftest::Pass::Backward => "backward",
+        };
+        println!(
+            "{:<16} {:<9} {:<52} {:>11.3e} {:>11.3e}  {}",
+            r.kernel,
+            pass,
+            r.shape,
+            r.max_abs_err,
+            r.max_rel_err,
+            if r.ok { "PASS" } else { "FAIL" }
+        );
+        for m in &r.mismatches {
+            println!("    {m}");
+        }
+    }
+    let failed = results.iter().filter(|r| !r.ok).count();
+    println!("{} passed, {} failed", results.len() - failed, failed);
+}

@@ -1,0 +1,122 @@
+//! AdamW (Loshchilov & Hutter, "Decoupled Weight Decay Regularization"), the
+//! update PyTorch's `torch.optim.AdamW` performs, in place, with optional
+//! global gradient-norm clipping read on the device.
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, Binding, Kernel};
+use crate::real::Real;
+use crate::tensor::{common_gpu, Tensor};
+
+/// Optimizer hyper-parameters (defaults: the STA-TFM paper's lr, PyTorch's betas/eps/decay).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AdamWConfig {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    /// Clip the global gradient norm to this value (None: no clipping).
+    pub max_grad_norm: Option<f32>,
+}
+
+impl Default for AdamWConfig {
+    fn default() -> Self {
+        AdamWConfig { lr: 1e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.01, max_grad_norm: Some(1.0) }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    clip: u32,
+    lr: f32,
+    b1: f32,
+    b2: f32,
+    eps: f32,
+    wd: f32,
+    bc1: f32,
+    bc2: f32,
+    max_norm: f32,
+    _p: [u32; 2],
+}
+
+/// One AdamW step at `step` (1-based) on `param`, `m`, `v` in place.
+/// `grad_sq_norm` is the [1] global sum of squared gradients (used when clipping).
+///
+/// # Errors
+/// On shape mismatch or step 0.
+pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, grad_sq_norm: &Tensor, step: u64, cfg: &AdamWConfig) -> Result<()> {
+    if grad.shape() != param.shape() || m.shape() != param.shape() || v.shape() != param.shape() {
+        return Err(Error::shape("adamw", format!("param {:?}, grad {:?}, m {:?}, v {:?} differ", param.shape(), grad.shape(), m.shape(), v.shape())));
+    }
+    if step == 0 {
+        return Err(Error::Invalid("adamw: steps count from 1".into()));
+    }
+    let bc1 = 1.0 - (cfg.beta1 as f64).powi(step as i32);
+    let bc2 = 1.0 - (cfg.beta2 as f64).powi(step as i32);
+    match common_gpu("adamw", &[param, grad, m, v, grad_sq_norm]) {
+        None => {
+            let gsq = grad_sq_norm.cpu()[0];
+            let g = grad.cpu().to_vec();
+            let (mm, vv) = (m.cpu_mut() as *mut Vec<f32>, v.cpu_mut() as *mut Vec<f32>);
+            // SAFETY: m, v and param are distinct tensors with their own storage
+            // (cpu_mut made each unique), so the three mutable borrows do not alias.
+            let (mm, vv) = unsafe { (&mut *mm, &mut *vv) };
+            cpu::step(param.cpu_mut(), &g, mm, vv, gsq, bc1, bc2, cfg);
+            Ok(())
+        }
+        Some(gpu) => {
+            let n = param.numel();
+            let p = Params {
+                n: n as u32,
+                clip: cfg.max_grad_norm.is_some() as u32,
+                lr: cfg.lr,
+                b1: cfg.beta1,
+                b2: cfg.beta2,
+                eps: cfg.eps,
+                wd: cfg.weight_decay,
+                bc1: bc1 as f32,
+                bc2: bc2 as f32,
+                max_norm: cfg.max_grad_norm.unwrap_or(0.0),
+                _p: [0; 2],
+            };
+            gpu.dispatch(
+                Kernel::Adamw,
+                &[Binding::all(grad.buf()), Binding::all(grad_sq_norm.buf()), Binding::all(param.buf()), Binding::all(m.buf()), Binding::all(v.buf())],
+                &p,
+                groups_for(n, 256),
+            );
+            Ok(())
+        }
+    }
+}
+
+/// CPU reference.
+pub mod cpu {
+    use super::*;
+
+    /// Clip factor min(1, max_norm / (||g|| + 1e-6)), as torch.nn.utils.clip_grad_norm_.
+    pub fn clip_factor<R: Real>(grad_sq_norm: R, max_norm: Option<f32>) -> R {
+        match max_norm {
+            Some(mn) => (R::from_f64(mn as f64) / (grad_sq_norm.sqrt() + R::from_f64(1e-6))).min(R::ONE),
+            None => R::ONE,
+        }
+    }
+
+    /// Twin of adamw.wgsl.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step<R: Real>(p: &mut [R], g: &[R], m: &mut [R], v: &mut [R], grad_sq_norm: R, bc1: f64, bc2: f64, cfg: &AdamWConfig) {
+        let c = clip_factor(grad_sq_norm, cfg.max_grad_norm);
+        let f = |x: f32| R::from_f64(x as f64);
+        let (lr, b1, b2, eps, wd) = (f(cfg.lr), f(cfg.beta1), f(cfg.beta2), f(cfg.eps), f(cfg.weight_decay));
+        let (bc1, sbc2) = (R::from_f64(bc1), R::from_f64(bc2).sqrt());
+        for i in 0..p.len() {
+            let gi = c * g[i];
+            let pi = p[i] * (R::ONE - lr * wd);
+            m[i] = b1 * m[i] + (R::ONE - b1) * gi;
+            v[i] = b2 * v[i] + (R::ONE - b2) * gi * gi;
+            p[i] = pi - (lr / bc1) * m[i] / (v[i].sqrt() / sbc2 + eps);
+        }
+    }
+}

@@ -1,0 +1,243 @@
+//! Elementwise binary ops with broadcasting of the second operand:
+//! `y = sa*a (op) sb*b`, op in {add, sub, mul}. `b` broadcasts numpy-style
+//! (right-aligned, each dim equal or 1): bias [C] over [N, C], pos_embed
+//! [J, C] over [B, T, J, C], temp_embed [T, 1, C] over [B, T, J, C].
+//! The backward of a broadcast operand is `reduce_broadcast`.
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, Binding, Kernel};
+use crate::real::Real;
+use crate::tensor::{common_gpu, Tensor};
+
+/// The binary operation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BinaryOp {
+    Add,
+    Sub,
+    Mul,
+}
+
+impl BinaryOp {
+    fn code(self) -> u32 {
+        match self {
+            BinaryOp::Add => 0,
+            BinaryOp::Sub => 1,
+            BinaryOp::Mul => 2,
+        }
+    }
+}
+
+/// Broadcast plan: a's shape merged to 4 dims `d`, and b's strides `bs` over them
+/// (0 on broadcast dims).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Plan {
+    pub d: [usize; 4],
+    pub bs: [usize; 4],
+}
+
+impl Plan {
+    /// b's dims in the merged 4-d space (d_k where kept, 1 where broadcast).
+    pub fn e(&self) -> [usize; 4] {
+        let mut e = [1; 4];
+        for k in 0..4 {
+            if self.bs[k] != 0 {
+                e[k] = self.d[k];
+            }
+        }
+        e
+    }
+}
+
+/// Plan broadcasting `b` over `a`.
+///
+/// # Errors
+/// When b does not broadcast to a, or the pattern needs more than 4 merged dims.
+pub fn plan(a: &[usize], b: &[usize]) -> Result<Plan> {
+    let err = || Error::shape("broadcast", format!("{b:?} does not broadcast to {a:?}"));
+    if b.len() > a.len() {
+        return Err(err());
+    }
+    let pad = a.len() - b.len();
+    // (size, kept) for every dim of a with size > 1.
+    let mut groups: Vec<(usize, bool)> = Vec::new();
+    for (i, &da) in a.iter().enumerate() {
+        let db = if i < pad { 1 } else { b[i - pad] };
+        if db != da && db != 1 {
+            return Err(err());
+        }
+        if da == 1 {
+            continue;
+        }
+        let kept = db == da;
+        match groups.last_mut() {
+            Some((s, k)) if *k == kept => *s *= da,
+            _ => groups.push((da, kept)),
+        }
+    }
+    if groups.len() > 4 {
+        return Err(Error::shape("broadcast", format!("{b:?} over {a:?} alternates broadcast and kept dims more than 4 times")));
+    }
+    let mut d = [1usize; 4];
+    let mut kept = [false; 4];
+    let off = 4 - groups.len();
+    for (i, (s, k)) in groups.iter().enumerate() {
+        d[off + i] = *s;
+        kept[off + i] = *k;
+    }
+    let mut bs = [0usize; 4];
+    let mut stride = 1;
+    for k in (0..4).rev() {
+        if kept[k] {
+            bs[k] = stride;
+            stride *= d[k];
+        }
+    }
+    Ok(Plan { d, bs })
+}
+
+/// `a (op) b` with b broadcast to a's shape.
+///
+/// # Errors
+/// When b does not broadcast to a.
+pub fn forward(a: &Tensor, b: &Tensor, op: BinaryOp) -> Result<Tensor> {
+    forward_scaled(a, b, op, 1.0, 1.0)
+}
+
+/// `(sa * a) (op) (sb * b)` with b broadcast to a's shape.
+///
+/// # Errors
+/// When b does not broadcast to a.
+pub fn forward_scaled(a: &Tensor, b: &Tensor, op: BinaryOp, sa: f32, sb: f32) -> Result<Tensor> {
+    let pl = plan(a.shape(), b.shape())?;
+    match common_gpu("binary", &[a, b]) {
+        None => Ok(Tensor::from_cpu(a.shape(), cpu::binary(a.cpu(), b.cpu(), &pl, op, sa, sb))),
+        Some(gpu) => {
+            let n = a.numel();
+            let y = gpu.alloc(n);
+            let params = BinaryParams {
+                d: pl.d.map(|v| v as u32),
+                bs: pl.bs.map(|v| v as u32),
+                n: n as u32,
+                op: op.code(),
+                a_scale: sa,
+                b_scale: sb,
+            };
+            gpu.dispatch(Kernel::Binary, &[Binding::all(a.buf()), Binding::all(b.buf()), Binding::all(&y)], &params, groups_for(n, 256));
+            Ok(Tensor::from_gpu(&gpu, a.shape(), y))
+        }
+    }
+}
+
+/// Gradients of `y = a (op) b`: (da, db), each only if needed.
+///
+/// # Errors
+/// Propagates shape errors.
+pub fn backward(dy: &Tensor, a: &Tensor, b: &Tensor, op: BinaryOp, need: [bool; 2]) -> Result<[Option<Tensor>; 2]> {
+    let da = if !need[0] {
+        None
+    } else {
+        Some(match op {
+            BinaryOp::Add | BinaryOp::Sub => dy.clone(),
+            BinaryOp::Mul => forward(dy, b, BinaryOp::Mul)?,
+        })
+    };
+    let db = if !need[1] {
+        None
+    } else {
+        Some(match op {
+            BinaryOp::Add => reduce_broadcast(dy, b.shape())?,
+            BinaryOp::Sub => scale(&reduce_broadcast(dy, b.shape())?, -1.0)?,
+            BinaryOp::Mul => reduce_broadcast(&forward(dy, a, BinaryOp::Mul)?, b.shape())?,
+        })
+    };
+    Ok([da, db])
+}
+
+fn scale(x: &Tensor, s: f32) -> Result<Tensor> {
+    crate::ops::unary::forward(x, crate::ops::unary::UnaryOp::Scale(s))
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct BinaryParams {
+    d: [u32; 4],
+    bs: [u32; 4],
+    n: u32,
+    op: u32,
+    a_scale: f32,
+    b_scale: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ReduceParams {
+    d: [u32; 4],
+    e: [u32; 4],
+    n_out: u32,
+    _p: [u32; 3],
+}
+
+/// Sum `x` down to `shape` (which must broadcast to x's shape): the adjoint of
+/// broadcasting. Bias gradients are `reduce_broadcast(dy, [C])`.
+///
+/// # Errors
+/// When `shape` does not broadcast to x.
+pub fn reduce_broadcast(x: &Tensor, shape: &[usize]) -> Result<Tensor> {
+    if x.shape() == shape {
+        return Ok(x.clone());
+    }
+    let pl = plan(x.shape(), shape)?;
+    let n_out: usize = shape.iter().product();
+    match common_gpu("reduce_broadcast", &[x]) {
+        None => Ok(Tensor::from_cpu(shape, cpu::reduce_broadcast(x.cpu(), &pl))),
+        Some(gpu) => {
+            let y = gpu.alloc(n_out);
+            let params = ReduceParams { d: pl.d.map(|v| v as u32), e: pl.e().map(|v| v as u32), n_out: n_out as u32, _p: [0; 3] };
+            gpu.dispatch(Kernel::ReduceBroadcast, &[Binding::all(x.buf()), Binding::all(&y)], &params, groups_for(n_out, 64));
+            Ok(Tensor::from_gpu(&gpu, shape, y))
+        }
+    }
+}
+
+/// CPU references.
+pub mod cpu {
+    use super::*;
+
+    fn b_index(i: usize, pl: &Plan) -> usize {
+        let d = pl.d;
+        let i3 = i % d[3];
+        let r2 = i / d[3];
+        let i2 = r2 % d[2];
+        let r1 = r2 / d[2];
+        let i1 = r1 % d[1];
+        let i0 = r1 / d[1];
+        i0 * pl.bs[0] + i1 * pl.bs[1] + i2 * pl.bs[2] + i3 * pl.bs[3]
+    }
+
+    /// `sa*a (op) sb*b[bidx(i)]` (twin of binary.wgsl).
+    pub fn binary<R: Real>(a: &[R], b: &[R], pl: &Plan, op: BinaryOp, sa: f32, sb: f32) -> Vec<R> {
+        let (sa, sb) = (R::from_f64(sa as f64), R::from_f64(sb as f64));
+        a.iter()
+            .enumerate()
+            .map(|(i, &av)| {
+                let (x, y) = (sa * av, sb * b[b_index(i, pl)]);
+                match op {
+                    BinaryOp::Add => x + y,
+                    BinaryOp::Sub => x - y,
+                    BinaryOp::Mul => x * y,
+                }
+            })
+            .collect()
+    }
+
+    /// Sum over broadcast dims (twin of reduce_broadcast.wgsl; same order of summation).
+    pub fn reduce_broadcast<R: Real>(x: &[R], pl: &Plan) -> Vec<R> {
+        let e = pl.e();
+        let n_out: usize = e.iter().product();
+        let mut out = vec![R::ZERO; n_out];
+        for (i, &v) in x.iter().enumerate() {
+            out[b_index(i, pl)] += v;
+        }
+        out
+    }
+}

@@ -1,0 +1,387 @@
+//! Batched matmul with transpose flags and a fused bias.
+//! `C[b] = op(A[b]) @ op(B[b]) + bias`, op(X) = X or X^T.
+//! Legend: M, N, K the matrix sizes, B the batch.
+//!
+//! Backward is matmul again (dA = dC op(B)^T, dB = op(A)^T dC, with the
+//! transposes arranged so no data is moved) plus a row sum for dbias, so the
+//! WGSL backward is the same kernel.
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, Binding, Gpu, Kernel};
+use crate::ops::binary;
+use crate::real::Real;
+use crate::tensor::{common_gpu, Tensor};
+use std::sync::Arc;
+
+/// The geometry of one matmul call (resolved from shapes and flags).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Geometry {
+    pub batch: usize,
+    pub m: usize,
+    pub n: usize,
+    pub k: usize,
+    pub trans_a: bool,
+    pub trans_b: bool,
+    /// False when B is one matrix shared by every batch entry.
+    pub b_batched: bool,
+}
+
+impl Geometry {
+    /// Element strides: (a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs).
+    pub fn strides(&self) -> [usize; 7] {
+        let (m, n, k) = (self.m, self.n, self.k);
+        let (a_rs, a_cs) = if self.trans_a { (1, m) } else { (k, 1) };
+        let (b_rs, b_cs) = if self.trans_b { (1, k) } else { (n, 1) };
+        let b_bs = if self.b_batched { k * n } else { 0 };
+        [a_rs, a_cs, b_rs, b_cs, m * k, b_bs, m * n]
+    }
+}
+
+/// Resolve shapes: a is [.., M, K] ([.., K, M] if trans_a); b is [K, N]
+/// ([N, K] if trans_b), shared over a's batch, or has a's leading dims.
+/// When b is shared and a is not transposed, a's leading dims fold into M.
+///
+/// # Errors
+/// On rank or inner-dimension mismatch.
+pub fn geometry(a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> Result<(Geometry, Vec<usize>)> {
+    let err = |msg: String| Error::shape("matmul", msg);
+    if a.len() < 2 || b.len() < 2 {
+        return Err(err(format!("operands need rank >= 2: {a:?} x {b:?}")));
+    }
+    let (ar, ac) = (a[a.len() - 2], a[a.len() - 1]);
+    let (br, bc) = (b[b.len() - 2], b[b.len() - 1]);
+    let (m, ka) = if trans_a { (ac, ar) } else { (ar, ac) };
+    let (kb, n) = if trans_b { (bc, br) } else { (br, bc) };
+    if ka != kb {
+        return Err(err(format!(
+            "inner dimensions differ: {a:?}{} x {b:?}{}",
+            if trans_a { "^T" } else { "" },
+            if trans_b { "^T" } else { "" }
+        )));
+    }
+    let lead = &a[..a.len() - 2];
+    let batch: usize = lead.iter().product();
+    let b_batched = if b.len() == 2 {
+        false
+    } else if &b[..b.len() - 2] == lead {
+        true
+    } else {
+        return Err(err(format!("batch dimensions differ: {a:?} x {b:?}")));
+    };
+    let mut out: Vec<usize> = lead.to_vec();
+    out.extend([m, n]);
+    if !b_batched && !trans_a {
+        return Ok((Geometry { batch: 1, m: m * batch, n, k: ka, trans_a, trans_b, b_batched }, out));
+    }
+    Ok((Geometry { batch, m, n, k: ka, trans_a, trans_b, b_batched }, out))
+}
+
+/// `op(a) @ op(b) (+ bias)`.
+///
+/// # Errors
+/// On shape mismatch (see [`geometry`]) or a bias that is not [N].
+pub fn forward(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool) -> Result<Tensor> {
+    let (g, out_shape) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
+    if let Some(bias) = bias {
+        if bias.shape() != [g.n] {
+            return Err(Error::shape("matmul", format!("bias must be [{}], got {:?}", g.n, bias.shape())));
+        }
+    }
+    let mut ts = vec![a, b];
+    ts.extend(bias);
+    match common_gpu("matmul", &ts) {
+        None => {
+            let mut c = vec![0.0f32; g.batch * g.m * g.n];
+            cpu::matmul(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
+            Ok(Tensor::from_cpu(&out_shape, c))
+        }
+        Some(gpu) => {
+            let c = gpu.alloc(g.batch * g.m * g.n);
+            launch(&gpu, &g, a.buf(), b.buf(), bias.map(|t| t.buf()), &c, false)?;
+            Ok(Tensor::from_gpu(&gpu, &out_shape, c))
+        }
+    }
+}
+
+/// Gradients of `c = op(a) @ op(b) + bias` given dc; entries are computed only where `need` is set.
+///
+/// # Errors
+/// Propagates launch errors.
+pub fn backward(
+    dc: &Tensor,
+    a: &Tensor,
+    b: &Tensor,
+    has_bias: bool,
+    trans_a: bool,
+    trans_b: bool,
+    need: [bool; 3],
+) -> Result<[Option<Tensor>; 3]> {
+    let (g, _) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
+    // View dc with the same batching as the forward resolved.
+    let lead: Vec<usize> = if g.batch == 1 { vec![] } else { a.shape()[..a.shape().len() - 2].to_vec() };
+    let with_lead = |r: usize, c: usize| -> Vec<usize> { lead.iter().copied().chain([r, c]).collect() };
+    let dc3 = dc.reshape(&with_lead(g.m, g.n))?;
+    let a3 = a.reshape(&if trans_a { with_lead(g.k, g.m) } else { with_lead(g.m, g.k) })?;
+    let da = if need[0] {
+        let d = if !trans_a { forward(&dc3, b, None, false, !trans_b)? } else { forward_any(b, &dc3, trans_b, true, &g)? };
+        Some(d.reshape(a.shape())?)
+    } else {
+        None
+    };
+    let db = if need[1] {
+        let d = if g.b_batched || g.batch == 1 {
+            if !trans_b { forward(&a3, &dc3, None, !trans_a, false)? } else { forward(&dc3, &a3, None, true, trans_a)? }
+        } else {
+            // b shared over a batched, transposed a: per-batch products summed over the batch.
+            let per = if !trans_b { batched(&a3, &dc3, !trans_a, false)? } else { batched(&dc3, &a3, true, trans_a)? };
+            binary::reduce_broadcast(&per, b.shape())?
+        };
+        Some(d.reshape(b.shape())?)
+    } else {
+        None
+    };
+    let dbias = if need[2] && has_bias { Some(binary::reduce_broadcast(dc, &[g.n])?) } else { None };
+    Ok([da, db, dbias])
+}
+
+/// `op(x) @ op(y)` where y may be batched over x's batch (x shared) or the
+/// reverse; used by backward when the forward's shared operand moves sides.
+fn forward_any(x: &Tensor, y: &Tensor, tx: bool, ty: bool, g: &Geometry) -> Result<Tensor> {
+    if g.batch == 1 || (x.shape().len() > 2 && y.shape().len() > 2) {
+        return forward(x, y, None, tx, ty);
+    }
+    // x is the shared [.., ..] matrix, y batched: compute per batch with x broadcast.
+    let xb = broadcast_batch(x, g.batch)?;
+    batched(&xb, y, tx, ty)
+}
+
+fn broadcast_batch(x: &Tensor, batch: usize) -> Result<Tensor> {
+    let mut shape = vec![batch];
+    shape.extend_from_slice(x.shape());
+    let zeros = Tensor::zeros(&x.device(), &shape);
+    binary::forward(&zeros, x, binary::BinaryOp::Add)
+}
+
+/// Batched product of two [B, .., ..] tensors (no folding).
+fn batched(x: &Tensor, y: &Tensor, tx: bool, ty: bool) -> Result<Tensor> {
+    forward(x, y, None, tx, ty)
+}
+
+/// Parameters of matmul.wgsl (mirrors its `Params`).
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    m: u32,
+    n: u32,
+    k: u32,
+    batch: u32,
+    a_rs: u32,
+    a_cs: u32,
+    b_rs: u32,
+    b_cs: u32,
+    a_bs: u32,
+    b_bs: u32,
+    c_bs: u32,
+    flags: u32,
+    alpha: f32,
+    a_off: u32,
+    b_off: u32,
+    c_off: u32,
+}
+
+/// Record the matmul on the GPU, splitting it into several dispatches when an
+/// operand would exceed the largest allowed binding: over the batch, then over
+/// rows of M (when A's rows are contiguous), then over K with accumulation.
+///
+/// # Errors
+/// When an operand cannot be split to fit one binding.
+pub fn launch(
+    gpu: &Arc<Gpu>,
+    g: &Geometry,
+    a: &crate::gpu::GpuBuffer,
+    b: &crate::gpu::GpuBuffer,
+    bias: Option<&crate::gpu::GpuBuffer>,
+    c: &crate::gpu::GpuBuffer,
+    accumulate: bool,
+) -> Result<()> {
+    let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
+    let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate, bias: true };
+    launch_part(gpu, g, [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs], a, b, bias, c, part)
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Part {
+    batch: usize,
+    m: usize,
+    k: usize,
+    a_off: usize,
+    b_off: usize,
+    c_off: usize,
+    accumulate: bool,
+    bias: bool,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn launch_part(
+    gpu: &Arc<Gpu>,
+    g: &Geometry,
+    s: [usize; 7],
+    a: &crate::gpu::GpuBuffer,
+    b: &crate::gpu::GpuBuffer,
+    bias: Option<&crate::gpu::GpuBuffer>,
+    c: &crate::gpu::GpuBuffer,
+    p: Part,
+) -> Result<()> {
+    let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = s;
+    let n = g.n;
+    let span = |bs: usize, r: usize, rs: usize, cc: usize, cs: usize| (p.batch - 1) * bs + (r - 1) * rs + (cc - 1) * cs + 1;
+    let a_span = span(a_bs, p.m, a_rs, p.k, a_cs);
+    let b_span = span(b_bs, p.k, b_rs, n, b_cs);
+    let c_span = (p.batch - 1) * c_bs + p.m * n;
+    let max = (gpu.max_binding_bytes() / 4) as usize;
+    let align = gpu.offset_align_elems();
+    if a_span <= max && b_span <= max && c_span <= max {
+        // Bind each operand from an aligned offset and pass the remainder.
+        let win = |off: usize, span: usize| {
+            let base = off / align * align;
+            (base, off - base, span + (off - base))
+        };
+        let (ab, ar, al) = win(p.a_off, a_span);
+        let (bb, br, bl) = win(p.b_off, b_span);
+        let (cb, cr, cl) = win(p.c_off, c_span);
+        let use_bias = p.bias && bias.is_some();
+        let flags = (use_bias as u32) | ((p.accumulate as u32) << 1);
+        let params = Params {
+            m: p.m as u32,
+            n: n as u32,
+            k: p.k as u32,
+            batch: p.batch as u32,
+            a_rs: a_rs as u32,
+            a_cs: a_cs as u32,
+            b_rs: b_rs as u32,
+            b_cs: b_cs as u32,
+            a_bs: a_bs as u32,
+            b_bs: b_bs as u32,
+            c_bs: c_bs as u32,
+            flags,
+            alpha: 1.0,
+            a_off: ar as u32,
+            b_off: br as u32,
+            c_off: cr as u32,
+        };
+        let bias_b = match bias {
+            Some(t) if use_bias => Binding::all(t),
+            _ => Binding::range(a, ab, 1),
+        };
+        let tiles = p.batch * p.m.div_ceil(32) * n.div_ceil(32);
+        gpu.dispatch(
+            Kernel::Matmul,
+            &[Binding::range(a, ab, al), Binding::range(b, bb, bl), bias_b, Binding::range(c, cb, cl)],
+            &params,
+            groups_for(tiles, 1),
+        );
+        return Ok(());
+    }
+    if p.batch > 1 {
+        let h = p.batch / 2;
+        let first = Part { batch: h, ..p };
+        let second = Part { batch: p.batch - h, a_off: p.a_off + h * a_bs, b_off: p.b_off + h * b_bs, c_off: p.c_off + h * c_bs, ..p };
+        launch_part(gpu, g, s, a, b, bias, c, first)?;
+        return launch_part(gpu, g, s, a, b, bias, c, second);
+    }
+    let a_rows_contiguous = a_rs >= a_cs;
+    if p.m > 1 && (c_span > max || (a_span > max && a_rows_contiguous)) {
+        let h = p.m / 2;
+        let first = Part { m: h, ..p };
+        let second = Part { m: p.m - h, a_off: p.a_off + h * a_rs, c_off: p.c_off + h * n, ..p };
+        launch_part(gpu, g, s, a, b, bias, c, first)?;
+        return launch_part(gpu, g, s, a, b, bias, c, second);
+    }
+    let k_contiguous = a_cs >= a_rs && b_rs >= b_cs;
+    if p.k > 1 && (k_contiguous || b_span > max && a_span <= max) {
+        let h = p.k / 2;
+        let first = Part { k: h, ..p };
+        let second = Part { k: p.k - h, a_off: p.a_off + h * a_cs, b_off: p.b_off + h * b_rs, accumulate: true, bias: false, ..p };
+        launch_part(gpu, g, s, a, b, bias, c, first)?;
+        return launch_part(gpu, g, s, a, b, bias, c, second);
+    }
+    Err(Error::Gpu(format!(
+        "matmul {g:?}: an operand needs more than one binding ({} MiB max) and cannot be split along this layout",
+        max * 4 >> 20
+    )))
+}
+
+/// CPU reference (the specification of matmul.wgsl).
+pub mod cpu {
+    use super::*;
+
+    /// `c = op(a) @ op(b) + bias` (`+ c` when accumulate), over g.batch matrices.
+    /// Uses the `gemm` crate (tuned, multithreaded) for f32 and f64.
+    pub fn matmul<R: Real>(g: &Geometry, a: &[R], b: &[R], bias: Option<&[R]>, c: &mut [R], accumulate: bool) {
+        let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
+        let flops = g.batch * g.m * g.n * g.k;
+        let par = if flops >= 1 << 18 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+        for bt in 0..g.batch {
+            let cp = &mut c[bt * c_bs..bt * c_bs + g.m * g.n];
+            if g.k == 0 {
+                if !accumulate {
+                    cp.iter_mut().for_each(|v| *v = R::ZERO);
+                }
+            } else {
+                // SAFETY: pointers and strides describe in-bounds views of the
+                // slices above (checked by `geometry`), and c does not alias a or b.
+                unsafe {
+                    gemm::gemm(
+                        g.m,
+                        g.n,
+                        g.k,
+                        cp.as_mut_ptr(),
+                        1,
+                        g.n as isize,
+                        accumulate,
+                        a[bt * a_bs..].as_ptr(),
+                        a_cs as isize,
+                        a_rs as isize,
+                        b[bt * b_bs..].as_ptr(),
+                        b_cs as isize,
+                        b_rs as isize,
+                        R::ONE,
+                        R::ONE,
+                        false,
+                        false,
+                        false,
+                        par,
+                    );
+                }
+            }
+            if let Some(bias) = bias {
+                for row in cp.chunks_mut(g.n) {
+                    for (v, bv) in row.iter_mut().zip(bias) {
+                        *v += *bv;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Plain triple loop, used only to test the gemm-backed reference.
+    pub fn matmul_naive<R: Real>(g: &Geometry, a: &[R], b: &[R], bias: Option<&[R]>) -> Vec<R> {
+        let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
+        let mut c = vec![R::ZERO; g.batch * g.m * g.n];
+        for bt in 0..g.batch {
+            for i in 0..g.m {
+                for j in 0..g.n {
+                    let mut s = R::ZERO;
+                    for kk in 0..g.k {
+                        s += a[bt * a_bs + i * a_rs + kk * a_cs] * b[bt * b_bs + kk * b_rs + j * b_cs];
+                    }
+                    if let Some(bias) = bias {
+                        s += bias[j];
+                    }
+                    c[bt * c_bs + i * g.n + j] = s;
+                }
+            }
+        }
+        c
+    }
+}
