@@ -1,5 +1,8 @@
-//! Layers and the parameter store.
+//! Layers, the parameter store and weights files.
 
+pub mod layers;
 pub mod params;
+pub mod weights;
 
+pub use layers::{AttnAxis, Attention, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
 pub use params::{ParamId, ParamStore};

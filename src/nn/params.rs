@@ -97,3 +97,52 @@ impl ParamStore {
         self.params.iter().map(|p| tape.leaf(p.value.clone(), p.requires_grad)).collect()
     }
 }
+
+impl ParamStore {
+    /// Replace every parameter's value with the tensor of the same name in
+    /// `file` (a leading `module.` is stripped), on this store's device.
+    /// Missing, unexpected and mis-shaped tensors are all reported in one error.
+    ///
+    /// # Errors
+    /// When any name or shape does not match.
+    pub fn load(&mut self, file: &crate::nn::weights::TensorFile, source: &std::path::Path) -> Result<()> {
+        let strip = |n: &str| n.strip_prefix("module.").unwrap_or(n).to_string();
+        let given: HashMap<String, &crate::nn::weights::RawTensor> = file.tensors.iter().map(|(n, t)| (strip(n), t)).collect();
+        let (mut missing, mut shapes) = (Vec::new(), Vec::new());
+        for p in &self.params {
+            match given.get(&p.name) {
+                None => missing.push(format!("{} {:?}", p.name, p.value.shape())),
+                Some(t) if t.shape != p.value.shape() => shapes.push(format!("{}: expected {:?}, found {:?}", p.name, p.value.shape(), t.shape)),
+                Some(_) => {}
+            }
+        }
+        let mut unexpected: Vec<String> = given.iter().filter(|(n, _)| !self.by_name.contains_key(*n)).map(|(n, t)| format!("{n} {:?}", t.shape)).collect();
+        unexpected.sort();
+        if !(missing.is_empty() && shapes.is_empty() && unexpected.is_empty()) {
+            let mut msg = Vec::new();
+            if !missing.is_empty() {
+                msg.push(format!("{} missing tensor(s): {}", missing.len(), missing.join(", ")));
+            }
+            if !unexpected.is_empty() {
+                msg.push(format!("{} unexpected tensor(s): {}", unexpected.len(), unexpected.join(", ")));
+            }
+            if !shapes.is_empty() {
+                msg.push(format!("{} tensor(s) with the wrong shape: {}", shapes.len(), shapes.join("; ")));
+            }
+            return Err(Error::Parse { path: source.to_path_buf(), position: "tensors".into(), msg: msg.join(". ") });
+        }
+        for p in &mut self.params {
+            let t = given[&p.name];
+            p.value = Tensor::from_vec(&p.value.device(), &t.shape, t.data.clone())?;
+        }
+        Ok(())
+    }
+
+    /// Host copies of all parameters as (name, shape, data), in definition order.
+    ///
+    /// # Errors
+    /// When a GPU readback fails.
+    pub fn export(&self) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+        self.params.iter().map(|p| Ok((p.name.clone(), p.value.shape().to_vec(), p.value.to_vec()?))).collect()
+    }
+}

@@ -1,0 +1,220 @@
+//! MotionBERT's DSTformer (Zhu et al., "MotionBERT", ICCV 2023), numerically
+//! equal to its `lib/model/DSTformer.py` for the same weights (tested against
+//! fixtures produced by that code).
+//!
+//! x: [B, T, J, 3] (x, y, confidence) -> joints_embed -> + pos_embed [1, J, C]
+//! -> + temp_embed[:, :T] -> depth x (blocks_st[i] || blocks_ts[i], mixed per
+//! frame and joint by softmax(ts_attn[i](cat))) -> norm -> pre_logits.fc + tanh
+//! (the representation [B, T, J, dim_rep]) -> head -> [B, T, J, 3].
+//! Legend: B batch, T frames, J joints, C = dim_feat.
+
+use crate::autograd::Var;
+use crate::error::{Error, Result};
+use crate::model::config::{DstformerConfig, TemporalEmbedding};
+use crate::nn::layers::{join, AttnAxis, Attention, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
+use crate::nn::params::ParamId;
+use crate::tensor::Tensor;
+
+/// Which sub-block runs first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlockOrder {
+    /// Spatial then temporal (`blocks_st`, MotionBERT's stage_st).
+    SpatialFirst,
+    /// Temporal then spatial (`blocks_ts`, stage_ts).
+    TemporalFirst,
+}
+
+/// One DSTformer block: pre-norm attention + MLP over joints and over time.
+#[derive(Clone, Debug)]
+pub struct Block {
+    pub order: BlockOrder,
+    pub norm1_s: LayerNorm,
+    pub attn_s: Attention,
+    pub norm2_s: LayerNorm,
+    pub mlp_s: Mlp,
+    pub norm1_t: LayerNorm,
+    pub attn_t: Attention,
+    pub norm2_t: LayerNorm,
+    pub mlp_t: Mlp,
+}
+
+impl Block {
+    fn new(b: &mut Builder, p: &str, cfg: &DstformerConfig, order: BlockOrder) -> Result<Block> {
+        let (c, h, eps) = (cfg.dim_feat, cfg.num_heads, cfg.ln_eps);
+        Ok(Block {
+            order,
+            norm1_s: LayerNorm::new(b, &join(p, "norm1_s"), c, eps)?,
+            norm1_t: LayerNorm::new(b, &join(p, "norm1_t"), c, eps)?,
+            attn_s: Attention::new(b, &join(p, "attn_s"), c, h, cfg.qkv_bias, AttnAxis::Joint)?,
+            attn_t: Attention::new(b, &join(p, "attn_t"), c, h, cfg.qkv_bias, AttnAxis::Time)?,
+            norm2_s: LayerNorm::new(b, &join(p, "norm2_s"), c, eps)?,
+            norm2_t: LayerNorm::new(b, &join(p, "norm2_t"), c, eps)?,
+            mlp_s: Mlp::new(b, &join(p, "mlp_s"), c, cfg.mlp_hidden())?,
+            mlp_t: Mlp::new(b, &join(p, "mlp_t"), c, cfg.mlp_hidden())?,
+        })
+    }
+
+    fn attn_step(f: &mut Fwd, x: Var, norm: &LayerNorm, attn: &Attention) -> Result<Var> {
+        let h = norm.forward(f, x)?;
+        let h = attn.forward(f, h, None)?;
+        f.tape.add(x, h)
+    }
+
+    fn mlp_step(f: &mut Fwd, x: Var, norm: &LayerNorm, mlp: &Mlp) -> Result<Var> {
+        let h = norm.forward(f, x)?;
+        let h = mlp.forward(f, h)?;
+        f.tape.add(x, h)
+    }
+
+    /// x: [B, T, J, C] -> [B, T, J, C].
+    fn forward(&self, f: &mut Fwd, x: Var) -> Result<Var> {
+        let spatial = |f: &mut Fwd, x: Var| -> Result<Var> {
+            let x = Self::attn_step(f, x, &self.norm1_s, &self.attn_s)?;
+            Self::mlp_step(f, x, &self.norm2_s, &self.mlp_s)
+        };
+        let temporal = |f: &mut Fwd, x: Var| -> Result<Var> {
+            let x = Self::attn_step(f, x, &self.norm1_t, &self.attn_t)?;
+            Self::mlp_step(f, x, &self.norm2_t, &self.mlp_t)
+        };
+        match self.order {
+            BlockOrder::SpatialFirst => {
+                let x = spatial(f, x)?;
+                temporal(f, x)
+            }
+            BlockOrder::TemporalFirst => {
+                let x = temporal(f, x)?;
+                spatial(f, x)
+            }
+        }
+    }
+}
+
+/// The DSTformer's parameters (ids into a `ParamStore`) and config.
+#[derive(Clone, Debug)]
+pub struct Dstformer {
+    pub cfg: DstformerConfig,
+    pub joints_embed: Linear,
+    pub pos_embed: ParamId,
+    pub temp_embed: ParamId,
+    pub blocks_st: Vec<Block>,
+    pub blocks_ts: Vec<Block>,
+    pub ts_attn: Vec<Linear>,
+    pub norm: LayerNorm,
+    pub pre_logits: Linear,
+    pub head: Linear,
+}
+
+/// Outputs of a forward pass.
+#[derive(Clone, Copy, Debug)]
+pub struct DstformerOut {
+    /// rep: [B, T, J, dim_rep] (after tanh)
+    pub rep: Var,
+    /// out: [B, T, J, dim_out]
+    pub out: Var,
+}
+
+impl Dstformer {
+    /// Register the parameters under `prefix` ("" for a bare DSTformer,
+    /// "backbone" inside STA-TFM), with MotionBERT's initialisation.
+    ///
+    /// # Errors
+    /// When a name is taken.
+    pub fn new(b: &mut Builder, prefix: &str, cfg: &DstformerConfig) -> Result<Dstformer> {
+        let c = cfg.dim_feat;
+        let p = |n: &str| join(prefix, n);
+        let joints_embed = Linear::new(b, &p("joints_embed"), cfg.dim_in, c, true)?;
+        let pos_embed = b.param(&p("pos_embed"), &[1, cfg.num_joints, c], Init::TruncNormal(0.02))?;
+        let temp_embed = b.param(&p("temp_embed"), &[1, cfg.maxlen, 1, c], Init::TruncNormal(0.02))?;
+        let mut blocks_st = Vec::new();
+        let mut blocks_ts = Vec::new();
+        let mut ts_attn = Vec::new();
+        for i in 0..cfg.depth {
+            blocks_st.push(Block::new(b, &p(&format!("blocks_st.{i}")), cfg, BlockOrder::SpatialFirst)?);
+            blocks_ts.push(Block::new(b, &p(&format!("blocks_ts.{i}")), cfg, BlockOrder::TemporalFirst)?);
+        }
+        for i in 0..cfg.depth {
+            // MotionBERT fills ts_attn weights with 0 and biases with 0.5 (equal mixing at start).
+            let w = b.param(&p(&format!("ts_attn.{i}.weight")), &[2, 2 * c], Init::Zeros)?;
+            let bias = b.param(&p(&format!("ts_attn.{i}.bias")), &[2], Init::Constant(0.5))?;
+            ts_attn.push(Linear { weight: w, bias: Some(bias) });
+        }
+        let norm = LayerNorm::new(b, &p("norm"), c, cfg.ln_eps)?;
+        let pre_logits = Linear::new(b, &p("pre_logits.fc"), c, cfg.dim_rep, true)?;
+        let head = Linear::new(b, &p("head"), cfg.dim_rep, cfg.dim_out, true)?;
+        Ok(Dstformer { cfg: cfg.clone(), joints_embed, pos_embed, temp_embed, blocks_st, blocks_ts, ts_attn, norm, pre_logits, head })
+    }
+
+    /// Run on x: [B, T, J, dim_in].
+    ///
+    /// # Errors
+    /// On a wrong input shape or T > maxlen.
+    pub fn forward(&self, f: &mut Fwd, x: Var) -> Result<DstformerOut> {
+        let rep = self.representation(f, x)?;
+        let out = self.head.forward(f, rep)?;
+        Ok(DstformerOut { rep, out })
+    }
+
+    /// The representation only: x: [B, T, J, dim_in] -> [B, T, J, dim_rep].
+    ///
+    /// # Errors
+    /// On a wrong input shape or T > maxlen.
+    pub fn representation(&self, f: &mut Fwd, x: Var) -> Result<Var> {
+        let cfg = &self.cfg;
+        let s = f.tape.value(x).shape().to_vec();
+        if s.len() != 4 || s[2] != cfg.num_joints || s[3] != cfg.dim_in {
+            return Err(Error::shape("dstformer", format!("input must be [B, T, {}, {}], got {s:?}", cfg.num_joints, cfg.dim_in)));
+        }
+        let t = s[1];
+        if t > cfg.maxlen || t == 0 {
+            return Err(Error::shape("dstformer", format!("T = {t} frames; this model takes 1..={}", cfg.maxlen)));
+        }
+        let mut h = self.joints_embed.forward(f, x)?; // [B, T, J, C]
+        let pos = f.p(self.pos_embed);
+        h = f.tape.add(h, pos)?;
+        let temp = self.temporal_embedding(f, t)?; // [1, T, 1, C]
+        h = f.tape.add(h, temp)?;
+        for i in 0..cfg.depth {
+            let x_st = self.blocks_st[i].forward(f, h)?;
+            let x_ts = self.blocks_ts[i].forward(f, h)?;
+            let both = f.tape.concat(&[x_st, x_ts], 3)?;
+            let logits = self.ts_attn[i].forward(f, both)?; // [B, T, J, 2]
+            h = f.tape.mix2(logits, x_st, x_ts)?;
+        }
+        h = self.norm.forward(f, h)?;
+        let r = self.pre_logits.forward(f, h)?;
+        f.tape.tanh(r)
+    }
+
+    fn temporal_embedding(&self, f: &mut Fwd, t: usize) -> Result<Var> {
+        let te = f.p(self.temp_embed);
+        let (maxlen, c) = (self.cfg.maxlen, self.cfg.dim_feat);
+        match self.cfg.temporal_embedding {
+            TemporalEmbedding::Slice => f.tape.slice(te, 1, 0, t),
+            TemporalEmbedding::Interpolate => {
+                let dev = f.tape.value(te).device();
+                let w = Tensor::from_vec(&dev, &[t, maxlen], interpolation_matrix(maxlen, t))?;
+                let w = f.tape.leaf(w, false);
+                let flat = f.tape.reshape(te, &[maxlen, c])?;
+                let r = f.tape.matmul(w, flat, None, false, false)?;
+                f.tape.reshape(r, &[1, t, 1, c])
+            }
+        }
+    }
+}
+
+/// Rows of the [out, inp] matrix of linear interpolation with PyTorch's
+/// `align_corners=False` rule: source position (i + 0.5) * inp / out - 0.5,
+/// clamped at 0, blending the two nearest rows.
+pub fn interpolation_matrix(inp: usize, out: usize) -> Vec<f32> {
+    let mut w = vec![0.0f32; out * inp];
+    let scale = inp as f64 / out as f64;
+    for i in 0..out {
+        let src = ((i as f64 + 0.5) * scale - 0.5).max(0.0);
+        let i0 = (src.floor() as usize).min(inp - 1);
+        let i1 = (i0 + 1).min(inp - 1);
+        let frac = (src - i0 as f64) as f32;
+        w[i * inp + i0] += 1.0 - frac;
+        w[i * inp + i1] += frac;
+    }
+    w
+}

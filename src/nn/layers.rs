@@ -1,0 +1,237 @@
+//! Layers built on the tape, with PyTorch layouts (`weight: [out, in]`) and
+//! the source models' attribute names, registered through scoped prefixes so
+//! parameter names equal the original state_dict keys.
+//! Legend: B batch, T frames, J joints, V views, C channels, H heads.
+
+use crate::autograd::{Tape, Var};
+use crate::error::Result;
+use crate::nn::params::{ParamId, ParamStore};
+use crate::ops::attention::Geometry;
+use crate::tensor::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// How a new parameter is filled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Init {
+    /// Normal(0, std) truncated to [-2, 2] (timm's trunc_normal_, as MotionBERT uses).
+    TruncNormal(f32),
+    Zeros,
+    Ones,
+    Constant(f32),
+}
+
+/// Builds parameters under a name prefix.
+pub struct Builder<'a> {
+    pub store: &'a mut ParamStore,
+    pub device: Device,
+    rng: ChaCha8Rng,
+    /// When false, every parameter is zero-filled (the values come from a file next).
+    random: bool,
+}
+
+impl<'a> Builder<'a> {
+    /// A builder drawing initial values from `seed`.
+    pub fn new(store: &'a mut ParamStore, device: &Device, seed: u64) -> Self {
+        Builder { store, device: device.clone(), rng: ChaCha8Rng::seed_from_u64(seed), random: true }
+    }
+    /// A builder that zero-fills (for models whose weights are loaded right after).
+    pub fn for_loading(store: &'a mut ParamStore, device: &Device) -> Self {
+        Builder { store, device: device.clone(), rng: ChaCha8Rng::seed_from_u64(0), random: false }
+    }
+
+    /// Add parameter `name` of `shape`.
+    ///
+    /// # Errors
+    /// When the name is taken.
+    pub fn param(&mut self, name: &str, shape: &[usize], init: Init) -> Result<ParamId> {
+        let n: usize = shape.iter().product();
+        let data: Vec<f32> = if !self.random {
+            vec![0.0; n]
+        } else {
+            match init {
+                Init::Zeros => vec![0.0; n],
+                Init::Ones => vec![1.0; n],
+                Init::Constant(c) => vec![c; n],
+                Init::TruncNormal(std) => (0..n).map(|_| trunc_normal(&mut self.rng, std)).collect(),
+            }
+        };
+        let t = Tensor::from_vec(&self.device, shape, data)?;
+        self.store.add(name, t, true)
+    }
+}
+
+fn trunc_normal(rng: &mut ChaCha8Rng, std: f32) -> f32 {
+    loop {
+        // Box-Muller.
+        let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+        let u2: f64 = rng.random();
+        let z = (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos() * std as f64;
+        if (-2.0..=2.0).contains(&z) {
+            return z as f32;
+        }
+    }
+}
+
+/// Joins name parts with dots.
+pub fn join(prefix: &str, name: &str) -> String {
+    if prefix.is_empty() {
+        name.to_string()
+    } else {
+        format!("{prefix}.{name}")
+    }
+}
+
+/// A forward pass in progress: the tape plus the vars of the bound parameters.
+pub struct Fwd<'a> {
+    pub tape: &'a mut Tape,
+    vars: Vec<Var>,
+}
+
+impl<'a> Fwd<'a> {
+    /// Bind every parameter of `store` to `tape`.
+    pub fn new(tape: &'a mut Tape, store: &ParamStore) -> Self {
+        let vars = store.bind(tape);
+        Fwd { tape, vars }
+    }
+    /// The var of a parameter.
+    pub fn p(&self, id: ParamId) -> Var {
+        self.vars[id.0]
+    }
+    /// The vars of all parameters, by id.
+    pub fn param_vars(&self) -> &[Var] {
+        &self.vars
+    }
+}
+
+/// `y = x W^T + b` (PyTorch's nn.Linear).
+#[derive(Clone, Copy, Debug)]
+pub struct Linear {
+    pub weight: ParamId,
+    pub bias: Option<ParamId>,
+}
+
+impl Linear {
+    /// weight [out, in] trunc-normal(0.02), bias zeros (timm/MotionBERT init).
+    ///
+    /// # Errors
+    /// When a name is taken.
+    pub fn new(b: &mut Builder, prefix: &str, d_in: usize, d_out: usize, bias: bool) -> Result<Linear> {
+        let weight = b.param(&join(prefix, "weight"), &[d_out, d_in], Init::TruncNormal(0.02))?;
+        let bias = if bias { Some(b.param(&join(prefix, "bias"), &[d_out], Init::Zeros)?) } else { None };
+        Ok(Linear { weight, bias })
+    }
+    /// x: [.., in] -> [.., out].
+    ///
+    /// # Errors
+    /// On shape mismatch.
+    pub fn forward(&self, f: &mut Fwd, x: Var) -> Result<Var> {
+        let (w, b) = (f.p(self.weight), self.bias.map(|b| f.p(b)));
+        f.tape.linear(x, w, b)
+    }
+}
+
+/// LayerNorm over the last axis.
+#[derive(Clone, Copy, Debug)]
+pub struct LayerNorm {
+    pub weight: ParamId,
+    pub bias: ParamId,
+    pub eps: f32,
+}
+
+impl LayerNorm {
+    /// weight ones, bias zeros.
+    ///
+    /// # Errors
+    /// When a name is taken.
+    pub fn new(b: &mut Builder, prefix: &str, dim: usize, eps: f32) -> Result<LayerNorm> {
+        Ok(LayerNorm { weight: b.param(&join(prefix, "weight"), &[dim], Init::Ones)?, bias: b.param(&join(prefix, "bias"), &[dim], Init::Zeros)?, eps })
+    }
+    /// x: [.., C] -> [.., C].
+    ///
+    /// # Errors
+    /// On shape mismatch.
+    pub fn forward(&self, f: &mut Fwd, x: Var) -> Result<Var> {
+        let (g, b) = (f.p(self.weight), f.p(self.bias));
+        f.tape.layernorm(x, g, b, self.eps)
+    }
+}
+
+/// fc1 -> exact GELU -> fc2.
+#[derive(Clone, Copy, Debug)]
+pub struct Mlp {
+    pub fc1: Linear,
+    pub fc2: Linear,
+}
+
+impl Mlp {
+    /// `prefix.fc1`, `prefix.fc2`.
+    ///
+    /// # Errors
+    /// When a name is taken.
+    pub fn new(b: &mut Builder, prefix: &str, dim: usize, hidden: usize) -> Result<Mlp> {
+        Ok(Mlp { fc1: Linear::new(b, &join(prefix, "fc1"), dim, hidden, true)?, fc2: Linear::new(b, &join(prefix, "fc2"), hidden, dim, true)? })
+    }
+    /// x: [.., C] -> [.., C].
+    ///
+    /// # Errors
+    /// On shape mismatch.
+    pub fn forward(&self, f: &mut Fwd, x: Var) -> Result<Var> {
+        let h = self.fc1.forward(f, x)?;
+        let h = f.tape.gelu(h)?;
+        self.fc2.forward(f, h)
+    }
+}
+
+/// The axis attention runs over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AttnAxis {
+    /// Over the J joints of each frame of x: [B, T, J, C].
+    Joint,
+    /// Over the T frames of each joint of x: [B, T, J, C].
+    Time,
+    /// Over the V views of each frame of tokens: [B, T, V, D].
+    View,
+}
+
+impl AttnAxis {
+    /// The token grid of a 4-d activation [d0, d1, d2, C] for this axis.
+    pub fn grid(self, shape: &[usize]) -> (usize, usize, usize) {
+        let (d0, d1, d2) = (shape[0], shape[1], shape[2]);
+        match self {
+            AttnAxis::Joint | AttnAxis::View => (d0 * d1, d2, 1),
+            AttnAxis::Time => (d0, d1, d2),
+        }
+    }
+}
+
+/// Multi-head self-attention with a fused qkv Linear and an output projection.
+#[derive(Clone, Copy, Debug)]
+pub struct Attention {
+    pub qkv: Linear,
+    pub proj: Linear,
+    pub heads: usize,
+    pub axis: AttnAxis,
+}
+
+impl Attention {
+    /// `prefix.qkv` (C -> 3C, with bias when `qkv_bias`), `prefix.proj` (C -> C).
+    ///
+    /// # Errors
+    /// When a name is taken.
+    pub fn new(b: &mut Builder, prefix: &str, dim: usize, heads: usize, qkv_bias: bool, axis: AttnAxis) -> Result<Attention> {
+        Ok(Attention { qkv: Linear::new(b, &join(prefix, "qkv"), dim, 3 * dim, qkv_bias)?, proj: Linear::new(b, &join(prefix, "proj"), dim, dim, true)?, heads, axis })
+    }
+    /// x: [d0, d1, d2, C] -> same; `mask` (one value per token, 1 valid) masks keys.
+    ///
+    /// # Errors
+    /// On shape mismatch.
+    pub fn forward(&self, f: &mut Fwd, x: Var, mask: Option<&Tensor>) -> Result<Var> {
+        let shape = f.tape.value(x).shape().to_vec();
+        let c = shape[3];
+        let (outer, len, inner) = self.axis.grid(&shape);
+        let qkv = self.qkv.forward(f, x)?;
+        let o = f.tape.attention(qkv, mask, Geometry::fused(outer, len, inner, self.heads, c)?)?;
+        self.proj.forward(f, o)
+    }
+}
