@@ -1,4 +1,4 @@
-// binary: y[i] = a[i] (op) b[bidx(i)], op in {add, sub, mul}, with b broadcast
+// binary: y[i] = a[i] (op) b[bidx(i)], op in {add, sub, mul, div}, with b broadcast
 //   a, y: [d0, d1, d2, d3] contiguous (any rank, merged/padded to 4 dims)
 //   b: read through strides bs (0 on a broadcast dim), so b may be [d3], [1, d1, 1, d3], ...
 //   `a_scale`/`b_scale` scale the operands (residual add with scale, add-scaled).
@@ -8,7 +8,7 @@
 struct Params {
     d: vec4<u32>,
     bs: vec4<u32>,
-    n: u32, op: u32, a_scale: f32, b_scale: f32, // op: 0 add, 1 sub, 2 mul
+    n: u32, op: u32, a_scale: f32, b_scale: f32, // op: 0 add, 1 sub, 2 mul, 3 div
 }
 
 @group(0) @binding(0) var<storage, read> a: array<f32>;
@@ -31,6 +31,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let av = p.a_scale * a[i];
     let bv = p.b_scale * b[bi];
     var v: f32;
-    if (p.op == 0u) { v = av + bv; } else if (p.op == 1u) { v = av - bv; } else { v = av * bv; }
+    if (p.op == 0u) { v = av + bv; } else if (p.op == 1u) { v = av - bv; } else if (p.op == 2u) { v = av * bv; } else { v = av / bv; }
     y[i] = v;
 }

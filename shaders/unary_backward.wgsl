@@ -2,6 +2,7 @@
 //   gelu:  f'(x) = Phi(x) + x * phi(x)      (saved = x)
 //   tanh:  f'(x) = 1 - y^2                  (saved = y, the forward output)
 //   scale: f'(x) = s                        (saved unused)
+//   exp:   f'(x) = y                        (saved = y)
 //   dy, saved, dx: [n]
 // Dispatch: one invocation per element, 256 per workgroup, folded over x/y.
 // CPU twin: ops::unary::cpu::backward.
@@ -41,8 +42,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     } else if (p.op == 1u) {
         let t = saved[i];
         d = 1.0 - t * t;
-    } else {
+    } else if (p.op == 2u) {
         d = p.s;
+    } else {
+        d = saved[i];
     }
     dx[i] = g * d;
 }

@@ -1,4 +1,4 @@
-// unary_forward: y[i] = f(x[i]) for f in {gelu (exact, erf form), tanh, scale}
+// unary_forward: y[i] = f(x[i]) for f in {gelu (exact, erf form), tanh, scale, exp}
 //   x, y: [n] (any shape, flattened)
 //   GELU(x) = x * Phi(x) with Phi computed from erfc by the Chebyshev fit of
 //   Numerical Recipes (erfcc, fractional error < 1.2e-7 everywhere), which keeps
@@ -6,7 +6,7 @@
 // Dispatch: one invocation per element, 256 per workgroup, folded over x/y.
 // CPU twin: ops::unary::cpu::forward.
 
-struct Params { n: u32, op: u32, s: f32, _p: u32, } // op: 0 gelu, 1 tanh, 2 scale
+struct Params { n: u32, op: u32, s: f32, _p: u32, } // op: 0 gelu, 1 tanh, 2 scale, 3 exp
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
@@ -40,8 +40,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     } else if (p.op == 1u) {
         // tanh saturates to +-1 in f32 past |x| = 9; clamping avoids exp overflow in drivers.
         r = tanh(clamp(v, -15.0, 15.0));
-    } else {
+    } else if (p.op == 2u) {
         r = p.s * v;
+    } else {
+        r = exp(v);
     }
     y[i] = r;
 }

@@ -14,6 +14,7 @@ pub mod ops;
 pub mod real;
 pub mod selftest;
 pub mod tensor;
+pub mod train;
 
 pub use error::{Error, Result};
 pub use tensor::{Device, Tensor};

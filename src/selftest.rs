@@ -97,7 +97,7 @@ fn r32(v: &[f64]) -> Vec<f64> {
 
 /// Kernel names in the order `run` checks them.
 pub const KERNELS: &[&str] = &[
-    "matmul", "elementwise", "gelu", "tanh", "softmax2", "layernorm", "attention_view", "attention_joint", "attention_time", "reduce", "permute", "mpjpe",
+    "matmul", "elementwise", "gelu", "tanh", "exp", "softmax2", "layernorm", "attention_view", "attention_joint", "attention_time", "reduce", "permute", "mpjpe",
     "mpjve", "adamw",
 ];
 
@@ -114,6 +114,7 @@ pub fn run(dev: &Device, filter: &dyn Fn(&str) -> bool) -> Result<Vec<CaseResult
                 "elementwise" => elementwise_cases(&mut c)?,
                 "gelu" => unary_cases(&mut c, "gelu", UnaryOp::Gelu)?,
                 "tanh" => unary_cases(&mut c, "tanh", UnaryOp::Tanh)?,
+                "exp" => unary_cases(&mut c, "exp", UnaryOp::Exp)?,
                 "softmax2" => mix2_cases(&mut c)?,
                 "layernorm" => layernorm_cases(&mut c)?,
                 "attention_view" => attention_cases(&mut c, "attention_view")?,
@@ -209,18 +210,22 @@ pub fn matmul_grads_ref(g: &matmul::Geometry, a: &[f64], b: &[f64], dc: &[f64]) 
 }
 
 fn elementwise_cases(c: &mut Ctx) -> Result<()> {
-    let cases: [(&[usize], &[usize], BinaryOp, f32, f32); 6] = [
+    let cases: [(&[usize], &[usize], BinaryOp, f32, f32); 7] = [
         (&[17, 65], &[65], BinaryOp::Add, 1.0, 1.0),
         (&[2, 3, 17, 5], &[3, 1, 5], BinaryOp::Mul, 1.0, 1.0),
         (&[3, 243], &[3, 243], BinaryOp::Sub, 1.0, 1.0),
         (&[5, 7], &[1], BinaryOp::Add, 0.5, 2.0), // scaled residual add with a scalar
         (&[2, 27, 17, 8], &[27, 1, 8], BinaryOp::Add, 1.0, 1.0), // temp_embed style
         (&[1], &[1], BinaryOp::Mul, 1.0, 1.0),
+        (&[6, 4], &[6, 1], BinaryOp::Div, 1.0, 1.0), // row normalisation (b kept away from 0 below)
     ];
     for (ash, bsh, op, sa, sb) in cases {
         let (na, nb) = (ash.iter().product(), bsh.iter().product());
         let a = r32(&c.rand(na, -2.0, 2.0));
-        let b = r32(&c.rand(nb, -2.0, 2.0));
+        let mut b = r32(&c.rand(nb, -2.0, 2.0));
+        if op == BinaryOp::Div {
+            b.iter_mut().for_each(|v| *v = (v.abs() + 0.5) as f32 as f64);
+        }
         let pl = binary::plan(ash, bsh)?;
         let want = binary::cpu::binary(&a, &b, &pl, op, sa, sb);
         let (at, bt) = (c.t(ash, &a)?, c.t(bsh, &b)?);
@@ -262,6 +267,10 @@ fn binary_grads_ref(a: &[f64], b: &[f64], dy: &[f64], pl: &binary::Plan, op: Bin
                 da[i] = dy[i] * b[j];
                 db[j] += dy[i] * a[i];
             }
+            BinaryOp::Div => {
+                da[i] = dy[i] / b[j];
+                db[j] -= dy[i] * a[i] / (b[j] * b[j]);
+            }
         }
     }
     (da, db)
@@ -279,9 +288,10 @@ fn unary_cases(c: &mut Ctx, name: &'static str, op: UnaryOp) -> Result<()> {
         let got = unary::forward(&xt, op)?;
         c.check(name, Pass::Forward, format!("[{n}]"), &got, &want, TOL_TRANSCENDENTAL)?;
         let dy = r32(&c.rand(n, -1.0, 1.0));
-        let saved = if op == UnaryOp::Tanh { r32(&want) } else { x.clone() };
+        let saved_is_y = matches!(op, UnaryOp::Tanh | UnaryOp::Exp);
+        let saved = if saved_is_y { r32(&want) } else { x.clone() };
         let wd = unary::cpu::backward(&dy, &saved, op);
-        let saved_t = if op == UnaryOp::Tanh { got.clone() } else { xt.clone() };
+        let saved_t = if saved_is_y { got.clone() } else { xt.clone() };
         let gd = unary::backward(&c.t(&[n], &dy)?, &saved_t, op)?;
         c.check(name, Pass::Backward, format!("[{n}]"), &gd, &wd, TOL_TRANSCENDENTAL)?;
     }

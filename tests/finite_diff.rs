@@ -63,11 +63,11 @@ fn v64(t: &Tensor) -> Vec<f64> {
 
 #[test]
 fn gelu_tanh_scale() {
-    for op in [UnaryOp::Gelu, UnaryOp::Tanh, UnaryOp::Scale(-1.7)] {
+    for op in [UnaryOp::Gelu, UnaryOp::Tanh, UnaryOp::Scale(-1.7), UnaryOp::Exp] {
         let x = rand_vec(1, 200, -5.0, 5.0);
         let dy = rand_vec(2, 200, -1.0, 1.0);
         let f = |i: &[Vec<f64>]| unary::cpu::forward(&i[0], op);
-        let saved = if op == UnaryOp::Tanh { f(&[x.clone()]) } else { x.clone() };
+        let saved = if matches!(op, UnaryOp::Tanh | UnaryOp::Exp) { f(&[x.clone()]) } else { x.clone() };
         let an = unary::cpu::backward(&dy, &saved, op);
         check(&format!("{op:?}"), &[x], 0, &dy, &an, &f, true);
     }
@@ -172,8 +172,11 @@ fn matmul_all_transposes_with_bias() {
 #[test]
 fn binary_ops_with_broadcasting() {
     let ash = [2usize, 3, 4, 5];
-    for (bsh, op) in [(&[5usize][..], BinaryOp::Add), (&[3, 1, 5][..], BinaryOp::Mul), (&[2, 3, 4, 5][..], BinaryOp::Sub), (&[1][..], BinaryOp::Mul)] {
-        let ins = vec![rand_vec(19, ash.iter().product(), -1.0, 1.0), rand_vec(20, bsh.iter().product(), -1.0, 1.0)];
+    for (bsh, op) in [(&[5usize][..], BinaryOp::Add), (&[3, 1, 5][..], BinaryOp::Mul), (&[2, 3, 4, 5][..], BinaryOp::Sub), (&[1][..], BinaryOp::Mul), (&[2, 3, 4, 1][..], BinaryOp::Div)] {
+        let mut ins = vec![rand_vec(19, ash.iter().product(), -1.0, 1.0), rand_vec(20, bsh.iter().product(), -1.0, 1.0)];
+        if op == BinaryOp::Div {
+            ins[1].iter_mut().for_each(|v| *v = (v.abs() + 0.5) as f32 as f64);
+        }
         let pl = binary::plan(&ash, bsh).unwrap();
         let f = |i: &[Vec<f64>]| binary::cpu::binary(&i[0], &i[1], &pl, op, 1.0, 1.0);
         let dy = rand_vec(21, ash.iter().product(), -1.0, 1.0);

@@ -44,6 +44,7 @@ kernel_tests! {
     elementwise => "elementwise",
     gelu => "gelu",
     tanh => "tanh",
+    exp => "exp",
     softmax2 => "softmax2",
     layernorm => "layernorm",
     attention_view => "attention_view",

@@ -36,6 +36,8 @@ pub enum Op {
     Slice { x: Var, axis: usize, start: usize },
     Reshape { x: Var },
     Sum { x: Var },
+    /// Sum down to a broadcastable shape (the adjoint of broadcasting).
+    SumTo { x: Var },
     Mpjpe { pred: Var, target: Var, saved: loss::Saved },
     Mpjve { pred: Var, target: Var, saved: loss::Saved },
 }
@@ -264,6 +266,23 @@ impl Tape {
         Ok(self.push(y, Op::Sum { x }, &[x]))
     }
 
+    /// Sum `x` down to `shape` (every dim equal to x's or 1), e.g. row sums [R, C] -> [R, 1].
+    ///
+    /// # Errors
+    /// When `shape` does not broadcast to x.
+    pub fn sum_to(&mut self, x: Var, shape: &[usize]) -> Result<Var> {
+        let y = binary::reduce_broadcast(self.value(x), shape)?;
+        Ok(self.push(y, Op::SumTo { x }, &[x]))
+    }
+
+    /// `a / b` (b broadcast; the caller keeps it away from 0).
+    ///
+    /// # Errors
+    /// When b does not broadcast to a.
+    pub fn div(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(a, b, BinaryOp::Div)
+    }
+
     /// MPJPE with optional frame weights [B*T] (host data).
     ///
     /// # Errors
@@ -340,7 +359,7 @@ impl Tape {
             }
             Op::Unary { x, op } => {
                 let saved = match op {
-                    UnaryOp::Tanh => &node.value,
+                    UnaryOp::Tanh | UnaryOp::Exp => &node.value,
                     UnaryOp::Gelu | UnaryOp::Scale(_) => val(*x),
                 };
                 accumulate(grads, *x, unary::backward(g, saved, *op)?)?;
@@ -388,6 +407,10 @@ impl Tape {
             }
             Op::Reshape { x } => {
                 accumulate(grads, *x, g.reshape(val(*x).shape())?)?;
+            }
+            Op::SumTo { x } => {
+                let zeros = Tensor::zeros(&g.device(), val(*x).shape());
+                accumulate(grads, *x, binary::forward(&zeros, g, BinaryOp::Add)?)?;
             }
             Op::Sum { x } => {
                 let zeros = Tensor::zeros(&g.device(), val(*x).shape());

@@ -153,3 +153,204 @@ impl DstformerConfig {
         })
     }
 }
+
+fn parse_num<T: std::str::FromStr>(m: &HashMap<String, String>, k: &str, default: T) -> Result<T> {
+    match m.get(k) {
+        None => Ok(default),
+        Some(s) => s.trim().parse().map_err(|_| Error::Invalid(format!("weights metadata: {k} = {s:?} is not a number"))),
+    }
+}
+
+fn parse_bool(m: &HashMap<String, String>, k: &str, default: bool) -> Result<bool> {
+    match m.get(k).map(|s| s.as_str()) {
+        None => Ok(default),
+        Some("true") | Some("True") | Some("1") => Ok(true),
+        Some("false") | Some("False") | Some("0") => Ok(false),
+        Some(o) => Err(Error::Invalid(format!("weights metadata: {k} = {o:?} is not a boolean"))),
+    }
+}
+
+/// STA-TFM: a DSTformer backbone per view, a bottleneck, the Fusion Pose
+/// Transformer over views with mask-aware attention, a mask-aware weighted
+/// mean over views and a regression head.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StaTfmConfig {
+    pub backbone: DstformerConfig,
+    /// View slots V (cameras; fewer may be valid in any frame).
+    pub views: usize,
+    /// Bottleneck width C_b per joint; fusion tokens have J * C_b channels.
+    pub bottleneck: usize,
+    pub fusion_depth: usize,
+    pub fusion_heads: usize,
+    pub fusion_mlp_ratio: f64,
+    /// Window length T the model is trained on (inference slides windows of this length).
+    pub frames: usize,
+    /// Keep the backbone frozen (the paper's default).
+    pub freeze_backbone: bool,
+    pub ln_eps: f32,
+}
+
+impl StaTfmConfig {
+    /// The paper's size: MotionBERT-Lite backbone (16.0M, frozen), C_b = 64
+    /// (tokens of 17*64 = 1088), 4 fusion blocks, 8 heads, MLP ratio 1.75:
+    /// 51.5M parameters, 35.5M trainable (the paper reports about 51M / 35M).
+    pub fn paper() -> Self {
+        StaTfmConfig {
+            backbone: DstformerConfig { temporal_embedding: TemporalEmbedding::Interpolate, ..DstformerConfig::mb_lite() },
+            views: 4,
+            bottleneck: 64,
+            fusion_depth: 4,
+            fusion_heads: 8,
+            fusion_mlp_ratio: 1.75,
+            frames: 36,
+            freeze_backbone: true,
+            ln_eps: 1e-6,
+        }
+    }
+    /// Sized to train on a 2-core CPU: the `small` backbone, C_b = 16, 2 fusion blocks.
+    pub fn small() -> Self {
+        StaTfmConfig {
+            backbone: DstformerConfig { temporal_embedding: TemporalEmbedding::Interpolate, ..DstformerConfig::small() },
+            bottleneck: 16,
+            fusion_depth: 2,
+            fusion_heads: 4,
+            fusion_mlp_ratio: 2.0,
+            ..Self::paper()
+        }
+    }
+    /// For tests.
+    pub fn tiny() -> Self {
+        StaTfmConfig { backbone: DstformerConfig::tiny(), bottleneck: 4, fusion_depth: 1, fusion_heads: 2, fusion_mlp_ratio: 2.0, frames: 9, ..Self::paper() }
+    }
+    /// A preset by name: paper, small, tiny.
+    ///
+    /// # Errors
+    /// For an unknown name.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "small" => Ok(Self::small()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(Error::Invalid(format!("unknown sta-tfm preset {name:?} (paper, small, tiny)"))),
+        }
+    }
+    /// Fusion token width J * C_b.
+    pub fn token_dim(&self) -> usize {
+        self.backbone.num_joints * self.bottleneck
+    }
+    /// Metadata: `arch`, the fusion fields, and the backbone's fields under `backbone.`.
+    pub fn to_metadata(&self) -> HashMap<String, String> {
+        let mut m: HashMap<String, String> = self.backbone.to_metadata().into_iter().filter(|(k, _)| k != "arch").map(|(k, v)| (format!("backbone.{k}"), v)).collect();
+        m.insert("arch".into(), "sta-tfm".into());
+        for (k, v) in [
+            ("views", self.views.to_string()),
+            ("bottleneck", self.bottleneck.to_string()),
+            ("fusion_depth", self.fusion_depth.to_string()),
+            ("fusion_heads", self.fusion_heads.to_string()),
+            ("fusion_mlp_ratio", self.fusion_mlp_ratio.to_string()),
+            ("frames", self.frames.to_string()),
+            ("freeze_backbone", self.freeze_backbone.to_string()),
+            ("ln_eps", self.ln_eps.to_string()),
+        ] {
+            m.insert(k.into(), v);
+        }
+        m
+    }
+    /// Read from metadata (missing fields take the `paper` values).
+    ///
+    /// # Errors
+    /// On a value that does not parse.
+    pub fn from_metadata(m: &HashMap<String, String>) -> Result<Self> {
+        let d = Self::paper();
+        Ok(StaTfmConfig {
+            backbone: DstformerConfig::from_metadata(m, "backbone.")?,
+            views: parse_num(m, "views", d.views)?,
+            bottleneck: parse_num(m, "bottleneck", d.bottleneck)?,
+            fusion_depth: parse_num(m, "fusion_depth", d.fusion_depth)?,
+            fusion_heads: parse_num(m, "fusion_heads", d.fusion_heads)?,
+            fusion_mlp_ratio: parse_num(m, "fusion_mlp_ratio", d.fusion_mlp_ratio)?,
+            frames: parse_num(m, "frames", d.frames)?,
+            freeze_backbone: parse_bool(m, "freeze_backbone", d.freeze_backbone)?,
+            ln_eps: parse_num(m, "ln_eps", d.ln_eps)?,
+        })
+    }
+}
+
+/// MPL (Ghasemzadeh et al. 2024, public code aghasemzadeh/OpenMPL): a
+/// single-frame multi-view lifter, in the configuration of OpenMPL's published
+/// configs (confidence as third input channel, one spatial transformer per
+/// view, learned 3D embedding, Conv1d weighted mean).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MplConfig {
+    pub views: usize,
+    pub num_joints: usize,
+    /// Per-joint width (OpenMPL's embed_dim_ratio); view tokens have J * dim channels.
+    pub dim: usize,
+    pub depth: usize,
+    pub heads: usize,
+    pub mlp_ratio: f64,
+    /// One spatial transformer per view (OpenMPL's MULTIPLE_SPATIAL_BLOCKS) or one shared.
+    pub per_view_spatial: bool,
+    /// OpenMPL's forward applies the last block of each transformer twice; kept for fidelity.
+    pub repeat_last_block: bool,
+    pub ln_eps: f32,
+}
+
+impl MplConfig {
+    /// OpenMPL's defaults: width 32, depth 12, 8 heads, MLP ratio 2, 4 views.
+    pub fn openmpl() -> Self {
+        MplConfig { views: 4, num_joints: 17, dim: 32, depth: 12, heads: 8, mlp_ratio: 2.0, per_view_spatial: true, repeat_last_block: true, ln_eps: 1e-6 }
+    }
+    /// For tests.
+    pub fn tiny() -> Self {
+        MplConfig { dim: 8, depth: 1, heads: 2, ..Self::openmpl() }
+    }
+    /// A preset by name: openmpl (alias default), tiny.
+    ///
+    /// # Errors
+    /// For an unknown name.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "openmpl" | "default" | "small" => Ok(Self::openmpl()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(Error::Invalid(format!("unknown mpl preset {name:?} (openmpl, tiny)"))),
+        }
+    }
+    /// Metadata entries.
+    pub fn to_metadata(&self) -> HashMap<String, String> {
+        let mut m = HashMap::new();
+        m.insert("arch".into(), "mpl".into());
+        for (k, v) in [
+            ("views", self.views.to_string()),
+            ("num_joints", self.num_joints.to_string()),
+            ("dim", self.dim.to_string()),
+            ("depth", self.depth.to_string()),
+            ("heads", self.heads.to_string()),
+            ("mlp_ratio", self.mlp_ratio.to_string()),
+            ("per_view_spatial", self.per_view_spatial.to_string()),
+            ("repeat_last_block", self.repeat_last_block.to_string()),
+            ("ln_eps", self.ln_eps.to_string()),
+        ] {
+            m.insert(k.into(), v);
+        }
+        m
+    }
+    /// Read from metadata (missing fields take OpenMPL's values).
+    ///
+    /// # Errors
+    /// On a value that does not parse.
+    pub fn from_metadata(m: &HashMap<String, String>) -> Result<Self> {
+        let d = Self::openmpl();
+        Ok(MplConfig {
+            views: parse_num(m, "views", d.views)?,
+            num_joints: parse_num(m, "num_joints", d.num_joints)?,
+            dim: parse_num(m, "dim", d.dim)?,
+            depth: parse_num(m, "depth", d.depth)?,
+            heads: parse_num(m, "heads", d.heads)?,
+            mlp_ratio: parse_num(m, "mlp_ratio", d.mlp_ratio)?,
+            per_view_spatial: parse_bool(m, "per_view_spatial", d.per_view_spatial)?,
+            repeat_last_block: parse_bool(m, "repeat_last_block", d.repeat_last_block)?,
+            ln_eps: parse_num(m, "ln_eps", d.ln_eps)?,
+        })
+    }
+}

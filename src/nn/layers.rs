@@ -235,3 +235,40 @@ impl Attention {
         self.proj.forward(f, o)
     }
 }
+
+/// A pre-norm transformer block with timm's names:
+/// `x + attn(norm1(x))`, then `x + mlp(norm2(x))`.
+#[derive(Clone, Copy, Debug)]
+pub struct TransformerBlock {
+    pub norm1: LayerNorm,
+    pub attn: Attention,
+    pub norm2: LayerNorm,
+    pub mlp: Mlp,
+}
+
+impl TransformerBlock {
+    /// `prefix.{norm1, attn.qkv, attn.proj, norm2, mlp.fc1, mlp.fc2}`.
+    ///
+    /// # Errors
+    /// When a name is taken.
+    pub fn new(b: &mut Builder, prefix: &str, dim: usize, heads: usize, mlp_hidden: usize, eps: f32, axis: AttnAxis) -> Result<Self> {
+        Ok(TransformerBlock {
+            norm1: LayerNorm::new(b, &join(prefix, "norm1"), dim, eps)?,
+            attn: Attention::new(b, &join(prefix, "attn"), dim, heads, true, axis)?,
+            norm2: LayerNorm::new(b, &join(prefix, "norm2"), dim, eps)?,
+            mlp: Mlp::new(b, &join(prefix, "mlp"), dim, mlp_hidden)?,
+        })
+    }
+    /// x: [d0, d1, d2, C] -> same; `mask` masks attention keys (one value per token).
+    ///
+    /// # Errors
+    /// On shape mismatch.
+    pub fn forward(&self, f: &mut Fwd, x: Var, mask: Option<&Tensor>) -> Result<Var> {
+        let h = self.norm1.forward(f, x)?;
+        let h = self.attn.forward(f, h, mask)?;
+        let x = f.tape.add(x, h)?;
+        let h = self.norm2.forward(f, x)?;
+        let h = self.mlp.forward(f, h)?;
+        f.tape.add(x, h)
+    }
+}

@@ -4,5 +4,5 @@ pub mod layers;
 pub mod params;
 pub mod weights;
 
-pub use layers::{AttnAxis, Attention, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
+pub use layers::{AttnAxis, Attention, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock};
 pub use params::{ParamId, ParamStore};

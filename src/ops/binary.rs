@@ -1,5 +1,5 @@
 //! Elementwise binary ops with broadcasting of the second operand:
-//! `y = sa*a (op) sb*b`, op in {add, sub, mul}. `b` broadcasts numpy-style
+//! `y = sa*a (op) sb*b`, op in {add, sub, mul, div}. `b` broadcasts numpy-style
 //! (right-aligned, each dim equal or 1): bias [C] over [N, C], pos_embed
 //! [J, C] over [B, T, J, C], temp_embed [T, 1, C] over [B, T, J, C].
 //! The backward of a broadcast operand is `reduce_broadcast`.
@@ -15,6 +15,8 @@ pub enum BinaryOp {
     Add,
     Sub,
     Mul,
+    /// a / b (the caller keeps b away from 0).
+    Div,
 }
 
 impl BinaryOp {
@@ -23,6 +25,7 @@ impl BinaryOp {
             BinaryOp::Add => 0,
             BinaryOp::Sub => 1,
             BinaryOp::Mul => 2,
+            BinaryOp::Div => 3,
         }
     }
 }
@@ -139,6 +142,7 @@ pub fn backward(dy: &Tensor, a: &Tensor, b: &Tensor, op: BinaryOp, need: [bool; 
         Some(match op {
             BinaryOp::Add | BinaryOp::Sub => dy.clone(),
             BinaryOp::Mul => forward(dy, b, BinaryOp::Mul)?,
+            BinaryOp::Div => forward(dy, b, BinaryOp::Div)?,
         })
     };
     let db = if !need[1] {
@@ -148,6 +152,11 @@ pub fn backward(dy: &Tensor, a: &Tensor, b: &Tensor, op: BinaryOp, need: [bool; 
             BinaryOp::Add => reduce_broadcast(dy, b.shape())?,
             BinaryOp::Sub => scale(&reduce_broadcast(dy, b.shape())?, -1.0)?,
             BinaryOp::Mul => reduce_broadcast(&forward(dy, a, BinaryOp::Mul)?, b.shape())?,
+            // d(a/b)/db = -a / b^2 = -(a/b) / b
+            BinaryOp::Div => {
+                let q = forward(&forward(dy, a, BinaryOp::Mul)?, b, BinaryOp::Div)?;
+                scale(&reduce_broadcast(&forward(&q, b, BinaryOp::Div)?, b.shape())?, -1.0)?
+            }
         })
     };
     Ok([da, db])
@@ -225,6 +234,7 @@ pub mod cpu {
                     BinaryOp::Add => x + y,
                     BinaryOp::Sub => x - y,
                     BinaryOp::Mul => x * y,
+                    BinaryOp::Div => x / y,
                 }
             })
             .collect()

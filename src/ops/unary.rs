@@ -1,4 +1,4 @@
-//! Elementwise unary ops: exact GELU (erf form, PyTorch's default), tanh, scale.
+//! Elementwise unary ops: exact GELU (erf form, PyTorch's default), tanh, scale, exp.
 
 use crate::error::Result;
 use crate::gpu::{groups_for, Binding, Kernel};
@@ -13,6 +13,7 @@ pub enum UnaryOp {
     Tanh,
     /// s * x.
     Scale(f32),
+    Exp,
 }
 
 impl UnaryOp {
@@ -21,6 +22,7 @@ impl UnaryOp {
             UnaryOp::Gelu => (0, 0.0),
             UnaryOp::Tanh => (1, 0.0),
             UnaryOp::Scale(s) => (2, s),
+            UnaryOp::Exp => (3, 0.0),
         }
     }
 }
@@ -51,7 +53,7 @@ pub fn forward(x: &Tensor, op: UnaryOp) -> Result<Tensor> {
     }
 }
 
-/// `dx = dy * f'(.)`; `saved` is x for GELU, y for tanh, ignored for scale.
+/// `dx = dy * f'(.)`; `saved` is x for GELU, y for tanh and exp, ignored for scale.
 ///
 /// # Errors
 /// As [`forward`].
@@ -95,6 +97,7 @@ pub mod cpu {
             UnaryOp::Gelu => x.iter().map(|&v| gelu(v)).collect(),
             UnaryOp::Tanh => x.iter().map(|&v| v.tanh()).collect(),
             UnaryOp::Scale(s) => x.iter().map(|&v| R::from_f64(s as f64) * v).collect(),
+            UnaryOp::Exp => x.iter().map(|&v| v.exp()).collect(),
         }
     }
 
@@ -104,6 +107,7 @@ pub mod cpu {
             UnaryOp::Gelu => dy.iter().zip(saved).map(|(&g, &x)| g * gelu_grad(x)).collect(),
             UnaryOp::Tanh => dy.iter().zip(saved).map(|(&g, &y)| g * (R::ONE - y * y)).collect(),
             UnaryOp::Scale(s) => dy.iter().map(|&g| R::from_f64(s as f64) * g).collect(),
+            UnaryOp::Exp => dy.iter().zip(saved).map(|(&g, &y)| g * y).collect(),
         }
     }
 }

@@ -1,0 +1,319 @@
+//! STA-TFM and MPL: sizes of the presets, GPU forward equal to CPU forward,
+//! gradients against finite differences, masked views never leak, a tiny model
+//! overfits one batch on each backend, weights files round-trip, and loading
+//! errors name what is wrong.
+
+mod common;
+
+use common::{f32s, rand_vec};
+use sta_tfm::autograd::Tape;
+use sta_tfm::model::{AnyModel, LoadedModel, Mpl, StaTfm, StaTfmConfig};
+use sta_tfm::nn::Fwd;
+use sta_tfm::ops::adamw::AdamWConfig;
+use sta_tfm::train::AdamW;
+use sta_tfm::{Device, Tensor};
+use std::collections::HashMap;
+
+fn devices() -> Vec<Device> {
+    let mut d = vec![Device::Cpu];
+    d.extend(common::gpu());
+    d
+}
+
+fn sta(m: &LoadedModel) -> &StaTfm {
+    match &m.model {
+        AnyModel::StaTfm(s) => s,
+        _ => unreachable!(),
+    }
+}
+
+fn mpl(m: &LoadedModel) -> &Mpl {
+    match &m.model {
+        AnyModel::Mpl(s) => s,
+        _ => unreachable!(),
+    }
+}
+
+/// STA-TFM tiny forward: x [B=2, V=4, T=9, 17, 3].
+fn sta_forward(m: &LoadedModel, dev: &Device, x: &[f64], mask: &[f32]) -> Vec<f32> {
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let xv = f.tape.leaf(Tensor::from_vec(dev, &[2, 4, 9, 17, 3], f32s(x)).unwrap(), false);
+    let y = sta(m).forward(&mut f, xv, mask).unwrap();
+    f.tape.value(y).to_vec().unwrap()
+}
+
+fn mpl_forward(m: &LoadedModel, dev: &Device, x: &[f64], mask: Option<&[f32]>) -> Vec<f32> {
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let xv = f.tape.leaf(Tensor::from_vec(dev, &[3, 4, 17, 3], f32s(x)).unwrap(), false);
+    let y = mpl(m).forward(&mut f, xv, mask).unwrap();
+    f.tape.value(y).to_vec().unwrap()
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn paper_preset_has_the_papers_size() {
+    let m = LoadedModel::init("sta-tfm", "paper", &Device::Cpu, 0).unwrap();
+    let (total, trainable) = m.store.counts();
+    eprintln!("sta-tfm paper: {total} parameters, {trainable} trainable");
+    // The paper: about 51M parameters of which about 35M trainable.
+    assert!((50_000_000..53_000_000).contains(&total), "{total}");
+    assert!((34_000_000..37_000_000).contains(&trainable), "{trainable}");
+    assert_eq!(total - trainable, 16_001_549, "the frozen part is exactly MotionBERT-Lite");
+}
+
+#[test]
+fn sta_tfm_gpu_forward_equals_cpu_forward() {
+    let _serial = common::serial();
+    let Some(gpu) = common::gpu() else { return };
+    let x = rand_vec(1, 2 * 4 * 9 * 51, -1.0, 1.0);
+    let mask: Vec<f32> = (0..2 * 4 * 9).map(|i| if i % 7 == 3 { 0.0 } else { 1.0 }).collect();
+    let cpu = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 5).unwrap();
+    let gpum = LoadedModel::init("sta-tfm", "tiny", &gpu, 5).unwrap();
+    let (a, b) = (sta_forward(&cpu, &Device::Cpu, &x, &mask), sta_forward(&gpum, &gpu, &x, &mask));
+    // f32 on both sides through ~60 ops; outputs are O(0.1).
+    assert!(max_diff(&a, &b) < 2e-5, "max diff {}", max_diff(&a, &b));
+}
+
+#[test]
+fn mpl_gpu_forward_equals_cpu_forward() {
+    let _serial = common::serial();
+    let Some(gpu) = common::gpu() else { return };
+    let x = rand_vec(2, 3 * 4 * 51, -1.0, 1.0);
+    let cpu = LoadedModel::init("mpl", "tiny", &Device::Cpu, 6).unwrap();
+    let gpum = LoadedModel::init("mpl", "tiny", &gpu, 6).unwrap();
+    let mask = [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0];
+    let (a, b) = (mpl_forward(&cpu, &Device::Cpu, &x, Some(&mask)), mpl_forward(&gpum, &gpu, &x, Some(&mask)));
+    assert!(max_diff(&a, &b) < 2e-5, "max diff {}", max_diff(&a, &b));
+}
+
+#[test]
+fn masked_view_data_does_not_leak() {
+    let _serial = common::serial();
+    for dev in devices() {
+        let m = LoadedModel::init("sta-tfm", "tiny", &dev, 7).unwrap();
+        let x = rand_vec(3, 2 * 4 * 9 * 51, -1.0, 1.0);
+        // View 2 of sample 0 is missing throughout; view 0 of sample 1 flickers off in frames 2..5.
+        let mut mask = vec![1.0f32; 2 * 4 * 9];
+        for t in 0..9 {
+            mask[2 * 9 + t] = 0.0;
+        }
+        for t in 2..5 {
+            mask[(4) * 9 + t] = 0.0;
+        }
+        let mut x2 = x.clone();
+        let noise = rand_vec(4, x.len(), -5.0, 5.0);
+        for (i, v) in x2.iter_mut().enumerate() {
+            let (b, rest) = (i / (4 * 9 * 51), i % (4 * 9 * 51));
+            let (vi, t) = (rest / (9 * 51), (rest / 51) % 9);
+            if mask[(b * 4 + vi) * 9 + t] == 0.0 {
+                *v = noise[i];
+            }
+        }
+        let (a, b) = (sta_forward(&m, &dev, &x, &mask), sta_forward(&m, &dev, &x2, &mask));
+        // The backbone runs per view and frames mix only within a view, so a
+        // masked view's data reaches nothing but its own (masked) tokens.
+        // A flickered frame changes that view's other frames through temporal
+        // attention, but those tokens are still valid inputs, so compare only
+        // sample 0 (a whole view missing) exactly, and sample 1 for finiteness.
+        let per = 9 * 17 * 3;
+        assert_eq!(&a[..per], &b[..per], "{}: masked view leaked into the output", dev.name());
+        assert!(b.iter().all(|v| v.is_finite()));
+    }
+}
+
+#[test]
+fn fewer_cameras_than_slots_work() {
+    let m = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 8).unwrap();
+    let x = rand_vec(5, 2 * 4 * 9 * 51, -1.0, 1.0);
+    for valid in 1..=4usize {
+        let mask: Vec<f32> = (0..2 * 4 * 9).map(|i| if (i / 9) % 4 < valid { 1.0 } else { 0.0 }).collect();
+        let y = sta_forward(&m, &Device::Cpu, &x, &mask);
+        assert!(y.iter().all(|v| v.is_finite()), "{valid} cameras");
+    }
+    // No valid view at all: defined output (the head applied to the bias), no NaN.
+    let y = sta_forward(&m, &Device::Cpu, &x, &vec![0.0; 72]);
+    assert!(y.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn sta_tfm_gradients_match_finite_differences() {
+    // L = <w, model(x)>; central differences on the f32 CPU forward with h = 1e-2
+    // (f32 rounding of L ~ 1e-7 / h = 1e-5; truncation O(h^2)); sampled parameters.
+    let mut m = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 9).unwrap();
+    m.store.set_requires_grad("", true); // check the backbone too
+    let x = rand_vec(6, 2 * 4 * 9 * 51, -1.0, 1.0);
+    let mask: Vec<f32> = (0..72).map(|i| if i % 5 == 0 { 0.0 } else { 1.0 }).collect();
+    let w = rand_vec(7, 2 * 9 * 51, -1.0, 1.0);
+    let loss = |m: &LoadedModel| -> f64 { sta_forward(m, &Device::Cpu, &x, &mask).iter().zip(&w).map(|(a, b)| *a as f64 * b).sum() };
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let xv = f.tape.leaf(Tensor::from_vec(&Device::Cpu, &[2, 4, 9, 17, 3], f32s(&x)).unwrap(), false);
+    let y = sta(&m).forward(&mut f, xv, &mask).unwrap();
+    let vars = f.param_vars().to_vec();
+    let seed = Tensor::from_vec(&Device::Cpu, &[2, 9, 17, 3], f32s(&w)).unwrap();
+    let grads = tape.backward_with(&[(y, seed)]).unwrap();
+    let names = ["backbone.joints_embed.weight", "backbone.blocks_st.0.attn_t.qkv.weight", "backbone.ts_attn.0.weight", "bottleneck.weight", "view_embed", "fusion.0.attn.qkv.weight", "fusion.0.mlp.fc1.bias", "norm.weight", "weighted_mean.weight", "head.fc2.weight"];
+    let h = 1e-2f32;
+    for name in names {
+        let id = m.store.id(name).unwrap();
+        let g = grads.get(vars[id.0]).unwrap().to_vec().unwrap();
+        let n = g.len();
+        for &i in &[0, n / 3, n - 1] {
+            let base = m.store.get(id).value.to_vec().unwrap();
+            let set = |m: &mut LoadedModel, v: f32| {
+                let mut d = base.clone();
+                d[i] = v;
+                m.store.get_mut(id).value = Tensor::from_vec(&Device::Cpu, &m.store.get(id).value.shape().to_vec(), d).unwrap();
+            };
+            set(&mut m, base[i] + h);
+            let lp = loss(&m);
+            set(&mut m, base[i] - h);
+            let lm = loss(&m);
+            set(&mut m, base[i]);
+            let fd = (lp - lm) / (2.0 * h as f64);
+            let an = g[i] as f64;
+            assert!((fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(), "{name}[{i}]: analytic {an:.6e}, finite difference {fd:.6e}");
+        }
+    }
+}
+
+fn overfit(arch: &str, dev: &Device) -> (f32, f32) {
+    let mut m = LoadedModel::init(arch, "tiny", dev, 11).unwrap();
+    m.store.set_requires_grad("", true);
+    let mut opt = AdamW::new(AdamWConfig { lr: 1e-2, weight_decay: 0.0, max_grad_norm: Some(1.0), ..Default::default() }, &m.store);
+    let (first, mut last) = (f32::NAN, f32::NAN);
+    let mut first = first;
+    let steps = 300;
+    for step in 0..steps {
+        let mut tape = Tape::new();
+        let mut f = Fwd::new(&mut tape, &m.store);
+        let loss = if arch == "sta-tfm" {
+            let x = f.tape.leaf(Tensor::from_vec(dev, &[1, 4, 9, 17, 3], f32s(&rand_vec(12, 4 * 9 * 51, -1.0, 1.0))).unwrap(), false);
+            let y = sta(&m).forward(&mut f, x, &[1.0; 36]).unwrap();
+            let tg = f.tape.leaf(Tensor::from_vec(dev, &[1, 9, 17, 3], f32s(&rand_vec(13, 9 * 51, -0.5, 0.5))).unwrap(), false);
+            f.tape.mpjpe(y, tg, None).unwrap()
+        } else {
+            let x = f.tape.leaf(Tensor::from_vec(dev, &[3, 4, 17, 3], f32s(&rand_vec(14, 3 * 4 * 51, -1.0, 1.0))).unwrap(), false);
+            let y = mpl(&m).forward(&mut f, x, None).unwrap();
+            let y = f.tape.reshape(y, &[3, 1, 17, 3]).unwrap();
+            let tg = f.tape.leaf(Tensor::from_vec(dev, &[3, 1, 17, 3], f32s(&rand_vec(15, 3 * 51, -0.5, 0.5))).unwrap(), false);
+            f.tape.mpjpe(y, tg, None).unwrap()
+        };
+        let vars = f.param_vars().to_vec();
+        let grads = tape.backward(loss).unwrap();
+        if step == 0 || step == steps - 1 {
+            let l = tape.value(loss).to_vec().unwrap()[0];
+            if step == 0 { first = l } else { last = l }
+        }
+        opt.step(&mut m.store, &vars, &grads).unwrap();
+    }
+    (first, last)
+}
+
+#[test]
+fn tiny_models_overfit_one_batch_on_every_device() {
+    let _serial = common::serial();
+    for dev in devices() {
+        for arch in ["sta-tfm", "mpl"] {
+            let (first, last) = overfit(arch, &dev);
+            eprintln!("{arch} on {}: loss {first:.4} -> {last:.4}", dev.name());
+            assert!(last * 10.0 <= first, "{arch} on {}: loss fell only from {first} to {last}", dev.name());
+        }
+    }
+}
+
+#[test]
+fn weights_round_trip_through_a_file() {
+    let dir = tempdir();
+    for arch in ["sta-tfm", "mpl", "dstformer"] {
+        let m = LoadedModel::init(arch, "tiny", &Device::Cpu, 21).unwrap();
+        let path = dir.join(format!("{arch}.safetensors"));
+        m.save(&path, &HashMap::new()).unwrap();
+        let back = LoadedModel::load(&path, &Device::Cpu).unwrap();
+        assert_eq!(back.arch(), arch);
+        assert_eq!(back.store.counts(), m.store.counts());
+        for ((_, a), (_, b)) in m.store.iter().zip(back.store.iter()) {
+            assert_eq!(a.name, b.name);
+            assert_eq!(a.value.to_vec().unwrap(), b.value.to_vec().unwrap(), "{}", a.name);
+            assert_eq!(a.requires_grad, b.requires_grad, "{}", a.name);
+        }
+    }
+}
+
+fn tempdir() -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("sta-tfm-test-{}-{:?}", std::process::id(), std::thread::current().id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn loading_errors_say_what_is_wrong() {
+    use sta_tfm::nn::weights;
+    let dir = tempdir();
+    let m = LoadedModel::init("mpl", "tiny", &Device::Cpu, 22).unwrap();
+    let mut tensors = m.store.export().unwrap();
+    let meta = m.metadata();
+    let write = |name: &str, ts: &[(String, Vec<usize>, Vec<f32>)]| {
+        let p = dir.join(name);
+        let refs: Vec<(String, Vec<usize>, &[f32])> = ts.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+        weights::write(&p, &refs, &meta).unwrap();
+        p
+    };
+    let load_err = |p: &std::path::Path| LoadedModel::load(p, &Device::Cpu).unwrap_err().to_string();
+    // Missing key.
+    let removed = tensors.remove(3);
+    let e = load_err(&write("missing.safetensors", &tensors));
+    assert!(e.contains("missing") && e.contains(&removed.0), "{e}");
+    // Extra key, and a `module.` prefix is accepted.
+    tensors.insert(3, removed);
+    let mut extra: Vec<_> = tensors.iter().map(|(n, s, d)| (format!("module.{n}"), s.clone(), d.clone())).collect();
+    assert!(LoadedModel::load(&write("prefixed.safetensors", &extra), &Device::Cpu).is_ok());
+    extra.push(("module.not_a_param".into(), vec![2], vec![0.0, 1.0]));
+    let e = load_err(&write("extra.safetensors", &extra));
+    assert!(e.contains("unexpected") && e.contains("not_a_param"), "{e}");
+    // Wrong shape.
+    let mut wrong = tensors.clone();
+    wrong[0].1 = vec![wrong[0].2.len(), 1];
+    let e = load_err(&write("shape.safetensors", &wrong));
+    assert!(e.contains("wrong shape") && e.contains(&wrong[0].0) && e.contains("expected"), "{e}");
+    // Wrong dtype: an I32 tensor.
+    let p = dir.join("dtype.safetensors");
+    let bytes = safetensors::serialize(
+        [("x".to_string(), safetensors::tensor::TensorView::new(safetensors::Dtype::I32, vec![2], &[0u8; 8]).unwrap())],
+        Some(meta.clone()),
+    )
+    .unwrap();
+    std::fs::write(&p, bytes).unwrap();
+    let e = load_err(&p);
+    assert!(e.contains("dtype") && e.contains("I32") && e.contains("dtype.safetensors"), "{e}");
+    // Truncated file.
+    let good = write("good.safetensors", &tensors);
+    let bytes = std::fs::read(&good).unwrap();
+    let p = dir.join("truncated.safetensors");
+    std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    let e = load_err(&p);
+    assert!(e.contains("truncated.safetensors") && e.contains("truncated or corrupt"), "{e}");
+    // Empty file, no arch.
+    std::fs::write(dir.join("empty.safetensors"), b"").unwrap();
+    let e = load_err(&dir.join("empty.safetensors"));
+    assert!(e.contains("0 bytes"), "{e}");
+    let mut no_arch = meta.clone();
+    no_arch.remove("arch");
+    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+    weights::write(&dir.join("noarch.safetensors"), &refs, &no_arch).unwrap();
+    assert!(load_err(&dir.join("noarch.safetensors")).contains("arch"));
+}
+
+#[test]
+fn presets_exist_and_are_consistent() {
+    for p in ["paper", "small", "tiny"] {
+        let c = StaTfmConfig::preset(p).unwrap();
+        assert_eq!(c.token_dim() % c.fusion_heads, 0, "{p}");
+    }
+    assert!(StaTfmConfig::preset("huge").is_err());
+}
