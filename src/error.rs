@@ -16,8 +16,8 @@ pub enum Error {
     #[error("{path}: {position}: {msg}")]
     Parse { path: PathBuf, position: String, msg: String },
     /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
     /// A flag or configuration value is invalid.
     #[error("invalid argument: {0}")]
     Invalid(String),

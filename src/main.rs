@@ -3,7 +3,11 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use sta_tfm::selftest::{self, CaseResult};
+use sta_tfm::model::{run, LoadedModel};
+use sta_tfm::nn::weights;
 use sta_tfm::Device;
+use std::collections::HashMap;
+use std::path::PathBuf;
 
 #[derive(Parser)]
 #[command(name = "sta-tfm", version, about = "Calibration-free multi-view 3D human pose lifting (STA-TFM) on WGSL compute kernels")]
@@ -29,6 +33,39 @@ enum Cmd {
     },
     /// List the GPU adapters wgpu can see.
     Devices,
+    /// Describe a weights file: arch, config, parameter counts, tensors.
+    Inspect {
+        #[arg(long)]
+        weights: PathBuf,
+        /// Leave out the tensor list.
+        #[arg(long)]
+        brief: bool,
+    },
+    /// Run the model named in a weights file on the tensor `input` of a safetensors file.
+    Forward {
+        #[arg(long)]
+        weights: PathBuf,
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long)]
+        output: PathBuf,
+        /// gpu, cpu, or part of an adapter name.
+        #[arg(long)]
+        device: Option<String>,
+    },
+    /// Write a freshly initialised model.
+    Init {
+        /// dstformer, sta-tfm or mpl.
+        #[arg(long)]
+        arch: String,
+        /// dstformer: mb, mb-lite, small, tiny; sta-tfm: paper, small, tiny; mpl: openmpl, tiny.
+        #[arg(long, default_value = "small")]
+        preset: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn open_device(choice: Option<&str>) -> Result<Device> {
@@ -44,8 +81,14 @@ fn open_device(choice: Option<&str>) -> Result<Device> {
     }
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Selftest { device, kernel, json } => {
             let dev = open_device(device.as_deref())?;
@@ -66,6 +109,33 @@ fn main() -> Result<()> {
             if failed > 0 {
                 std::process::exit(1);
             }
+            Ok(())
+        }
+        Cmd::Inspect { weights: path, brief } => {
+            let m = LoadedModel::load(&path, &Device::Cpu)?;
+            print!("{}", run::describe(&m, !brief));
+            Ok(())
+        }
+        Cmd::Forward { weights: wpath, input, output, device } => {
+            let dev = open_device(device.as_deref())?;
+            let m = LoadedModel::load(&wpath, &dev)?;
+            let inputs = weights::read(&input)?;
+            let outs = run::forward(&m, &inputs, &input)?;
+            let refs: Vec<(String, Vec<usize>, &[f32])> = outs.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+            let meta = HashMap::from([("arch".to_string(), m.arch().to_string()), ("device".to_string(), dev.name())]);
+            weights::write(&output, &refs, &meta)?;
+            for (n, s, _) in &outs {
+                println!("{n}: {s:?}");
+            }
+            println!("wrote {} on {}", output.display(), dev.name());
+            Ok(())
+        }
+        Cmd::Init { arch, preset, seed, out } => {
+            let m = LoadedModel::init(&arch, &preset, &Device::Cpu, seed)?;
+            let extra = HashMap::from([("preset".to_string(), preset.clone()), ("seed".to_string(), seed.to_string())]);
+            m.save(&out, &extra)?;
+            let (total, trainable) = m.store.counts();
+            println!("wrote {} ({arch}, preset {preset}, seed {seed}): {total} parameters, {trainable} trainable", out.display());
             Ok(())
         }
         Cmd::Devices => {

@@ -6,6 +6,7 @@ pub mod dstformer;
 pub mod file;
 pub mod fusion;
 pub mod mpl;
+pub mod run;
 pub mod sta_tfm;
 
 pub use config::{DstformerConfig, MplConfig, StaTfmConfig, TemporalEmbedding};

@@ -29,7 +29,7 @@ fn parse_err(path: &Path, position: impl Into<String>, msg: impl Into<String>) -
 /// # Errors
 /// When the file cannot be read, is truncated or malformed, or holds a tensor of another dtype.
 pub fn read(path: &Path) -> Result<TensorFile> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), err: source })?;
     parse(path, &bytes)
 }
 
@@ -117,7 +117,7 @@ pub fn write(path: &Path, tensors: &[(String, Vec<usize>, &[f32])], metadata: &H
 /// When writing or renaming fails.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
-    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let io = |source| Error::Io { path: path.to_path_buf(), err: source };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
