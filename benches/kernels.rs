@@ -6,6 +6,9 @@
 //!
 //! Run: cargo bench --bench kernels  [-- matmul]
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use sta_tfm::gpu::{DeviceRequest, Gpu};
 use sta_tfm::ops::attention::{self, Geometry};

@@ -9,6 +9,12 @@ use sta_tfm::Device;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
+// The CPU backend allocates a fresh buffer per op; glibc returns large blocks to
+// the OS and every reuse then page-faults (38% of a forward pass in `perf`).
+// mimalloc keeps them.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "sta-tfm", version, about = "Calibration-free multi-view 3D human pose lifting (STA-TFM) on WGSL compute kernels")]
 struct Cli {

@@ -70,7 +70,7 @@ impl DstformerConfig {
     }
     /// For tests.
     pub fn tiny() -> Self {
-        DstformerConfig { dim_feat: 16, dim_rep: 24, depth: 1, num_heads: 2, mlp_ratio: 2.0, maxlen: 27, ..Self::mb_lite() }
+        DstformerConfig { dim_feat: 16, dim_rep: 24, depth: 1, num_heads: 2, mlp_ratio: 2.0, maxlen: 243, ..Self::mb_lite() }
     }
     /// A preset by name: mb, mb-lite, small, tiny.
     ///

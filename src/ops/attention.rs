@@ -213,13 +213,27 @@ pub mod cpu {
     }
 
     /// Twin of attention_forward.wgsl: (o [rows, C], lse [rows, H]).
+    /// Token groups (one `outer` index: `len * inner` consecutive rows) are
+    /// independent, so they run in parallel; within a group it is plain loops.
     pub fn forward<R: Real>(qkv: &[R], mask: Option<&[R]>, g: &Geometry) -> (Vec<R>, Vec<R>) {
-        let (rows, hd, c) = (g.rows(), g.head_dim, g.channels());
-        let scale = R::from_f64(g.scale as f64);
+        use rayon::prelude::*;
+        let (rows, c) = (g.rows(), g.channels());
+        let group = g.len * g.inner;
         let mut o = vec![R::ZERO; rows * c];
         let mut lse = vec![R::ZERO; rows * g.heads];
+        o.par_chunks_mut(group * c).zip(lse.par_chunks_mut(group * g.heads)).enumerate().for_each(|(oi, (o, lse))| {
+            forward_group(qkv, mask, g, oi * group, o, lse);
+        });
+        (o, lse)
+    }
+
+    /// One token group starting at row `r0`; `o`, `lse` are that group's slices.
+    fn forward_group<R: Real>(qkv: &[R], mask: Option<&[R]>, g: &Geometry, r0: usize, o: &mut [R], lse: &mut [R]) {
+        let (hd, c) = (g.head_dim, g.channels());
+        let scale = R::from_f64(g.scale as f64);
         let mut s = vec![R::ZERO; g.len];
-        for r in 0..rows {
+        for lr in 0..g.len * g.inner {
+            let r = r0 + lr;
             let k0 = key_row0(g, r);
             for h in 0..g.heads {
                 let q = &qkv[r * g.qkv_stride + g.q_off + h * hd..][..hd];
@@ -232,11 +246,11 @@ pub mod cpu {
                     }
                 }
                 let Some(mx) = mx else {
-                    lse[r * g.heads + h] = R::from_f64(MASKED_LSE as f64);
+                    lse[lr * g.heads + h] = R::from_f64(MASKED_LSE as f64);
                     continue;
                 };
                 let mut sum = R::ZERO;
-                let out = &mut o[r * c + h * hd..][..hd];
+                let out = &mut o[lr * c + h * hd..][..hd];
                 for (l, &sl) in s.iter().enumerate() {
                     let kr = k0 + l * g.inner;
                     if !valid(mask, kr) {
@@ -252,18 +266,27 @@ pub mod cpu {
                 for v in out.iter_mut() {
                     *v /= sum;
                 }
-                lse[r * g.heads + h] = mx + sum.ln();
+                lse[lr * g.heads + h] = mx + sum.ln();
             }
         }
-        (o, lse)
     }
 
     /// Twin of attention_backward_{dot,q,kv}.wgsl: dqkv [rows, qkv_stride].
+    /// Parallel over token groups, whose dqkv rows are disjoint.
     pub fn backward<R: Real>(d_o: &[R], qkv: &[R], mask: Option<&[R]>, lse: &[R], o: &[R], g: &Geometry) -> Vec<R> {
-        let (rows, hd, c) = (g.rows(), g.head_dim, g.channels());
-        let scale = R::from_f64(g.scale as f64);
+        use rayon::prelude::*;
+        let group = g.len * g.inner;
         let mut dqkv = vec![R::ZERO; qkv.len()];
-        for r in 0..rows {
+        dqkv.par_chunks_mut(group * g.qkv_stride).enumerate().for_each(|(oi, d)| backward_group(d_o, qkv, mask, lse, o, g, oi * group, d));
+        dqkv
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_group<R: Real>(d_o: &[R], qkv: &[R], mask: Option<&[R]>, lse: &[R], o: &[R], g: &Geometry, r0: usize, dqkv: &mut [R]) {
+        let (hd, c) = (g.head_dim, g.channels());
+        let scale = R::from_f64(g.scale as f64);
+        let base = r0 * g.qkv_stride; // dqkv holds this group's rows only
+        for r in r0..r0 + g.len * g.inner {
             let k0 = key_row0(g, r);
             for h in 0..g.heads {
                 let qb = r * g.qkv_stride + g.q_off + h * hd;
@@ -281,13 +304,12 @@ pub mod cpu {
                     let dp = dot(gr, &qkv[vb..vb + hd]);
                     let w = p * (dp - delta);
                     for d in 0..hd {
-                        dqkv[qb + d] += scale * w * qkv[kb + d];
-                        dqkv[kb + d] += scale * w * qkv[qb + d];
-                        dqkv[vb + d] += p * gr[d];
+                        dqkv[qb - base + d] += scale * w * qkv[kb + d];
+                        dqkv[kb - base + d] += scale * w * qkv[qb + d];
+                        dqkv[vb - base + d] += p * gr[d];
                     }
                 }
             }
         }
-        dqkv
     }
 }
