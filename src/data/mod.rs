@@ -1,0 +1,9 @@
+//! Data: skeleton formats, motion readers (BVH, ASF/AMC, plain 3D joints),
+//! conversion to metres and a Z-up world, resampling, the synthetic
+//! multi-view camera rig, windows, splits and dataset files.
+//! Legend: T frames, J = 17 joints (H36M order), V views.
+
+pub mod asfamc;
+pub mod bvh;
+pub mod motion;
+pub mod skeleton;
