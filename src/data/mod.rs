@@ -5,5 +5,8 @@
 
 pub mod asfamc;
 pub mod bvh;
+pub mod camera;
+pub mod dataset;
 pub mod motion;
+pub mod rig;
 pub mod skeleton;
