@@ -12,9 +12,11 @@ pub mod gpu;
 pub mod model;
 pub mod nn;
 pub mod ops;
+pub mod progress;
 pub mod real;
 pub mod selftest;
 pub mod tensor;
+pub mod viz;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -39,6 +39,60 @@ enum Cmd {
     },
     /// List the GPU adapters wgpu can see.
     Devices,
+    /// What motion files were found: clips, frames, fps, duration, joint mapping.
+    Motions {
+        /// Files or folders (searched recursively for .bvh and .amc).
+        paths: Vec<PathBuf>,
+        #[command(flatten)]
+        load: LoadArgs,
+    },
+    /// Make a multi-view training dataset from 3D motion with the synthetic camera rig.
+    Synth {
+        /// Files or folders (searched recursively for .bvh and .amc).
+        paths: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        load: LoadArgs,
+        #[arg(long, default_value_t = 4)]
+        views: usize,
+        #[arg(long, default_value_t = 36)]
+        window: usize,
+        #[arg(long, default_value_t = 12)]
+        stride: usize,
+        /// Frame rate clips are resampled to.
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// 2D noise, a fraction of the body height in pixels (0.01 = 1%).
+        #[arg(long, default_value_t = 0.01)]
+        noise: f64,
+        /// Keypoints dropped per view and frame, MIN-MAX.
+        #[arg(long, default_value = "0-1")]
+        kp_drop: String,
+        #[arg(long, default_value_t = 0.25)]
+        view_drop: f64,
+        #[arg(long, default_value_t = 0.01)]
+        flicker: f64,
+        /// Split by subject (clip name before `_`) instead of by clip.
+        #[arg(long)]
+        split_by_subject: bool,
+    },
+    /// Draw one sample of a dataset: each view's 2D input and the 3D target.
+    RenderSample {
+        dataset: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        /// train, val or test.
+        #[arg(long, default_value = "train")]
+        split: String,
+        /// Frame of the window (default: the middle).
+        #[arg(long)]
+        frame: Option<usize>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Describe a weights file: arch, config, parameter counts, tensors.
     Inspect {
         #[arg(long)]
@@ -72,6 +126,43 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// How motion files are read.
+#[derive(clap::Args, Clone, Debug)]
+struct LoadArgs {
+    /// Frame rate of files that store none (AMC) or to override a header; AMC defaults to CMU's 120 Hz.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// The .asf skeleton of .amc files (default: the .asf beside them with the longest matching name).
+    #[arg(long)]
+    asf: Option<PathBuf>,
+    /// A JSON joint map from the 17 H36M names to the file's joint names.
+    #[arg(long)]
+    mapping: Option<PathBuf>,
+    /// auto, m, cm, mm, inch, cmu, or metres per file unit.
+    #[arg(long, default_value = "auto")]
+    units: String,
+}
+
+impl LoadArgs {
+    fn options(&self) -> Result<sta_tfm::data::motion::LoadOptions> {
+        use sta_tfm::data::motion::{JointMap, LoadOptions, Units};
+        Ok(LoadOptions {
+            fps: self.fps,
+            asf: self.asf.clone(),
+            mapping: self.mapping.as_deref().map(JointMap::read).transpose()?,
+            units: Units::parse(&self.units)?,
+            ..Default::default()
+        })
+    }
+}
+
+fn parse_range(s: &str) -> Result<(usize, usize)> {
+    let (a, b) = s.split_once('-').unwrap_or((s, s));
+    let (a, b): (usize, usize) = (a.trim().parse().with_context(|| format!("range {s:?}: expected MIN-MAX"))?, b.trim().parse().with_context(|| format!("range {s:?}: expected MIN-MAX"))?);
+    anyhow::ensure!(a <= b, "range {s:?}: MIN is larger than MAX");
+    Ok((a, b))
 }
 
 fn open_device(choice: Option<&str>) -> Result<Device> {
@@ -142,6 +233,38 @@ fn run(cli: Cli) -> Result<()> {
             m.save(&out, &extra)?;
             let (total, trainable) = m.store.counts();
             println!("wrote {} ({arch}, preset {preset}, seed {seed}): {total} parameters, {trainable} trainable", out.display());
+            Ok(())
+        }
+        Cmd::Motions { paths, load } => {
+            anyhow::ensure!(!paths.is_empty(), "name at least one motion file or folder");
+            let clips = sta_tfm::data::motion::load_paths(&paths, &load.options()?)?;
+            print!("{}", sta_tfm::data::tools::summary(&clips));
+            Ok(())
+        }
+        Cmd::Synth { paths, out, load, views, window, stride, rate, seed, noise, kp_drop, view_drop, flicker, split_by_subject } => {
+            anyhow::ensure!(!paths.is_empty(), "name at least one motion file or folder");
+            anyhow::ensure!(views >= 1 && window >= 2 && stride >= 1, "need --views >= 1, --window >= 2, --stride >= 1");
+            anyhow::ensure!((0.0..=1.0).contains(&view_drop) && (0.0..=1.0).contains(&flicker), "--view-drop and --flicker are probabilities");
+            let rig = sta_tfm::data::rig::RigConfig { views, window, stride, fps: rate, seed, noise, kp_drop: parse_range(&kp_drop)?, view_drop, flicker, ..Default::default() };
+            let split = sta_tfm::data::dataset::SplitConfig { by_subject: split_by_subject, seed, ..Default::default() };
+            let m = sta_tfm::data::tools::synth(&paths, &load.options()?, &rig, &split, &out)?;
+            for (s, n) in &m.windows {
+                println!("{:>5}: {n} windows of {window} frames x {views} views", s.name());
+            }
+            println!("wrote {} ({} clips)", out.display(), m.clips.len());
+            Ok(())
+        }
+        Cmd::RenderSample { dataset, index, split, frame, out } => {
+            use sta_tfm::data::dataset::{Dataset, Split};
+            let split = match split.as_str() {
+                "train" => Split::Train,
+                "val" => Split::Val,
+                "test" => Split::Test,
+                o => anyhow::bail!("--split {o}: train, val or test"),
+            };
+            let ds = Dataset::open(&dataset)?;
+            sta_tfm::data::tools::render_sample(&ds, split, index, frame, &out)?;
+            println!("wrote {}", out.display());
             Ok(())
         }
         Cmd::Devices => {

@@ -10,3 +10,4 @@ pub mod dataset;
 pub mod motion;
 pub mod rig;
 pub mod skeleton;
+pub mod tools;

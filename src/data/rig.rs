@@ -75,7 +75,7 @@ impl Default for RigConfig {
             window: 36,
             stride: 12,
             fps: 30.0,
-            distance: 3.5,
+            distance: 2.5,
             distance_noise: 0.5,
             height: 0.1,
             angle_noise_deg: 5.0,

@@ -1,0 +1,287 @@
+//! Pictures: a small RGB canvas with anti-aliased thick lines, discs and a
+//! 5x7 bitmap font, PNG output, skeleton drawing for 2D views and 3D poses, and
+//! line plots (loss curves). No external graphics stack.
+
+use crate::data::skeleton::{BONES, J, LEFT_RIGHT};
+use crate::error::{Error, Result};
+use std::path::Path;
+
+/// An RGB image.
+#[derive(Clone, Debug)]
+pub struct Canvas {
+    pub w: usize,
+    pub h: usize,
+    pub px: Vec<[u8; 3]>,
+}
+
+pub const WHITE: [u8; 3] = [255, 255, 255];
+pub const BLACK: [u8; 3] = [20, 20, 20];
+pub const GREY: [u8; 3] = [170, 170, 170];
+pub const LIGHT: [u8; 3] = [232, 232, 232];
+/// Left side of the body.
+pub const BLUE: [u8; 3] = [40, 110, 220];
+/// Right side of the body.
+pub const RED: [u8; 3] = [220, 60, 50];
+/// Centre line.
+pub const GREEN: [u8; 3] = [40, 160, 80];
+pub const ORANGE: [u8; 3] = [240, 150, 30];
+
+impl Canvas {
+    /// A canvas filled with `bg`.
+    pub fn new(w: usize, h: usize, bg: [u8; 3]) -> Canvas {
+        Canvas { w, h, px: vec![bg; w * h] }
+    }
+
+    /// Blend `c` into pixel (x, y) with coverage `a` in [0, 1].
+    pub fn blend(&mut self, x: i64, y: i64, c: [u8; 3], a: f32) {
+        if x < 0 || y < 0 || x as usize >= self.w || y as usize >= self.h || a <= 0.0 {
+            return;
+        }
+        let p = &mut self.px[y as usize * self.w + x as usize];
+        let a = a.min(1.0);
+        for k in 0..3 {
+            p[k] = (p[k] as f32 * (1.0 - a) + c[k] as f32 * a).round() as u8;
+        }
+    }
+
+    /// A line of width `width` with soft edges (distance-to-segment coverage).
+    pub fn line(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, width: f32, c: [u8; 3]) {
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            return;
+        }
+        let r = width * 0.5;
+        let (minx, maxx) = ((x0.min(x1) - r - 1.0).floor() as i64, (x0.max(x1) + r + 1.0).ceil() as i64);
+        let (miny, maxy) = ((y0.min(y1) - r - 1.0).floor() as i64, (y0.max(y1) + r + 1.0).ceil() as i64);
+        let (dx, dy) = (x1 - x0, y1 - y0);
+        let len2 = (dx * dx + dy * dy).max(1e-12);
+        for y in miny.max(0)..=maxy.min(self.h as i64 - 1) {
+            for x in minx.max(0)..=maxx.min(self.w as i64 - 1) {
+                let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+                let t = (((px - x0) * dx + (py - y0) * dy) / len2).clamp(0.0, 1.0);
+                let (qx, qy) = (x0 + t * dx - px, y0 + t * dy - py);
+                let d = (qx * qx + qy * qy).sqrt();
+                self.blend(x, y, c, r + 0.5 - d);
+            }
+        }
+    }
+
+    /// A filled disc.
+    pub fn disc(&mut self, x: f32, y: f32, r: f32, c: [u8; 3]) {
+        self.line(x, y, x, y, 2.0 * r, c);
+    }
+
+    /// An axis-aligned filled rectangle.
+    pub fn rect(&mut self, x: usize, y: usize, w: usize, h: usize, c: [u8; 3]) {
+        for yy in y..(y + h).min(self.h) {
+            for xx in x..(x + w).min(self.w) {
+                self.px[yy * self.w + xx] = c;
+            }
+        }
+    }
+
+    /// Text in a 5x7 bitmap font at integer `scale`; unknown characters draw as a box.
+    pub fn text(&mut self, x: usize, y: usize, s: &str, scale: usize, c: [u8; 3]) {
+        let mut cx = x;
+        for ch in s.chars() {
+            let g = glyph(ch.to_ascii_uppercase());
+            for (row, bits) in g.iter().enumerate() {
+                for col in 0..5 {
+                    if bits & (0x10 >> col) != 0 {
+                        self.rect(cx + col * scale, y + row * scale, scale, scale, c);
+                    }
+                }
+            }
+            cx += 6 * scale;
+        }
+    }
+
+    /// Paste another canvas at (x, y).
+    pub fn paste(&mut self, other: &Canvas, x: usize, y: usize) {
+        for yy in 0..other.h.min(self.h.saturating_sub(y)) {
+            for xx in 0..other.w.min(self.w.saturating_sub(x)) {
+                self.px[(y + yy) * self.w + x + xx] = other.px[yy * other.w + xx];
+            }
+        }
+    }
+
+    /// Encode as PNG bytes.
+    ///
+    /// # Errors
+    /// When encoding fails.
+    pub fn png_bytes(&self) -> Result<Vec<u8>> {
+        let mut out = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut out, self.w as u32, self.h as u32);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut wr = enc.write_header().map_err(|e| Error::Invalid(format!("png: {e}")))?;
+            let flat: Vec<u8> = self.px.iter().flatten().copied().collect();
+            wr.write_image_data(&flat).map_err(|e| Error::Invalid(format!("png: {e}")))?;
+        }
+        Ok(out)
+    }
+
+    /// Write a PNG file atomically.
+    ///
+    /// # Errors
+    /// When encoding or writing fails.
+    pub fn save_png(&self, path: &Path) -> Result<()> {
+        crate::nn::weights::write_atomic(path, &self.png_bytes()?)
+    }
+}
+
+fn bone_colour(a: usize, b: usize) -> [u8; 3] {
+    let left = LEFT_RIGHT.iter().any(|&(l, _)| l == a || l == b);
+    let right = LEFT_RIGHT.iter().any(|&(_, r)| r == a || r == b);
+    if left {
+        BLUE
+    } else if right {
+        RED
+    } else {
+        GREEN
+    }
+}
+
+/// Draw a skeleton given per-joint canvas coordinates and visibility.
+pub fn draw_skeleton(c: &mut Canvas, pts: &[[f32; 2]; J], visible: &[bool; J], width: f32) {
+    for &(a, b) in &BONES {
+        if visible[a] && visible[b] {
+            c.line(pts[a][0], pts[a][1], pts[b][0], pts[b][1], width, bone_colour(a, b));
+        }
+    }
+    for j in 0..J {
+        if visible[j] {
+            c.disc(pts[j][0], pts[j][1], width * 0.9, BLACK);
+        }
+    }
+}
+
+/// A 2D pose (x, y, confidence) fitted into a `size`-square panel (y down, as images).
+/// `bounds` = (min x, min y, max x, max y) fixes the view across frames.
+pub fn panel_2d(kp: &[[f32; 3]; J], size: usize, bounds: [f32; 4], title: &str) -> Canvas {
+    let mut c = Canvas::new(size, size, WHITE);
+    c.rect(0, 0, size, 1, LIGHT);
+    let (w, h) = ((bounds[2] - bounds[0]).max(1e-6), (bounds[3] - bounds[1]).max(1e-6));
+    let s = 0.86 * size as f32 / w.max(h);
+    let (ox, oy) = (size as f32 * 0.5 - s * (bounds[0] + bounds[2]) * 0.5, size as f32 * 0.5 - s * (bounds[1] + bounds[3]) * 0.5);
+    let pts: [[f32; 2]; J] = std::array::from_fn(|j| [ox + s * kp[j][0], oy + s * kp[j][1]]);
+    let vis: [bool; J] = std::array::from_fn(|j| kp[j][2] > 0.0);
+    draw_skeleton(&mut c, &pts, &vis, (size as f32 / 80.0).max(1.5));
+    c.text(4, 4, title, 2.max(size / 200), BLACK);
+    c
+}
+
+/// A 3D pose (Z up) seen from azimuth `az_deg` (orthographic), in a square panel
+/// scaled by `extent` (the half-size of the view volume).
+pub fn panel_3d(p: &[[f32; 3]; J], size: usize, az_deg: f32, extent: f32, title: &str) -> Canvas {
+    let mut c = Canvas::new(size, size, WHITE);
+    let (sa, ca) = az_deg.to_radians().sin_cos();
+    let s = 0.45 * size as f32 / extent.max(1e-6);
+    let proj = |q: [f32; 3]| [size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]), size as f32 * 0.5 - s * q[2]];
+    // Ground line at the lowest joint.
+    let floor = p.iter().map(|q| q[2]).fold(f32::MAX, f32::min);
+    let y = size as f32 * 0.5 - s * floor;
+    c.line(size as f32 * 0.1, y, size as f32 * 0.9, y, 1.0, GREY);
+    let pts: [[f32; 2]; J] = std::array::from_fn(|j| proj(p[j]));
+    draw_skeleton(&mut c, &pts, &[true; J], (size as f32 / 80.0).max(1.5));
+    c.text(4, 4, title, 2.max(size / 200), BLACK);
+    c
+}
+
+/// A line plot of one or more series (x, y), with axis ticks labelled.
+pub fn line_plot(series: &[(&str, [u8; 3], Vec<(f64, f64)>)], w: usize, h: usize, title: &str, log_y: bool) -> Canvas {
+    let mut c = Canvas::new(w, h, WHITE);
+    let (l, r, t, b) = (70usize, 20usize, 40usize, 40usize);
+    let fy = |y: f64| if log_y { y.max(1e-12).log10() } else { y };
+    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.2.iter().map(|&(x, y)| (x, fy(y)))).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    c.text(l, 10, title, 2, BLACK);
+    if pts.is_empty() {
+        return c;
+    }
+    let (x0, x1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+    let (y0, y1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
+    let (x1, y1) = (if x1 > x0 { x1 } else { x0 + 1.0 }, if y1 > y0 { y1 } else { y0 + 1.0 });
+    let pw = (w - l - r) as f64;
+    let ph = (h - t - b) as f64;
+    let mx = |x: f64| l as f32 + ((x - x0) / (x1 - x0) * pw) as f32;
+    let my = |y: f64| (t as f64 + ph - (y - y0) / (y1 - y0) * ph) as f32;
+    c.line(l as f32, t as f32, l as f32, (h - b) as f32, 1.0, BLACK);
+    c.line(l as f32, (h - b) as f32, (w - r) as f32, (h - b) as f32, 1.0, BLACK);
+    for k in 0..=4 {
+        let yv = y0 + (y1 - y0) * k as f64 / 4.0;
+        let yy = my(yv);
+        c.line(l as f32 - 4.0, yy, (w - r) as f32, yy, 1.0, LIGHT);
+        let label = if log_y { format!("{:.3}", 10f64.powf(yv)) } else { format!("{yv:.3}") };
+        c.text(2, yy as usize - 3, &label, 1, BLACK);
+        let xv = x0 + (x1 - x0) * k as f64 / 4.0;
+        c.text(mx(xv) as usize - 6, h - b + 8, &format!("{xv:.0}"), 1, BLACK);
+    }
+    for (i, (name, col, s)) in series.iter().enumerate() {
+        let s: Vec<(f64, f64)> = s.iter().map(|&(x, y)| (x, fy(y))).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+        for p in s.windows(2) {
+            c.line(mx(p[0].0), my(p[0].1), mx(p[1].0), my(p[1].1), 2.0, *col);
+        }
+        if s.len() == 1 {
+            c.disc(mx(s[0].0), my(s[0].1), 3.0, *col);
+        }
+        c.rect(w - r - 150, t + 10 + 14 * i, 10, 8, *col);
+        c.text(w - r - 135, t + 10 + 14 * i, name, 1, BLACK);
+    }
+    c
+}
+
+/// 5x7 glyphs (rows top to bottom, 5 bits each, MSB left).
+fn glyph(ch: char) -> [u8; 7] {
+    match ch {
+        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
+        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
+        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
+        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
+        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
+        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
+        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
+        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
+        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
+        'A' => [0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
+        'B' => [0x1E, 0x11, 0x11, 0x1E, 0x11, 0x11, 0x1E],
+        'C' => [0x0E, 0x11, 0x10, 0x10, 0x10, 0x11, 0x0E],
+        'D' => [0x1C, 0x12, 0x11, 0x11, 0x11, 0x12, 0x1C],
+        'E' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x1F],
+        'F' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x10],
+        'G' => [0x0E, 0x11, 0x10, 0x17, 0x11, 0x11, 0x0F],
+        'H' => [0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
+        'I' => [0x0E, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        'J' => [0x07, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0C],
+        'K' => [0x11, 0x12, 0x14, 0x18, 0x14, 0x12, 0x11],
+        'L' => [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F],
+        'M' => [0x11, 0x1B, 0x15, 0x15, 0x11, 0x11, 0x11],
+        'N' => [0x11, 0x11, 0x19, 0x15, 0x13, 0x11, 0x11],
+        'O' => [0x0E, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
+        'P' => [0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10],
+        'Q' => [0x0E, 0x11, 0x11, 0x11, 0x15, 0x12, 0x0D],
+        'R' => [0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11],
+        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
+        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
+        'U' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
+        'V' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04],
+        'W' => [0x11, 0x11, 0x11, 0x15, 0x15, 0x15, 0x0A],
+        'X' => [0x11, 0x11, 0x0A, 0x04, 0x0A, 0x11, 0x11],
+        'Y' => [0x11, 0x11, 0x11, 0x0A, 0x04, 0x04, 0x04],
+        'Z' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x10, 0x1F],
+        ' ' => [0; 7],
+        '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
+        ',' => [0, 0, 0, 0, 0x0C, 0x04, 0x08],
+        ':' => [0, 0x0C, 0x0C, 0, 0x0C, 0x0C, 0],
+        '-' => [0, 0, 0, 0x1F, 0, 0, 0],
+        '+' => [0, 0x04, 0x04, 0x1F, 0x04, 0x04, 0],
+        '_' => [0, 0, 0, 0, 0, 0, 0x1F],
+        '/' => [0x01, 0x01, 0x02, 0x04, 0x08, 0x10, 0x10],
+        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
+        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
+        '=' => [0, 0, 0x1F, 0, 0x1F, 0, 0],
+        '%' => [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03],
+        '#' => [0x0A, 0x0A, 0x1F, 0x0A, 0x1F, 0x0A, 0x0A],
+        _ => [0x1F, 0x11, 0x11, 0x11, 0x11, 0x11, 0x1F],
+    }
+}
