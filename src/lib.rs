@@ -8,7 +8,9 @@
 pub mod autograd;
 pub mod data;
 pub mod error;
+pub mod eval;
 pub mod gpu;
+pub mod linalg;
 pub mod model;
 pub mod nn;
 pub mod ops;

@@ -79,6 +79,51 @@ enum Cmd {
         #[arg(long)]
         split_by_subject: bool,
     },
+    /// Train a model on a dataset made by `synth` (the paper's recipe as defaults).
+    Train {
+        /// dstformer (monocular backbone pretraining), sta-tfm or mpl.
+        #[arg(long, default_value = "sta-tfm")]
+        arch: String,
+        #[arg(long, default_value = "small")]
+        preset: String,
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder: best.safetensors, latest.safetensors, log.jsonl, steps.csv, loss_curve.png.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 5)]
+        epochs: usize,
+        #[arg(long, default_value_t = 16)]
+        batch: usize,
+        #[arg(long, default_value_t = 1e-4)]
+        lr: f32,
+        /// Weight of MPJVE in the loss; 0 gives the MPJPE-only ablation.
+        #[arg(long = "lambda", default_value_t = 1.0)]
+        lambda: f32,
+        #[arg(long, default_value_t = 0.01)]
+        weight_decay: f32,
+        /// Gradient-norm clipping (0 disables).
+        #[arg(long, default_value_t = 1.0)]
+        clip: f32,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// DSTformer weights for STA-TFM's backbone (from `train --arch dstformer` or tools/convert_motionbert.py).
+        #[arg(long)]
+        backbone: Option<PathBuf>,
+        /// Fine-tune the backbone instead of freezing it.
+        #[arg(long)]
+        finetune_backbone: bool,
+        /// Continue from a checkpoint (its configuration is used).
+        #[arg(long)]
+        resume: Option<PathBuf>,
+        /// Use at most this many training windows.
+        #[arg(long)]
+        max_train: Option<usize>,
+        #[arg(long)]
+        max_val: Option<usize>,
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Draw one sample of a dataset: each view's 2D input and the 3D target.
     RenderSample {
         dataset: PathBuf,
@@ -166,10 +211,15 @@ fn parse_range(s: &str) -> Result<(usize, usize)> {
 }
 
 fn open_device(choice: Option<&str>) -> Result<Device> {
+    open_device_for(choice, false)
+}
+
+/// `check_kernels`: prefer any GPU adapter (selftest); otherwise prefer real GPUs over the CPU backend.
+fn open_device_for(choice: Option<&str>, check_kernels: bool) -> Result<Device> {
     match choice {
         Some(c) => Device::from_choice(c).with_context(|| format!("--device {c}")),
         None => {
-            let (d, notice) = Device::default_device();
+            let (d, notice) = if check_kernels { Device::default_device() } else { Device::default_compute_device() };
             if let Some(n) = notice {
                 eprintln!("note: {n}");
             }
@@ -188,7 +238,7 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Selftest { device, kernel, json } => {
-            let dev = open_device(device.as_deref())?;
+            let dev = open_device_for(device.as_deref(), true)?;
             let filter = |k: &str| kernel.as_deref().is_none_or(|f| k.contains(f));
             let results = selftest::run(&dev, &filter)?;
             let failed = results.iter().filter(|r| !r.ok).count();
@@ -252,6 +302,20 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{:>5}: {n} windows of {window} frames x {views} views", s.name());
             }
             println!("wrote {} ({} clips)", out.display(), m.clips.len());
+            Ok(())
+        }
+        Cmd::Train { arch, preset, data, out, epochs, batch, lr, lambda, weight_decay, clip, seed, backbone, finetune_backbone, resume, max_train, max_val, device } => {
+            use sta_tfm::train::run::{train, TrainConfig};
+            let dev = open_device(device.as_deref())?;
+            let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
+            anyhow::ensure!(epochs >= 1 && batch >= 1, "--epochs and --batch must be at least 1");
+            let cfg = TrainConfig { arch, preset, epochs, batch, lr, lambda, weight_decay, clip: (clip > 0.0).then_some(clip), seed, backbone, finetune_backbone, max_train, max_val, ..Default::default() };
+            eprintln!("training {} ({}) on {} with {}", cfg.arch, cfg.preset, data.display(), dev.name());
+            let r = train(&cfg, &ds, &out, &dev, resume.as_deref(), None)?;
+            if let Some(l) = r.log.last() {
+                println!("final: train loss {:.4}, val P-MPJPE {:.1} mm", l.train_loss, l.val_p_mpjpe_mm);
+            }
+            println!("best: {}\nlatest: {}\nlog: {}", r.best.display(), r.latest.display(), out.join("log.jsonl").display());
             Ok(())
         }
         Cmd::RenderSample { dataset, index, split, frame, out } => {

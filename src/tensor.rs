@@ -29,15 +29,32 @@ impl Device {
         }
     }
 
-    /// The default device: `STA_TFM_DEVICE` if set (same values as
-    /// `from_choice`), else the best GPU, else the CPU backend. The second value
-    /// is a notice for the user when the choice fell back to the CPU.
+    /// The default device for checking kernels: `STA_TFM_DEVICE` if set (same
+    /// values as `from_choice`), else the best GPU adapter (CPU adapters such as
+    /// lavapipe included), else the CPU backend. The second value is a notice for
+    /// the user when the choice fell back to the CPU.
     pub fn default_device() -> (Device, Option<String>) {
         let choice = std::env::var("STA_TFM_DEVICE").unwrap_or_default();
         match Device::from_choice(&choice) {
             Ok(d) => (d, None),
             Err(e) if choice.is_empty() => (Device::Cpu, Some(format!("{e}; using the CPU backend"))),
             Err(e) => (Device::Cpu, Some(format!("STA_TFM_DEVICE={choice}: {e}; using the CPU backend"))),
+        }
+    }
+
+    /// The default device for real work (training, inference): as
+    /// [`Device::default_device`], except that when the best adapter runs on the
+    /// host CPU (lavapipe, SwiftShader, WARP) the CPU backend is used instead,
+    /// since its tuned GEMM is an order of magnitude faster there.
+    pub fn default_compute_device() -> (Device, Option<String>) {
+        let explicit = std::env::var("STA_TFM_DEVICE").is_ok_and(|c| !c.is_empty());
+        let (d, notice) = Device::default_device();
+        match &d {
+            Device::Gpu(g) if !explicit && g.is_cpu_adapter() => (
+                Device::Cpu,
+                Some(format!("the only GPU adapter is a CPU driver ({}); using the faster CPU backend (pass --device gpu to use the adapter)", g.describe())),
+            ),
+            _ => (d, notice),
         }
     }
 

@@ -84,7 +84,14 @@ impl LoadedModel {
             }
             other => return Err(Error::Parse { path: path.to_path_buf(), position: "metadata".into(), msg: format!("arch {other:?}; expected one of {}", ARCHS.join(", ")) }),
         };
-        store.load(file, path)?;
+        if file.metadata.get("checkpoint").map(String::as_str) == Some("true") {
+            // A training checkpoint: the optimizer's moments ride along under `optim.`.
+            let mut model_only = file.clone();
+            model_only.tensors.retain(|k, _| !k.starts_with("optim."));
+            store.load(&model_only, path)?;
+        } else {
+            store.load(file, path)?;
+        }
         if let AnyModel::StaTfm(m) = &model {
             m.apply_freezing(&mut store);
         }

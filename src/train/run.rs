@@ -1,0 +1,393 @@
+//! The training loop: the paper's recipe (AdamW, cosine annealing, gradient
+//! clipping at 1, batch 16, loss MPJPE + lambda MPJVE), validation every epoch
+//! with P-MPJPE, checkpoints (model, optimizer moments, step, epoch, configs)
+//! written atomically, the best and the latest kept, bit-for-bit resume,
+//! a progress line, a JSON-lines log and a loss-curve picture.
+
+use crate::autograd::Tape;
+use crate::data::dataset::{Dataset, Split};
+use crate::data::rig::Window;
+use crate::error::{Error, Result};
+use crate::eval::metrics::Accumulator;
+use crate::model::{AnyModel, LoadedModel};
+use crate::nn::weights;
+use crate::nn::Fwd;
+use crate::ops::adamw::AdamWConfig;
+use crate::progress::Progress;
+use crate::tensor::{Device, Tensor};
+use crate::train::batch::{self, Batch};
+use crate::train::schedule::Cosine;
+use crate::train::AdamW;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// What to train and how (defaults: the paper's recipe).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainConfig {
+    /// dstformer (monocular backbone pretraining), sta-tfm or mpl.
+    pub arch: String,
+    pub preset: String,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f32,
+    pub min_lr: f32,
+    pub weight_decay: f32,
+    /// Global gradient-norm clipping.
+    pub clip: Option<f32>,
+    /// Weight of MPJVE in the loss (0: the MPJPE-only ablation). Ignored for MPL (single frames).
+    pub lambda: f32,
+    pub seed: u64,
+    /// A DSTformer weights file for STA-TFM's backbone.
+    pub backbone: Option<PathBuf>,
+    /// Train the backbone too (default: frozen, as the paper).
+    pub finetune_backbone: bool,
+    /// Use at most this many training / validation windows (quick runs).
+    pub max_train: Option<usize>,
+    pub max_val: Option<usize>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            arch: "sta-tfm".into(),
+            preset: "small".into(),
+            epochs: 5,
+            batch: 16,
+            lr: 1e-4,
+            min_lr: 0.0,
+            weight_decay: 0.01,
+            clip: Some(1.0),
+            lambda: 1.0,
+            seed: 0,
+            backbone: None,
+            finetune_backbone: false,
+            max_train: None,
+            max_val: None,
+        }
+    }
+}
+
+/// One epoch's log line.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub step: u64,
+    pub train_loss: f64,
+    pub val_loss: f64,
+    pub val_p_mpjpe_mm: f64,
+    pub val_mpjpe_mm: f64,
+    pub lr: f32,
+    pub seconds: f64,
+    pub windows_per_second: f64,
+}
+
+/// Where the run's files are.
+#[derive(Clone, Debug)]
+pub struct TrainResult {
+    pub best: PathBuf,
+    pub latest: PathBuf,
+    pub log: Vec<EpochLog>,
+}
+
+fn model_for(cfg: &TrainConfig, views: usize, frames: usize, device: &Device) -> Result<LoadedModel> {
+    let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
+    if let AnyModel::StaTfm(s) = &mut m.model {
+        if s.cfg.views != views {
+            return Err(Error::Invalid(format!("the dataset has {views} views; the sta-tfm preset {} has {}", cfg.preset, s.cfg.views)));
+        }
+        s.cfg.frames = frames;
+        if let Some(bb) = &cfg.backbone {
+            // The backbone file fixes the backbone config; rebuild with it, then copy its weights in.
+            let b = LoadedModel::load(bb, device)?;
+            let AnyModel::Dstformer(d) = &b.model else {
+                return Err(Error::Invalid(format!("{}: --backbone must be a dstformer weights file, this is {}", bb.display(), b.arch())));
+            };
+            let mut scfg = s.cfg.clone();
+            scfg.backbone = d.cfg.clone();
+            scfg.freeze_backbone = !cfg.finetune_backbone;
+            let mut store = crate::nn::ParamStore::new();
+            let model = crate::model::StaTfm::new(&mut crate::nn::Builder::new(&mut store, device, cfg.seed), &scfg)?;
+            for (_, p) in b.store.iter() {
+                let id = store.id(&format!("backbone.{}", p.name)).ok_or_else(|| Error::Invalid(format!("backbone tensor {} has no place in sta-tfm", p.name)))?;
+                store.get_mut(id).value = p.value.clone();
+            }
+            m = LoadedModel { model: AnyModel::StaTfm(model), store };
+        } else {
+            s.cfg.freeze_backbone = !cfg.finetune_backbone;
+            let s2 = s.clone();
+            s2.apply_freezing(&mut m.store);
+        }
+    }
+    if let AnyModel::Mpl(p) = &m.model {
+        if p.cfg.views != views {
+            return Err(Error::Invalid(format!("the dataset has {views} views; the mpl preset {} has {}", cfg.preset, p.cfg.views)));
+        }
+    }
+    if let AnyModel::Dstformer(d) = &mut m.model {
+        d.cfg.temporal_embedding = crate::model::TemporalEmbedding::Interpolate;
+    }
+    Ok(m)
+}
+
+fn make_batch(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize) -> Batch {
+    match &m.model {
+        AnyModel::StaTfm(_) => batch::sta_tfm(ws, views, frames),
+        AnyModel::Mpl(_) => batch::mpl(ws, views, frames),
+        AnyModel::Dstformer(_) => batch::dstformer(ws, views, frames),
+    }
+}
+
+/// Forward + loss on one batch; returns (tape, loss var, param vars).
+fn forward_loss(m: &LoadedModel, b: &Batch, lambda: f32, dev: &Device) -> Result<(Tape, crate::autograd::Var, Vec<crate::autograd::Var>)> {
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let x = f.tape.leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
+    let y = match &m.model {
+        AnyModel::StaTfm(s) => s.forward(&mut f, x, &b.mask)?,
+        AnyModel::Mpl(p) => {
+            let y = p.forward(&mut f, x, Some(&b.mask))?;
+            f.tape.reshape(y, &b.target_shape)?
+        }
+        AnyModel::Dstformer(d) => d.forward(&mut f, x)?.out,
+    };
+    let tg = f.tape.leaf(Tensor::from_vec(dev, &b.target_shape, b.target.clone())?, false);
+    let mut loss = f.tape.mpjpe(y, tg, Some(&b.weights))?;
+    if lambda > 0.0 && b.target_shape[1] >= 2 {
+        let ve = f.tape.mpjve(y, tg, Some(&b.weights))?;
+        let ve = f.tape.scale(ve, lambda)?;
+        loss = f.tape.add(loss, ve)?;
+    }
+    let vars = f.param_vars().to_vec();
+    Ok((tape, loss, vars))
+}
+
+/// Save a checkpoint: model, optimizer moments, step, epoch and configs (atomic).
+///
+/// # Errors
+/// On readback or write failures.
+pub fn save_checkpoint(path: &Path, m: &LoadedModel, opt: &AdamW, epoch: usize, cfg: &TrainConfig) -> Result<()> {
+    let mut tensors = m.store.export()?;
+    for (id, p) in m.store.iter() {
+        if let (Some(mm), Some(vv)) = (&opt.m[id.0], &opt.v[id.0]) {
+            tensors.push((format!("optim.m.{}", p.name), mm.shape().to_vec(), mm.to_vec()?));
+            tensors.push((format!("optim.v.{}", p.name), vv.shape().to_vec(), vv.to_vec()?));
+        }
+    }
+    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+    let mut meta = m.metadata();
+    meta.insert("checkpoint".into(), "true".into());
+    meta.insert("step".into(), opt.step.to_string());
+    meta.insert("epoch".into(), epoch.to_string());
+    meta.insert("train_config".into(), serde_json::to_string(cfg).map_err(|e| Error::Invalid(e.to_string()))?);
+    meta.insert("adamw".into(), serde_json::to_string(&opt.cfg).map_err(|e| Error::Invalid(e.to_string()))?);
+    weights::write(path, &refs, &meta)
+}
+
+/// Load a checkpoint: (model, optimizer, epochs done, train config).
+///
+/// # Errors
+/// When the file is not a checkpoint or does not parse.
+pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, AdamW, usize, TrainConfig)> {
+    let file = weights::read(path)?;
+    let meta_err = |k: &str| Error::Parse { path: path.to_path_buf(), position: format!("metadata {k}"), msg: "missing or malformed (is this a training checkpoint?)".into() };
+    let get = |k: &str| file.metadata.get(k).ok_or_else(|| meta_err(k));
+    let step: u64 = get("step")?.parse().map_err(|_| meta_err("step"))?;
+    let epoch: usize = get("epoch")?.parse().map_err(|_| meta_err("epoch"))?;
+    let cfg: TrainConfig = serde_json::from_str(get("train_config")?).map_err(|_| meta_err("train_config"))?;
+    let acfg: AdamWConfig = serde_json::from_str(get("adamw")?).map_err(|_| meta_err("adamw"))?;
+    let m = LoadedModel::load(path, device)?;
+    let mut opt = AdamW::new(acfg, &m.store);
+    opt.step = step;
+    for (id, p) in m.store.iter() {
+        for (slot, pre) in [(0, "optim.m."), (1, "optim.v.")] {
+            if let Some(t) = file.tensors.get(&format!("{pre}{}", p.name)) {
+                let tt = Tensor::from_vec(device, &t.shape, t.data.clone())?;
+                if slot == 0 {
+                    opt.m[id.0] = Some(tt);
+                } else {
+                    opt.v[id.0] = Some(tt);
+                }
+            }
+        }
+    }
+    Ok((m, opt, epoch, cfg))
+}
+
+/// Validation: mean loss and metrics of the model on `ws`.
+///
+/// # Errors
+/// On model errors.
+pub fn validate(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, batch_size: usize, lambda: f32) -> Result<(f64, crate::eval::metrics::Summary)> {
+    let dev = crate::eval::predict::device_of(m);
+    let (mut loss_sum, mut n) = (0.0f64, 0usize);
+    let mut acc = Accumulator::default();
+    for chunk in ws.chunks(batch_size.max(1)) {
+        let b = make_batch(m, chunk, views, frames);
+        if b.x_shape[0] == 0 {
+            continue;
+        }
+        let (tape, loss, _) = forward_loss(m, &b, lambda, &dev)?;
+        loss_sum += tape.value(loss).to_vec()?[0] as f64 * chunk.len() as f64;
+        n += chunk.len();
+    }
+    let is_mono = matches!(m.model, AnyModel::Dstformer(_));
+    let preds = crate::eval::predict::predict(m, ws, views, frames, batch_size, 0)?;
+    for (w, p) in ws.iter().zip(&preds) {
+        if is_mono {
+            // Camera-frame ground truth of view 0 (in metres), weighted by view 0's mask.
+            let mut wm = (*w).clone();
+            wm.target = w.target_m.clone();
+            let gt = batch::camera_frame_target(&wm, 0, frames);
+            let fw: Vec<f32> = (0..frames).map(|t| w.frame_weight[t] * w.mask[t]).collect();
+            acc.add(w.clip, p, &gt, &fw);
+        } else {
+            acc.add(w.clip, p, &w.target_m, &w.frame_weight);
+        }
+    }
+    Ok((if n > 0 { loss_sum / n as f64 } else { f64::NAN }, acc.summary()))
+}
+
+/// Train; `resume` continues from a checkpoint (the run's config comes from it).
+///
+/// # Errors
+/// On data, model or I/O errors, or a diverged loss.
+pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resume: Option<&Path>, stop_after: Option<usize>) -> Result<TrainResult> {
+    std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
+    let (views, frames) = (ds.manifest.rig.views, ds.manifest.rig.window);
+    let (mut model, mut opt, start_epoch, cfg) = match resume {
+        Some(p) => {
+            let (m, o, e, c) = load_checkpoint(p, device)?;
+            (m, o, e, c)
+        }
+        None => {
+            let m = model_for(cfg, views, frames, device)?;
+            let o = AdamW::new(AdamWConfig { lr: cfg.lr, weight_decay: cfg.weight_decay, max_grad_norm: cfg.clip, ..Default::default() }, &m.store);
+            (m, o, 0, cfg.clone())
+        }
+    };
+    let mut train_ws = ds.load(Split::Train)?;
+    let mut val_ws = ds.load(Split::Val)?;
+    if let Some(n) = cfg.max_train {
+        train_ws.truncate(n);
+    }
+    if let Some(n) = cfg.max_val {
+        val_ws.truncate(n);
+    }
+    if train_ws.is_empty() {
+        return Err(Error::Invalid(format!("{}: no training windows", ds.dir.display())));
+    }
+    let steps_per_epoch = train_ws.len().div_ceil(cfg.batch) as u64;
+    let sched = Cosine { lr: cfg.lr, min_lr: cfg.min_lr, total_steps: steps_per_epoch * cfg.epochs as u64 };
+    let (best, latest) = (out.join("best.safetensors"), out.join("latest.safetensors"));
+    let log_path = out.join("log.jsonl");
+    let mut log: Vec<EpochLog> = read_log(&log_path).into_iter().filter(|l| l.epoch < start_epoch).collect();
+    let mut best_val = log.iter().map(|l| l.val_p_mpjpe_mm).fold(f64::INFINITY, f64::min);
+    let mut steps_csv = open_append(&out.join("steps.csv"), start_epoch == 0)?;
+    let val_refs: Vec<&Window> = val_ws.iter().collect();
+    let end_epoch = stop_after.map_or(cfg.epochs, |s| (start_epoch + s).min(cfg.epochs));
+    for epoch in start_epoch..end_epoch {
+        let t0 = std::time::Instant::now();
+        let mut order: Vec<usize> = (0..train_ws.len()).collect();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64)));
+        let mut prog = Progress::new(&format!("epoch {}/{}", epoch + 1, cfg.epochs), steps_per_epoch as usize);
+        let (mut loss_sum, mut seen) = (0.0f64, 0usize);
+        for (k, idx) in order.chunks(cfg.batch).enumerate() {
+            let ws: Vec<&Window> = idx.iter().map(|&i| &train_ws[i]).collect();
+            let b = make_batch(&model, &ws, views, frames);
+            if b.x_shape[0] == 0 {
+                continue;
+            }
+            opt.cfg.lr = sched.at(opt.step);
+            let (tape, loss, vars) = forward_loss(&model, &b, cfg.lambda, device)?;
+            let grads = tape.backward(loss)?;
+            opt.step(&mut model.store, &vars, &grads)?;
+            let l = tape.value(loss).to_vec()?[0]; // the one readback per step
+            if !l.is_finite() {
+                return Err(Error::Invalid(format!("training diverged: loss {l} at step {} (epoch {}); the last good checkpoint is {}", opt.step, epoch + 1, latest.display())));
+            }
+            loss_sum += l as f64 * ws.len() as f64;
+            seen += ws.len();
+            let _ = writeln!(steps_csv, "{},{},{l},{}", opt.step, epoch + 1, opt.cfg.lr);
+            prog.info = format!("loss {:.4} ({:.1} windows/s)", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64());
+            prog.set(k + 1);
+        }
+        let _ = steps_csv.flush();
+        let train_secs = t0.elapsed().as_secs_f64();
+        let (val_loss, summary) = if val_refs.is_empty() { (f64::NAN, Default::default()) } else { validate(&model, &val_refs, views, frames, cfg.batch, cfg.lambda)? };
+        let entry = EpochLog {
+            epoch,
+            step: opt.step,
+            train_loss: loss_sum / seen.max(1) as f64,
+            val_loss,
+            val_p_mpjpe_mm: summary.p_mpjpe.mean,
+            val_mpjpe_mm: summary.mpjpe.mean,
+            lr: opt.cfg.lr,
+            seconds: t0.elapsed().as_secs_f64(),
+            windows_per_second: seen as f64 / train_secs,
+        };
+        eprintln!(
+            "epoch {}: train loss {:.4}, val loss {:.4}, val P-MPJPE {:.1} mm, val MPJPE {:.1} mm ({:.0} s)",
+            epoch + 1,
+            entry.train_loss,
+            entry.val_loss,
+            entry.val_p_mpjpe_mm,
+            entry.val_mpjpe_mm,
+            entry.seconds
+        );
+        save_checkpoint(&latest, &model, &opt, epoch + 1, &cfg)?;
+        if entry.val_p_mpjpe_mm < best_val || !best.exists() {
+            best_val = entry.val_p_mpjpe_mm.min(best_val);
+            save_checkpoint(&best, &model, &opt, epoch + 1, &cfg)?;
+        }
+        log.push(entry);
+        let lines: String = log.iter().map(|l| serde_json::to_string(l).unwrap() + "\n").collect();
+        weights::write_atomic(&log_path, lines.as_bytes())?;
+        let _ = plot_losses(out);
+    }
+    Ok(TrainResult { best, latest, log })
+}
+
+fn open_append(path: &Path, fresh: bool) -> Result<std::fs::File> {
+    let io = |err| Error::Io { path: path.to_path_buf(), err };
+    if fresh {
+        let mut f = std::fs::File::create(path).map_err(io)?;
+        writeln!(f, "step,epoch,loss,lr").map_err(io)?;
+        Ok(f)
+    } else {
+        std::fs::OpenOptions::new().append(true).create(true).open(path).map_err(io)
+    }
+}
+
+fn read_log(path: &Path) -> Vec<EpochLog> {
+    std::fs::read_to_string(path).map(|s| s.lines().filter_map(|l| serde_json::from_str(l).ok()).collect()).unwrap_or_default()
+}
+
+/// Draw `loss_curve.png` from `steps.csv` and `log.jsonl` in `dir`.
+///
+/// # Errors
+/// When the picture cannot be written.
+pub fn plot_losses(dir: &Path) -> Result<()> {
+    let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap_or_default();
+    let pts: Vec<(f64, f64)> = steps.lines().skip(1).filter_map(|l| {
+        let v: Vec<&str> = l.split(',').collect();
+        Some((v.first()?.parse().ok()?, v.get(2)?.parse().ok()?))
+    }).collect();
+    // A running mean over 20 steps makes the trend readable.
+    let smooth: Vec<(f64, f64)> = pts.iter().enumerate().map(|(i, p)| {
+        let lo = i.saturating_sub(19);
+        (p.0, pts[lo..=i].iter().map(|q| q.1).sum::<f64>() / (i - lo + 1) as f64)
+    }).collect();
+    let log = read_log(&dir.join("log.jsonl"));
+    let val: Vec<(f64, f64)> = log.iter().filter(|l| l.val_loss.is_finite()).map(|l| (l.step as f64, l.val_loss)).collect();
+    let series = vec![("train (mean of 20)", crate::viz::BLUE, smooth), ("validation", crate::viz::ORANGE, val)];
+    crate::viz::line_plot(&series, 900, 500, "LOSS (MPJPE + LAMBDA MPJVE) PER STEP", true).save_png(&dir.join("loss_curve.png"))
+}
+
+/// Metadata of a run, for notes.
+pub fn describe(cfg: &TrainConfig) -> HashMap<String, String> {
+    HashMap::from([("train_config".to_string(), serde_json::to_string(cfg).unwrap_or_default())])
+}
