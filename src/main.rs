@@ -124,6 +124,41 @@ enum Cmd {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Evaluate a model and baselines on a dataset's held-out clips, as the paper's tables.
+    Eval {
+        /// A trained model (default, without --baselines: the shipped STA-TFM).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long)]
+        data: PathBuf,
+        /// Cameras kept (of the rig's).
+        #[arg(long, default_value_t = 4)]
+        views: usize,
+        /// ordered or random camera dropout.
+        #[arg(long, default_value = "ordered")]
+        drop: String,
+        /// 2D noise as a fraction of body height (default: the dataset's).
+        #[arg(long)]
+        noise: Option<f64>,
+        /// Keypoints dropped per view and frame, MIN-MAX (default: the dataset's).
+        #[arg(long)]
+        kp_drop: Option<String>,
+        /// Window length (default: the dataset's).
+        #[arg(long)]
+        window: Option<usize>,
+        /// Comma-separated: triangulation, mpl, mpl-sg.
+        #[arg(long, default_value = "")]
+        baselines: String,
+        #[arg(long)]
+        mpl_weights: Option<PathBuf>,
+        /// test or val.
+        #[arg(long, default_value = "test")]
+        split: String,
+        #[arg(long)]
+        json: bool,
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Draw one sample of a dataset: each view's 2D input and the 3D target.
     RenderSample {
         dataset: PathBuf,
@@ -316,6 +351,35 @@ fn run(cli: Cli) -> Result<()> {
                 println!("final: train loss {:.4}, val P-MPJPE {:.1} mm", l.train_loss, l.val_p_mpjpe_mm);
             }
             println!("best: {}\nlatest: {}\nlog: {}", r.best.display(), r.latest.display(), out.join("log.jsonl").display());
+            Ok(())
+        }
+        Cmd::Eval { weights, data, views, drop, noise, kp_drop, window, baselines, mpl_weights, split, json, device } => {
+            use sta_tfm::eval::run::{self as ev, Condition, Drop, EvalRequest};
+            let dev = open_device(device.as_deref())?;
+            let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
+            let baselines: Vec<String> = baselines.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
+            let weights = match (weights, baselines.is_empty()) {
+                (Some(w), _) => Some(w),
+                (None, true) => Some(ev::default_weights().context("no --weights given and no shipped model found (weights/sta-tfm-small.safetensors)")?),
+                (None, false) => None,
+            };
+            let drop = match drop.as_str() {
+                "ordered" => Drop::Ordered,
+                "random" => Drop::Random,
+                o => anyhow::bail!("--drop {o}: ordered or random"),
+            };
+            let split = match split.as_str() {
+                "test" => sta_tfm::data::dataset::Split::Test,
+                "val" => sta_tfm::data::dataset::Split::Val,
+                o => anyhow::bail!("--split {o}: test or val"),
+            };
+            let condition = Condition { views, drop, noise, kp_drop: kp_drop.as_deref().map(parse_range).transpose()?, window, ..Default::default() };
+            let rows = ev::evaluate(&ds, &EvalRequest { weights, mpl_weights, baselines, condition, split }, &dev)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&ev::to_json(&rows))?);
+            } else {
+                print!("{}", ev::table(&rows));
+            }
             Ok(())
         }
         Cmd::RenderSample { dataset, index, split, frame, out } => {

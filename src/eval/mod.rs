@@ -4,4 +4,6 @@
 pub mod metrics;
 pub mod predict;
 pub mod procrustes;
+pub mod run;
+pub mod savgol;
 pub mod triangulation;

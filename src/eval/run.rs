@@ -1,0 +1,268 @@
+//! `sta-tfm eval`: test windows regenerated from the dataset's held-out clips
+//! under a chosen condition (cameras kept, ordered or random camera dropout,
+//! 2D noise, keypoint dropout, window length), then every requested method
+//! scored with the paper's metrics.
+
+use crate::data::dataset::{Dataset, Split};
+use crate::data::motion::{self, LoadOptions};
+use crate::data::rig::{self, RigConfig, Window};
+use crate::data::skeleton::J;
+use crate::error::{Error, Result};
+use crate::eval::metrics::{Accumulator, Summary};
+use crate::eval::{predict, savgol, triangulation};
+use crate::model::LoadedModel;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+/// Which cameras are removed when fewer than all are kept.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Drop {
+    /// Keep views 0..N (the same cameras everywhere).
+    Ordered,
+    /// Keep N random views per window.
+    Random,
+}
+
+/// The test condition.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Condition {
+    pub views: usize,
+    pub drop: Drop,
+    /// 2D noise as a fraction of body height (None: the dataset's).
+    pub noise: Option<f64>,
+    pub kp_drop: Option<(usize, usize)>,
+    /// Window length (None: the dataset's).
+    pub window: Option<usize>,
+    pub seed: u64,
+}
+
+impl Default for Condition {
+    fn default() -> Self {
+        Condition { views: 4, drop: Drop::Ordered, noise: None, kp_drop: None, window: None, seed: 1234 }
+    }
+}
+
+/// Rebuild test (or val) windows of the dataset under a condition. View
+/// dropout and flicker are off, so the cameras kept are exactly those asked for.
+///
+/// # Errors
+/// When the dataset's clips cannot be re-read.
+pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfig, Vec<Window>)> {
+    let base = &ds.manifest.rig;
+    let cfg = RigConfig {
+        noise: cond.noise.unwrap_or(base.noise),
+        kp_drop: cond.kp_drop.unwrap_or(base.kp_drop),
+        window: cond.window.unwrap_or(base.window),
+        stride: cond.window.map_or(base.stride, |w| (w / 3).max(1)),
+        view_drop: 0.0,
+        flicker: 0.0,
+        seed: base.seed ^ cond.seed,
+        ..base.clone()
+    };
+    if cond.views == 0 || cond.views > cfg.views {
+        return Err(Error::Invalid(format!("--views {}: the rig has {} cameras", cond.views, cfg.views)));
+    }
+    let mut out = Vec::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(cond.seed);
+    for (i, c) in ds.manifest.clips.iter().enumerate() {
+        if c.split != split {
+            continue;
+        }
+        let m = motion::load_file(&PathBuf::from(&c.path), &LoadOptions::default())?;
+        let m = motion::resample(&m, cfg.fps);
+        for mut w in rig::clip_windows(&cfg, &m, i)? {
+            let keep: Vec<usize> = match cond.drop {
+                Drop::Ordered => (0..cond.views).collect(),
+                Drop::Random => {
+                    let mut v: Vec<usize> = (0..cfg.views).collect();
+                    for k in (1..v.len()).rev() {
+                        v.swap(k, rng.random_range(0..=k));
+                    }
+                    v.truncate(cond.views);
+                    v
+                }
+            };
+            for v in 0..cfg.views {
+                if !keep.contains(&v) {
+                    let t_n = cfg.window;
+                    w.mask[v * t_n..(v + 1) * t_n].iter_mut().for_each(|x| *x = 0.0);
+                    let b = v * t_n * J * 3;
+                    w.x2d[b..b + t_n * J * 3].iter_mut().for_each(|x| *x = 0.0);
+                    w.x2d_px[b..b + t_n * J * 3].iter_mut().for_each(|x| *x = 0.0);
+                }
+            }
+            out.push(w);
+        }
+    }
+    Ok((cfg, out))
+}
+
+/// One method's scores.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Row {
+    pub model: String,
+    pub views: usize,
+    #[serde(flatten)]
+    pub summary: Summary,
+}
+
+/// Score predictions [T, J, 3] per window against the windows' ground truth.
+pub fn score(ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
+    let mut acc = Accumulator::default();
+    for (w, p) in ws.iter().zip(preds) {
+        acc.add(w.clip, p, &w.target_m, &w.frame_weight);
+    }
+    acc.summary()
+}
+
+/// Triangulation of every window.
+pub fn triangulate_all(ws: &[&Window], views: usize, frames: usize) -> Vec<Vec<f32>> {
+    ws.iter().map(|w| triangulation::triangulate_window(w, views, frames)).collect()
+}
+
+/// Savitzky-Golay filtering of predictions over each window's frames.
+pub fn filter_all(preds: &[Vec<f32>], frames: usize, window: usize, order: usize) -> Vec<Vec<f32>> {
+    preds.iter().map(|p| savgol::smooth(p, frames, J * 3, window, order)).collect()
+}
+
+/// Choose the Savitzky-Golay window (odd, 5..=31) and order (2 or 3) with the lowest
+/// P-MPJPE on `val` windows of an MPL model.
+///
+/// # Errors
+/// On model errors.
+pub fn choose_savgol(mpl: &LoadedModel, val: &[&Window], views: usize, frames: usize) -> Result<(usize, usize, f64)> {
+    let preds = predict::predict(mpl, val, views, frames, 16, 0)?;
+    let mut best = (0, 0, f64::INFINITY);
+    for order in [2usize, 3] {
+        for w in (5..=31).step_by(2) {
+            if w > frames {
+                continue;
+            }
+            let s = score(val, &filter_all(&preds, frames, w, order)).p_mpjpe.mean;
+            if s < best.2 {
+                best = (w, order, s);
+            }
+        }
+    }
+    Ok(best)
+}
+
+/// The paper-style table: one row per method, mean ± std per metric.
+pub fn table(rows: &[Row]) -> String {
+    let f = |s: &crate::eval::metrics::Stat| format!("{:.1} ± {:.1}", s.mean, s.std);
+    let mut out = String::new();
+    out.push_str("| model | views | MPJPE (mm) | P-MPJPE (mm) | PCK (%) | P-PCK (%) | MPJVE (mm/frame) | P-MPJVE (mm/frame) | mAP (%) |\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let s = &r.summary;
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.model,
+            r.views,
+            f(&s.mpjpe),
+            f(&s.p_mpjpe),
+            f(&s.pck),
+            f(&s.p_pck),
+            f(&s.mpjve),
+            f(&s.p_mpjve),
+            f(&s.map)
+        ));
+    }
+    out
+}
+
+/// What `sta-tfm eval` was asked for.
+#[derive(Clone, Debug)]
+pub struct EvalRequest {
+    pub weights: Option<PathBuf>,
+    pub mpl_weights: Option<PathBuf>,
+    pub baselines: Vec<String>,
+    pub condition: Condition,
+    pub split: Split,
+}
+
+/// Evaluate the requested methods under the condition.
+///
+/// # Errors
+/// On unknown baselines, missing MPL weights, or model/data errors.
+pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device) -> Result<Vec<Row>> {
+    for b in &req.baselines {
+        if !["triangulation", "mpl", "mpl-sg"].contains(&b.as_str()) {
+            return Err(Error::Invalid(format!("unknown baseline {b:?} (triangulation, mpl, mpl-sg)")));
+        }
+    }
+    let (cfg, ws) = windows(ds, req.split, &req.condition)?;
+    let refs: Vec<&Window> = ws.iter().collect();
+    let (views, frames) = (cfg.views, cfg.window);
+    let mut rows = Vec::new();
+    if let Some(p) = &req.weights {
+        let m = LoadedModel::load(p, device)?;
+        let name = match m.arch() {
+            "dstformer" => "dstformer (1 view)".to_string(),
+            a => a.to_string(),
+        };
+        let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
+        let summary = if m.arch() == "dstformer" {
+            // Monocular: ground truth in view 0's camera frame, frames where view 0 sees the subject.
+            let mut acc = Accumulator::default();
+            for (w, p) in refs.iter().zip(&preds) {
+                let mut wm = (*w).clone();
+                wm.target = w.target_m.clone();
+                let gt = crate::train::batch::camera_frame_target(&wm, 0, frames);
+                let fw: Vec<f32> = (0..frames).map(|t| w.frame_weight[t] * w.mask[t]).collect();
+                acc.add(w.clip, p, &gt, &fw);
+            }
+            acc.summary()
+        } else {
+            score(&refs, &preds)
+        };
+        rows.push(Row { model: name, views: if m.arch() == "dstformer" { 1 } else { req.condition.views }, summary });
+    }
+    let wants = |b: &str| req.baselines.iter().any(|x| x == b);
+    if wants("mpl") || wants("mpl-sg") {
+        let p = req.mpl_weights.as_ref().ok_or_else(|| Error::Invalid("the mpl baselines need --mpl-weights FILE (train one with `sta-tfm train --arch mpl`)".into()))?;
+        let m = LoadedModel::load(p, device)?;
+        if m.arch() != "mpl" {
+            return Err(Error::Invalid(format!("{}: --mpl-weights holds a {} model", p.display(), m.arch())));
+        }
+        let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
+        if wants("mpl") {
+            rows.push(Row { model: "mpl".into(), views: req.condition.views, summary: score(&refs, &preds) });
+        }
+        if wants("mpl-sg") {
+            let val = ds.load(Split::Val)?;
+            let vr: Vec<&Window> = val.iter().take(200).collect();
+            let (w, order, _) = choose_savgol(&m, &vr, views, frames)?;
+            let mut r = Row { model: format!("mpl-sg (window {w}, order {order})"), views: req.condition.views, summary: score(&refs, &filter_all(&preds, frames, w, order)) };
+            r.model = format!("mpl-sg (window {w}, order {order})");
+            rows.push(r);
+        }
+    }
+    if wants("triangulation") {
+        rows.push(Row { model: "triangulation".into(), views: req.condition.views, summary: score(&refs, &triangulate_all(&refs, views, frames)) });
+    }
+    Ok(rows)
+}
+
+/// The JSON form: {"rows": [{"model", "views", "mpjpe": {"mean", "std"}, ...}]}.
+pub fn to_json(rows: &[Row]) -> serde_json::Value {
+    serde_json::json!({ "rows": rows })
+}
+
+/// The shipped default STA-TFM weights: `STA_TFM_WEIGHTS`, else
+/// `weights/sta-tfm-small.safetensors` beside the executable's project or in the source tree.
+pub fn default_weights() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("STA_TFM_WEIGHTS") {
+        return Some(PathBuf::from(p));
+    }
+    let name = "sta-tfm-small.safetensors";
+    let mut cands = vec![std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("weights").join(name)];
+    if let Ok(exe) = std::env::current_exe() {
+        for up in exe.ancestors().skip(1).take(4) {
+            cands.push(up.join("weights").join(name));
+        }
+    }
+    cands.into_iter().find(|p| p.exists())
+}
