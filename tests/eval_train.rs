@@ -1,0 +1,199 @@
+//! Metrics with known answers, the optimizer and schedule, checkpoint resume
+//! bit for bit, and short training runs that lower validation P-MPJPE.
+
+mod common;
+
+use glam::{DMat3, DVec3};
+use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
+use sta_tfm::data::motion::{self, LoadOptions};
+use sta_tfm::data::rig::RigConfig;
+use sta_tfm::data::skeleton::J;
+use sta_tfm::eval::metrics::Accumulator;
+use sta_tfm::eval::{procrustes, savgol};
+use sta_tfm::ops::adamw::{self, AdamWConfig};
+use sta_tfm::train::run::{self, TrainConfig};
+use sta_tfm::train::schedule::Cosine;
+use sta_tfm::{Device, Tensor};
+use std::path::{Path, PathBuf};
+
+fn pose(seed: u64) -> Vec<DVec3> {
+    let v = common::rand_vec(seed, J * 3, -0.5, 0.5);
+    let mut p: Vec<DVec3> = v.chunks(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect();
+    let r = p[0];
+    for q in p.iter_mut() {
+        *q -= r;
+    }
+    p
+}
+
+fn flat(p: &[DVec3]) -> Vec<f32> {
+    p.iter().flat_map(|q| [q.x as f32, q.y as f32, q.z as f32]).collect()
+}
+
+#[test]
+fn a_rotated_scaled_shifted_copy_has_zero_p_mpjpe() {
+    let g = pose(1);
+    let r = DMat3::from_euler(glam::EulerRot::ZYX, 0.7, -0.3, 1.1);
+    let p: Vec<DVec3> = g.iter().map(|q| 2.5 * (r * *q) + DVec3::new(0.3, -1.0, 2.0)).collect();
+    let a = procrustes::align(&p, &g);
+    let err = a.iter().zip(&g).map(|(x, y)| (*x - *y).length()).fold(0.0, f64::max);
+    assert!(err < 1e-9, "{err}");
+    let mut acc = Accumulator::default();
+    acc.add(0, &flat(&p), &flat(&g), &[1.0]);
+    // The accumulator reads f32 coordinates: 1e-3 mm (a micrometre) covers their rounding.
+    assert!(acc.summary().p_mpjpe.mean < 1e-3, "{}", acc.summary().p_mpjpe.mean);
+    assert_eq!(acc.summary().map.mean, 100.0);
+}
+
+#[test]
+fn a_known_offset_gives_a_known_mpjpe() {
+    // Ground truth g_j = (0, 0, 0.1 j) m; the prediction moves every non-root joint 10 mm
+    // along x (orthogonal to g). MPJPE first applies the least-squares scale
+    // s = sum p.g / sum p.p = G / (G + 16 * 0.01^2), G = sum |g_j|^2 = 0.01 * sum j^2,
+    // so joint j is off by sqrt(((s - 1) 0.1 j)^2 + (0.01 s)^2) for j > 0.
+    let g: Vec<DVec3> = (0..J).map(|j| DVec3::new(0.0, 0.0, 0.1 * j as f64)).collect();
+    let p: Vec<DVec3> = g.iter().enumerate().map(|(j, q)| if j == 0 { *q } else { *q + DVec3::new(0.010, 0.0, 0.0) }).collect();
+    let big_g: f64 = (0..J).map(|j| (0.1 * j as f64).powi(2)).sum();
+    let s = big_g / (big_g + 16.0 * 1e-4);
+    let want = 1000.0 * (1..J).map(|j| (((s - 1.0) * 0.1 * j as f64).powi(2) + (0.01 * s).powi(2)).sqrt()).sum::<f64>() / J as f64;
+    assert!((want - 10.0 * 16.0 / 17.0).abs() < 0.01); // about 9.41 mm
+    let mut acc = Accumulator::default();
+    acc.add(0, &flat(&p), &flat(&g), &[1.0]);
+    let got = acc.summary().mpjpe.mean;
+    // f32 coordinates: 1e-3 mm.
+    assert!((got - want).abs() < 1e-3, "{got} vs {want}");
+}
+
+#[test]
+fn a_mirrored_pose_is_not_aligned_away() {
+    let g = pose(2);
+    let p: Vec<DVec3> = g.iter().map(|q| DVec3::new(-q.x, q.y, q.z)).collect();
+    let a = procrustes::align(&p, &g);
+    let err = a.iter().zip(&g).map(|(x, y)| (*x - *y).length()).sum::<f64>() / J as f64;
+    assert!(err > 0.05, "a reflection was used: residual {err}");
+}
+
+#[test]
+fn velocity_error_of_a_constant_offset_is_zero() {
+    let (g0, g1) = (pose(3), pose(4));
+    let off = DVec3::new(0.0, 0.02, 0.0);
+    let pred: Vec<f32> = [&g0, &g1].iter().flat_map(|g| flat(&g.iter().map(|q| *q + off).collect::<Vec<_>>())).collect();
+    let gt: Vec<f32> = [&g0, &g1].iter().flat_map(|g| flat(g)).collect();
+    let mut acc = Accumulator::default();
+    acc.add(0, &pred, &gt, &[1.0, 1.0]);
+    assert!(acc.summary().p_mpjve.mean < 1e-3, "{}", acc.summary().p_mpjve.mean);
+}
+
+#[test]
+fn savitzky_golay_keeps_polynomials_of_its_order() {
+    // A quadratic in time is reproduced exactly by an order-2 filter, ends included.
+    let x: Vec<f32> = (0..20).map(|t| (0.5 * t as f32 * t as f32 - 3.0 * t as f32 + 1.0) / 100.0).collect();
+    let y = savgol::smooth(&x, 20, 1, 7, 2);
+    for (a, b) in x.iter().zip(&y) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
+    // And it reduces white noise.
+    let noise = common::rand_vec(5, 200, -1.0, 1.0);
+    let n: Vec<f32> = noise.iter().map(|&v| v as f32).collect();
+    let s = savgol::smooth(&n, 200, 1, 9, 2);
+    let var = |v: &[f32]| v.iter().map(|a| a * a).sum::<f32>() / v.len() as f32;
+    assert!(var(&s) < 0.5 * var(&n));
+}
+
+#[test]
+fn adamw_step_equals_a_hand_computed_step() {
+    // One step from m = v = 0 at step 1: m = 0.1 g, v = 0.001 g^2, bias-corrected m/bc1 = g,
+    // v/bc2 = g^2, so p' = p (1 - lr wd) - lr g / (|g| + eps).
+    let cfg = AdamWConfig { lr: 0.1, weight_decay: 0.5, max_grad_norm: None, ..Default::default() };
+    let (p0, g) = (2.0f32, -4.0f32);
+    let mut p = Tensor::from_vec(&Device::Cpu, &[1], vec![p0]).unwrap();
+    let gt = Tensor::from_vec(&Device::Cpu, &[1], vec![g]).unwrap();
+    let (mut m, mut v) = (Tensor::zeros(&Device::Cpu, &[1]), Tensor::zeros(&Device::Cpu, &[1]));
+    adamw::step(&mut p, &gt, &mut m, &mut v, &Tensor::zeros(&Device::Cpu, &[1]), 1, &cfg).unwrap();
+    let want = p0 * (1.0 - 0.1 * 0.5) - 0.1 * g / (g.abs() + 1e-8);
+    assert!((p.to_vec().unwrap()[0] - want).abs() < 1e-6, "{} vs {want}", p.to_vec().unwrap()[0]);
+}
+
+#[test]
+fn clipping_caps_the_gradient_norm() {
+    // |g| = 10 with max norm 1: the clipped gradient is g / 10 (up to PyTorch's 1e-6).
+    let c: f64 = adamw::cpu::clip_factor(100.0f64, Some(1.0));
+    assert!((c - 1.0 / (10.0 + 1e-6)).abs() < 1e-12);
+    assert_eq!(adamw::cpu::clip_factor(0.25f64, Some(1.0)), 1.0);
+    assert_eq!(adamw::cpu::clip_factor(1e9f64, None), 1.0);
+}
+
+#[test]
+fn the_cosine_schedule_hits_its_endpoints() {
+    let s = Cosine { lr: 1e-3, min_lr: 1e-5, total_steps: 101 };
+    assert_eq!(s.at(0), 1e-3);
+    assert!((s.at(100) - 1e-5).abs() < 1e-12);
+    assert!((s.at(50) - (1e-5 + 0.5 * (1e-3 - 1e-5))).abs() < 1e-9);
+    assert!(s.at(200) == s.at(100));
+}
+
+fn tiny_dataset() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sta-train-ds-{}", std::process::id()));
+    if dir.join("dataset.json").exists() {
+        return dir;
+    }
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap");
+    let base = motion::load_file(&fx.join("02_01.amc"), &LoadOptions::default()).unwrap();
+    // Ten short clips cut from the walk, so each split has some.
+    let clips: Vec<_> = (0..10)
+        .map(|i| {
+            let mut c = base.clone();
+            c.name = format!("w_{i:02}");
+            c.joints = c.joints[i * 30..i * 30 + 60].to_vec();
+            c
+        })
+        .collect();
+    let rig = RigConfig { window: 9, stride: 9, seed: 3, ..Default::default() };
+    dataset::write(&dir, &clips, &rig, &SplitConfig { test: 0.2, val: 0.25, ..Default::default() }, &mut |_, _| {}).unwrap();
+    dir
+}
+
+fn quick_cfg(arch: &str) -> TrainConfig {
+    TrainConfig { arch: arch.into(), preset: "tiny".into(), epochs: 2, batch: 4, lr: 3e-3, finetune_backbone: true, ..Default::default() }
+}
+
+#[test]
+fn resuming_continues_bit_for_bit() {
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let base = std::env::temp_dir().join(format!("sta-resume-{}", std::process::id()));
+    let (a, b) = (base.join("straight"), base.join("resumed"));
+    let cfg = quick_cfg("sta-tfm");
+    run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
+    run::train(&cfg, &ds, &b, &Device::Cpu, None, Some(1)).unwrap();
+    run::train(&cfg, &ds, &b, &Device::Cpu, Some(&b.join("latest.safetensors")), None).unwrap();
+    let steps = |d: &Path| std::fs::read_to_string(d.join("steps.csv")).unwrap();
+    assert_eq!(steps(&a), steps(&b), "the loss curve after resuming differs");
+    let (wa, wb) = (sta_tfm::nn::weights::read(&a.join("latest.safetensors")).unwrap(), sta_tfm::nn::weights::read(&b.join("latest.safetensors")).unwrap());
+    for (k, t) in &wa.tensors {
+        assert_eq!(t.data, wb.tensors[k].data, "{k} differs");
+    }
+}
+
+#[test]
+fn short_training_lowers_validation_p_mpjpe_on_every_device() {
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let mut devs = vec![Device::Cpu];
+    devs.extend(common::gpu());
+    for dev in devs {
+        for arch in ["sta-tfm", "mpl"] {
+            let out = std::env::temp_dir().join(format!("sta-short-{}-{arch}-{}", std::process::id(), dev.gpu().is_some()));
+            let cfg = TrainConfig { epochs: 4, ..quick_cfg(arch) };
+            let m0 = sta_tfm::model::LoadedModel::init(arch, "tiny", &dev, cfg.seed).unwrap();
+            let val = ds.load(sta_tfm::data::dataset::Split::Val).unwrap();
+            let vr: Vec<_> = val.iter().collect();
+            let (_, before) = run::validate(&m0, &vr, 4, 9, 4, 1.0).unwrap();
+            let r = run::train(&cfg, &ds, &out, &dev, None, None).unwrap();
+            let after = r.log.last().unwrap().val_p_mpjpe_mm;
+            eprintln!("{arch} on {}: val P-MPJPE {:.1} -> {after:.1} mm", dev.name(), before.p_mpjpe.mean);
+            assert!(after < before.p_mpjpe.mean, "{arch} on {}: {} -> {after}", dev.name(), before.p_mpjpe.mean);
+            assert!(out.join("loss_curve.png").exists() && out.join("best.safetensors").exists());
+        }
+    }
+}
