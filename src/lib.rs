@@ -10,6 +10,7 @@ pub mod data;
 pub mod error;
 pub mod eval;
 pub mod gpu;
+pub mod infer;
 pub mod linalg;
 pub mod model;
 pub mod nn;

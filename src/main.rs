@@ -159,6 +159,45 @@ enum Cmd {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Lift multi-view 2D keypoint files to 3D poses (no calibration needed).
+    Infer {
+        /// One per camera, in their order around the subject: an OpenPose folder or a CSV file.
+        #[arg(long = "view", required = true)]
+        views: Vec<PathBuf>,
+        /// auto, openpose, csv (mmpose, coco-json and mediapipe readers are not implemented yet).
+        #[arg(long, default_value = "auto")]
+        format: String,
+        /// STA-TFM weights (default: the shipped model).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long)]
+        device: Option<String>,
+        /// Output file: .json, .csv, .safetensors or .trc (or set --out-format).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        out_format: Option<String>,
+        /// Subject height in metres: poses are rescaled so lengths read in metres.
+        #[arg(long)]
+        height: Option<f32>,
+        /// Add joint angles per frame (JSON and CSV).
+        #[arg(long)]
+        angles: bool,
+        /// Also draw the result: OUT.gif (animated) or OUT.png (a strip of frames).
+        #[arg(long)]
+        render: Option<PathBuf>,
+        /// Frame rate of the input videos (for the output's time axis).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+    },
+    /// Run `infer` on the bundled real 4-camera sample with the shipped weights.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "demo-out")]
+        out: PathBuf,
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Draw one sample of a dataset: each view's 2D input and the 3D target.
     RenderSample {
         dataset: PathBuf,
@@ -380,6 +419,19 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 print!("{}", ev::table(&rows));
             }
+            Ok(())
+        }
+        Cmd::Infer { views, format, weights, device, out, out_format, height, angles, render, fps } => {
+            let dev = open_device(device.as_deref())?;
+            let req = sta_tfm::infer::InferRequest { views, format, weights, out, out_format, height, angles, render, fps };
+            let report = sta_tfm::infer::run(&req, &dev)?;
+            print!("{report}");
+            Ok(())
+        }
+        Cmd::Demo { out, device } => {
+            let dev = open_device(device.as_deref())?;
+            let report = sta_tfm::infer::demo(&out, &dev)?;
+            print!("{report}");
             Ok(())
         }
         Cmd::RenderSample { dataset, index, split, frame, out } => {

@@ -1,0 +1,221 @@
+//! The embedding API: load a trained STA-TFM once, feed per-view 2D keypoint
+//! sequences with masks, get root-centred, normalised 3D poses back; long
+//! sequences run as overlapping windows of the model's length, blended with
+//! triangular weights so window seams do not show; a streaming form for live
+//! capture returns each frame once its window is complete.
+//! Legend: V views, T frames, J = 17 joints (H36M order).
+
+use crate::autograd::Tape;
+use crate::data::rig::normalise_2d;
+use crate::data::skeleton::J;
+use crate::error::{Error, Result};
+use crate::model::{AnyModel, LoadedModel};
+use crate::nn::Fwd;
+use crate::tensor::{Device, Tensor};
+use std::path::Path;
+
+/// One view-frame: (x, y, confidence) per H36M joint in pixels, or None.
+pub type Frame2d = Option<[[f32; 3]; J]>;
+
+/// Fewer visible keypoints than this in a view-frame: the view is masked there.
+pub const MIN_VISIBLE: usize = 6;
+
+/// A loaded STA-TFM ready to lift.
+#[derive(Debug)]
+pub struct Model {
+    pub inner: LoadedModel,
+    /// View slots and window length of the model.
+    pub views: usize,
+    pub window: usize,
+}
+
+/// Lifted poses for a whole sequence.
+#[derive(Clone, Debug)]
+pub struct Lifted {
+    /// poses: [T][J] (x, y, z), root-centred, normalised (largest extent about 1), Z up.
+    pub poses: Vec<[[f32; 3]; J]>,
+    /// Per frame: mean over view slots of (valid ? mean keypoint confidence : 0).
+    pub confidence: Vec<f32>,
+    /// Views with data, per frame.
+    pub valid_views: Vec<usize>,
+    pub window: usize,
+    pub stride: usize,
+    pub warnings: Vec<String>,
+}
+
+impl Model {
+    /// Load from a weights file.
+    ///
+    /// # Errors
+    /// When the file is unreadable or not an STA-TFM.
+    pub fn load(path: &Path, device: &Device) -> Result<Model> {
+        Self::wrap(LoadedModel::load(path, device)?, &path.display().to_string())
+    }
+
+    /// Load from bytes (e.g. `include_bytes!`).
+    ///
+    /// # Errors
+    /// As [`Model::load`].
+    pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Model> {
+        Self::wrap(LoadedModel::from_bytes(bytes, "<bytes>", device)?, "<bytes>")
+    }
+
+    fn wrap(m: LoadedModel, name: &str) -> Result<Model> {
+        let (views, window) = match &m.model {
+            AnyModel::StaTfm(s) => (s.cfg.views, s.cfg.frames),
+            _ => return Err(Error::Invalid(format!("{name}: a {} model; lifting needs an sta-tfm model", m.arch()))),
+        };
+        Ok(Model { inner: m, views, window })
+    }
+
+    /// Model input for one window starting at `start` (frames past the end are padding).
+    fn window_input(&self, views: &[Vec<Frame2d>], start: usize) -> (Vec<f32>, Vec<f32>) {
+        let (v_n, t_n) = (self.views, self.window);
+        let mut x = vec![0.0f32; v_n * t_n * J * 3];
+        let mut mask = vec![0.0f32; v_n * t_n];
+        for (v, seq) in views.iter().enumerate() {
+            for t in 0..t_n {
+                let Some(Some(kp)) = seq.get(start + t) else { continue };
+                if kp.iter().filter(|k| k[2] > 0.0).count() < MIN_VISIBLE {
+                    continue;
+                }
+                let mut k = *kp;
+                normalise_2d(&mut k);
+                let b = (v * t_n + t) * J * 3;
+                for j in 0..J {
+                    x[b + 3 * j..b + 3 * j + 3].copy_from_slice(&k[j]);
+                }
+                mask[v * t_n + t] = 1.0;
+            }
+        }
+        (x, mask)
+    }
+
+    /// Run windows starting at `starts` (batched); returns [n][T*J*3].
+    fn run(&self, views: &[Vec<Frame2d>], starts: &[usize]) -> Result<Vec<Vec<f32>>> {
+        let AnyModel::StaTfm(s) = &self.inner.model else { unreachable!() };
+        let dev = crate::eval::predict::device_of(&self.inner);
+        let (mut xs, mut ms) = (Vec::new(), Vec::new());
+        for &st in starts {
+            let (x, m) = self.window_input(views, st);
+            xs.extend(x);
+            ms.extend(m);
+        }
+        let mut tape = Tape::new();
+        let mut f = Fwd::new(&mut tape, &self.inner.store);
+        let x = f.tape.leaf(Tensor::from_vec(&dev, &[starts.len(), self.views, self.window, J, 3], xs)?, false);
+        let y = s.forward(&mut f, x, &ms)?;
+        Ok(f.tape.value(y).to_vec()?.chunks(self.window * J * 3).map(|c| c.to_vec()).collect())
+    }
+
+    /// Lift a whole sequence: `views[v][t]` per camera, in their order around the subject.
+    /// `progress(done, total)` is called per batch of windows.
+    ///
+    /// # Errors
+    /// With no views, more views than the model has slots, or no frames.
+    pub fn lift(&self, views: &[Vec<Frame2d>], progress: &mut dyn FnMut(usize, usize)) -> Result<Lifted> {
+        if views.is_empty() {
+            return Err(Error::Invalid("no views given; STA-TFM lifts 2 to 4 calibration-free camera views".into()));
+        }
+        if views.len() > self.views {
+            return Err(Error::Invalid(format!("{} views given; this model has {} view slots", views.len(), self.views)));
+        }
+        let n = views.iter().map(Vec::len).max().unwrap_or(0);
+        if n == 0 {
+            return Err(Error::Invalid("every view is empty (no frames)".into()));
+        }
+        let t_n = self.window;
+        let stride = (t_n / 2).max(1);
+        let mut starts: Vec<usize> = if n <= t_n { vec![0] } else { (0..=n - t_n).step_by(stride).collect() };
+        if n > t_n && *starts.last().unwrap() != n - t_n {
+            starts.push(n - t_n);
+        }
+        let mut sum = vec![[[0.0f32; 3]; J]; n];
+        let mut wsum = vec![0.0f32; n];
+        let batch = 8;
+        for (k, chunk) in starts.chunks(batch).enumerate() {
+            let outs = self.run(views, chunk)?;
+            for (st, out) in chunk.iter().zip(outs) {
+                for t in 0..t_n.min(n - st) {
+                    // Triangular weights: a window's edges count least, so seams blend.
+                    let w = (t + 1).min(t_n - t) as f32;
+                    for j in 0..J {
+                        for c in 0..3 {
+                            sum[st + t][j][c] += w * out[(t * J + j) * 3 + c];
+                        }
+                    }
+                    wsum[st + t] += w;
+                }
+            }
+            progress((k + 1) * batch.min(starts.len()), starts.len());
+        }
+        let poses: Vec<[[f32; 3]; J]> = sum.iter().zip(&wsum).map(|(p, w)| p.map(|q| q.map(|c| c / w.max(1e-12)))).collect();
+        let mut confidence = vec![0.0f32; n];
+        let mut valid_views = vec![0usize; n];
+        for seq in views {
+            for t in 0..n {
+                if let Some(Some(kp)) = seq.get(t) {
+                    let vis: Vec<f32> = kp.iter().filter(|k| k[2] > 0.0).map(|k| k[2]).collect();
+                    if vis.len() >= MIN_VISIBLE {
+                        valid_views[t] += 1;
+                        confidence[t] += vis.iter().sum::<f32>() / vis.len() as f32 / self.views as f32;
+                    }
+                }
+            }
+        }
+        let mut warnings = Vec::new();
+        let poor = valid_views.iter().filter(|&&v| v < 2).count();
+        if poor * 2 > n {
+            warnings.push(format!("fewer than two views have data in {poor} of {n} frames; STA-TFM needs at least two views, so accuracy will be poor"));
+        }
+        let lens: Vec<usize> = views.iter().map(Vec::len).collect();
+        if lens.iter().any(|&l| l * 2 < n) {
+            warnings.push(format!("views have very different frame counts ({lens:?}); frames are aligned by index and missing frames are masked"));
+        }
+        Ok(Lifted { poses, confidence, valid_views, window: t_n, stride, warnings })
+    }
+}
+
+/// Live capture: push one frame (all views) at a time; every `stride` frames,
+/// once `window` frames have arrived, the newest `stride` frames' poses come back.
+#[derive(Debug)]
+pub struct Streaming<'a> {
+    model: &'a Model,
+    buf: Vec<Vec<Frame2d>>,
+    seen: usize,
+    pub stride: usize,
+}
+
+impl<'a> Streaming<'a> {
+    /// A stream over `views` cameras.
+    pub fn new(model: &'a Model, views: usize, stride: usize) -> Streaming<'a> {
+        Streaming { model, buf: vec![Vec::new(); views], seen: 0, stride: stride.clamp(1, model.window) }
+    }
+
+    /// Add one frame; returns (frame index, pose) for each frame that became final.
+    ///
+    /// # Errors
+    /// When the frame has the wrong number of views or the model fails.
+    pub fn push(&mut self, frame: &[Frame2d]) -> Result<Vec<(usize, [[f32; 3]; J])>> {
+        if frame.len() != self.buf.len() {
+            return Err(Error::Invalid(format!("a frame with {} views; the stream has {}", frame.len(), self.buf.len())));
+        }
+        for (b, f) in self.buf.iter_mut().zip(frame) {
+            b.push(*f);
+            if b.len() > self.model.window {
+                b.remove(0);
+            }
+        }
+        self.seen += 1;
+        let full = self.buf[0].len() == self.model.window;
+        if !full || (self.seen - self.model.window) % self.stride != 0 {
+            return Ok(vec![]);
+        }
+        let out = self.model.run(&self.buf, &[0])?.remove(0);
+        let first = self.seen - self.model.window;
+        let t0 = if self.seen == self.model.window { 0 } else { self.model.window - self.stride };
+        Ok((t0..self.model.window)
+            .map(|t| (first + t, std::array::from_fn(|j| [out[(t * J + j) * 3], out[(t * J + j) * 3 + 1], out[(t * J + j) * 3 + 2]])))
+            .collect())
+    }
+}

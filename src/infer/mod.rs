@@ -1,0 +1,110 @@
+//! Inference: real multi-view 2D keypoint files in, 3D poses, joint angles and
+//! pictures out, without calibration; plus the embedding API (`lift::Model`).
+
+pub mod angles;
+pub mod lift;
+pub mod output;
+pub mod readers;
+pub mod render;
+
+pub use lift::{Lifted, Model, Streaming};
+
+use crate::error::{Error, Result};
+use crate::tensor::Device;
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+/// What `sta-tfm infer` was asked for.
+#[derive(Clone, Debug)]
+pub struct InferRequest {
+    pub views: Vec<PathBuf>,
+    pub format: String,
+    pub weights: Option<PathBuf>,
+    pub out: PathBuf,
+    pub out_format: Option<String>,
+    pub height: Option<f32>,
+    pub angles: bool,
+    pub render: Option<PathBuf>,
+    pub fps: f64,
+}
+
+/// Read the views, lift, write the outputs; returns a report for the user.
+///
+/// # Errors
+/// On unreadable input, a missing model, or write failures.
+pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
+    let fmt = readers::FileFormat::parse(&req.format)?;
+    let out_fmt = output::OutFormat::choose(req.out_format.as_deref(), &req.out)?;
+    if let Some(h) = req.height {
+        if !(0.5..=2.6).contains(&h) {
+            return Err(Error::Invalid(format!("--height {h}: expected a subject height in metres (0.5 to 2.6)")));
+        }
+    }
+    let weights = match &req.weights {
+        Some(w) => w.clone(),
+        None => crate::eval::run::default_weights().ok_or_else(|| Error::Invalid("no --weights given and no shipped model found (weights/sta-tfm-small.safetensors); train one with `sta-tfm train`".into()))?,
+    };
+    let model = Model::load(&weights, device)?;
+    let mut report = String::new();
+    let mut seqs = Vec::new();
+    for (i, v) in req.views.iter().enumerate() {
+        let s = readers::read_view(v, fmt)?;
+        let with = s.frames.iter().filter(|f| f.is_some()).count();
+        let _ = writeln!(report, "view {}: {} ({}), {} frames, a person in {with}", i + 1, v.display(), s.format, s.frames.len());
+        for n in &s.notes {
+            let _ = writeln!(report, "  {n}");
+        }
+        seqs.push(s.frames);
+    }
+    let mut prog = crate::progress::Progress::new("lift", 1);
+    let lifted = model.lift(&seqs, &mut |d, t| {
+        prog = crate::progress::Progress::new("lift", t);
+        prog.set(d);
+    })?;
+    for w in &lifted.warnings {
+        let _ = writeln!(report, "warning: {w}");
+        eprintln!("warning: {w}");
+    }
+    let (scale, units) = match req.height {
+        Some(h) => (output::height_scale(&lifted.poses, h), "m"),
+        None => (1.0, "normalised"),
+    };
+    output::write(&req.out, out_fmt, &lifted, scale, req.fps, units, req.angles)?;
+    let _ = writeln!(report, "lifted {} frames with windows of {} frames, stride {} (overlaps blended); poses root-centred, {units}, Z up", lifted.poses.len(), lifted.window, lifted.stride);
+    let _ = writeln!(report, "wrote {}", req.out.display());
+    if let Some(r) = &req.render {
+        let scaled = Lifted { poses: lifted.poses.clone(), ..lifted.clone() };
+        render::render(r, &seqs, &scaled, req.fps, 120)?;
+        let _ = writeln!(report, "wrote {}", r.display());
+    }
+    Ok(report)
+}
+
+/// The bundled real sample (Pose2Sim's 4-camera OpenPose demo), found beside the sources.
+pub fn demo_data() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data/pose2sim");
+    p.join("cam01_json").is_dir().then_some(p)
+}
+
+/// `sta-tfm demo`: infer on the bundled sample, write JSON (with angles) and a GIF.
+///
+/// # Errors
+/// As [`run`], or when the bundled data is missing.
+pub fn demo(out: &Path, device: &Device) -> Result<String> {
+    let data = demo_data().ok_or_else(|| Error::Invalid("the bundled sample (examples/data/pose2sim) is not beside the sources".into()))?;
+    std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
+    let req = InferRequest {
+        views: (1..=4).map(|i| data.join(format!("cam0{i}_json"))).collect(),
+        format: "auto".into(),
+        weights: None,
+        out: out.join("poses.json"),
+        out_format: None,
+        height: Some(1.7),
+        angles: true,
+        render: Some(out.join("poses.gif")),
+        fps: 60.0,
+    };
+    let mut r = run(&req, device)?;
+    let _ = writeln!(r, "demo outputs in {}: poses.json (3D poses in metres for a 1.7 m subject, with joint angles), poses.gif", out.display());
+    Ok(r)
+}

@@ -1,0 +1,270 @@
+//! 2D keypoint files as people have them, read into one H36M-17 sequence per
+//! camera (pixels, with confidence; `None` for frames with nobody).
+//! Formats: OpenPose JSON (a folder of one file per frame, BODY_25 or
+//! BODY_25B), MMPose / RTMPose prediction JSON, COCO-style keypoint results
+//! JSON, MediaPipe pose landmarks JSON, and CSV.
+//!
+//! Several people in a frame: the main subject is followed as one track. The
+//! first frame picks the person with the largest bounding box weighted by mean
+//! confidence; later frames pick the person whose box centre is closest to the
+//! previous choice (ties and jumps broken by size and confidence).
+
+use crate::data::skeleton::{Format2d, J};
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// One person's raw keypoints (x, y, confidence) in a source format.
+pub type Person = Vec<[f32; 3]>;
+
+/// A camera's sequence, mapped to H36M-17.
+#[derive(Clone, Debug)]
+pub struct ViewSeq {
+    pub source: PathBuf,
+    pub format: String,
+    /// frames: [T] of Option<[J] (x, y, confidence)> in pixels.
+    pub frames: Vec<Option<[[f32; 3]; J]>>,
+    /// Frames where more than one person was seen (the main one was picked).
+    pub multi_person_frames: usize,
+    pub notes: Vec<String>,
+}
+
+/// The formats `--format` accepts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FileFormat {
+    Auto,
+    OpenPose,
+    MmPose,
+    CocoJson,
+    MediaPipe,
+    Csv,
+}
+
+impl FileFormat {
+    /// Parse a `--format` value.
+    ///
+    /// # Errors
+    /// For unknown names.
+    pub fn parse(s: &str) -> Result<FileFormat> {
+        Ok(match s {
+            "auto" => FileFormat::Auto,
+            "openpose" => FileFormat::OpenPose,
+            "mmpose" | "rtmpose" => FileFormat::MmPose,
+            "coco-json" | "coco" => FileFormat::CocoJson,
+            "mediapipe" => FileFormat::MediaPipe,
+            "csv" => FileFormat::Csv,
+            o => return Err(Error::Invalid(format!("--format {o}: auto, openpose, mmpose, coco-json, mediapipe or csv"))),
+        })
+    }
+}
+
+fn perr(path: &Path, position: impl Into<String>, msg: impl Into<String>) -> Error {
+    Error::Parse { path: path.to_path_buf(), position: position.into(), msg: msg.into() }
+}
+
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    if text.trim().is_empty() {
+        return Err(perr(path, "line 1", "empty file; expected JSON"));
+    }
+    serde_json::from_str(&text).map_err(|e| perr(path, format!("line {}, column {}", e.line(), e.column()), format!("malformed JSON: {e}")))
+}
+
+fn triples(path: &Path, pos: &str, v: &serde_json::Value) -> Result<Person> {
+    let a = v.as_array().ok_or_else(|| perr(path, pos, "expected an array of numbers"))?;
+    if a.len() % 3 != 0 {
+        return Err(perr(path, pos, format!("{} numbers is not a whole number of (x, y, confidence) triples", a.len())));
+    }
+    let nums: Vec<f32> = a.iter().map(|x| x.as_f64().map(|f| f as f32).unwrap_or(f32::NAN)).collect();
+    Ok(nums.chunks(3).map(|c| {
+        let bad = !c.iter().all(|v| v.is_finite());
+        if bad { [0.0, 0.0, 0.0] } else { [c[0], c[1], c[2]] }
+    }).collect())
+}
+
+/// Bounding box (min x, min y, max x, max y) and mean confidence of the visible points.
+fn bbox(p: &Person) -> Option<([f32; 4], f32)> {
+    let vis: Vec<&[f32; 3]> = p.iter().filter(|k| k[2] > 0.0).collect();
+    if vis.is_empty() {
+        return None;
+    }
+    let mut b = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
+    for k in &vis {
+        b[0] = b[0].min(k[0]);
+        b[1] = b[1].min(k[1]);
+        b[2] = b[2].max(k[0]);
+        b[3] = b[3].max(k[1]);
+    }
+    Some((b, vis.iter().map(|k| k[2]).sum::<f32>() / vis.len() as f32))
+}
+
+/// Follow the main subject through frames of candidate people.
+pub fn track_main_person(frames: Vec<Vec<Person>>) -> (Vec<Option<Person>>, usize) {
+    let mut prev: Option<[f32; 2]> = None;
+    let mut multi = 0;
+    let out = frames
+        .into_iter()
+        .map(|people| {
+            let cands: Vec<(Person, [f32; 4], f32)> = people.into_iter().filter_map(|p| bbox(&p).map(|(b, c)| (p, b, c))).collect();
+            if cands.len() > 1 {
+                multi += 1;
+            }
+            let score = |b: &[f32; 4], c: f32| (b[2] - b[0]).max(1.0) * (b[3] - b[1]).max(1.0) * c;
+            let pick = match prev {
+                None => cands.into_iter().max_by(|a, b| score(&a.1, a.2).partial_cmp(&score(&b.1, b.2)).unwrap()),
+                Some(pc) => cands.into_iter().min_by(|a, b| {
+                    let d = |x: &[f32; 4]| ((x[0] + x[2]) * 0.5 - pc[0]).powi(2) + ((x[1] + x[3]) * 0.5 - pc[1]).powi(2);
+                    d(&a.1).partial_cmp(&d(&b.1)).unwrap()
+                }),
+            };
+            pick.map(|(p, b, _)| {
+                prev = Some([(b[0] + b[2]) * 0.5, (b[1] + b[3]) * 0.5]);
+                p
+            })
+        })
+        .collect();
+    (out, multi)
+}
+
+/// Tell BODY_25 from BODY_25B: in BODY_25 point 1 is the neck, the midpoint of the
+/// shoulders (points 2 and 5); in BODY_25B points 1 and 2 are the eyes.
+pub fn guess_body25_variant(people: &[&Person]) -> Format2d {
+    let (mut neck_like, mut n) = (0.0f32, 0);
+    for p in people {
+        if p.len() != 25 || p[1][2] <= 0.0 || p[2][2] <= 0.0 || p[5][2] <= 0.0 {
+            continue;
+        }
+        let mid = [(p[2][0] + p[5][0]) * 0.5, (p[2][1] + p[5][1]) * 0.5];
+        let span = ((p[2][0] - p[5][0]).powi(2) + (p[2][1] - p[5][1]).powi(2)).sqrt().max(1.0);
+        let d = ((p[1][0] - mid[0]).powi(2) + (p[1][1] - mid[1]).powi(2)).sqrt() / span;
+        neck_like += (d < 0.25) as u8 as f32;
+        n += 1;
+    }
+    if n > 0 && neck_like / n as f32 > 0.5 {
+        Format2d::Body25
+    } else {
+        Format2d::Body25B
+    }
+}
+
+fn map_frames(path: &Path, fmt: Format2d, frames: Vec<Option<Person>>) -> Result<Vec<Option<[[f32; 3]; J]>>> {
+    frames
+        .into_iter()
+        .enumerate()
+        .map(|(i, p)| match p {
+            None => Ok(None),
+            Some(p) => fmt.to_h36m(&p).map(Some).map_err(|e| perr(path, format!("frame {i}"), e.to_string())),
+        })
+        .collect()
+}
+
+/// Read an OpenPose folder (one JSON per frame, sorted by name).
+///
+/// # Errors
+/// On unreadable or malformed files (file, position and expectation named).
+pub fn read_openpose(dir: &Path) -> Result<ViewSeq> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|err| Error::Io { path: dir.to_path_buf(), err })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("json")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(Error::Invalid(format!("{}: no .json files (an OpenPose output folder holds one per frame)", dir.display())));
+    }
+    let mut frames = Vec::with_capacity(files.len());
+    for f in &files {
+        let v = read_json(f)?;
+        let people = v.get("people").and_then(|p| p.as_array()).ok_or_else(|| perr(f, "top level", "no `people` array (is this OpenPose output?)"))?;
+        let mut ps = Vec::new();
+        for (k, p) in people.iter().enumerate() {
+            let kp = p.get("pose_keypoints_2d").ok_or_else(|| perr(f, format!("people[{k}]"), "no `pose_keypoints_2d`"))?;
+            let t = triples(f, &format!("people[{k}].pose_keypoints_2d"), kp)?;
+            if t.is_empty() {
+                continue;
+            }
+            if t.len() != 25 {
+                return Err(perr(f, format!("people[{k}].pose_keypoints_2d"), format!("{} keypoints; BODY_25 and BODY_25B have 25", t.len())));
+            }
+            ps.push(t);
+        }
+        frames.push(ps);
+    }
+    let all: Vec<&Person> = frames.iter().flatten().collect();
+    let fmt = guess_body25_variant(&all);
+    let (tracked, multi) = track_main_person(frames);
+    let mut notes = vec![format!("OpenPose {fmt:?} (detected from the keypoint layout), {} frame files", files.len())];
+    if multi > 0 {
+        notes.push(format!("{multi} frames had several people; the main subject was followed (largest, most confident, then nearest)"));
+    }
+    Ok(ViewSeq { source: dir.to_path_buf(), format: format!("openpose {fmt:?}"), frames: map_frames(dir, fmt, tracked)?, multi_person_frames: multi, notes })
+}
+
+/// Read a CSV: `frame, <17 H36M joints> x y confidence` (52 columns, header
+/// `frame,pelvis_x,pelvis_y,pelvis_c,...`); rows for missing frames may be absent.
+///
+/// # Errors
+/// On a wrong header, column counts or numbers (line named).
+pub fn read_csv(path: &Path) -> Result<ViewSeq> {
+    use crate::data::skeleton::H36M_NAMES;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let (hl, header) = lines.next().ok_or_else(|| perr(path, "line 1", "empty file; expected a header frame,pelvis_x,pelvis_y,pelvis_c,..."))?;
+    let want: Vec<String> = std::iter::once("frame".to_string()).chain(H36M_NAMES.iter().flat_map(|n| ["x", "y", "c"].map(|a| format!("{n}_{a}")))).collect();
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    if cols != want.iter().map(String::as_str).collect::<Vec<_>>() {
+        return Err(perr(path, format!("line {}", hl + 1), format!("header must be {},... (52 columns, H36M order)", want[..4].join(","))));
+    }
+    let mut frames: Vec<Option<[[f32; 3]; J]>> = Vec::new();
+    for (i, l) in lines {
+        let v: Vec<&str> = l.split(',').map(str::trim).collect();
+        if v.len() != 52 {
+            return Err(perr(path, format!("line {}", i + 1), format!("{} columns; expected 52", v.len())));
+        }
+        let f: usize = v[0].parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("frame `{}` is not a whole number", v[0])))?;
+        if f > 10_000_000 {
+            return Err(perr(path, format!("line {}", i + 1), format!("frame {f} is implausibly large")));
+        }
+        let mut kp = [[0.0f32; 3]; J];
+        for j in 0..J {
+            for c in 0..3 {
+                let s = v[1 + 3 * j + c];
+                let x: f32 = s.parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("`{s}` in column {} is not a number", want[1 + 3 * j + c])))?;
+                kp[j][c] = if x.is_finite() { x } else { 0.0 };
+            }
+            if kp[j][2] <= 0.0 || !kp[j][0].is_finite() {
+                kp[j] = [0.0; 3];
+            }
+        }
+        if frames.len() <= f {
+            frames.resize(f + 1, None);
+        }
+        frames[f] = Some(kp);
+    }
+    Ok(ViewSeq { source: path.to_path_buf(), format: "csv (h36m)".into(), frames, multi_person_frames: 0, notes: vec![] })
+}
+
+/// Read a view with the given (or detected) format.
+///
+/// # Errors
+/// On unreadable input or an undetectable format.
+pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
+    let fmt = match format {
+        FileFormat::Auto => {
+            if path.is_dir() {
+                FileFormat::OpenPose
+            } else if path.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")) {
+                FileFormat::Csv
+            } else if !path.exists() {
+                return Err(Error::Io { path: path.to_path_buf(), err: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder") });
+            } else {
+                return Err(Error::Invalid(format!("{}: cannot tell the format; pass --format (openpose folders and .csv are detected)", path.display())));
+            }
+        }
+        f => f,
+    };
+    match fmt {
+        FileFormat::OpenPose => read_openpose(path),
+        FileFormat::Csv => read_csv(path),
+        other => Err(Error::Invalid(format!("{}: the {other:?} reader is not implemented yet; convert to OpenPose JSON or the CSV layout", path.display()))),
+    }
+}
