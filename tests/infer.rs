@@ -1,0 +1,199 @@
+//! Inference on real OpenPose files and on bad input; outputs; the streaming API.
+
+use sta_tfm::data::skeleton::J;
+use sta_tfm::infer::lift::{Frame2d, Model, Streaming};
+use sta_tfm::infer::{output, readers};
+use sta_tfm::model::LoadedModel;
+use sta_tfm::Device;
+use std::path::{Path, PathBuf};
+
+fn sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data/pose2sim")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sta-infer-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn tiny_model() -> Model {
+    let d = tmp(&format!("model-{:?}", std::thread::current().id()).replace(['(', ')'], ""));
+    let p = d.join("m.safetensors");
+    LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1).unwrap().save(&p, &Default::default()).unwrap();
+    Model::load(&p, &Device::Cpu).unwrap()
+}
+
+fn person(seed: usize) -> [[f32; 3]; J] {
+    std::array::from_fn(|j| [500.0 + 13.0 * j as f32 + seed as f32, 300.0 + 29.0 * ((j * 7) % 17) as f32, 0.9])
+}
+
+#[test]
+fn the_bundled_openpose_sample_reads_as_body25b_with_one_subject() {
+    for cam in 1..=4 {
+        let v = readers::read_view(&sample().join(format!("cam0{cam}_json")), readers::FileFormat::Auto).unwrap();
+        assert_eq!(v.frames.len(), 100);
+        assert!(v.format.contains("Body25B"), "{}", v.format);
+        assert!(v.frames.iter().all(|f| f.is_some()));
+        // The subject, not the bystander: the pelvis moves little between frames.
+        let jumps = v.frames.windows(2).filter(|w| {
+            let (a, b) = (w[0].unwrap()[0], w[1].unwrap()[0]);
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() > 150.0
+        }).count();
+        assert_eq!(jumps, 0, "cam{cam}: the track jumps between people");
+    }
+}
+
+#[test]
+fn bad_openpose_input_names_file_and_problem() {
+    let d = tmp("bad");
+    let write = |name: &str, body: &str| {
+        let dir = d.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("f.0000.json"), body).unwrap();
+        dir
+    };
+    let cases = [
+        ("empty", "", "empty file"),
+        ("malformed", "{\"people\": [", "malformed JSON"),
+        ("nopeople", "{\"version\": 1.3}", "no `people`"),
+        ("count", "{\"people\": [{\"pose_keypoints_2d\": [1, 2, 0.5, 3, 4, 0.5]}]}", "2 keypoints"),
+        ("ragged", "{\"people\": [{\"pose_keypoints_2d\": [1, 2, 0.5, 3]}]}", "whole number"),
+    ];
+    for (name, body, needle) in cases {
+        let e = readers::read_view(&write(name, body), readers::FileFormat::OpenPose).unwrap_err().to_string();
+        assert!(e.contains(needle) && e.contains("f.0000.json"), "{name}: {e}");
+    }
+    let e = readers::read_view(&d.join("nothing-here"), readers::FileFormat::Auto).unwrap_err().to_string();
+    assert!(e.contains("nothing-here"), "{e}");
+    // NaN coordinates become missing keypoints, not NaN poses.
+    let mut kp = vec![0.0f64; 75];
+    for (i, v) in kp.iter_mut().enumerate() {
+        *v = if i % 3 == 2 { 0.9 } else { 100.0 + i as f64 };
+    }
+    let mut body = serde_json::json!({"people": [{"pose_keypoints_2d": kp}]}).to_string();
+    body = body.replacen("100.0", "NaN", 1);
+    let dir = write("nan", &body.replace("NaN", "null"));
+    let v = readers::read_view(&dir, readers::FileFormat::OpenPose).unwrap();
+    assert!(v.frames[0].unwrap().iter().flatten().all(|x| x.is_finite()));
+}
+
+#[test]
+fn views_zero_one_many_and_ragged() {
+    let m = tiny_model();
+    let seq = |n: usize| -> Vec<Frame2d> { (0..n).map(|t| Some(person(t))).collect() };
+    let e = m.lift(&[], &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("no views"), "{e}");
+    let e = m.lift(&vec![seq(10); 5], &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("5 views") && e.contains("4 view slots"), "{e}");
+    let one = m.lift(&[seq(20)], &mut |_, _| {}).unwrap();
+    assert!(one.warnings.iter().any(|w| w.contains("at least two views")), "{:?}", one.warnings);
+    let ragged = m.lift(&[seq(40), seq(5)], &mut |_, _| {}).unwrap();
+    assert_eq!(ragged.poses.len(), 40);
+    assert!(ragged.warnings.iter().any(|w| w.contains("different frame counts")));
+    assert_eq!(ragged.valid_views[30], 1);
+    assert!(ragged.poses.iter().flatten().flatten().all(|v| v.is_finite()));
+    // Shorter than a window: padded and masked; no frames at all: an error.
+    assert_eq!(m.lift(&[seq(3), seq(3)], &mut |_, _| {}).unwrap().poses.len(), 3);
+    assert!(m.lift(&[vec![], vec![]], &mut |_, _| {}).is_err());
+    // Frames with nobody are masked, not errors.
+    let mut gaps = seq(30);
+    for t in (0..30).step_by(3) {
+        gaps[t] = None;
+    }
+    assert_eq!(m.lift(&[gaps, seq(30)], &mut |_, _| {}).unwrap().valid_views[3], 1);
+}
+
+#[test]
+fn long_inputs_run_window_by_window() {
+    let m = tiny_model();
+    let n = 3000;
+    let seq: Vec<Frame2d> = (0..n).map(|t| Some(person(t % 50))).collect();
+    let l = m.lift(&[seq.clone(), seq], &mut |_, _| {}).unwrap();
+    assert_eq!(l.poses.len(), n);
+    assert_eq!(l.stride, m.window / 2);
+}
+
+#[test]
+fn a_single_window_equals_the_streaming_output() {
+    let m = tiny_model();
+    let t = m.window;
+    let views: Vec<Vec<Frame2d>> = (0..2).map(|v| (0..t).map(|k| Some(person(k + 3 * v))).collect()).collect();
+    let whole = m.lift(&views, &mut |_, _| {}).unwrap();
+    let mut s = Streaming::new(&m, 2, 3);
+    let mut got = Vec::new();
+    for k in 0..t {
+        got.extend(s.push(&[views[0][k], views[1][k]]).unwrap());
+    }
+    assert_eq!(got.len(), t, "the first full window returns every frame");
+    for (k, p) in got {
+        for j in 0..J {
+            for c in 0..3 {
+                assert!((p[j][c] - whole.poses[k][j][c]).abs() < 1e-6);
+            }
+        }
+    }
+}
+
+#[test]
+fn outputs_in_every_format() {
+    let m = tiny_model();
+    let views: Vec<Vec<Frame2d>> = (0..3).map(|v| (0..20).map(|k| Some(person(k + v))).collect()).collect();
+    let l = m.lift(&views, &mut |_, _| {}).unwrap();
+    let d = tmp("out");
+    let scale = output::height_scale(&l.poses, 1.8);
+    for ext in ["json", "csv", "trc", "safetensors"] {
+        let p = d.join(format!("o.{ext}"));
+        let f = output::OutFormat::choose(None, &p).unwrap();
+        output::write(&p, f, &l, scale, 30.0, "m", true).unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() > 100, "{ext}");
+    }
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("o.json")).unwrap()).unwrap();
+    assert_eq!(v["frames"].as_array().unwrap().len(), 20);
+    assert_eq!(v["frames"][0]["pose"].as_array().unwrap().len(), J);
+    assert_eq!(v["frames"][0]["angles"].as_array().unwrap().len(), sta_tfm::infer::angles::NAMES.len());
+    let trc = std::fs::read_to_string(d.join("o.trc")).unwrap();
+    assert!(trc.starts_with("PathFileType\t4") && trc.contains("pelvis") && trc.lines().count() == 6 + 20);
+    // The safetensors output reads back as a motion clip (joints3d [T, 17, 3]).
+    let clip = sta_tfm::data::motion::load_safetensors(&d.join("o.safetensors"), &Default::default()).unwrap();
+    assert_eq!(clip.joints.len(), 20);
+    // Height rescaling: the median standing height is 1.8 m.
+    let mut h: Vec<f32> = l.poses.iter().map(|p| output::height_proxy(&p.map(|q| q.map(|c| c * scale)))).collect();
+    h.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert!((h[h.len() / 2] - 1.8).abs() < 1e-4);
+    assert!(output::OutFormat::choose(None, Path::new("x.txt")).is_err());
+}
+
+#[test]
+fn joint_angles_of_a_straight_and_a_bent_leg() {
+    use sta_tfm::data::skeleton::h36m;
+    use sta_tfm::infer::angles;
+    // An upright T-ish pose, Z up: legs straight down, arms straight out sideways.
+    let mut p = [[0.0f32; 3]; J];
+    p[h36m::L_HIP] = [0.1, 0.0, 0.0];
+    p[h36m::R_HIP] = [-0.1, 0.0, 0.0];
+    p[h36m::L_KNEE] = [0.1, 0.0, -0.45];
+    p[h36m::R_KNEE] = [-0.1, 0.0, -0.45];
+    p[h36m::L_ANKLE] = [0.1, 0.0, -0.9];
+    p[h36m::R_ANKLE] = [-0.1, 0.0, -0.9];
+    p[h36m::SPINE] = [0.0, 0.0, 0.25];
+    p[h36m::THORAX] = [0.0, 0.0, 0.5];
+    p[h36m::L_SHOULDER] = [0.2, 0.0, 0.5];
+    p[h36m::R_SHOULDER] = [-0.2, 0.0, 0.5];
+    p[h36m::L_ELBOW] = [0.5, 0.0, 0.5];
+    p[h36m::R_ELBOW] = [-0.5, 0.0, 0.5];
+    p[h36m::L_WRIST] = [0.8, 0.0, 0.5];
+    p[h36m::R_WRIST] = [-0.5, 0.0, 0.8]; // right elbow bent 90 degrees
+    let a = angles::angles(&p);
+    let get = |n: &str| a[angles::NAMES.iter().position(|x| *x == n).unwrap()];
+    assert!(get("left_knee_flexion").abs() < 1e-3);
+    assert!(get("left_hip_flexion").abs() < 1e-3 && get("left_hip_abduction").abs() < 1e-3);
+    assert!(get("trunk_inclination").abs() < 1e-3);
+    assert!((get("right_elbow_flexion") - 90.0).abs() < 1e-3);
+    assert!((get("left_shoulder_abduction") - 90.0).abs() < 1e-3, "{}", get("left_shoulder_abduction"));
+    assert!((get("right_shoulder_abduction") - 90.0).abs() < 1e-3, "{}", get("right_shoulder_abduction"));
+    // Bend the left knee 90 degrees with the shank going backward (-y is back when forward is +y).
+    p[h36m::L_ANKLE] = [0.1, -0.45, -0.45];
+    assert!((angles::angles(&p)[0] - 90.0).abs() < 1e-3);
+}
