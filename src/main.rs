@@ -198,6 +198,21 @@ enum Cmd {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Triangulate the bundled real sample with its calibration and compare with STA-TFM.
+    CompareTriangulation {
+        /// Views (default: the bundled sample's four cameras).
+        #[arg(long = "view")]
+        views: Vec<PathBuf>,
+        /// Qualisys .qca.txt calibration (default: the bundled sample's).
+        #[arg(long)]
+        calib: Option<PathBuf>,
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Draw one sample of a dataset: each view's 2D input and the 3D target.
     RenderSample {
         dataset: PathBuf,
@@ -432,6 +447,27 @@ fn run(cli: Cli) -> Result<()> {
             let dev = open_device(device.as_deref())?;
             let report = sta_tfm::infer::demo(&out, &dev)?;
             print!("{report}");
+            Ok(())
+        }
+        Cmd::CompareTriangulation { views, calib, weights, json, device } => {
+            let dev = open_device(device.as_deref())?;
+            let data = sta_tfm::infer::demo_data();
+            let views = if views.is_empty() {
+                let d = data.clone().context("no bundled sample (examples/data/pose2sim)")?;
+                (1..=4).map(|i| d.join(format!("cam0{i}_json"))).collect()
+            } else {
+                views
+            };
+            let calib = match calib {
+                Some(c) => c,
+                None => data.context("no bundled sample")?.join("Calib.qca.txt"),
+            };
+            let (c, r) = sta_tfm::infer::compare_triangulation(&views, &calib, weights.as_deref(), &dev)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&c)?);
+            } else {
+                print!("{r}");
+            }
             Ok(())
         }
         Cmd::RenderSample { dataset, index, split, frame, out } => {

@@ -2,6 +2,7 @@
 //! pictures out, without calibration; plus the embedding API (`lift::Model`).
 
 pub mod angles;
+pub mod compare;
 pub mod lift;
 pub mod output;
 pub mod readers;
@@ -107,4 +108,25 @@ pub fn demo(out: &Path, device: &Device) -> Result<String> {
     let mut r = run(&req, device)?;
     let _ = writeln!(r, "demo outputs in {}: poses.json (3D poses in metres for a 1.7 m subject, with joint angles), poses.gif", out.display());
     Ok(r)
+}
+
+/// `sta-tfm compare-triangulation` on the bundled sample (or given views and calibration).
+///
+/// # Errors
+/// On unreadable input or a missing model.
+pub fn compare_triangulation(views: &[PathBuf], calib: &Path, weights: Option<&Path>, device: &Device) -> Result<(compare::Comparison, String)> {
+    let cams = compare::read_qca(calib)?;
+    if cams.len() != views.len() {
+        return Err(Error::Invalid(format!("{} has {} cameras but {} views were given", calib.display(), cams.len(), views.len())));
+    }
+    let seqs: Vec<Vec<lift::Frame2d>> = views.iter().map(|v| readers::read_view(v, readers::FileFormat::Auto).map(|s| s.frames)).collect::<Result<_>>()?;
+    let w = match weights {
+        Some(w) => w.to_path_buf(),
+        None => crate::eval::run::default_weights().ok_or_else(|| Error::Invalid("no --weights given and no shipped model found".into()))?,
+    };
+    let model = Model::load(&w, device)?;
+    let lifted = model.lift(&seqs, &mut |_, _| {})?;
+    let c = compare::compare(&cams, &seqs, &lifted.poses);
+    let r = compare::report(&c);
+    Ok((c, r))
 }
