@@ -301,6 +301,10 @@ impl MplConfig {
     pub fn openmpl() -> Self {
         MplConfig { views: 4, num_joints: 17, dim: 32, depth: 12, heads: 8, mlp_ratio: 2.0, per_view_spatial: true, repeat_last_block: true, ln_eps: 1e-6 }
     }
+    /// Sized for CPU training: 4 blocks instead of 12 (one spatial transformer per view kept).
+    pub fn small() -> Self {
+        MplConfig { depth: 4, ..Self::openmpl() }
+    }
     /// For tests.
     pub fn tiny() -> Self {
         MplConfig { dim: 8, depth: 1, heads: 2, ..Self::openmpl() }
@@ -311,9 +315,10 @@ impl MplConfig {
     /// For an unknown name.
     pub fn preset(name: &str) -> Result<Self> {
         match name {
-            "openmpl" | "default" | "small" => Ok(Self::openmpl()),
+            "openmpl" | "default" => Ok(Self::openmpl()),
+            "small" => Ok(Self::small()),
             "tiny" => Ok(Self::tiny()),
-            _ => Err(Error::Invalid(format!("unknown mpl preset {name:?} (openmpl, tiny)"))),
+            _ => Err(Error::Invalid(format!("unknown mpl preset {name:?} (openmpl, small, tiny)"))),
         }
     }
     /// Metadata entries.
