@@ -213,6 +213,16 @@ enum Cmd {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Rerun the paper's experiment grid on our data: markdown tables and plots.
+    Experiments {
+        /// JSON: {"data": DIR, "sta_tfm": W, "sta_tfm_mpjpe_only": W, "mpl": W, "dstformer": W, "windows": {"54": W}}.
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Draw one sample of a dataset: each view's 2D input and the 3D target.
     RenderSample {
         dataset: PathBuf,
@@ -468,6 +478,13 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 print!("{r}");
             }
+            Ok(())
+        }
+        Cmd::Experiments { config, out, device } => {
+            let dev = open_device(device.as_deref())?;
+            let md = sta_tfm::eval::experiments::run_grid(&config, &out, &dev)?;
+            print!("{md}");
+            println!("wrote {}", out.join("RESULTS.md").display());
             Ok(())
         }
         Cmd::RenderSample { dataset, index, split, frame, out } => {

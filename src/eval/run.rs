@@ -44,8 +44,9 @@ impl Default for Condition {
     }
 }
 
-/// Rebuild test (or val) windows of the dataset under a condition. View
-/// dropout and flicker are off, so the cameras kept are exactly those asked for.
+/// Rebuild test (or val) windows of the dataset under a condition:
+/// non-overlapping windows of the held-out clips, with view dropout and
+/// flicker off, so the cameras kept are exactly those asked for.
 ///
 /// # Errors
 /// When the dataset's clips cannot be re-read.
@@ -55,7 +56,8 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
         noise: cond.noise.unwrap_or(base.noise),
         kp_drop: cond.kp_drop.unwrap_or(base.kp_drop),
         window: cond.window.unwrap_or(base.window),
-        stride: cond.window.map_or(base.stride, |w| (w / 3).max(1)),
+        // Non-overlapping windows, so no frame is counted twice.
+        stride: cond.window.unwrap_or(base.window),
         view_drop: 0.0,
         flicker: 0.0,
         seed: base.seed ^ cond.seed,
