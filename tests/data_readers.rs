@@ -214,3 +214,37 @@ fn every_format_maps_a_hand_made_person() {
     k[8] = [f32::NAN, 0.0, 0.9];
     assert_eq!(Format2d::Body25.to_h36m(&k).unwrap()[h36m::PELVIS], [0.0; 3]);
 }
+
+#[test]
+fn a_user_mapping_file_maps_other_skeletons() {
+    let dir = std::env::temp_dir().join(format!("sta-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The two-joint file cannot cover H36M; use the MotionBuilder names under different keys.
+    let names = ["Hips", "RightUpLeg", "RightLeg", "RightFoot", "LeftUpLeg", "LeftLeg", "LeftFoot", "Spine", "Neck", "Head", "Head_end", "LeftArm", "LeftForeArm", "LeftHand", "RightArm", "RightForeArm", "RightHand"];
+    let mut obj = serde_json::Map::new();
+    for (h, n) in sta_tfm::data::skeleton::H36M_NAMES.iter().zip(names) {
+        obj.insert(h.to_string(), serde_json::Value::String(n.to_string()));
+    }
+    // The spine as the mean of two joints.
+    obj.insert("spine".into(), serde_json::json!(["LowerBack", "Spine1"]));
+    let p = dir.join("map.json");
+    std::fs::write(&p, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
+    let map = motion::JointMap::read(&p).unwrap();
+    let m = motion::load_file(&fx("02_01.bvh"), &LoadOptions { mapping: Some(map), ..Default::default() }).unwrap();
+    let builtin = motion::load_file(&fx("02_01.bvh"), &LoadOptions::default()).unwrap();
+    assert_eq!(m.joints[5][h36m::L_KNEE], builtin.joints[5][h36m::L_KNEE]);
+    assert_ne!(m.joints[5][h36m::SPINE], builtin.joints[5][h36m::SPINE]);
+    // Errors: an unknown H36M name, a missing one, and a joint the file lacks.
+    obj.insert("tail".into(), serde_json::json!("Hips"));
+    std::fs::write(&p, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
+    assert!(motion::JointMap::read(&p).unwrap_err().to_string().contains("not an H36M joint name"));
+    obj.remove("tail");
+    obj.remove("head");
+    std::fs::write(&p, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
+    assert!(motion::JointMap::read(&p).unwrap_err().to_string().contains("head"));
+    obj.insert("head".into(), serde_json::json!("NoSuchJoint"));
+    std::fs::write(&p, serde_json::Value::Object(obj).to_string()).unwrap();
+    let map = motion::JointMap::read(&p).unwrap();
+    let e = motion::load_file(&fx("02_01.bvh"), &LoadOptions { mapping: Some(map), ..Default::default() }).unwrap_err().to_string();
+    assert!(e.contains("NoSuchJoint"), "{e}");
+}

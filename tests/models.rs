@@ -182,6 +182,51 @@ fn sta_tfm_gradients_match_finite_differences() {
     }
 }
 
+#[test]
+fn mpl_gradients_match_finite_differences() {
+    // As for STA-TFM: L = <w, mpl(x)>, central differences on the f32 forward.
+    let m = LoadedModel::init("mpl", "tiny", &Device::Cpu, 10).unwrap();
+    let mut m = m;
+    let x = rand_vec(8, 3 * 4 * 51, -1.0, 1.0);
+    let w = rand_vec(9, 3 * 51, -1.0, 1.0);
+    let mask = [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0];
+    let loss = |m: &LoadedModel| -> f64 { mpl_forward(m, &Device::Cpu, &x, Some(&mask)).iter().zip(&w).map(|(a, b)| *a as f64 * b).sum() };
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let xv = f.tape.leaf(Tensor::from_vec(&Device::Cpu, &[3, 4, 17, 3], f32s(&x)).unwrap(), false);
+    let y = mpl(&m).forward(&mut f, xv, Some(&mask)).unwrap();
+    let vars = f.param_vars().to_vec();
+    let seed = Tensor::from_vec(&Device::Cpu, &[3, 17, 3], f32s(&w)).unwrap();
+    let grads = tape.backward_with(&[(y, seed)]).unwrap();
+    let names = ["Spatial_patch_to_embedding.0.weight", "Spatial_blocks.1.0.attn.qkv.weight", "Spatial_norm.weight", "pos_3d_embed", "blocks.0.mlp.fc2.weight", "View_norm.bias", "weighted_mean.weight", "head.1.weight"];
+    // MPL's tiny widths (8 channels per LayerNorm) make it strongly curved: h = 1e-2 leaves a
+    // 3-4% truncation error on the largest gradients, h = 1e-3 does not (f32 rounding of L,
+    // ~1e-5, over 2h stays below the 2e-3 absolute allowance).
+    let h = 1e-3f32;
+    for name in names {
+        let id = m.store.id(name).unwrap_or_else(|| panic!("{name}"));
+        let g = grads.get(vars[id.0]).unwrap().to_vec().unwrap();
+        let n = g.len();
+        for &i in &[0, n / 2, n - 1] {
+            let base = m.store.get(id).value.to_vec().unwrap();
+            let shape = m.store.get(id).value.shape().to_vec();
+            let mut set = |m: &mut LoadedModel, v: f32| {
+                let mut d = base.clone();
+                d[i] = v;
+                m.store.get_mut(id).value = Tensor::from_vec(&Device::Cpu, &shape, d).unwrap();
+            };
+            set(&mut m, base[i] + h);
+            let lp = loss(&m);
+            set(&mut m, base[i] - h);
+            let lm = loss(&m);
+            set(&mut m, base[i]);
+            let fd = (lp - lm) / (2.0 * h as f64);
+            let an = g[i] as f64;
+            assert!((fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(), "{name}[{i}]: analytic {an:.6e}, finite difference {fd:.6e}");
+        }
+    }
+}
+
 fn overfit(arch: &str, dev: &Device) -> (f32, f32) {
     let mut m = LoadedModel::init(arch, "tiny", dev, 11).unwrap();
     m.store.set_requires_grad("", true);
