@@ -161,10 +161,11 @@ enum Cmd {
     },
     /// Lift multi-view 2D keypoint files to 3D poses (no calibration needed).
     Infer {
-        /// One per camera, in their order around the subject: an OpenPose folder or a CSV file.
+        /// One per camera, in their order around the subject: an OpenPose folder, or an MMPose /
+        /// COCO / MediaPipe JSON or CSV file.
         #[arg(long = "view", required = true)]
         views: Vec<PathBuf>,
-        /// auto, openpose, csv (mmpose, coco-json and mediapipe readers are not implemented yet).
+        /// auto, openpose, mmpose, coco-json, mediapipe or csv.
         #[arg(long, default_value = "auto")]
         format: String,
         /// STA-TFM weights (default: the shipped model).

@@ -197,3 +197,42 @@ fn joint_angles_of_a_straight_and_a_bent_leg() {
     p[h36m::L_ANKLE] = [0.1, -0.45, -0.45];
     assert!((angles::angles(&p)[0] - 90.0).abs() < 1e-3);
 }
+
+#[test]
+fn mmpose_coco_and_mediapipe_files() {
+    let d = tmp("formats");
+    let kp17: Vec<[f64; 2]> = (0..17).map(|j| [100.0 + j as f64, 200.0 + 3.0 * j as f64]).collect();
+    let big: Vec<[f64; 2]> = kp17.iter().map(|p| [p[0] * 3.0, p[1] * 3.0]).collect();
+    let mm = serde_json::json!([
+        {"frame_id": 0, "instances": [{"keypoints": kp17, "keypoint_scores": vec![0.9; 17]}, {"keypoints": big, "keypoint_scores": vec![0.9; 17]}]},
+        {"frame_id": 2, "instances": [{"keypoints": kp17, "keypoint_scores": vec![0.8; 17]}]}
+    ]);
+    let p = d.join("mm.json");
+    std::fs::write(&p, mm.to_string()).unwrap();
+    let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    assert!(v.format.starts_with("mmpose"), "{}", v.format);
+    assert_eq!(v.frames.len(), 3);
+    assert!(v.frames[1].is_none(), "frame 1 is missing from the file");
+    assert_eq!(v.multi_person_frames, 1);
+    // The larger person is the main subject in frame 0 (pelvis of the 3x copy).
+    assert!((v.frames[0].unwrap()[0][0] - 3.0 * 111.5).abs() < 1e-3);
+    let coco: Vec<serde_json::Value> = (0..3).map(|i| serde_json::json!({"image_id": 10 + i, "keypoints": (0..51).map(|k| if k % 3 == 2 { 2.0 } else { k as f64 }).collect::<Vec<_>>(), "score": 0.9})).collect();
+    let p = d.join("coco.json");
+    std::fs::write(&p, serde_json::Value::Array(coco).to_string()).unwrap();
+    let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    assert_eq!(v.frames.len(), 3);
+    assert!(v.format.starts_with("coco"));
+    let lm: Vec<serde_json::Value> = (0..33).map(|j| serde_json::json!({"x": 0.4 + 0.001 * j as f64, "y": 0.5, "visibility": 0.9})).collect();
+    let mp = serde_json::json!({"image_width": 1280, "image_height": 720, "frames": [lm, null, lm]});
+    let p = d.join("mp.json");
+    std::fs::write(&p, mp.to_string()).unwrap();
+    let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    assert_eq!(v.frames.len(), 3);
+    assert!(v.frames[1].is_none());
+    assert!((v.frames[0].unwrap()[0][1] - 360.0).abs() < 1e-3, "pixels from normalised coordinates");
+    // Wrong keypoint counts for the declared format.
+    let bad = serde_json::json!([{"frame_id": 0, "instances": [{"keypoints": [[1.0, 2.0]; 12], "keypoint_scores": [0.5; 12]}]}]);
+    std::fs::write(d.join("bad.json"), bad.to_string()).unwrap();
+    let e = readers::read_view(&d.join("bad.json"), readers::FileFormat::MmPose).unwrap_err().to_string();
+    assert!(e.contains("12 keypoints") && e.contains("bad.json"), "{e}");
+}

@@ -243,6 +243,136 @@ pub fn read_csv(path: &Path) -> Result<ViewSeq> {
     Ok(ViewSeq { source: path.to_path_buf(), format: "csv (h36m)".into(), frames, multi_person_frames: 0, notes: vec![] })
 }
 
+fn format_for_count(path: &Path, n: usize) -> Result<(Format2d, usize)> {
+    // COCO-WholeBody (133) starts with the 17 COCO body points.
+    Ok(match n {
+        17 => (Format2d::Coco17, 17),
+        26 => (Format2d::Halpe26, 26),
+        133 => (Format2d::Coco17, 17),
+        33 => (Format2d::BlazePose33, 33),
+        o => return Err(perr(path, "keypoints", format!("{o} keypoints per person; expected 17 (COCO), 26 (Halpe), 133 (COCO-WholeBody) or 33 (BlazePose)"))),
+    })
+}
+
+fn finish_json(path: &Path, label: &str, frames: Vec<Vec<Person>>) -> Result<ViewSeq> {
+    let n = frames.iter().flatten().map(Vec::len).next().unwrap_or(17);
+    let (fmt, keep) = format_for_count(path, n)?;
+    for (i, f) in frames.iter().enumerate() {
+        if let Some(p) = f.iter().find(|p| p.len() != n) {
+            return Err(perr(path, format!("frame {i}"), format!("a person with {} keypoints; earlier ones have {n}", p.len())));
+        }
+    }
+    let frames: Vec<Vec<Person>> = frames.into_iter().map(|f| f.into_iter().map(|p| p[..keep].to_vec()).collect()).collect();
+    let (tracked, multi) = track_main_person(frames);
+    let mut notes = vec![format!("{label}, {fmt:?} layout ({n} keypoints)")];
+    if multi > 0 {
+        notes.push(format!("{multi} frames had several people; the main subject was followed (largest, most confident, then nearest)"));
+    }
+    Ok(ViewSeq { source: path.to_path_buf(), format: format!("{label} {fmt:?}"), frames: map_frames(path, fmt, tracked)?, multi_person_frames: multi, notes })
+}
+
+/// MMPose / RTMPose prediction JSON: a list of `{"frame_id", "instances": [{"keypoints": [[x, y]..],
+/// "keypoint_scores": [..]}]}` (or an object whose `instance_info` is that list).
+///
+/// # Errors
+/// On malformed content.
+pub fn read_mmpose(path: &Path) -> Result<ViewSeq> {
+    let v = read_json(path)?;
+    let list = v.get("instance_info").unwrap_or(&v).as_array().ok_or_else(|| perr(path, "top level", "expected a list of frames (or an object with `instance_info`)"))?;
+    let mut frames: Vec<(usize, Vec<Person>)> = Vec::new();
+    for (i, f) in list.iter().enumerate() {
+        let id = f.get("frame_id").and_then(|x| x.as_u64()).map_or(i, |x| x as usize);
+        let inst = f.get("instances").and_then(|x| x.as_array()).ok_or_else(|| perr(path, format!("frame {i}"), "no `instances` list"))?;
+        let mut ps = Vec::new();
+        for (k, p) in inst.iter().enumerate() {
+            let pos = format!("frame {i}, instance {k}");
+            let kp = p.get("keypoints").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoints`"))?;
+            let sc = p.get("keypoint_scores").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoint_scores`"))?;
+            if kp.len() != sc.len() {
+                return Err(perr(path, &pos, format!("{} keypoints but {} scores", kp.len(), sc.len())));
+            }
+            let person: Person = kp
+                .iter()
+                .zip(sc)
+                .map(|(xy, s)| {
+                    let x = xy.get(0).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
+                    let y = xy.get(1).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
+                    let c = s.as_f64().unwrap_or(0.0) as f32;
+                    if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
+                })
+                .collect();
+            ps.push(person);
+        }
+        frames.push((id, ps));
+    }
+    frames.sort_by_key(|f| f.0);
+    let first = frames.first().map_or(0, |f| f.0);
+    let mut dense: Vec<Vec<Person>> = Vec::new();
+    for (id, ps) in frames {
+        let slot = id - first;
+        if slot > 10_000_000 {
+            return Err(perr(path, format!("frame_id {id}"), "implausibly large frame number"));
+        }
+        if dense.len() <= slot {
+            dense.resize(slot + 1, Vec::new());
+        }
+        dense[slot] = ps;
+    }
+    finish_json(path, "mmpose", dense)
+}
+
+/// COCO-style keypoint results JSON: a list of `{"image_id", "keypoints": [x, y, v, ...], "score"}`;
+/// frames are the image ids in increasing order.
+///
+/// # Errors
+/// On malformed content.
+pub fn read_coco(path: &Path) -> Result<ViewSeq> {
+    let v = read_json(path)?;
+    let list = v.as_array().ok_or_else(|| perr(path, "top level", "expected a list of detections"))?;
+    let mut by_image: std::collections::BTreeMap<i64, Vec<Person>> = Default::default();
+    for (i, d) in list.iter().enumerate() {
+        let id = d.get("image_id").and_then(|x| x.as_i64()).ok_or_else(|| perr(path, format!("detection {i}"), "no integer `image_id`"))?;
+        let kp = d.get("keypoints").ok_or_else(|| perr(path, format!("detection {i}"), "no `keypoints`"))?;
+        by_image.entry(id).or_default().push(triples(path, &format!("detection {i}.keypoints"), kp)?);
+    }
+    finish_json(path, "coco", by_image.into_values().collect())
+}
+
+/// MediaPipe pose landmarks JSON: `{"image_width": W, "image_height": H, "frames": [[{"x", "y",
+/// "visibility"} x 33] or null, ...]}` with x, y normalised to [0, 1] as MediaPipe gives them
+/// (converted to pixels with W and H; without them, square images are assumed and noted).
+///
+/// # Errors
+/// On malformed content.
+pub fn read_mediapipe(path: &Path) -> Result<ViewSeq> {
+    let v = read_json(path)?;
+    let (w, h) = (v.get("image_width").and_then(|x| x.as_f64()), v.get("image_height").and_then(|x| x.as_f64()));
+    let frames = v.get("frames").and_then(|x| x.as_array()).ok_or_else(|| perr(path, "top level", "no `frames` list"))?;
+    let (sw, sh) = (w.unwrap_or(1000.0) as f32, h.unwrap_or(1000.0) as f32);
+    let mut out: Vec<Vec<Person>> = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        if f.is_null() {
+            out.push(vec![]);
+            continue;
+        }
+        let lm = f.get("landmarks").unwrap_or(f).as_array().ok_or_else(|| perr(path, format!("frame {i}"), "expected a list of 33 landmarks"))?;
+        let p: Person = lm
+            .iter()
+            .map(|l| {
+                let g = |k: &str| l.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN) as f32;
+                let (x, y, c) = (g("x") * sw, g("y") * sh, g("visibility"));
+                if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
+            })
+            .collect();
+        out.push(vec![p]);
+    }
+    let mut s = finish_json(path, "mediapipe", out)?;
+    if w.is_none() || h.is_none() {
+        s.notes.push("no image_width/image_height: square images assumed (aspect ratio matters for lifting)".into());
+    }
+    Ok(s)
+}
+
 /// Read a view with the given (or detected) format.
 ///
 /// # Errors
@@ -257,7 +387,7 @@ pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
             } else if !path.exists() {
                 return Err(Error::Io { path: path.to_path_buf(), err: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder") });
             } else {
-                return Err(Error::Invalid(format!("{}: cannot tell the format; pass --format (openpose folders and .csv are detected)", path.display())));
+                detect_json(path)?
             }
         }
         f => f,
@@ -265,6 +395,26 @@ pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
     match fmt {
         FileFormat::OpenPose => read_openpose(path),
         FileFormat::Csv => read_csv(path),
-        other => Err(Error::Invalid(format!("{}: the {other:?} reader is not implemented yet; convert to OpenPose JSON or the CSV layout", path.display()))),
+        FileFormat::MmPose => read_mmpose(path),
+        FileFormat::CocoJson => read_coco(path),
+        FileFormat::MediaPipe => read_mediapipe(path),
+        FileFormat::Auto => unreachable!(),
     }
+}
+
+/// Tell the JSON formats apart by their keys.
+fn detect_json(path: &Path) -> Result<FileFormat> {
+    let v = read_json(path)?;
+    let first = v.get("instance_info").unwrap_or(&v).as_array().and_then(|a| a.first()).cloned();
+    Ok(if v.get("frames").is_some() {
+        FileFormat::MediaPipe
+    } else if v.get("people").is_some() {
+        return Err(Error::Invalid(format!("{}: an OpenPose frame file; pass the folder of frame files as --view", path.display())));
+    } else if first.as_ref().is_some_and(|f| f.get("instances").is_some()) {
+        FileFormat::MmPose
+    } else if first.as_ref().is_some_and(|f| f.get("image_id").is_some()) {
+        FileFormat::CocoJson
+    } else {
+        return Err(Error::Invalid(format!("{}: not a keypoint format this reader knows (OpenPose folder, MMPose, COCO results, MediaPipe, CSV); pass --format", path.display())));
+    })
 }
