@@ -231,7 +231,8 @@ fn mmpose_coco_and_mediapipe_files() {
     assert!(v.frames[1].is_none());
     assert!((v.frames[0].unwrap()[0][1] - 360.0).abs() < 1e-3, "pixels from normalised coordinates");
     // Wrong keypoint counts for the declared format.
-    let bad = serde_json::json!([{"frame_id": 0, "instances": [{"keypoints": [[1.0, 2.0]; 12], "keypoint_scores": [0.5; 12]}]}]);
+    let (k12, s12) = (vec![[1.0, 2.0]; 12], vec![0.5; 12]);
+    let bad = serde_json::json!([{"frame_id": 0, "instances": [{"keypoints": k12, "keypoint_scores": s12}]}]);
     std::fs::write(d.join("bad.json"), bad.to_string()).unwrap();
     let e = readers::read_view(&d.join("bad.json"), readers::FileFormat::MmPose).unwrap_err().to_string();
     assert!(e.contains("12 keypoints") && e.contains("bad.json"), "{e}");
