@@ -151,6 +151,9 @@ enum Cmd {
         baselines: String,
         #[arg(long)]
         mpl_weights: Option<PathBuf>,
+        /// Evaluate at most this many windows, evenly spaced (default: all).
+        #[arg(long)]
+        max_windows: Option<usize>,
         /// test or val.
         #[arg(long, default_value = "test")]
         split: String,
@@ -418,7 +421,7 @@ fn run(cli: Cli) -> Result<()> {
             println!("best: {}\nlatest: {}\nlog: {}", r.best.display(), r.latest.display(), out.join("log.jsonl").display());
             Ok(())
         }
-        Cmd::Eval { weights, data, views, drop, noise, kp_drop, window, baselines, mpl_weights, split, json, device } => {
+        Cmd::Eval { weights, data, views, drop, noise, kp_drop, window, baselines, mpl_weights, split, json, device, max_windows } => {
             use sta_tfm::eval::run::{self as ev, Condition, Drop, EvalRequest};
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
@@ -438,7 +441,7 @@ fn run(cli: Cli) -> Result<()> {
                 "val" => sta_tfm::data::dataset::Split::Val,
                 o => anyhow::bail!("--split {o}: test or val"),
             };
-            let condition = Condition { views, drop, noise, kp_drop: kp_drop.as_deref().map(parse_range).transpose()?, window, ..Default::default() };
+            let condition = Condition { views, drop, noise, kp_drop: kp_drop.as_deref().map(parse_range).transpose()?, window, max_windows, ..Default::default() };
             let rows = ev::evaluate(&ds, &EvalRequest { weights, mpl_weights, baselines, condition, split }, &dev)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&ev::to_json(&rows))?);

@@ -21,11 +21,18 @@ pub struct ExperimentConfig {
     pub dstformer: Option<PathBuf>,
     #[serde(default)]
     pub windows: BTreeMap<String, PathBuf>,
+    /// Test windows per condition (evenly spaced; default 160).
+    pub max_windows: Option<usize>,
 }
 
-fn eval(ds: &Dataset, dev: &Device, weights: Option<&Path>, mpl: Option<&Path>, baselines: &[&str], cond: Condition) -> Result<Vec<Row>> {
+fn eval(ds: &Dataset, dev: &Device, weights: Option<&Path>, mpl: Option<&Path>, baselines: &[&str], mut cond: Condition) -> Result<Vec<Row>> {
+    cond.max_windows = cond.max_windows.or(MAX_WINDOWS.with(|m| *m.borrow()));
     let baselines: Vec<String> = baselines.iter().filter(|b| !b.starts_with("mpl") || mpl.is_some()).map(|s| s.to_string()).collect();
     run::evaluate(ds, &EvalRequest { weights: weights.map(Path::to_path_buf), mpl_weights: mpl.map(Path::to_path_buf), baselines, condition: cond, split: Split::Test }, dev)
+}
+
+thread_local! {
+    static MAX_WINDOWS: std::cell::RefCell<Option<usize>> = const { std::cell::RefCell::new(None) };
 }
 
 /// Run the grid and write `DIR/RESULTS.md`, `DIR/results.json` and plots.
@@ -38,6 +45,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     let base = config.parent().unwrap_or(Path::new("."));
     let abs = |p: &Path| if p.is_absolute() { p.to_path_buf() } else { base.join(p) };
     let ds = Dataset::open(&abs(&cfg.data))?;
+    MAX_WINDOWS.with(|m| *m.borrow_mut() = Some(cfg.max_windows.unwrap_or(160)));
     std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
     let sta = cfg.sta_tfm.as_deref().map(abs);
     let mpl = cfg.mpl.as_deref().map(abs);

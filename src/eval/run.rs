@@ -35,12 +35,14 @@ pub struct Condition {
     pub kp_drop: Option<(usize, usize)>,
     /// Window length (None: the dataset's).
     pub window: Option<usize>,
+    /// Evaluate at most this many windows, evenly spaced over the split (None: all).
+    pub max_windows: Option<usize>,
     pub seed: u64,
 }
 
 impl Default for Condition {
     fn default() -> Self {
-        Condition { views: 4, drop: Drop::Ordered, noise: None, kp_drop: None, window: None, seed: 1234 }
+        Condition { views: 4, drop: Drop::Ordered, noise: None, kp_drop: None, window: None, max_windows: None, seed: 1234 }
     }
 }
 
@@ -96,6 +98,12 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
                 }
             }
             out.push(w);
+        }
+    }
+    if let Some(m) = cond.max_windows {
+        if out.len() > m && m > 0 {
+            let n = out.len();
+            out = (0..m).map(|k| out[k * n / m].clone()).collect();
         }
     }
     Ok((cfg, out))
