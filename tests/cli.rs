@@ -101,3 +101,19 @@ fn bad_input_gets_a_message_not_a_panic() {
     assert_eq!(code, 2);
     assert!(err.contains("kp-drop") || err.contains("MIN is larger"), "{err}");
 }
+
+#[test]
+fn demo_writes_poses_angles_and_a_gif() {
+    if sta_tfm::eval::run::default_weights().is_none() {
+        panic!("weights/sta-tfm-small.safetensors is missing: the demo has no model to run");
+    }
+    let d = tmp("demo");
+    let (code, out, err) = run(bin().args(["demo", "--out"]).arg(&d));
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("poses.json") && out.contains("poses.gif"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("poses.json")).unwrap()).unwrap();
+    assert_eq!(v["frames"].as_array().unwrap().len(), 100);
+    assert_eq!(v["units"], "m");
+    let gif = std::fs::read(d.join("poses.gif")).unwrap();
+    assert_eq!(&gif[..3], b"GIF");
+}
