@@ -193,7 +193,7 @@ pub struct StaTfmConfig {
 impl StaTfmConfig {
     /// The paper's size: MotionBERT-Lite backbone (16.0M, frozen), C_b = 64
     /// (tokens of 17*64 = 1088), 4 fusion blocks, 8 heads, MLP ratio 1.75:
-    /// 51.5M parameters, 35.5M trainable (the paper reports about 51M / 35M).
+    /// 51,604,373 parameters, 35,602,824 trainable (the paper reports about 51M / 35M).
     pub fn paper() -> Self {
         StaTfmConfig {
             backbone: DstformerConfig { temporal_embedding: TemporalEmbedding::Interpolate, ..DstformerConfig::mb_lite() },
