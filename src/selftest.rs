@@ -246,10 +246,8 @@ fn elementwise_cases(c: &mut Ctx) -> Result<()> {
 }
 
 fn binary_grads_ref(a: &[f64], b: &[f64], dy: &[f64], pl: &binary::Plan, op: BinaryOp) -> (Vec<f64>, Vec<f64>) {
-    let ones = vec![1.0; b.len()];
     let idx: Vec<f64> = (0..b.len()).map(|i| i as f64).collect();
     let bi = binary::cpu::binary(&vec![0.0; a.len()], &idx, pl, BinaryOp::Add, 1.0, 1.0);
-    let _ = ones;
     let mut da = vec![0.0; a.len()];
     let mut db = vec![0.0; b.len()];
     for i in 0..a.len() {

@@ -158,23 +158,28 @@ fn sta_tfm_gradients_match_finite_differences() {
     let seed = Tensor::from_vec(&Device::Cpu, &[2, 9, 17, 3], f32s(&w)).unwrap();
     let grads = tape.backward_with(&[(y, seed)]).unwrap();
     let names = ["backbone.joints_embed.weight", "backbone.blocks_st.0.attn_t.qkv.weight", "backbone.ts_attn.0.weight", "bottleneck.weight", "view_embed", "fusion.0.attn.qkv.weight", "fusion.0.mlp.fc1.bias", "norm.weight", "weighted_mean.weight", "head.fc2.weight"];
-    let h = 1e-2f32;
-    for name in names {
-        let id = m.store.id(name).unwrap();
+    check_fd(&mut m, &grads, &vars, &names, 1e-2, |n| [0, n / 3, n - 1], &loss);
+}
+
+/// Central differences of `loss` at three coordinates (`at(len)`) of each named parameter,
+/// against the tape's gradients: |fd - analytic| <= 2e-3 + 2e-2 |fd|.
+fn check_fd(m: &mut LoadedModel, grads: &sta_tfm::autograd::Grads, vars: &[sta_tfm::autograd::Var], names: &[&str], h: f32, at: fn(usize) -> [usize; 3], loss: &dyn Fn(&LoadedModel) -> f64) {
+    for &name in names {
+        let id = m.store.id(name).unwrap_or_else(|| panic!("{name}"));
         let g = grads.get(vars[id.0]).unwrap().to_vec().unwrap();
-        let n = g.len();
-        for &i in &[0, n / 3, n - 1] {
-            let base = m.store.get(id).value.to_vec().unwrap();
+        let base = m.store.get(id).value.to_vec().unwrap();
+        let shape = m.store.get(id).value.shape().to_vec();
+        for i in at(g.len()) {
             let set = |m: &mut LoadedModel, v: f32| {
                 let mut d = base.clone();
                 d[i] = v;
-                m.store.get_mut(id).value = Tensor::from_vec(&Device::Cpu, &m.store.get(id).value.shape().to_vec(), d).unwrap();
+                m.store.get_mut(id).value = Tensor::from_vec(&Device::Cpu, &shape, d).unwrap();
             };
-            set(&mut m, base[i] + h);
-            let lp = loss(&m);
-            set(&mut m, base[i] - h);
-            let lm = loss(&m);
-            set(&mut m, base[i]);
+            set(m, base[i] + h);
+            let lp = loss(m);
+            set(m, base[i] - h);
+            let lm = loss(m);
+            set(m, base[i]);
             let fd = (lp - lm) / (2.0 * h as f64);
             let an = g[i] as f64;
             assert!((fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(), "{name}[{i}]: analytic {an:.6e}, finite difference {fd:.6e}");
@@ -185,8 +190,7 @@ fn sta_tfm_gradients_match_finite_differences() {
 #[test]
 fn mpl_gradients_match_finite_differences() {
     // As for STA-TFM: L = <w, mpl(x)>, central differences on the f32 forward.
-    let m = LoadedModel::init("mpl", "tiny", &Device::Cpu, 10).unwrap();
-    let mut m = m;
+    let mut m = LoadedModel::init("mpl", "tiny", &Device::Cpu, 10).unwrap();
     let x = rand_vec(8, 3 * 4 * 51, -1.0, 1.0);
     let w = rand_vec(9, 3 * 51, -1.0, 1.0);
     let mask = [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0];
@@ -202,29 +206,7 @@ fn mpl_gradients_match_finite_differences() {
     // MPL's tiny widths (8 channels per LayerNorm) make it strongly curved: h = 1e-2 leaves a
     // 3-4% truncation error on the largest gradients, h = 1e-3 does not (f32 rounding of L,
     // ~1e-5, over 2h stays below the 2e-3 absolute allowance).
-    let h = 1e-3f32;
-    for name in names {
-        let id = m.store.id(name).unwrap_or_else(|| panic!("{name}"));
-        let g = grads.get(vars[id.0]).unwrap().to_vec().unwrap();
-        let n = g.len();
-        for &i in &[0, n / 2, n - 1] {
-            let base = m.store.get(id).value.to_vec().unwrap();
-            let shape = m.store.get(id).value.shape().to_vec();
-            let mut set = |m: &mut LoadedModel, v: f32| {
-                let mut d = base.clone();
-                d[i] = v;
-                m.store.get_mut(id).value = Tensor::from_vec(&Device::Cpu, &shape, d).unwrap();
-            };
-            set(&mut m, base[i] + h);
-            let lp = loss(&m);
-            set(&mut m, base[i] - h);
-            let lm = loss(&m);
-            set(&mut m, base[i]);
-            let fd = (lp - lm) / (2.0 * h as f64);
-            let an = g[i] as f64;
-            assert!((fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(), "{name}[{i}]: analytic {an:.6e}, finite difference {fd:.6e}");
-        }
-    }
+    check_fd(&mut m, &grads, &vars, &names, 1e-3, |n| [0, n / 2, n - 1], &loss);
 }
 
 fn overfit(arch: &str, dev: &Device) -> (f32, f32) {

@@ -50,8 +50,7 @@ pub fn synth(paths: &[PathBuf], load: &LoadOptions, rig: &RigConfig, split: &Spl
     dataset::write(out, &clips, rig, split, &mut |d, _| p.set(d))
 }
 
-fn kp_at(w: &Window, views: usize, window: usize, v: usize, t: usize, px: bool) -> [[f32; 3]; J] {
-    let _ = views;
+fn kp_at(w: &Window, window: usize, v: usize, t: usize, px: bool) -> [[f32; 3]; J] {
     let src = if px { &w.x2d_px } else { &w.x2d };
     let base = (v * window + t) * J * 3;
     std::array::from_fn(|j| [src[base + 3 * j], src[base + 3 * j + 1], src[base + 3 * j + 2]])
@@ -72,7 +71,7 @@ pub fn render_sample(ds: &Dataset, split: Split, index: usize, frame: Option<usi
     let mut canvas = Canvas::new(size * (v_n + 2), size + 30, viz::WHITE);
     for v in 0..v_n {
         let valid = w.mask[v * t_n + t] > 0.0;
-        let kp = kp_at(w, v_n, t_n, v, t, true);
+        let kp = kp_at(w, t_n, v, t, true);
         let (iw, ih) = (w.cameras[v * 18 + 16], w.cameras[v * 18 + 17]);
         let title = if valid { format!("VIEW {v}") } else { format!("VIEW {v} MASKED") };
         // Fit the image frame's aspect into the square panel.

@@ -245,9 +245,7 @@ pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device)
             let val = ds.load(Split::Val)?;
             let vr: Vec<&Window> = val.iter().take(200).collect();
             let (w, order, _) = choose_savgol(&m, &vr, views, frames)?;
-            let mut r = Row { model: format!("mpl-sg (window {w}, order {order})"), views: req.condition.views, summary: score(&refs, &filter_all(&preds, frames, w, order)) };
-            r.model = format!("mpl-sg (window {w}, order {order})");
-            rows.push(r);
+            rows.push(Row { model: format!("mpl-sg (window {w}, order {order})"), views: req.condition.views, summary: score(&refs, &filter_all(&preds, frames, w, order)) });
         }
     }
     if wants("triangulation") {

@@ -147,7 +147,7 @@ impl Model {
                     wsum[st + t] += w;
                 }
             }
-            progress((k + 1) * batch.min(starts.len()), starts.len());
+            progress(((k + 1) * batch).min(starts.len()), starts.len());
         }
         let poses: Vec<[[f32; 3]; J]> = sum.iter().zip(&wsum).map(|(p, w)| p.map(|q| q.map(|c| c / w.max(1e-12)))).collect();
         let mut confidence = vec![0.0f32; n];

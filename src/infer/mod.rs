@@ -57,11 +57,8 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         }
         seqs.push(s.frames);
     }
-    let mut prog = crate::progress::Progress::new("lift", 1);
-    let lifted = model.lift(&seqs, &mut |d, t| {
-        prog = crate::progress::Progress::new("lift", t);
-        prog.set(d);
-    })?;
+    let mut prog: Option<crate::progress::Progress> = None;
+    let lifted = model.lift(&seqs, &mut |d, t| prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t)).set(d))?;
     for w in &lifted.warnings {
         let _ = writeln!(report, "warning: {w}");
         eprintln!("warning: {w}");
@@ -74,8 +71,7 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let _ = writeln!(report, "lifted {} frames with windows of {} frames, stride {} (overlaps blended); poses root-centred, {units}, Z up", lifted.poses.len(), lifted.window, lifted.stride);
     let _ = writeln!(report, "wrote {}", req.out.display());
     if let Some(r) = &req.render {
-        let scaled = Lifted { poses: lifted.poses.clone(), ..lifted.clone() };
-        render::render(r, &seqs, &scaled, req.fps, 120)?;
+        render::render(r, &seqs, &lifted, req.fps, 120)?;
         let _ = writeln!(report, "wrote {}", r.display());
     }
     Ok(report)

@@ -127,7 +127,7 @@ pub fn write(path: &Path, fmt: OutFormat, l: &Lifted, scale: f32, fps: f64, unit
         OutFormat::Trc => {
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("poses.trc");
             let n = poses.len();
-            let mut s = format!("PathFileType\t4\t(X/Y/Z)\t{name}\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n{fps}\t{fps}\t{n}\t{J}\t{}\t{fps}\t1\t{n}\nFrame#\tTime", if units == "m" { "m" } else { "m" });
+            let mut s = format!("PathFileType\t4\t(X/Y/Z)\t{name}\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n{fps}\t{fps}\t{n}\t{J}\t{units}\t{fps}\t1\t{n}\nFrame#\tTime");
             for nm in H36M_NAMES {
                 let _ = write!(s, "\t{nm}\t\t");
             }

@@ -58,12 +58,7 @@ pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, g
     match common_gpu("adamw", &[param, grad, m, v, grad_sq_norm]) {
         None => {
             let gsq = grad_sq_norm.cpu()[0];
-            let g = grad.cpu().to_vec();
-            let (mm, vv) = (m.cpu_mut() as *mut Vec<f32>, v.cpu_mut() as *mut Vec<f32>);
-            // SAFETY: m, v and param are distinct tensors with their own storage
-            // (cpu_mut made each unique), so the three mutable borrows do not alias.
-            let (mm, vv) = unsafe { (&mut *mm, &mut *vv) };
-            cpu::step(param.cpu_mut(), &g, mm, vv, gsq, bc1, bc2, cfg);
+            cpu::step(param.cpu_mut(), grad.cpu(), m.cpu_mut(), v.cpu_mut(), gsq, bc1, bc2, cfg);
             Ok(())
         }
         Some(gpu) => {

@@ -133,7 +133,7 @@ pub fn backward(
             if !trans_b { forward(&a3, &dc3, None, !trans_a, false)? } else { forward(&dc3, &a3, None, true, trans_a)? }
         } else {
             // b shared over a batched, transposed a: per-batch products summed over the batch.
-            let per = if !trans_b { batched(&a3, &dc3, !trans_a, false)? } else { batched(&dc3, &a3, true, trans_a)? };
+            let per = if !trans_b { forward(&a3, &dc3, None, !trans_a, false)? } else { forward(&dc3, &a3, None, true, trans_a)? };
             binary::reduce_broadcast(&per, b.shape())?
         };
         Some(d.reshape(b.shape())?)
@@ -152,7 +152,7 @@ fn forward_any(x: &Tensor, y: &Tensor, tx: bool, ty: bool, g: &Geometry) -> Resu
     }
     // x is the shared [.., ..] matrix, y batched: compute per batch with x broadcast.
     let xb = broadcast_batch(x, g.batch)?;
-    batched(&xb, y, tx, ty)
+    forward(&xb, y, None, tx, ty)
 }
 
 fn broadcast_batch(x: &Tensor, batch: usize) -> Result<Tensor> {
@@ -160,11 +160,6 @@ fn broadcast_batch(x: &Tensor, batch: usize) -> Result<Tensor> {
     shape.extend_from_slice(x.shape());
     let zeros = Tensor::zeros(&x.device(), &shape);
     binary::forward(&zeros, x, binary::BinaryOp::Add)
-}
-
-/// Batched product of two [B, .., ..] tensors (no folding).
-fn batched(x: &Tensor, y: &Tensor, tx: bool, ty: bool) -> Result<Tensor> {
-    forward(x, y, None, tx, ty)
 }
 
 /// Parameters of matmul.wgsl (mirrors its `Params`).

@@ -35,7 +35,6 @@ impl AdamW {
         let ids: Vec<usize> = (0..store.len()).filter(|&i| store.get(crate::nn::ParamId(i)).requires_grad && grads.get(vars[i]).is_some()).collect();
         let gs: Vec<&Tensor> = ids.iter().map(|&i| grads.get(vars[i]).unwrap()).collect();
         let gsq = reduce::sum_sq_many(&gs)?;
-        let gsq = if gs.is_empty() { gsq } else { gsq.to_device(&gs[0].device())? };
         self.step += 1;
         for (&i, g) in ids.iter().zip(&gs) {
             let p = store.get_mut(crate::nn::ParamId(i));

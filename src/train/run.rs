@@ -21,7 +21,6 @@ use crate::train::AdamW;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -385,9 +384,4 @@ pub fn plot_losses(dir: &Path) -> Result<()> {
     let val: Vec<(f64, f64)> = log.iter().filter(|l| l.val_loss.is_finite()).map(|l| (l.step as f64, l.val_loss)).collect();
     let series = vec![("train (mean of 20)", crate::viz::BLUE, smooth), ("validation", crate::viz::ORANGE, val)];
     crate::viz::line_plot(&series, 900, 500, "LOSS (MPJPE + LAMBDA MPJVE) PER STEP", true).save_png(&dir.join("loss_curve.png"))
-}
-
-/// Metadata of a run, for notes.
-pub fn describe(cfg: &TrainConfig) -> HashMap<String, String> {
-    HashMap::from([("train_config".to_string(), serde_json::to_string(cfg).unwrap_or_default())])
 }
