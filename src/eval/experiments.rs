@@ -25,14 +25,20 @@ pub struct ExperimentConfig {
     pub max_windows: Option<usize>,
 }
 
-fn eval(ds: &Dataset, dev: &Device, weights: Option<&Path>, mpl: Option<&Path>, baselines: &[&str], mut cond: Condition) -> Result<Vec<Row>> {
-    cond.max_windows = cond.max_windows.or(MAX_WINDOWS.with(|m| *m.borrow()));
-    let baselines: Vec<String> = baselines.iter().filter(|b| !b.starts_with("mpl") || mpl.is_some()).map(|s| s.to_string()).collect();
-    run::evaluate(ds, &EvalRequest { weights: weights.map(Path::to_path_buf), mpl_weights: mpl.map(Path::to_path_buf), baselines, condition: cond, split: Split::Test }, dev)
+/// The data and device of one grid run, and its window budget per condition.
+struct Grid<'a> {
+    ds: &'a Dataset,
+    dev: &'a Device,
+    max_windows: usize,
 }
 
-thread_local! {
-    static MAX_WINDOWS: std::cell::RefCell<Option<usize>> = const { std::cell::RefCell::new(None) };
+impl Grid<'_> {
+    fn eval(&self, weights: Option<&Path>, mpl: Option<&Path>, baselines: &[&str], cond: Condition) -> Result<Vec<Row>> {
+        let baselines: Vec<String> = baselines.iter().filter(|b| !b.starts_with("mpl") || mpl.is_some()).map(|s| s.to_string()).collect();
+        let condition = Condition { max_windows: Some(self.max_windows), ..cond };
+        let req = EvalRequest { weights: weights.map(Path::to_path_buf), mpl_weights: mpl.map(Path::to_path_buf), baselines, condition, split: Split::Test };
+        run::evaluate(self.ds, &req, self.dev)
+    }
 }
 
 /// Run the grid and write `DIR/RESULTS.md`, `DIR/results.json` and plots.
@@ -45,7 +51,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     let base = config.parent().unwrap_or(Path::new("."));
     let abs = |p: &Path| if p.is_absolute() { p.to_path_buf() } else { base.join(p) };
     let ds = Dataset::open(&abs(&cfg.data))?;
-    MAX_WINDOWS.with(|m| *m.borrow_mut() = Some(cfg.max_windows.unwrap_or(160)));
+    let grid = Grid { ds: &ds, dev, max_windows: cfg.max_windows.unwrap_or(160) };
     std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
     let sta = cfg.sta_tfm.as_deref().map(abs);
     let mpl = cfg.mpl.as_deref().map(abs);
@@ -68,7 +74,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     for drop in [Drop::Ordered, Drop::Random] {
         for v in [4usize, 3, 2] {
             let c = Condition { views: v, drop, ..Default::default() };
-            cams.push((format!("{v} cams, {drop:?}"), eval(&ds, dev, sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
+            cams.push((format!("{v} cams, {drop:?}"), grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
             eprintln!("cameras: {v} {drop:?} done");
         }
     }
@@ -76,21 +82,21 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     let mut noise = Vec::new();
     for n in [0.0, 0.01, 0.03, 0.05] {
         let c = Condition { noise: Some(n), kp_drop: Some((0, 0)), ..Default::default() };
-        noise.push((format!("noise {}%", n * 100.0), eval(&ds, dev, sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
+        noise.push((format!("noise {}%", n * 100.0), grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
     }
     for (a, b) in [(0usize, 1usize), (0, 3), (0, 5)] {
         let c = Condition { kp_drop: Some((a, b)), ..Default::default() };
-        noise.push((format!("kp drop {a}-{b}"), eval(&ds, dev, sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
+        noise.push((format!("kp drop {a}-{b}"), grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
     }
     eprintln!("noise done");
     let noise_rows = section("2D noise and keypoint dropout", noise, &mut md);
     let mut loss = Vec::new();
     if let Some(w) = cfg.sta_tfm_mpjpe_only.as_deref().map(abs) {
-        let mut r = eval(&ds, dev, Some(&w), None, &[], Condition::default())?;
+        let mut r = grid.eval(Some(&w), None, &[], Condition::default())?;
         r[0].model = "sta-tfm, MPJPE only (lambda 0)".into();
         loss.push(("default".to_string(), r));
         if let Some(s) = &sta {
-            let mut r = eval(&ds, dev, Some(s), None, &[], Condition::default())?;
+            let mut r = grid.eval(Some(s), None, &[], Condition::default())?;
             r[0].model = "sta-tfm, MPJPE + MPJVE (lambda 1)".into();
             loss.push(("default".to_string(), r));
         }
@@ -99,17 +105,17 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     let mut win = Vec::new();
     for (t, w) in &cfg.windows {
         let t: usize = t.parse().map_err(|_| Error::Invalid(format!("{}: window key {t:?} is not a number", config.display())))?;
-        win.push((format!("window {t}"), eval(&ds, dev, Some(&abs(w)), None, &[], Condition { window: Some(t), ..Default::default() })?));
+        win.push((format!("window {t}"), grid.eval(Some(&abs(w)), None, &[], Condition { window: Some(t), ..Default::default() })?));
     }
     if !win.is_empty() {
         section("Window length", win, &mut md);
     }
-    let main = eval(&ds, dev, sta.as_deref(), mpl.as_deref(), &["mpl", "mpl-sg", "triangulation"], Condition::default())?;
+    let main = grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "mpl-sg", "triangulation"], Condition::default())?;
     section("STA-TFM vs MPL vs MPL+SG vs triangulation (4 cameras, the dataset's noise)", vec![("default".into(), main)], &mut md);
     if let Some(d) = cfg.dstformer.as_deref().map(abs) {
-        let mut rows = vec![("1 cam".to_string(), eval(&ds, dev, Some(&d), None, &[], Condition::default())?)];
+        let mut rows = vec![("1 cam".to_string(), grid.eval(Some(&d), None, &[], Condition::default())?)];
         for v in [4usize, 3, 2] {
-            rows.push((format!("{v} cams"), eval(&ds, dev, sta.as_deref(), None, &[], Condition { views: v, ..Default::default() })?));
+            rows.push((format!("{v} cams"), grid.eval(sta.as_deref(), None, &[], Condition { views: v, ..Default::default() })?));
         }
         section("Multi-view vs single view", rows, &mut md);
     }

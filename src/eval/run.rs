@@ -127,6 +127,22 @@ pub fn score(ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
     acc.summary()
 }
 
+/// Score a model's predictions: multi-view models against the world ground truth; a
+/// monocular DSTformer (its view 0) against view 0's camera-frame ground truth, on the
+/// frames where view 0 sees the subject.
+pub fn score_model(monocular: bool, ws: &[&Window], preds: &[Vec<f32>], frames: usize) -> Summary {
+    if !monocular {
+        return score(ws, preds);
+    }
+    let mut acc = Accumulator::default();
+    for (w, p) in ws.iter().zip(preds) {
+        let gt = crate::train::batch::to_camera_frame(&w.target_m, w, 0, frames);
+        let fw: Vec<f32> = (0..frames).map(|t| w.frame_weight[t] * w.mask[t]).collect();
+        acc.add(w.clip, p, &gt, &fw);
+    }
+    acc.summary()
+}
+
 /// Triangulation of every window.
 pub fn triangulate_all(ws: &[&Window], views: usize, frames: usize) -> Vec<Vec<f32>> {
     ws.iter().map(|w| triangulation::triangulate_window(w, views, frames)).collect()
@@ -214,20 +230,7 @@ pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device)
             a => a.to_string(),
         };
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
-        let summary = if m.arch() == "dstformer" {
-            // Monocular: ground truth in view 0's camera frame, frames where view 0 sees the subject.
-            let mut acc = Accumulator::default();
-            for (w, p) in refs.iter().zip(&preds) {
-                let mut wm = (*w).clone();
-                wm.target = w.target_m.clone();
-                let gt = crate::train::batch::camera_frame_target(&wm, 0, frames);
-                let fw: Vec<f32> = (0..frames).map(|t| w.frame_weight[t] * w.mask[t]).collect();
-                acc.add(w.clip, p, &gt, &fw);
-            }
-            acc.summary()
-        } else {
-            score(&refs, &preds)
-        };
+        let summary = score_model(m.arch() == "dstformer", &refs, &preds, frames);
         rows.push(Row { model: name, views: if m.arch() == "dstformer" { 1 } else { req.condition.views }, summary });
     }
     let wants = |b: &str| req.baselines.iter().any(|x| x == b);

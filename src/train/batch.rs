@@ -34,11 +34,11 @@ pub fn sta_tfm(ws: &[&Window], views: usize, frames: usize) -> Batch {
     }
 }
 
-/// The normalised world target rotated into camera `v`'s frame (root-centred,
-/// so only the rotation matters): the monocular target.
-pub fn camera_frame_target(w: &Window, v: usize, frames: usize) -> Vec<f32> {
+/// Root-centred world points [T, J, 3] of a window (its `target` or `target_m`)
+/// rotated into camera `v`'s frame (only the rotation matters): the monocular target.
+pub fn to_camera_frame(points: &[f32], w: &Window, v: usize, frames: usize) -> Vec<f32> {
     let cam = Camera::from_array(&w.cameras[v * 18..(v + 1) * 18]);
-    w.target
+    points
         .chunks(3)
         .take(frames * J)
         .flat_map(|p| {
@@ -61,7 +61,7 @@ pub fn dstformer(ws: &[&Window], views: usize, frames: usize) -> Batch {
                 continue;
             }
             x.extend_from_slice(&w.x2d[v * frames * J * 3..(v + 1) * frames * J * 3]);
-            target.extend(camera_frame_target(w, v, frames));
+            target.extend(to_camera_frame(&w.target, w, v, frames));
             weights.extend(m.iter().zip(&w.frame_weight).map(|(a, b)| a * b));
             n += 1;
         }

@@ -8,7 +8,6 @@ use crate::autograd::Tape;
 use crate::data::dataset::{Dataset, Split};
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
-use crate::eval::metrics::Accumulator;
 use crate::model::{AnyModel, LoadedModel};
 use crate::nn::weights;
 use crate::nn::Fwd;
@@ -140,8 +139,8 @@ fn make_batch(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize) -> B
     }
 }
 
-/// Forward + loss on one batch; returns (tape, loss var, param vars).
-fn forward_loss(m: &LoadedModel, b: &Batch, lambda: f32, dev: &Device) -> Result<(Tape, crate::autograd::Var, Vec<crate::autograd::Var>)> {
+/// Forward + loss on one batch; returns (tape, loss var, prediction var, param vars).
+fn forward_loss(m: &LoadedModel, b: &Batch, lambda: f32, dev: &Device) -> Result<(Tape, crate::autograd::Var, crate::autograd::Var, Vec<crate::autograd::Var>)> {
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
     let x = f.tape.leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
@@ -161,7 +160,7 @@ fn forward_loss(m: &LoadedModel, b: &Batch, lambda: f32, dev: &Device) -> Result
         loss = f.tape.add(loss, ve)?;
     }
     let vars = f.param_vars().to_vec();
-    Ok((tape, loss, vars))
+    Ok((tape, loss, y, vars))
 }
 
 /// Save a checkpoint: model, optimizer moments, step, epoch and configs (atomic).
@@ -223,31 +222,27 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, Ada
 pub fn validate(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, batch_size: usize, lambda: f32) -> Result<(f64, crate::eval::metrics::Summary)> {
     let dev = crate::eval::predict::device_of(m);
     let (mut loss_sum, mut n) = (0.0f64, 0usize);
-    let mut acc = Accumulator::default();
+    let mono = matches!(m.model, AnyModel::Dstformer(_));
+    // Multi-view models: the loss pass already holds each window's prediction, in window
+    // order. A monocular batch holds every valid view, so its view-0 predictions are redone.
+    let mut preds = Vec::with_capacity(ws.len());
     for chunk in ws.chunks(batch_size.max(1)) {
         let b = make_batch(m, chunk, views, frames);
         if b.x_shape[0] == 0 {
             continue;
         }
-        let (tape, loss, _) = forward_loss(m, &b, lambda, &dev)?;
+        let (tape, loss, y, _) = forward_loss(m, &b, lambda, &dev)?;
         loss_sum += tape.value(loss).to_vec()?[0] as f64 * chunk.len() as f64;
         n += chunk.len();
-    }
-    let is_mono = matches!(m.model, AnyModel::Dstformer(_));
-    let preds = crate::eval::predict::predict(m, ws, views, frames, batch_size, 0)?;
-    for (w, p) in ws.iter().zip(&preds) {
-        if is_mono {
-            // Camera-frame ground truth of view 0 (in metres), weighted by view 0's mask.
-            let mut wm = (*w).clone();
-            wm.target = w.target_m.clone();
-            let gt = batch::camera_frame_target(&wm, 0, frames);
-            let fw: Vec<f32> = (0..frames).map(|t| w.frame_weight[t] * w.mask[t]).collect();
-            acc.add(w.clip, p, &gt, &fw);
-        } else {
-            acc.add(w.clip, p, &w.target_m, &w.frame_weight);
+        if !mono {
+            preds.extend(tape.value(y).to_vec()?.chunks(frames * crate::data::skeleton::J * 3).map(|c| c.to_vec()));
         }
     }
-    Ok((if n > 0 { loss_sum / n as f64 } else { f64::NAN }, acc.summary()))
+    if mono {
+        preds = crate::eval::predict::predict(m, ws, views, frames, batch_size, 0)?;
+    }
+    let summary = crate::eval::run::score_model(mono, ws, &preds, frames);
+    Ok((if n > 0 { loss_sum / n as f64 } else { f64::NAN }, summary))
 }
 
 /// Train; `resume` continues from a checkpoint (the run's config comes from it).
@@ -301,7 +296,7 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
                 continue;
             }
             opt.cfg.lr = sched.at(opt.step);
-            let (tape, loss, vars) = forward_loss(&model, &b, cfg.lambda, device)?;
+            let (tape, loss, _, vars) = forward_loss(&model, &b, cfg.lambda, device)?;
             let grads = tape.backward(loss)?;
             opt.step(&mut model.store, &vars, &grads)?;
             let l = tape.value(loss).to_vec()?[0]; // the one readback per step
