@@ -188,12 +188,33 @@ fn short_training_lowers_validation_p_mpjpe_on_every_device() {
             let m0 = sta_tfm::model::LoadedModel::init(arch, "tiny", &dev, cfg.seed).unwrap();
             let val = ds.load(sta_tfm::data::dataset::Split::Val).unwrap();
             let vr: Vec<_> = val.iter().collect();
-            let (_, before) = run::validate(&m0, &vr, 4, 9, 4, 1.0).unwrap();
+            let (_, before) = run::validate(&m0, &vr, None, 4, 9, 4, 1.0).unwrap();
             let r = run::train(&cfg, &ds, &out, &dev, None, None).unwrap();
             let after = r.log.last().unwrap().val_p_mpjpe_mm;
             eprintln!("{arch} on {}: val P-MPJPE {:.1} -> {after:.1} mm", dev.name(), before.p_mpjpe.mean);
             assert!(after < before.p_mpjpe.mean, "{arch} on {}: {} -> {after}", dev.name(), before.p_mpjpe.mean);
             assert!(out.join("loss_curve.png").exists() && out.join("best.safetensors").exists());
         }
+    }
+}
+
+#[test]
+fn a_cached_frozen_backbone_trains_like_a_live_one() {
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let base = std::env::temp_dir().join(format!("sta-cache-{}", std::process::id()));
+    let (a, b) = (base.join("cached"), base.join("live"));
+    let cfg = TrainConfig { finetune_backbone: false, ..quick_cfg("sta-tfm") };
+    run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
+    run::train(&TrainConfig { cache_backbone_gib: 0.0, ..cfg.clone() }, &ds, &b, &Device::Cpu, None, None).unwrap();
+    let losses = |d: &Path| -> Vec<f64> { std::fs::read_to_string(d.join("steps.csv")).unwrap().lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse().unwrap()).collect() };
+    let (la, lb) = (losses(&a), losses(&b));
+    assert_eq!(la.len(), lb.len());
+    assert!(la.len() >= 4, "too few steps to compare: {}", la.len());
+    // The representation is the same function of the same input either way; only
+    // the batch it was computed in differs, which may change f32 rounding in the
+    // gemm (~1e-7 relative), amplified over a few optimizer steps: 1e-4 relative.
+    for (i, (x, y)) in la.iter().zip(&lb).enumerate() {
+        assert!((x - y).abs() <= 1e-4 * y.abs(), "step {i}: cached loss {x} vs live {y}");
     }
 }

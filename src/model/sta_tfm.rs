@@ -82,12 +82,32 @@ impl StaTfm {
         if mask.len() != b * v * t {
             return Err(Error::shape("sta-tfm", format!("mask needs B*V*T = {} values, got {}", b * v * t, mask.len())));
         }
-        let dev = f.tape.value(x).device();
-        let cb = self.cfg.bottleneck;
-        let d = j * cb;
-        // 1-2. backbone per view, bottleneck.
+        // 1. backbone per view.
         let xv = f.tape.reshape(x, &[b * v, t, j, 3])?;
         let rep = self.backbone.representation(f, xv)?; // [B*V, T, J, R]
+        self.forward_from_rep(f, rep, mask, b)
+    }
+
+    /// Stages 2-6 from the backbone's representation rep: [B*V, T, J, R]
+    /// (what `forward` computes first; a frozen backbone's output can be
+    /// computed once and cached), mask: [B, V, T] -> [B, T, J, 3].
+    ///
+    /// # Errors
+    /// On shape mismatch.
+    pub fn forward_from_rep(&self, f: &mut Fwd, rep: Var, mask: &[f32], b: usize) -> Result<Var> {
+        let s = f.tape.value(rep).shape().to_vec();
+        let (j, v, r) = (self.cfg.backbone.num_joints, self.cfg.views, self.cfg.backbone.dim_rep);
+        if s.len() != 4 || b == 0 || s[0] != b * v || s[2] != j || s[3] != r {
+            return Err(Error::shape("sta-tfm", format!("representation must be [B*{v}, T, {j}, {r}] with B = {b}, got {s:?}")));
+        }
+        let t = s[1];
+        if mask.len() != b * v * t {
+            return Err(Error::shape("sta-tfm", format!("mask needs B*V*T = {} values, got {}", b * v * t, mask.len())));
+        }
+        let dev = f.tape.value(rep).device();
+        let cb = self.cfg.bottleneck;
+        let d = j * cb;
+        // 2. bottleneck.
         let z = self.bottleneck.forward(f, rep)?; // [B*V, T, J, C_b]
         // 3. tokens [B, T, V, J*C_b] + view embedding.
         let z = f.tape.reshape(z, &[b, v, t, d])?;

@@ -46,6 +46,16 @@ pub struct TrainConfig {
     /// Use at most this many training / validation windows (quick runs).
     pub max_train: Option<usize>,
     pub max_val: Option<usize>,
+    /// STA-TFM with a frozen backbone: compute the backbone's representation
+    /// of every window once and train the fusion stage from it, when the cache
+    /// fits in this many GiB (0 disables). Exact: a frozen backbone's output
+    /// does not change during training.
+    #[serde(default = "default_cache_gib")]
+    pub cache_backbone_gib: f64,
+}
+
+fn default_cache_gib() -> f64 {
+    8.0
 }
 
 impl Default for TrainConfig {
@@ -65,6 +75,7 @@ impl Default for TrainConfig {
             finetune_backbone: false,
             max_train: None,
             max_val: None,
+            cache_backbone_gib: default_cache_gib(),
         }
     }
 }
@@ -139,18 +150,56 @@ fn make_batch(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize) -> B
     }
 }
 
-/// Forward + loss on one batch; returns (tape, loss var, prediction var, param vars).
-fn forward_loss(m: &LoadedModel, b: &Batch, lambda: f32, dev: &Device) -> Result<(Tape, crate::autograd::Var, crate::autograd::Var, Vec<crate::autograd::Var>)> {
+/// Frozen-backbone representations, one [V, T, J, R] vector per window, in window order.
+pub type RepCache = Vec<Vec<f32>>;
+
+/// The cache for `ws` when `m` is an STA-TFM whose backbone is frozen and the
+/// cache fits in `budget_gib`; None otherwise (with the reason printed).
+///
+/// # Errors
+/// On model errors.
+pub fn build_rep_cache(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, batch_size: usize, budget_gib: f64, what: &str) -> Result<Option<RepCache>> {
+    let AnyModel::StaTfm(s) = &m.model else { return Ok(None) };
+    if !s.cfg.freeze_backbone || budget_gib <= 0.0 || ws.is_empty() {
+        return Ok(None);
+    }
+    let per = views * frames * crate::data::skeleton::J * s.cfg.backbone.dim_rep;
+    let gib = (per * ws.len() * 4) as f64 / (1u64 << 30) as f64;
+    if gib > budget_gib {
+        eprintln!("backbone cache for {what}: {gib:.1} GiB exceeds the {budget_gib} GiB budget; running the frozen backbone every step instead");
+        return Ok(None);
+    }
+    let dev = crate::eval::predict::device_of(m);
+    let mut prog = Progress::new(&format!("backbone cache ({what}, {gib:.2} GiB)"), ws.len());
+    let mut out = Vec::with_capacity(ws.len());
+    for chunk in ws.chunks(batch_size.max(1)) {
+        let b = batch::sta_tfm(chunk, views, frames);
+        let mut tape = Tape::new();
+        let mut f = Fwd::new(&mut tape, &m.store);
+        let x = f.tape.leaf(Tensor::from_vec(&dev, &[chunk.len() * views, frames, b.x_shape[3], 3], b.x)?, false);
+        let rep = s.backbone.representation(&mut f, x)?; // [B*V, T, J, R]
+        out.extend(f.tape.value(rep).to_vec()?.chunks(per).map(|c| c.to_vec()));
+        prog.set(out.len());
+    }
+    Ok(Some(out))
+}
+
+/// Forward + loss on one batch, from the cached representations `rep` of its
+/// windows when given; returns (tape, loss var, prediction var, param vars).
+fn forward_loss(m: &LoadedModel, b: &Batch, rep: Option<&[&Vec<f32>]>, lambda: f32, dev: &Device) -> Result<(Tape, crate::autograd::Var, crate::autograd::Var, Vec<crate::autograd::Var>)> {
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let x = f.tape.leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
-    let y = match &m.model {
-        AnyModel::StaTfm(s) => s.forward(&mut f, x, &b.mask)?,
-        AnyModel::Mpl(p) => {
-            let y = p.forward(&mut f, x, Some(&b.mask))?;
-            f.tape.reshape(y, &b.target_shape)?
+    let y = match (&m.model, rep) {
+        (AnyModel::StaTfm(s), Some(rep)) => {
+            let (n, v, t) = (b.x_shape[0], b.x_shape[1], b.x_shape[2]);
+            let data: Vec<f32> = rep.iter().flat_map(|r| r.iter().copied()).collect();
+            let r = f.tape.leaf(Tensor::from_vec(dev, &[n * v, t, b.x_shape[3], s.cfg.backbone.dim_rep], data)?, false);
+            s.forward_from_rep(&mut f, r, &b.mask, n)?
         }
-        AnyModel::Dstformer(d) => d.forward(&mut f, x)?.out,
+        (model, _) => {
+            let x = f.tape.leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
+            forward_model(model, &mut f, x, b)?
+        }
     };
     let tg = f.tape.leaf(Tensor::from_vec(dev, &b.target_shape, b.target.clone())?, false);
     let mut loss = f.tape.mpjpe(y, tg, Some(&b.weights))?;
@@ -161,6 +210,17 @@ fn forward_loss(m: &LoadedModel, b: &Batch, lambda: f32, dev: &Device) -> Result
     }
     let vars = f.param_vars().to_vec();
     Ok((tape, loss, y, vars))
+}
+
+fn forward_model(model: &AnyModel, f: &mut Fwd, x: crate::autograd::Var, b: &Batch) -> Result<crate::autograd::Var> {
+    Ok(match model {
+        AnyModel::StaTfm(s) => s.forward(f, x, &b.mask)?,
+        AnyModel::Mpl(p) => {
+            let y = p.forward(f, x, Some(&b.mask))?;
+            f.tape.reshape(y, &b.target_shape)?
+        }
+        AnyModel::Dstformer(d) => d.forward(f, x)?.out,
+    })
 }
 
 /// Save a checkpoint: model, optimizer moments, step, epoch and configs (atomic).
@@ -219,19 +279,20 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, Ada
 ///
 /// # Errors
 /// On model errors.
-pub fn validate(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, batch_size: usize, lambda: f32) -> Result<(f64, crate::eval::metrics::Summary)> {
+pub fn validate(m: &LoadedModel, ws: &[&Window], cache: Option<&RepCache>, views: usize, frames: usize, batch_size: usize, lambda: f32) -> Result<(f64, crate::eval::metrics::Summary)> {
     let dev = crate::eval::predict::device_of(m);
     let (mut loss_sum, mut n) = (0.0f64, 0usize);
     let mono = matches!(m.model, AnyModel::Dstformer(_));
     // Multi-view models: the loss pass already holds each window's prediction, in window
     // order. A monocular batch holds every valid view, so its view-0 predictions are redone.
     let mut preds = Vec::with_capacity(ws.len());
-    for chunk in ws.chunks(batch_size.max(1)) {
+    for (k, chunk) in ws.chunks(batch_size.max(1)).enumerate() {
         let b = make_batch(m, chunk, views, frames);
         if b.x_shape[0] == 0 {
             continue;
         }
-        let (tape, loss, y, _) = forward_loss(m, &b, lambda, &dev)?;
+        let rep: Option<Vec<&Vec<f32>>> = cache.map(|c| c[k * batch_size.max(1)..][..chunk.len()].iter().collect());
+        let (tape, loss, y, _) = forward_loss(m, &b, rep.as_deref(), lambda, &dev)?;
         loss_sum += tape.value(loss).to_vec()?[0] as f64 * chunk.len() as f64;
         n += chunk.len();
         if !mono {
@@ -282,6 +343,9 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
     let mut best_val = log.iter().map(|l| l.val_p_mpjpe_mm).fold(f64::INFINITY, f64::min);
     let mut steps_csv = open_append(&out.join("steps.csv"), start_epoch == 0)?;
     let val_refs: Vec<&Window> = val_ws.iter().collect();
+    let train_refs: Vec<&Window> = train_ws.iter().collect();
+    let train_cache = build_rep_cache(&model, &train_refs, views, frames, cfg.batch, cfg.cache_backbone_gib, "training windows")?;
+    let val_cache = if train_cache.is_some() { build_rep_cache(&model, &val_refs, views, frames, cfg.batch, cfg.cache_backbone_gib, "validation windows")? } else { None };
     let end_epoch = stop_after.map_or(cfg.epochs, |s| (start_epoch + s).min(cfg.epochs));
     for epoch in start_epoch..end_epoch {
         let t0 = std::time::Instant::now();
@@ -296,7 +360,8 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
                 continue;
             }
             opt.cfg.lr = sched.at(opt.step);
-            let (tape, loss, _, vars) = forward_loss(&model, &b, cfg.lambda, device)?;
+            let rep: Option<Vec<&Vec<f32>>> = train_cache.as_ref().map(|c| idx.iter().map(|&i| &c[i]).collect());
+            let (tape, loss, _, vars) = forward_loss(&model, &b, rep.as_deref(), cfg.lambda, device)?;
             let grads = tape.backward(loss)?;
             opt.step(&mut model.store, &vars, &grads)?;
             let l = tape.value(loss).to_vec()?[0]; // the one readback per step
@@ -311,7 +376,7 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
         }
         let _ = steps_csv.flush();
         let train_secs = t0.elapsed().as_secs_f64();
-        let (val_loss, summary) = if val_refs.is_empty() { (f64::NAN, Default::default()) } else { validate(&model, &val_refs, views, frames, cfg.batch, cfg.lambda)? };
+        let (val_loss, summary) = if val_refs.is_empty() { (f64::NAN, Default::default()) } else { validate(&model, &val_refs, val_cache.as_ref(), views, frames, cfg.batch, cfg.lambda)? };
         let entry = EpochLog {
             epoch,
             step: opt.step,
