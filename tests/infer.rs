@@ -106,13 +106,64 @@ fn views_zero_one_many_and_ragged() {
 }
 
 #[test]
-fn long_inputs_run_window_by_window() {
+fn long_inputs_stream_their_output_in_bounded_memory() {
     let m = tiny_model();
-    let n = 3000;
-    let seq: Vec<Frame2d> = (0..n).map(|t| Some(person(t % 50))).collect();
-    let l = m.lift(&[seq.clone(), seq], &mut |_, _| {}).unwrap();
-    assert_eq!(l.poses.len(), n);
-    assert_eq!(l.stride, m.window / 2);
+    let n = 5000;
+    let views: Vec<Vec<Frame2d>> = (0..2).map(|v| (0..n).map(|t| Some(person((t + 7 * v) % 50))).collect()).collect();
+    let whole = m.lift(&views, &mut |_, _| {}).unwrap();
+    let plan = m.plan(&views).unwrap();
+    assert_eq!((whole.poses.len(), plan.stride), (n, m.window / 2));
+    // Frames come out in order while later windows are still to run: after each
+    // batch, every frame before the next batch's first window has been handed out.
+    let emitted = std::cell::Cell::new(0usize);
+    let mut checks = 0;
+    let mut progress = |done: usize, total: usize| {
+        if done < total {
+            assert!(emitted.get() >= plan.starts[done], "after {done} of {total} windows only {} frames were emitted", emitted.get());
+            checks += 1;
+        }
+    };
+    m.lift_each(&views, &mut progress, &mut |f| {
+        assert_eq!(f.index, emitted.get(), "frames out of order");
+        assert_eq!(f.pose, whole.poses[f.index]);
+        emitted.set(emitted.get() + 1);
+        Ok(())
+    })
+    .unwrap();
+    assert!(checks > 10, "too few progress calls to check streaming: {checks}");
+    assert_eq!(emitted.get(), n);
+    // The writer streams too: with --height the scale is fixed by the first HEIGHT_FRAMES frames.
+    let d = tmp("stream");
+    let p = d.join("long.csv");
+    let mut w = output::PoseWriter::create(&p, output::OutFormat::Csv, n, plan.window, plan.stride, 30.0, output::Scaling::Height(1.7), false).unwrap();
+    for t in 0..n {
+        w.push(sta_tfm::infer::lift::PoseFrame { index: t, pose: whole.poses[t], confidence: whole.confidence[t], views: whole.valid_views[t] }).unwrap();
+        assert_eq!(w.scale().is_some(), t + 1 >= output::HEIGHT_FRAMES, "frame {t}");
+    }
+    let scale = w.finish().unwrap();
+    assert_eq!(scale, output::height_scale(&whole.poses[..output::HEIGHT_FRAMES], 1.7));
+    assert_eq!(std::fs::read_to_string(&p).unwrap().lines().count(), n + 1);
+}
+
+#[test]
+fn an_interrupted_output_leaves_no_file() {
+    let d = tmp("interrupted");
+    let p = d.join("o.json");
+    let frame = |t| sta_tfm::infer::lift::PoseFrame { index: t, pose: person(t), confidence: 1.0, views: 2 };
+    {
+        let mut w = output::PoseWriter::create(&p, output::OutFormat::Json, 10, 9, 4, 30.0, output::Scaling::Fixed(1.0), false).unwrap();
+        w.push(frame(0)).unwrap();
+        let e = w.push(frame(2)).unwrap_err().to_string();
+        assert!(e.contains("frame 2 given where frame 1"), "{e}");
+        // Dropped unfinished (a crash, an error upstream).
+    }
+    assert!(!p.exists());
+    let mut w = output::PoseWriter::create(&p, output::OutFormat::Json, 10, 9, 4, 30.0, output::Scaling::Fixed(1.0), false).unwrap();
+    w.push(frame(0)).unwrap();
+    let e = w.finish().unwrap_err().to_string();
+    assert!(e.contains("1 of 10 frames"), "{e}");
+    assert!(!p.exists());
+    assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0, "a temporary file was left behind");
 }
 
 #[test]
@@ -146,7 +197,8 @@ fn outputs_in_every_format() {
     for ext in ["json", "csv", "trc", "safetensors"] {
         let p = d.join(format!("o.{ext}"));
         let f = output::OutFormat::choose(None, &p).unwrap();
-        output::write(&p, f, &l, scale, 30.0, "m", true).unwrap();
+        let used = output::write(&p, f, &l, output::Scaling::Height(1.8), 30.0, true).unwrap();
+        assert_eq!(used, scale, "{ext}: a clip shorter than HEIGHT_FRAMES is scaled by its whole median");
         assert!(std::fs::metadata(&p).unwrap().len() > 100, "{ext}");
     }
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("o.json")).unwrap()).unwrap();

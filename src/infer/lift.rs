@@ -114,6 +114,21 @@ impl Model {
     /// # Errors
     /// With no views, more views than the model has slots, or no frames.
     pub fn lift(&self, views: &[Vec<Frame2d>], progress: &mut dyn FnMut(usize, usize)) -> Result<Lifted> {
+        let (mut poses, mut confidence, mut valid_views) = (Vec::new(), Vec::new(), Vec::new());
+        let plan = self.lift_each(views, progress, &mut |f| {
+            poses.push(f.pose);
+            confidence.push(f.confidence);
+            valid_views.push(f.views);
+            Ok(())
+        })?;
+        Ok(Lifted { poses, confidence, valid_views, window: plan.window, stride: plan.stride, warnings: plan.warnings })
+    }
+
+    /// How a sequence will be lifted, and what is wrong with it, before any model work.
+    ///
+    /// # Errors
+    /// With no views, more views than the model has slots, or no frames.
+    pub fn plan(&self, views: &[Vec<Frame2d>]) -> Result<LiftPlan> {
         if views.is_empty() {
             return Err(Error::Invalid("no views given; STA-TFM lifts 2 to 4 calibration-free camera views".into()));
         }
@@ -130,41 +145,8 @@ impl Model {
         if n > t_n && *starts.last().unwrap() != n - t_n {
             starts.push(n - t_n);
         }
-        let mut sum = vec![[[0.0f32; 3]; J]; n];
-        let mut wsum = vec![0.0f32; n];
-        let batch = 8;
-        for (k, chunk) in starts.chunks(batch).enumerate() {
-            let outs = self.run(views, chunk)?;
-            for (st, out) in chunk.iter().zip(outs) {
-                for t in 0..t_n.min(n - st) {
-                    // Triangular weights: a window's edges count least, so seams blend.
-                    let w = (t + 1).min(t_n - t) as f32;
-                    for j in 0..J {
-                        for c in 0..3 {
-                            sum[st + t][j][c] += w * out[(t * J + j) * 3 + c];
-                        }
-                    }
-                    wsum[st + t] += w;
-                }
-            }
-            progress(((k + 1) * batch).min(starts.len()), starts.len());
-        }
-        let poses: Vec<[[f32; 3]; J]> = sum.iter().zip(&wsum).map(|(p, w)| p.map(|q| q.map(|c| c / w.max(1e-12)))).collect();
-        let mut confidence = vec![0.0f32; n];
-        let mut valid_views = vec![0usize; n];
-        for seq in views {
-            for t in 0..n {
-                if let Some(Some(kp)) = seq.get(t) {
-                    let vis: Vec<f32> = kp.iter().filter(|k| k[2] > 0.0).map(|k| k[2]).collect();
-                    if vis.len() >= MIN_VISIBLE {
-                        valid_views[t] += 1;
-                        confidence[t] += vis.iter().sum::<f32>() / vis.len() as f32 / self.views as f32;
-                    }
-                }
-            }
-        }
         let mut warnings = Vec::new();
-        let poor = valid_views.iter().filter(|&&v| v < 2).count();
+        let poor = (0..n).filter(|&t| frame_stats(views, t, self.views).1 < 2).count();
         if poor * 2 > n {
             warnings.push(format!("fewer than two views have data in {poor} of {n} frames; STA-TFM needs at least two views, so accuracy will be poor"));
         }
@@ -172,8 +154,98 @@ impl Model {
         if lens.iter().any(|&l| l * 2 < n) {
             warnings.push(format!("views have very different frame counts ({lens:?}); frames are aligned by index and missing frames are masked"));
         }
-        Ok(Lifted { poses, confidence, valid_views, window: t_n, stride, warnings })
+        Ok(LiftPlan { frames: n, window: t_n, stride, starts, warnings })
     }
+
+    /// Lift a sequence and hand each frame to `emit` in order as soon as no
+    /// later window overlaps it: the blend keeps one window of frames, so
+    /// output memory is bounded however long the input is.
+    ///
+    /// # Errors
+    /// As [`Model::plan`], on model errors, or what `emit` returns.
+    pub fn lift_each(&self, views: &[Vec<Frame2d>], progress: &mut dyn FnMut(usize, usize), emit: &mut dyn FnMut(PoseFrame) -> Result<()>) -> Result<LiftPlan> {
+        let plan = self.plan(views)?;
+        let (n, t_n) = (plan.frames, plan.window);
+        // Blend accumulators for frames base..base + len: sum [len][J][3], weight [len].
+        let mut base = 0usize;
+        let mut sum: std::collections::VecDeque<([[f32; 3]; J], f32)> = std::collections::VecDeque::new();
+        let mut flush = |upto: usize, base: &mut usize, sum: &mut std::collections::VecDeque<([[f32; 3]; J], f32)>| -> Result<()> {
+            while *base < upto {
+                let (p, w) = sum.pop_front().unwrap_or(([[0.0; 3]; J], 0.0));
+                let (confidence, valid) = frame_stats(views, *base, self.views);
+                emit(PoseFrame { index: *base, pose: p.map(|q| q.map(|c| c / w.max(1e-12))), confidence, views: valid })?;
+                *base += 1;
+            }
+            Ok(())
+        };
+        let batch = 8;
+        let chunks: Vec<&[usize]> = plan.starts.chunks(batch).collect();
+        for (k, chunk) in chunks.iter().enumerate() {
+            let outs = self.run(views, chunk)?;
+            for (&st, out) in chunk.iter().zip(outs) {
+                for t in 0..t_n.min(n - st) {
+                    let idx = st + t - base;
+                    while sum.len() <= idx {
+                        sum.push_back(([[0.0; 3]; J], 0.0));
+                    }
+                    // Triangular weights: a window's edges count least, so seams blend.
+                    let w = (t + 1).min(t_n - t) as f32;
+                    let slot = &mut sum[idx];
+                    for j in 0..J {
+                        for c in 0..3 {
+                            slot.0[j][c] += w * out[(t * J + j) * 3 + c];
+                        }
+                    }
+                    slot.1 += w;
+                }
+            }
+            // Frames before the next batch's first window are final.
+            let upto = chunks.get(k + 1).map_or(n, |c| c[0]);
+            flush(upto, &mut base, &mut sum)?;
+            progress(((k + 1) * batch).min(plan.starts.len()), plan.starts.len());
+        }
+        Ok(plan)
+    }
+}
+
+/// One finished output frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseFrame {
+    pub index: usize,
+    /// (x, y, z) per H36M joint, root-centred, normalised, Z up.
+    pub pose: [[f32; 3]; J],
+    /// Mean over view slots of (valid ? mean keypoint confidence : 0).
+    pub confidence: f32,
+    /// Views with data in this frame.
+    pub views: usize,
+}
+
+/// The windows a sequence is lifted with.
+#[derive(Clone, Debug)]
+pub struct LiftPlan {
+    pub frames: usize,
+    pub window: usize,
+    pub stride: usize,
+    /// First frame of each window.
+    pub starts: Vec<usize>,
+    pub warnings: Vec<String>,
+}
+
+/// (confidence, valid views) of frame `t`: a view counts when it has at least
+/// MIN_VISIBLE keypoints; confidence is the mean over `slots` view slots of the
+/// valid views' mean keypoint confidence.
+fn frame_stats(views: &[Vec<Frame2d>], t: usize, slots: usize) -> (f32, usize) {
+    let (mut conf, mut valid) = (0.0f32, 0usize);
+    for seq in views {
+        if let Some(Some(kp)) = seq.get(t) {
+            let (s, k) = kp.iter().filter(|k| k[2] > 0.0).fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
+            if k >= MIN_VISIBLE {
+                valid += 1;
+                conf += s / k as f32 / slots as f32;
+            }
+        }
+    }
+    (conf, valid)
 }
 
 /// Live capture: push one frame (all views) at a time; every `stride` frames,

@@ -57,21 +57,44 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         }
         seqs.push(s.frames);
     }
-    let mut prog: Option<crate::progress::Progress> = None;
-    let lifted = model.lift(&seqs, &mut |d, t| prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t)).set(d))?;
-    for w in &lifted.warnings {
+    let plan = model.plan(&seqs)?;
+    for w in &plan.warnings {
         let _ = writeln!(report, "warning: {w}");
         eprintln!("warning: {w}");
     }
-    let (scale, units) = match req.height {
-        Some(h) => (output::height_scale(&lifted.poses, h), "m"),
-        None => (1.0, "normalised"),
+    let shown = match &req.render {
+        Some(r) => Some(render::frames_shown(r, plan.frames, 120)?),
+        None => None,
     };
-    output::write(&req.out, out_fmt, &lifted, scale, req.fps, units, req.angles)?;
-    let _ = writeln!(report, "lifted {} frames with windows of {} frames, stride {} (overlaps blended); poses root-centred, {units}, Z up", lifted.poses.len(), lifted.window, lifted.stride);
+    let scaling = match req.height {
+        Some(h) => output::Scaling::Height(h),
+        None => output::Scaling::Fixed(1.0),
+    };
+    // Poses stream to the output as windows finish; only the frames the
+    // picture shows are kept.
+    let mut writer = output::PoseWriter::create(&req.out, out_fmt, plan.frames, plan.window, plan.stride, req.fps, scaling, req.angles)?;
+    let mut kept = Vec::new();
+    let mut prog: Option<crate::progress::Progress> = None;
+    model.lift_each(&seqs, &mut |d, t| prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t)).set(d), &mut |f| {
+        if shown.as_ref().is_some_and(|(picks, _)| picks.binary_search(&f.index).is_ok()) {
+            kept.push(f);
+        }
+        writer.push(f)
+    })?;
+    let scale = writer.finish()?;
+    let units = match req.height {
+        Some(h) => format!("metres (scaled by {scale:.4} so the median standing height over the first {} frames is {h} m)", output::HEIGHT_FRAMES),
+        None => "normalised".into(),
+    };
+    let _ = writeln!(report, "lifted {} frames with windows of {} frames, stride {} (overlaps blended); poses root-centred, {units}, Z up", plan.frames, plan.window, plan.stride);
     let _ = writeln!(report, "wrote {}", req.out.display());
-    if let Some(r) = &req.render {
-        render::render(r, &seqs, &lifted, req.fps, 120)?;
+    if let (Some(r), Some((_, step))) = (&req.render, &shown) {
+        // The picture shows poses at the output's scale.
+        let kept: Vec<_> = kept.into_iter().map(|mut f| {
+            f.pose = f.pose.map(|q| q.map(|c| c * scale));
+            f
+        }).collect();
+        render::render_frames(r, &seqs, &kept, req.fps, *step)?;
         let _ = writeln!(report, "wrote {}", r.display());
     }
     Ok(report)

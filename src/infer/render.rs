@@ -3,14 +3,15 @@
 
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
-use crate::infer::lift::{Frame2d, Lifted};
+use crate::infer::lift::{Frame2d, Lifted, PoseFrame};
 use crate::progress::Progress;
 use crate::viz::{self, Canvas};
 use std::path::Path;
 
 const PANEL: usize = 240;
 
-fn frame_canvas(views: &[Vec<Frame2d>], bounds: &[[f32; 4]], l: &Lifted, t: usize, extent: f32) -> Canvas {
+fn frame_canvas(views: &[Vec<Frame2d>], bounds: &[[f32; 4]], f: &PoseFrame, extent: f32) -> Canvas {
+    let t = f.index;
     let v_n = views.len();
     let mut c = Canvas::new(PANEL * (v_n + 2), PANEL + 24, viz::WHITE);
     for (v, seq) in views.iter().enumerate() {
@@ -18,9 +19,9 @@ fn frame_canvas(views: &[Vec<Frame2d>], bounds: &[[f32; 4]], l: &Lifted, t: usiz
         let p = viz::panel_2d(&kp, PANEL, bounds[v], &format!("CAM {}", v + 1));
         c.paste(&p, v * PANEL, 0);
     }
-    c.paste(&viz::panel_3d(&l.poses[t], PANEL, 0.0, extent, "3D FRONT"), v_n * PANEL, 0);
-    c.paste(&viz::panel_3d(&l.poses[t], PANEL, 90.0, extent, "3D SIDE"), (v_n + 1) * PANEL, 0);
-    c.text(6, PANEL + 6, &format!("FRAME {t}  VIEWS {}  CONF {:.2}", l.valid_views[t], l.confidence[t]), 2, viz::BLACK);
+    c.paste(&viz::panel_3d(&f.pose, PANEL, 0.0, extent, "3D FRONT"), v_n * PANEL, 0);
+    c.paste(&viz::panel_3d(&f.pose, PANEL, 90.0, extent, "3D SIDE"), (v_n + 1) * PANEL, 0);
+    c.text(6, PANEL + 6, &format!("FRAME {t}  VIEWS {}  CONF {:.2}", f.views, f.confidence), 2, viz::BLACK);
     c
 }
 
@@ -43,41 +44,61 @@ fn view_bounds(views: &[Vec<Frame2d>]) -> Vec<[f32; 4]> {
         .collect()
 }
 
-/// Write `out` as an animated GIF (`.gif`, every `step`-th frame at `fps / step`) or a
-/// PNG strip of 8 evenly spaced frames (`.png`).
+/// What a render of `n` frames shows: the frame indices and the GIF step
+/// (`.gif`: every `step`-th frame, at most `max_frames`; `.png`: a strip of 8
+/// evenly spaced frames), so a caller streaming poses keeps only those.
 ///
 /// # Errors
-/// For other extensions, or when encoding or writing fails.
-pub fn render(out: &Path, views: &[Vec<Frame2d>], l: &Lifted, fps: f64, max_frames: usize) -> Result<()> {
-    let bounds = view_bounds(views);
-    let extent = l.poses.iter().flat_map(|p| p.iter().flat_map(|q| q.iter().map(|c| c.abs()))).fold(0.1f32, f32::max).min(2.0) * 1.1;
-    let n = l.poses.len();
+/// For an extension other than .gif or .png.
+pub fn frames_shown(out: &Path, n: usize, max_frames: usize) -> Result<(Vec<usize>, usize)> {
     let ext = out.extension().and_then(|x| x.to_str()).unwrap_or("").to_lowercase();
     match ext.as_str() {
         "gif" => {
             let step = n.div_ceil(max_frames.max(1)).max(1);
-            let frames: Vec<usize> = (0..n).step_by(step).collect();
-            let first = frame_canvas(views, &bounds, l, 0, extent);
+            Ok(((0..n).step_by(step).collect(), step))
+        }
+        "png" => {
+            let mut picks: Vec<usize> = (0..8.min(n)).map(|k| if n <= 8 { k } else { k * (n - 1) / 7 }).collect();
+            picks.dedup();
+            Ok((picks, 1))
+        }
+        o => Err(Error::Invalid(format!("--render {}: the extension must be .gif or .png, not {o:?}", out.display()))),
+    }
+}
+
+/// Write `out` (see [`frames_shown`]) from the shown frames' poses, in order.
+///
+/// # Errors
+/// For other extensions, no frames, or when encoding or writing fails.
+pub fn render_frames(out: &Path, views: &[Vec<Frame2d>], shown: &[PoseFrame], fps: f64, step: usize) -> Result<()> {
+    if shown.is_empty() {
+        return Err(Error::Invalid(format!("--render {}: no frames to draw", out.display())));
+    }
+    let bounds = view_bounds(views);
+    let extent = shown.iter().flat_map(|f| f.pose.iter().flat_map(|q| q.iter().map(|c| c.abs()))).fold(0.1f32, f32::max).min(2.0) * 1.1;
+    let ext = out.extension().and_then(|x| x.to_str()).unwrap_or("").to_lowercase();
+    match ext.as_str() {
+        "gif" => {
+            let first = frame_canvas(views, &bounds, &shown[0], extent);
             let mut bytes = Vec::new();
             {
                 let mut enc = gif::Encoder::new(&mut bytes, first.w as u16, first.h as u16, &[]).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                 enc.set_repeat(gif::Repeat::Infinite).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                 let delay = ((100.0 * step as f64 / fps).round() as u16).max(2);
-                let mut p = Progress::new("render", frames.len());
-                for (k, &t) in frames.iter().enumerate() {
-                    let c = frame_canvas(views, &bounds, l, t, extent);
+                let mut p = Progress::new("render", shown.len());
+                for (k, f) in shown.iter().enumerate() {
+                    let c = frame_canvas(views, &bounds, f, extent);
                     let rgb: Vec<u8> = c.px.iter().flatten().copied().collect();
-                    let mut f = gif::Frame::from_rgb_speed(c.w as u16, c.h as u16, &rgb, 20);
-                    f.delay = delay;
-                    enc.write_frame(&f).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
+                    let mut g = gif::Frame::from_rgb_speed(c.w as u16, c.h as u16, &rgb, 20);
+                    g.delay = delay;
+                    enc.write_frame(&g).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                     p.set(k + 1);
                 }
             }
             crate::nn::weights::write_atomic(out, &bytes)
         }
         "png" => {
-            let picks: Vec<usize> = (0..8.min(n)).map(|k| k * (n - 1) / 7.max(1).min(n.max(2) - 1)).collect();
-            let tiles: Vec<Canvas> = picks.iter().map(|&t| frame_canvas(views, &bounds, l, t.min(n - 1), extent)).collect();
+            let tiles: Vec<Canvas> = shown.iter().map(|f| frame_canvas(views, &bounds, f, extent)).collect();
             let (w, h) = (tiles[0].w, tiles[0].h);
             let mut strip = Canvas::new(w, h * tiles.len(), viz::WHITE);
             for (k, t) in tiles.iter().enumerate() {
@@ -87,4 +108,14 @@ pub fn render(out: &Path, views: &[Vec<Frame2d>], l: &Lifted, fps: f64, max_fram
         }
         o => Err(Error::Invalid(format!("--render {}: the extension must be .gif or .png, not {o:?}", out.display()))),
     }
+}
+
+/// Write `out` as an animated GIF or a PNG strip of a whole lifted sequence.
+///
+/// # Errors
+/// As [`render_frames`].
+pub fn render(out: &Path, views: &[Vec<Frame2d>], l: &Lifted, fps: f64, max_frames: usize) -> Result<()> {
+    let (picks, step) = frames_shown(out, l.poses.len(), max_frames)?;
+    let shown: Vec<PoseFrame> = picks.iter().map(|&t| PoseFrame { index: t, pose: l.poses[t], confidence: l.confidence[t], views: l.valid_views[t] }).collect();
+    render_frames(out, views, &shown, fps, step)
 }
