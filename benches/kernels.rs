@@ -60,6 +60,19 @@ fn bench_matmul(c: &mut Criterion) {
                 })
             });
         }
+        // Mixed precision's kernel (f16 products, f32 accumulation), GPUs with SHADER_F16 only.
+        if dev.gpu().is_some_and(|g| g.has_f16()) {
+            let n = if is_lavapipe(&dev) { 256 } else { 1024 };
+            let (a, b) = (filled(&dev, &[n, n]), filled(&dev, &[n, n]));
+            group.throughput(Throughput::Elements((2 * n * n * n) as u64));
+            group.bench_with_input(BenchmarkId::new(format!("{name} forward f16 FLOP"), format!("{n}x{n}x{n}")), &n, |bch, _| {
+                bch.iter(|| {
+                    let c = matmul::forward_f16(&a, &b, None, false, false).unwrap();
+                    dev.sync().unwrap();
+                    c
+                })
+            });
+        }
         // A Linear layer of MotionBERT-Lite: [4*36*17 rows, 256] x [1024, 256]^T, forward and backward.
         let rows = 4 * 36 * 17 * scale();
         let (x, w) = (filled(&dev, &[rows, 256]), filled(&dev, &[1024, 256]));

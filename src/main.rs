@@ -125,6 +125,13 @@ enum Cmd {
         /// window once when it fits in this many GiB (0: run the backbone every step).
         #[arg(long, default_value_t = 8.0)]
         cache_gib: f64,
+        /// f32, or mixed (f16 products in every matmul, f32 accumulation and
+        /// master weights, dynamic loss scaling; a GPU with SHADER_F16 only).
+        #[arg(long, default_value = "f32")]
+        precision: String,
+        /// Mixed precision: the initial loss scale.
+        #[arg(long, default_value_t = 4096.0)]
+        loss_scale: f32,
         #[arg(long)]
         device: Option<String>,
     },
@@ -411,12 +418,12 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {} ({} clips)", out.display(), m.clips.len());
             Ok(())
         }
-        Cmd::Train { arch, preset, data, out, epochs, batch, lr, lambda, weight_decay, clip, seed, backbone, finetune_backbone, resume, max_train, max_val, cache_gib, device } => {
+        Cmd::Train { arch, preset, data, out, epochs, batch, lr, lambda, weight_decay, clip, seed, backbone, finetune_backbone, resume, max_train, max_val, cache_gib, precision, loss_scale, device } => {
             use sta_tfm::train::run::{train, TrainConfig};
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
             anyhow::ensure!(epochs >= 1 && batch >= 1, "--epochs and --batch must be at least 1");
-            let cfg = TrainConfig { arch, preset, epochs, batch, lr, lambda, weight_decay, clip: (clip > 0.0).then_some(clip), seed, backbone, finetune_backbone, max_train, max_val, cache_backbone_gib: cache_gib, ..Default::default() };
+            let cfg = TrainConfig { arch, preset, epochs, batch, lr, lambda, weight_decay, clip: (clip > 0.0).then_some(clip), seed, backbone, finetune_backbone, max_train, max_val, cache_backbone_gib: cache_gib, precision: sta_tfm::train::run::Precision::parse(&precision)?, loss_scale, ..Default::default() };
             eprintln!("training {} ({}) on {} with {}", cfg.arch, cfg.preset, data.display(), dev.name());
             let r = train(&cfg, &ds, &out, &dev, resume.as_deref(), None)?;
             if let Some(l) = r.log.last() {

@@ -218,3 +218,35 @@ fn a_cached_frozen_backbone_trains_like_a_live_one() {
         assert!((x - y).abs() <= 1e-4 * y.abs(), "step {i}: cached loss {x} vs live {y}");
     }
 }
+
+#[test]
+fn mixed_precision_training_learns_and_recovers_from_overflow() {
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let cfg = TrainConfig { epochs: 4, precision: run::Precision::Mixed, ..quick_cfg("sta-tfm") };
+    let e = run::train(&cfg, &ds, &std::env::temp_dir().join(format!("sta-mixed-cpu-{}", std::process::id())), &Device::Cpu, None, None).unwrap_err().to_string();
+    assert!(e.contains("GPU"), "{e}");
+    let Some(dev) = common::gpu() else { return };
+    if !dev.gpu().unwrap().has_f16() {
+        eprintln!("SKIPPING mixed-precision training: the adapter has no SHADER_F16");
+        return;
+    }
+    let val = ds.load(sta_tfm::data::dataset::Split::Val).unwrap();
+    let vr: Vec<_> = val.iter().collect();
+    let m0 = sta_tfm::model::LoadedModel::init("sta-tfm", "tiny", &dev, cfg.seed).unwrap();
+    let (_, before) = run::validate(&m0, &vr, None, 4, 9, 4, 1.0).unwrap();
+    // Started at 2^24, the scaled gradients overflow f16 (max 65504): those steps are
+    // skipped and the scale halves until they fit; training then proceeds.
+    let out = std::env::temp_dir().join(format!("sta-mixed-{}", std::process::id()));
+    let r = run::train(&TrainConfig { loss_scale: 16_777_216.0, ..cfg.clone() }, &ds, &out, &dev, None, None).unwrap();
+    assert!(!dev.gpu().unwrap().mixed_precision(), "training must switch mixed precision off again");
+    let after = r.log.last().unwrap().val_p_mpjpe_mm;
+    eprintln!("mixed precision on {}: val P-MPJPE {:.1} -> {after:.1} mm", dev.name(), before.p_mpjpe.mean);
+    assert!(after < before.p_mpjpe.mean, "{} -> {after}", before.p_mpjpe.mean);
+    let ck = sta_tfm::nn::weights::read(&r.latest).unwrap();
+    let f: Vec<f64> = ck.metadata["loss_scale"].split(' ').map(|x| x.parse().unwrap()).collect();
+    let (scale, skipped, step): (f64, f64, f64) = (f[0], f[2], ck.metadata["step"].parse().unwrap());
+    let batches = std::fs::read_to_string(out.join("steps.csv")).unwrap().lines().count() - 1;
+    assert!(skipped >= 1.0 && scale < 16_777_216.0, "no overflow was seen: scale {scale}, skipped {skipped}");
+    assert_eq!(step + skipped, batches as f64, "applied + skipped steps must equal the batches run");
+}

@@ -7,7 +7,7 @@ use sta_tfm::gpu::shaders::SHADERS;
 fn every_shader_validates_with_naga() {
     for (kernel, (file, src)) in SHADERS {
         let module = naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{file} ({kernel:?}): {}", e.emit_to_string(src)));
-        let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty());
+        let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::SHADER_FLOAT16);
         v.validate(&module).unwrap_or_else(|e| panic!("{file}: validation failed: {e:?}"));
         assert!(module.entry_points.iter().any(|e| e.name == "main" && e.stage == naga::ShaderStage::Compute), "{file}: no compute entry point `main`");
     }

@@ -100,6 +100,8 @@ pub struct Gpu {
     /// Largest binding in bytes that launchers may use (the adapter's limit, or
     /// a smaller one set by tests to exercise the splitting paths).
     max_binding: Mutex<u64>,
+    /// Mixed precision: matmuls use f16 arithmetic (matmul_f16.wgsl).
+    mixed_precision: std::sync::atomic::AtomicBool,
 }
 
 impl std::fmt::Debug for Gpu {
@@ -199,6 +201,7 @@ impl Gpu {
             first_error,
             stats: Mutex::default(),
             max_binding: Mutex::new(max_binding),
+            mixed_precision: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -217,6 +220,24 @@ impl Gpu {
     /// True for adapters that run on the host CPU (lavapipe, SwiftShader, WARP).
     pub fn is_cpu_adapter(&self) -> bool {
         self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// Switch mixed precision (f16 products, f32 accumulation and storage in
+    /// every matmul, forward and backward) on or off for this device.
+    ///
+    /// # Errors
+    /// When switching on and the adapter lacks `SHADER_F16`.
+    pub fn set_mixed_precision(&self, on: bool) -> crate::error::Result<()> {
+        if on && !self.has_f16() {
+            return Err(crate::error::Error::Gpu(format!("{}: mixed precision needs the SHADER_F16 feature, which this adapter lacks; use f32", self.info.name)));
+        }
+        self.mixed_precision.store(on, std::sync::atomic::Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// True while mixed precision is on.
+    pub fn mixed_precision(&self) -> bool {
+        self.mixed_precision.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// True when `SHADER_F16` was enabled on this device.

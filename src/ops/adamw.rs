@@ -38,7 +38,8 @@ struct Params {
     bc1: f32,
     bc2: f32,
     max_norm: f32,
-    _p: [u32; 2],
+    inv_scale: f32,
+    skip_nonfinite: u32,
 }
 
 /// One AdamW step at `step` (1-based) on `param`, `m`, `v` in place.
@@ -47,6 +48,18 @@ struct Params {
 /// # Errors
 /// On shape mismatch or step 0.
 pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, grad_sq_norm: &Tensor, step: u64, cfg: &AdamWConfig) -> Result<()> {
+    step_scaled(param, grad, m, v, grad_sq_norm, step, cfg, None)
+}
+
+/// [`step`] for gradients of a loss multiplied by a loss scale S (mixed
+/// precision): `unscale` = Some(1 / S) divides the gradients (and their norm)
+/// by S, and a non-finite `grad_sq_norm` (an f16 overflow somewhere) skips the
+/// step, leaving param, m and v as they were.
+///
+/// # Errors
+/// As [`step`].
+#[allow(clippy::too_many_arguments)]
+pub fn step_scaled(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, grad_sq_norm: &Tensor, step: u64, cfg: &AdamWConfig, unscale: Option<f32>) -> Result<()> {
     if grad.shape() != param.shape() || m.shape() != param.shape() || v.shape() != param.shape() {
         return Err(Error::shape("adamw", format!("param {:?}, grad {:?}, m {:?}, v {:?} differ", param.shape(), grad.shape(), m.shape(), v.shape())));
     }
@@ -58,7 +71,10 @@ pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, g
     match common_gpu("adamw", &[param, grad, m, v, grad_sq_norm]) {
         None => {
             let gsq = grad_sq_norm.cpu()[0];
-            cpu::step(param.cpu_mut(), grad.cpu(), m.cpu_mut(), v.cpu_mut(), gsq, bc1, bc2, cfg);
+            if unscale.is_some() && !gsq.is_finite() {
+                return Ok(());
+            }
+            cpu::step_unscaled(param.cpu_mut(), grad.cpu(), m.cpu_mut(), v.cpu_mut(), gsq, bc1, bc2, cfg, unscale.unwrap_or(1.0));
             Ok(())
         }
         Some(gpu) => {
@@ -74,7 +90,8 @@ pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, g
                 bc1: bc1 as f32,
                 bc2: bc2 as f32,
                 max_norm: cfg.max_grad_norm.unwrap_or(0.0),
-                _p: [0; 2],
+                inv_scale: unscale.unwrap_or(1.0),
+                skip_nonfinite: unscale.is_some() as u32,
             };
             gpu.dispatch(
                 Kernel::Adamw,
@@ -102,12 +119,19 @@ pub mod cpu {
     /// Twin of adamw.wgsl.
     #[allow(clippy::too_many_arguments)]
     pub fn step<R: Real>(p: &mut [R], g: &[R], m: &mut [R], v: &mut [R], grad_sq_norm: R, bc1: f64, bc2: f64, cfg: &AdamWConfig) {
-        let c = clip_factor(grad_sq_norm, cfg.max_grad_norm);
+        step_unscaled(p, g, m, v, grad_sq_norm, bc1, bc2, cfg, 1.0)
+    }
+
+    /// Twin of adamw.wgsl with gradients multiplied by `inv_scale` (1: plain AdamW).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_unscaled<R: Real>(p: &mut [R], g: &[R], m: &mut [R], v: &mut [R], grad_sq_norm: R, bc1: f64, bc2: f64, cfg: &AdamWConfig, inv_scale: f32) {
+        let s = R::from_f64(inv_scale as f64);
+        let c = clip_factor(grad_sq_norm * s * s, cfg.max_grad_norm);
         let f = |x: f32| R::from_f64(x as f64);
         let (lr, b1, b2, eps, wd) = (f(cfg.lr), f(cfg.beta1), f(cfg.beta2), f(cfg.eps), f(cfg.weight_decay));
         let (bc1, sbc2) = (R::from_f64(bc1), R::from_f64(bc2).sqrt());
         for i in 0..p.len() {
-            let gi = c * g[i];
+            let gi = c * s * g[i];
             let pi = p[i] * (R::ONE - lr * wd);
             m[i] = b1 * m[i] + (R::ONE - b1) * gi;
             v[i] = b2 * v[i] + (R::ONE - b2) * gi * gi;

@@ -103,6 +103,40 @@ pub fn forward(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, tra
     }
 }
 
+/// `op(a) @ op(b) (+ bias)` with f16 products and f32 accumulation whatever
+/// the device's precision setting: matmul_f16.wgsl on a GPU (which needs
+/// SHADER_F16), its twin [`cpu::matmul_f16`] on the CPU. For tests and benchmarks.
+///
+/// # Errors
+/// On shape mismatch, or a GPU without f16.
+pub fn forward_f16(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool) -> Result<Tensor> {
+    let (g, out_shape) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
+    if let Some(bias) = bias {
+        if bias.shape() != [g.n] {
+            return Err(Error::shape("matmul", format!("bias must be [{}], got {:?}", g.n, bias.shape())));
+        }
+    }
+    let mut ts = vec![a, b];
+    ts.extend(bias);
+    match common_gpu("matmul", &ts) {
+        None => {
+            let mut c = vec![0.0f32; g.batch * g.m * g.n];
+            cpu::matmul_f16(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
+            Ok(Tensor::from_cpu(&out_shape, c))
+        }
+        Some(gpu) => {
+            if !gpu.has_f16() {
+                return Err(Error::Gpu(format!("{}: no SHADER_F16, so no f16 matmul", gpu.describe())));
+            }
+            let c = gpu.alloc(g.batch * g.m * g.n);
+            let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
+            let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate: false, bias: true, f16: true };
+            launch_part(&gpu, &g, [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs], a.buf(), b.buf(), bias.map(|t| t.buf()), &c, part)?;
+            Ok(Tensor::from_gpu(&gpu, &out_shape, c))
+        }
+    }
+}
+
 /// Gradients of `c = op(a) @ op(b) + bias` given dc; entries are computed only where `need` is set.
 ///
 /// # Errors
@@ -200,7 +234,7 @@ pub fn launch(
     accumulate: bool,
 ) -> Result<()> {
     let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
-    let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate, bias: true };
+    let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate, bias: true, f16: gpu.mixed_precision() };
     launch_part(gpu, g, [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs], a, b, bias, c, part)
 }
 
@@ -214,6 +248,8 @@ struct Part {
     c_off: usize,
     accumulate: bool,
     bias: bool,
+    /// f16 arithmetic (matmul_f16.wgsl).
+    f16: bool,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -270,7 +306,7 @@ fn launch_part(
         };
         let tiles = p.batch * p.m.div_ceil(32) * n.div_ceil(32);
         gpu.dispatch(
-            Kernel::Matmul,
+            if p.f16 { Kernel::MatmulF16 } else { Kernel::Matmul },
             &[Binding::range(a, ab, al), Binding::range(b, bb, bl), bias_b, Binding::range(c, cb, cl)],
             &params,
             groups_for(tiles, 1),
@@ -354,6 +390,31 @@ pub mod cpu {
                     for (v, bv) in row.iter_mut().zip(bias) {
                         *v += *bv;
                     }
+                }
+            }
+        }
+    }
+
+    /// The specification of matmul_f16.wgsl: operands rounded to f16, each
+    /// product rounded to f16 (the exact product of two f16 values fits in an
+    /// f32, so rounding it once is the f16 multiply), accumulated in f32 in k
+    /// order; bias and accumulation in f32.
+    pub fn matmul_f16(g: &Geometry, a: &[f32], b: &[f32], bias: Option<&[f32]>, c: &mut [f32], accumulate: bool) {
+        use half::f16;
+        let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
+        let h = |x: f32| f16::from_f32(x).to_f32();
+        for bt in 0..g.batch {
+            for i in 0..g.m {
+                for j in 0..g.n {
+                    let mut s = 0.0f32;
+                    for kk in 0..g.k {
+                        s += h(h(a[bt * a_bs + i * a_rs + kk * a_cs]) * h(b[bt * b_bs + kk * b_rs + j * b_cs]));
+                    }
+                    if let Some(bias) = bias {
+                        s += bias[j];
+                    }
+                    let ci = bt * c_bs + i * g.n + j;
+                    c[ci] = if accumulate { s + c[ci] } else { s };
                 }
             }
         }

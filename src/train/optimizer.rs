@@ -32,6 +32,17 @@ impl AdamW {
     /// # Errors
     /// Propagates kernel errors.
     pub fn step(&mut self, store: &mut ParamStore, vars: &[Var], grads: &Grads) -> Result<Tensor> {
+        self.step_scaled(store, vars, grads, None)
+    }
+
+    /// [`AdamW::step`] on gradients of a scaled loss (mixed precision):
+    /// `unscale` = Some(1 / S) undoes the loss scale S, and a non-finite norm
+    /// makes every parameter skip the step; the caller reads the returned norm
+    /// and, when it is not finite, takes the step back (`self.step -= 1`).
+    ///
+    /// # Errors
+    /// Propagates kernel errors.
+    pub fn step_scaled(&mut self, store: &mut ParamStore, vars: &[Var], grads: &Grads, unscale: Option<f32>) -> Result<Tensor> {
         let ids: Vec<usize> = (0..store.len()).filter(|&i| store.get(crate::nn::ParamId(i)).requires_grad && grads.get(vars[i]).is_some()).collect();
         let gs: Vec<&Tensor> = ids.iter().map(|&i| grads.get(vars[i]).unwrap()).collect();
         let gsq = reduce::sum_sq_many(&gs)?;
@@ -42,7 +53,7 @@ impl AdamW {
             let shape = p.value.shape().to_vec();
             let m = self.m[i].get_or_insert_with(|| Tensor::zeros(&dev, &shape));
             let v = self.v[i].get_or_insert_with(|| Tensor::zeros(&dev, &shape));
-            adamw::step(&mut p.value, g, m, v, &gsq, self.step, &self.cfg)?;
+            adamw::step_scaled(&mut p.value, g, m, v, &gsq, self.step, &self.cfg, unscale)?;
         }
         Ok(gsq)
     }

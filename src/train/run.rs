@@ -20,6 +20,7 @@ use crate::train::AdamW;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -52,6 +53,97 @@ pub struct TrainConfig {
     /// does not change during training.
     #[serde(default = "default_cache_gib")]
     pub cache_backbone_gib: f64,
+    /// f32, or mixed precision on a GPU with SHADER_F16.
+    #[serde(default)]
+    pub precision: Precision,
+    /// Mixed precision: the first loss scale (halved on each overflow, doubled
+    /// after `LOSS_SCALE_GROWTH` good steps).
+    #[serde(default = "default_loss_scale")]
+    pub loss_scale: f32,
+}
+
+/// Arithmetic of the training run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Precision {
+    /// f32 everywhere (the default; the only choice on the CPU backend and on adapters without f16).
+    #[default]
+    F32,
+    /// f16 products in every matmul (matmul_f16.wgsl) with f32 accumulation,
+    /// f32 master weights, optimizer state and other kernels, and dynamic loss scaling.
+    Mixed,
+}
+
+impl Precision {
+    /// From `f32` or `mixed`.
+    ///
+    /// # Errors
+    /// For anything else.
+    pub fn parse(s: &str) -> Result<Precision> {
+        match s {
+            "f32" => Ok(Precision::F32),
+            "mixed" | "f16" => Ok(Precision::Mixed),
+            o => Err(Error::Invalid(format!("precision {o:?}: f32 or mixed"))),
+        }
+    }
+}
+
+/// Good steps after which the loss scale doubles.
+pub const LOSS_SCALE_GROWTH: u32 = 500;
+
+fn default_loss_scale() -> f32 {
+    4096.0
+}
+
+/// Dynamic loss scaling: halve on overflow (that step is skipped), double
+/// after LOSS_SCALE_GROWTH good steps, within [1, 2^24].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossScaler {
+    pub scale: f32,
+    pub good_steps: u32,
+    pub skipped: u64,
+}
+
+impl LossScaler {
+    /// Record one step's squared gradient norm (of the scaled loss); returns
+    /// whether the step was applied.
+    pub fn update(&mut self, grad_sq_norm: f32) -> bool {
+        if grad_sq_norm.is_finite() {
+            self.good_steps += 1;
+            if self.good_steps >= LOSS_SCALE_GROWTH {
+                self.scale = (self.scale * 2.0).min(16_777_216.0);
+                self.good_steps = 0;
+            }
+            true
+        } else {
+            self.scale = (self.scale * 0.5).max(1.0);
+            self.good_steps = 0;
+            self.skipped += 1;
+            false
+        }
+    }
+}
+
+/// Switches a GPU's mixed precision on for its lifetime (off again on drop,
+/// error or not, so a shared device is left as it was).
+struct MixedGuard(Option<std::sync::Arc<crate::gpu::Gpu>>);
+
+impl MixedGuard {
+    fn new(p: Precision, device: &Device) -> Result<MixedGuard> {
+        if p == Precision::F32 {
+            return Ok(MixedGuard(None));
+        }
+        let gpu = device.gpu().ok_or_else(|| Error::Invalid("mixed precision runs on a GPU with SHADER_F16; the CPU backend trains in f32".into()))?;
+        gpu.set_mixed_precision(true)?;
+        Ok(MixedGuard(Some(gpu.clone())))
+    }
+}
+
+impl Drop for MixedGuard {
+    fn drop(&mut self) {
+        if let Some(g) = &self.0 {
+            let _ = g.set_mixed_precision(false);
+        }
+    }
 }
 
 fn default_cache_gib() -> f64 {
@@ -76,6 +168,8 @@ impl Default for TrainConfig {
             max_train: None,
             max_val: None,
             cache_backbone_gib: default_cache_gib(),
+            precision: Precision::F32,
+            loss_scale: default_loss_scale(),
         }
     }
 }
@@ -227,7 +321,7 @@ fn forward_model(model: &AnyModel, f: &mut Fwd, x: crate::autograd::Var, b: &Bat
 ///
 /// # Errors
 /// On readback or write failures.
-pub fn save_checkpoint(path: &Path, m: &LoadedModel, opt: &AdamW, epoch: usize, cfg: &TrainConfig) -> Result<()> {
+pub fn save_checkpoint(path: &Path, m: &LoadedModel, opt: &AdamW, epoch: usize, cfg: &TrainConfig, scaler: &LossScaler) -> Result<()> {
     let mut tensors = m.store.export()?;
     for (id, p) in m.store.iter() {
         if let (Some(mm), Some(vv)) = (&opt.m[id.0], &opt.v[id.0]) {
@@ -240,16 +334,17 @@ pub fn save_checkpoint(path: &Path, m: &LoadedModel, opt: &AdamW, epoch: usize, 
     meta.insert("checkpoint".into(), "true".into());
     meta.insert("step".into(), opt.step.to_string());
     meta.insert("epoch".into(), epoch.to_string());
+    meta.insert("loss_scale".into(), format!("{} {} {}", scaler.scale, scaler.good_steps, scaler.skipped));
     meta.insert("train_config".into(), serde_json::to_string(cfg).map_err(|e| Error::Invalid(e.to_string()))?);
     meta.insert("adamw".into(), serde_json::to_string(&opt.cfg).map_err(|e| Error::Invalid(e.to_string()))?);
     weights::write(path, &refs, &meta)
 }
 
-/// Load a checkpoint: (model, optimizer, epochs done, train config).
+/// Load a checkpoint: (model, optimizer, epochs done, train config, loss scaler).
 ///
 /// # Errors
 /// When the file is not a checkpoint or does not parse.
-pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, AdamW, usize, TrainConfig)> {
+pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, AdamW, usize, TrainConfig, LossScaler)> {
     let file = weights::read(path)?;
     let meta_err = |k: &str| Error::Parse { path: path.to_path_buf(), position: format!("metadata {k}"), msg: "missing or malformed (is this a training checkpoint?)".into() };
     let get = |k: &str| file.metadata.get(k).ok_or_else(|| meta_err(k));
@@ -257,6 +352,17 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, Ada
     let epoch: usize = get("epoch")?.parse().map_err(|_| meta_err("epoch"))?;
     let cfg: TrainConfig = serde_json::from_str(get("train_config")?).map_err(|_| meta_err("train_config"))?;
     let acfg: AdamWConfig = serde_json::from_str(get("adamw")?).map_err(|_| meta_err("adamw"))?;
+    // Checkpoints from before mixed precision have no loss scale: start from the config's.
+    let scaler = match file.metadata.get("loss_scale") {
+        None => LossScaler { scale: cfg.loss_scale, good_steps: 0, skipped: 0 },
+        Some(v) => {
+            let f: Vec<&str> = v.split(' ').collect();
+            match (f.first().and_then(|x| x.parse().ok()), f.get(1).and_then(|x| x.parse().ok()), f.get(2).and_then(|x| x.parse().ok())) {
+                (Some(scale), Some(good_steps), Some(skipped)) if f.len() == 3 => LossScaler { scale, good_steps, skipped },
+                _ => return Err(meta_err("loss_scale")),
+            }
+        }
+    };
     let m = LoadedModel::load(path, device)?;
     let mut opt = AdamW::new(acfg, &m.store);
     opt.step = step;
@@ -272,7 +378,7 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, Ada
             }
         }
     }
-    Ok((m, opt, epoch, cfg))
+    Ok((m, opt, epoch, cfg, scaler))
 }
 
 /// Validation: mean loss and metrics of the model on `ws`.
@@ -313,17 +419,16 @@ pub fn validate(m: &LoadedModel, ws: &[&Window], cache: Option<&RepCache>, views
 pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resume: Option<&Path>, stop_after: Option<usize>) -> Result<TrainResult> {
     std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
     let (views, frames) = (ds.manifest.rig.views, ds.manifest.rig.window);
-    let (mut model, mut opt, start_epoch, cfg) = match resume {
-        Some(p) => {
-            let (m, o, e, c) = load_checkpoint(p, device)?;
-            (m, o, e, c)
-        }
+    let (mut model, mut opt, start_epoch, cfg, mut scaler) = match resume {
+        Some(p) => load_checkpoint(p, device)?,
         None => {
             let m = model_for(cfg, views, frames, device)?;
             let o = AdamW::new(AdamWConfig { lr: cfg.lr, weight_decay: cfg.weight_decay, max_grad_norm: cfg.clip, ..Default::default() }, &m.store);
-            (m, o, 0, cfg.clone())
+            (m, o, 0, cfg.clone(), LossScaler { scale: cfg.loss_scale, good_steps: 0, skipped: 0 })
         }
     };
+    let _mixed = MixedGuard::new(cfg.precision, device)?;
+    let mixed = cfg.precision == Precision::Mixed;
     let mut train_ws = ds.load(Split::Train)?;
     let mut val_ws = ds.load(Split::Val)?;
     if let Some(n) = cfg.max_train {
@@ -362,9 +467,20 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
             opt.cfg.lr = sched.at(opt.step);
             let rep: Option<Vec<&Vec<f32>>> = train_cache.as_ref().map(|c| idx.iter().map(|&i| &c[i]).collect());
             let (tape, loss, _, vars) = forward_loss(&model, &b, rep.as_deref(), cfg.lambda, device)?;
-            let grads = tape.backward(loss)?;
-            opt.step(&mut model.store, &vars, &grads)?;
-            let l = tape.value(loss).to_vec()?[0]; // the one readback per step
+            let l = if mixed {
+                // Gradients of S * loss, so small ones survive f16; the optimizer divides by S.
+                let grads = tape.backward_with(&[(loss, Tensor::full(device, &[1], scaler.scale))])?;
+                let gsq = opt.step_scaled(&mut model.store, &vars, &grads, Some(1.0 / scaler.scale))?;
+                let l = tape.value(loss).to_vec()?[0];
+                if !scaler.update(gsq.to_vec()?[0]) {
+                    opt.step -= 1; // the kernels skipped this step
+                }
+                l
+            } else {
+                let grads = tape.backward(loss)?;
+                opt.step(&mut model.store, &vars, &grads)?;
+                tape.value(loss).to_vec()?[0] // the one readback per step
+            };
             if !l.is_finite() {
                 return Err(Error::Invalid(format!("training diverged: loss {l} at step {} (epoch {}); the last good checkpoint is {}", opt.step, epoch + 1, latest.display())));
             }
@@ -372,6 +488,9 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
             seen += ws.len();
             let _ = writeln!(steps_csv, "{},{},{l},{}", opt.step, epoch + 1, opt.cfg.lr);
             prog.info = format!("loss {:.4} ({:.1} windows/s)", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64());
+            if mixed {
+                let _ = write!(prog.info, ", loss scale {} ({} steps skipped)", scaler.scale, scaler.skipped);
+            }
             prog.set(k + 1);
         }
         let _ = steps_csv.flush();
@@ -397,10 +516,10 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
             entry.val_mpjpe_mm,
             entry.seconds
         );
-        save_checkpoint(&latest, &model, &opt, epoch + 1, &cfg)?;
+        save_checkpoint(&latest, &model, &opt, epoch + 1, &cfg, &scaler)?;
         if entry.val_p_mpjpe_mm < best_val || !best.exists() {
             best_val = entry.val_p_mpjpe_mm.min(best_val);
-            save_checkpoint(&best, &model, &opt, epoch + 1, &cfg)?;
+            save_checkpoint(&best, &model, &opt, epoch + 1, &cfg, &scaler)?;
         }
         log.push(entry);
         let lines: String = log.iter().map(|l| serde_json::to_string(l).unwrap() + "\n").collect();
