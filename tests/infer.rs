@@ -289,3 +289,98 @@ fn mmpose_coco_and_mediapipe_files() {
     let e = readers::read_view(&d.join("bad.json"), readers::FileFormat::MmPose).unwrap_err().to_string();
     assert!(e.contains("12 keypoints") && e.contains("bad.json"), "{e}");
 }
+
+fn csv_header() -> String {
+    let mut h = String::from("frame");
+    for n in sta_tfm::data::skeleton::H36M_NAMES {
+        h.push_str(&format!(",{n}_x,{n}_y,{n}_c"));
+    }
+    h
+}
+
+fn csv_row(t: usize, kp: &[[f32; 3]; J]) -> String {
+    let mut r = t.to_string();
+    for k in kp {
+        r.push_str(&format!(",{},{},{}", k[0], k[1], k[2]));
+    }
+    r
+}
+
+#[test]
+fn csv_views_stream_frame_by_frame() {
+    use sta_tfm::infer::readers::FrameSource;
+    let m = tiny_model();
+    let d = tmp("csvstream");
+    let n = 2000;
+    let paths: Vec<PathBuf> = (0..2)
+        .map(|v| {
+            let p = d.join(format!("cam{v}.csv"));
+            // Every 7th frame missing (rows may be absent).
+            let rows: Vec<String> = (0..n).filter(|t| t % 7 != 3).map(|t| csv_row(t, &person((t + v) % 40))).collect();
+            std::fs::write(&p, format!("{}\n{}\n", csv_header(), rows.join("\n"))).unwrap();
+            p
+        })
+        .collect();
+    let whole: Vec<Vec<Frame2d>> = paths.iter().map(|p| readers::read_view(p, readers::FileFormat::Auto).unwrap().frames).collect();
+    assert_eq!(whole[0].len(), n);
+    assert!(whole[0][3].is_none() && whole[0][4].is_some());
+    let want = m.lift(&whole, &mut |_, _| {}).unwrap();
+    let mut streams: Vec<_> = paths.iter().map(|p| readers::open_view(p, readers::FileFormat::Auto).unwrap()).collect();
+    assert_eq!(streams[0].frames(), n);
+    let mut refs: Vec<&mut dyn FrameSource> = streams.iter_mut().map(|s| s as &mut dyn FrameSource).collect();
+    let read = std::cell::Cell::new(0usize);
+    let mut most_ahead = 0usize;
+    let mut got = 0usize;
+    m.lift_sources(&mut refs, &mut |_, _| {}, &mut |t, f| {
+        assert_eq!((t, f), (read.get(), &[whole[0][t], whole[1][t]][..]));
+        read.set(t + 1);
+    }, &mut |f| {
+        assert_eq!(f.pose, want.poses[f.index]);
+        most_ahead = most_ahead.max(read.get() - f.index);
+        got += 1;
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(got, n);
+    // Reading runs ahead of the output by at most one batch of 8 windows plus a window.
+    let bound = 8 * (m.window / 2) + m.window;
+    assert!(most_ahead <= bound, "input ran {most_ahead} frames ahead of the output (bound {bound})");
+}
+
+#[test]
+fn a_bad_row_deep_in_a_streamed_view_names_its_line_and_leaves_no_output() {
+    let d = tmp("csvbad");
+    let rows: Vec<String> = (0..300).map(|t| if t == 250 { format!("{t},oops") } else { csv_row(t, &person(t % 9)) }).collect();
+    let a = d.join("a.csv");
+    std::fs::write(&a, format!("{}\n{}\n", csv_header(), rows.join("\n"))).unwrap();
+    let e = readers::open_view(&a, readers::FileFormat::Csv).unwrap_err().to_string();
+    assert!(e.contains("line 252") && e.contains("columns"), "{e}");
+    // Out-of-order rows still read (whole), with a note.
+    let b = d.join("b.csv");
+    std::fs::write(&b, format!("{}\n{}\n{}\n", csv_header(), csv_row(5, &person(1)), csv_row(2, &person(2)))).unwrap();
+    let v = readers::read_view(&b, readers::FileFormat::Csv).unwrap();
+    assert_eq!(v.frames.len(), 6);
+    assert!(v.frames[2].is_some() && v.frames[5].is_some() && v.frames[3].is_none());
+    assert!(v.notes.iter().any(|n| n.contains("ascending")), "{:?}", v.notes);
+    // An OpenPose folder whose late frame file is broken: the error names it, and
+    // `infer` leaves no partial output behind.
+    let op = d.join("op");
+    std::fs::create_dir_all(&op).unwrap();
+    let good = std::fs::read_to_string(sample().join("cam01_json").read_dir().unwrap().map(|e| e.unwrap().path()).min().unwrap()).unwrap();
+    for t in 0..260 {
+        std::fs::write(op.join(format!("f{t:05}.json")), if t == 240 { "{\"people\": [" } else { good.as_str() }).unwrap();
+    }
+    let out = d.join("poses.json");
+    let req = sta_tfm::infer::InferRequest { views: vec![op.clone(), op.clone()], format: "auto".into(), weights: Some(tiny_model_path()), out: out.clone(), out_format: None, height: None, angles: false, render: None, fps: 30.0 };
+    let e = sta_tfm::infer::run(&req, &Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("f00240.json") && e.contains("malformed JSON"), "{e}");
+    assert!(!out.exists());
+    assert_eq!(std::fs::read_dir(&d).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("poses")).count(), 0, "a temporary output file was left");
+}
+
+fn tiny_model_path() -> PathBuf {
+    let d = tmp(&format!("modelp-{:?}", std::thread::current().id()).replace(['(', ')'], ""));
+    let p = d.join("m.safetensors");
+    LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1).unwrap().save(&p, &Default::default()).unwrap();
+    p
+}

@@ -12,6 +12,8 @@ use crate::error::{Error, Result};
 use crate::model::{AnyModel, LoadedModel};
 use crate::nn::Fwd;
 use crate::tensor::{Device, Tensor};
+use crate::infer::readers::{FrameSource, SliceSource};
+use std::collections::VecDeque;
 use std::path::Path;
 
 /// One view-frame: (x, y, confidence) per H36M joint in pixels, or None.
@@ -69,17 +71,18 @@ impl Model {
     }
 
     /// Model input for one window starting at `start` (frames past the end are padding).
-    fn window_input(&self, views: &[Vec<Frame2d>], start: usize) -> (Vec<f32>, Vec<f32>) {
+    /// `frame(v, t)` gives view v's frame t (None where missing or past the end).
+    fn window_input(&self, frame: &dyn Fn(usize, usize) -> Frame2d, n_views: usize, start: usize) -> (Vec<f32>, Vec<f32>) {
         let (v_n, t_n) = (self.views, self.window);
         let mut x = vec![0.0f32; v_n * t_n * J * 3];
         let mut mask = vec![0.0f32; v_n * t_n];
-        for (v, seq) in views.iter().enumerate() {
+        for v in 0..n_views {
             for t in 0..t_n {
-                let Some(Some(kp)) = seq.get(start + t) else { continue };
+                let Some(kp) = frame(v, start + t) else { continue };
                 if kp.iter().filter(|k| k[2] > 0.0).count() < MIN_VISIBLE {
                     continue;
                 }
-                let mut k = *kp;
+                let mut k = kp;
                 normalise_2d(&mut k);
                 let b = (v * t_n + t) * J * 3;
                 for j in 0..J {
@@ -92,12 +95,12 @@ impl Model {
     }
 
     /// Run windows starting at `starts` (batched); returns [n][T*J*3].
-    fn run(&self, views: &[Vec<Frame2d>], starts: &[usize]) -> Result<Vec<Vec<f32>>> {
+    fn run(&self, frame: &dyn Fn(usize, usize) -> Frame2d, n_views: usize, starts: &[usize]) -> Result<Vec<Vec<f32>>> {
         let AnyModel::StaTfm(s) = &self.inner.model else { unreachable!() };
         let dev = crate::eval::predict::device_of(&self.inner);
         let (mut xs, mut ms) = (Vec::new(), Vec::new());
         for &st in starts {
-            let (x, m) = self.window_input(views, st);
+            let (x, m) = self.window_input(frame, n_views, st);
             xs.extend(x);
             ms.extend(m);
         }
@@ -129,13 +132,25 @@ impl Model {
     /// # Errors
     /// With no views, more views than the model has slots, or no frames.
     pub fn plan(&self, views: &[Vec<Frame2d>]) -> Result<LiftPlan> {
-        if views.is_empty() {
+        let counts: Vec<usize> = views.iter().map(Vec::len).collect();
+        let mut plan = self.plan_counts(&counts)?;
+        let poor = (0..plan.frames).filter(|&t| frame_stats(views.iter().map(|s| s.get(t).copied().flatten()), self.views).1 < 2).count();
+        plan.warnings = warnings(poor, &counts);
+        Ok(plan)
+    }
+
+    /// The windows for views of these frame counts (warnings come after lifting).
+    ///
+    /// # Errors
+    /// With no views, more views than the model has slots, or no frames.
+    pub fn plan_counts(&self, counts: &[usize]) -> Result<LiftPlan> {
+        if counts.is_empty() {
             return Err(Error::Invalid("no views given; STA-TFM lifts 2 to 4 calibration-free camera views".into()));
         }
-        if views.len() > self.views {
-            return Err(Error::Invalid(format!("{} views given; this model has {} view slots", views.len(), self.views)));
+        if counts.len() > self.views {
+            return Err(Error::Invalid(format!("{} views given; this model has {} view slots", counts.len(), self.views)));
         }
-        let n = views.iter().map(Vec::len).max().unwrap_or(0);
+        let n = counts.iter().copied().max().unwrap_or(0);
         if n == 0 {
             return Err(Error::Invalid("every view is empty (no frames)".into()));
         }
@@ -145,43 +160,57 @@ impl Model {
         if n > t_n && *starts.last().unwrap() != n - t_n {
             starts.push(n - t_n);
         }
-        let mut warnings = Vec::new();
-        let poor = (0..n).filter(|&t| frame_stats(views, t, self.views).1 < 2).count();
-        if poor * 2 > n {
-            warnings.push(format!("fewer than two views have data in {poor} of {n} frames; STA-TFM needs at least two views, so accuracy will be poor"));
-        }
-        let lens: Vec<usize> = views.iter().map(Vec::len).collect();
-        if lens.iter().any(|&l| l * 2 < n) {
-            warnings.push(format!("views have very different frame counts ({lens:?}); frames are aligned by index and missing frames are masked"));
-        }
-        Ok(LiftPlan { frames: n, window: t_n, stride, starts, warnings })
+        Ok(LiftPlan { frames: n, window: t_n, stride, starts, warnings: vec![] })
     }
 
-    /// Lift a sequence and hand each frame to `emit` in order as soon as no
-    /// later window overlaps it: the blend keeps one window of frames, so
-    /// output memory is bounded however long the input is.
+    /// Lift in-memory views, handing each frame to `emit` in order (see [`Model::lift_sources`]).
     ///
     /// # Errors
-    /// As [`Model::plan`], on model errors, or what `emit` returns.
+    /// As [`Model::lift_sources`].
     pub fn lift_each(&self, views: &[Vec<Frame2d>], progress: &mut dyn FnMut(usize, usize), emit: &mut dyn FnMut(PoseFrame) -> Result<()>) -> Result<LiftPlan> {
-        let plan = self.plan(views)?;
-        let (n, t_n) = (plan.frames, plan.window);
-        // Blend accumulators for frames base..base + len: sum [len][J][3], weight [len].
-        let mut base = 0usize;
-        let mut sum: std::collections::VecDeque<([[f32; 3]; J], f32)> = std::collections::VecDeque::new();
-        let mut flush = |upto: usize, base: &mut usize, sum: &mut std::collections::VecDeque<([[f32; 3]; J], f32)>| -> Result<()> {
-            while *base < upto {
-                let (p, w) = sum.pop_front().unwrap_or(([[0.0; 3]; J], 0.0));
-                let (confidence, valid) = frame_stats(views, *base, self.views);
-                emit(PoseFrame { index: *base, pose: p.map(|q| q.map(|c| c / w.max(1e-12))), confidence, views: valid })?;
-                *base += 1;
-            }
-            Ok(())
-        };
+        let mut srcs: Vec<SliceSource> = views.iter().map(|v| SliceSource::new(v)).collect();
+        let mut refs: Vec<&mut dyn FrameSource> = srcs.iter_mut().map(|s| s as &mut dyn FrameSource).collect();
+        self.lift_sources(&mut refs, progress, &mut |_, _| {}, emit)
+    }
+
+    /// Lift views read in order from `sources` (one per camera, in their
+    /// order around the subject): frames are read as the windows need them
+    /// (`on_input(t, frames)` sees each frame's 2D once), and each lifted frame
+    /// goes to `emit`, in order, as soon as no later window overlaps it. Input
+    /// and blend state span about five windows, so memory is bounded however
+    /// long the sequence is. The returned plan carries the warnings.
+    ///
+    /// # Errors
+    /// As [`Model::plan_counts`], on read or model errors, or what `emit` returns.
+    pub fn lift_sources(
+        &self,
+        sources: &mut [&mut dyn FrameSource],
+        progress: &mut dyn FnMut(usize, usize),
+        on_input: &mut dyn FnMut(usize, &[Frame2d]),
+        emit: &mut dyn FnMut(PoseFrame) -> Result<()>,
+    ) -> Result<LiftPlan> {
+        let counts: Vec<usize> = sources.iter().map(|s| s.frames()).collect();
+        let mut plan = self.plan_counts(&counts)?;
+        let (n, t_n, n_views) = (plan.frames, plan.window, sources.len());
+        // Input frames in_base.. per view, and blend accumulators for frames base.. .
+        let mut input: VecDeque<Vec<Frame2d>> = VecDeque::new();
+        let (mut in_base, mut base, mut poor) = (0usize, 0usize, 0usize);
+        let mut sum: VecDeque<([[f32; 3]; J], f32)> = VecDeque::new();
         let batch = 8;
         let chunks: Vec<&[usize]> = plan.starts.chunks(batch).collect();
         for (k, chunk) in chunks.iter().enumerate() {
-            let outs = self.run(views, chunk)?;
+            let end = (chunk[chunk.len() - 1] + t_n).min(n);
+            while in_base + input.len() < end {
+                let t = in_base + input.len();
+                let mut fr = Vec::with_capacity(n_views);
+                for s in sources.iter_mut() {
+                    fr.push(s.next_frame()?.flatten());
+                }
+                on_input(t, &fr);
+                input.push_back(fr);
+            }
+            let frame = |v: usize, t: usize| if t >= in_base { input.get(t - in_base).and_then(|f| f[v]) } else { None };
+            let outs = self.run(&frame, n_views, chunk)?;
             for (&st, out) in chunk.iter().zip(outs) {
                 for t in 0..t_n.min(n - st) {
                     let idx = st + t - base;
@@ -201,11 +230,32 @@ impl Model {
             }
             // Frames before the next batch's first window are final.
             let upto = chunks.get(k + 1).map_or(n, |c| c[0]);
-            flush(upto, &mut base, &mut sum)?;
+            while base < upto {
+                let (p, w) = sum.pop_front().unwrap_or(([[0.0; 3]; J], 0.0));
+                let fr = input.pop_front().unwrap_or_default();
+                in_base += 1;
+                let (confidence, valid) = frame_stats(fr.iter().copied(), self.views);
+                poor += (valid < 2) as usize;
+                emit(PoseFrame { index: base, pose: p.map(|q| q.map(|c| c / w.max(1e-12))), confidence, views: valid })?;
+                base += 1;
+            }
             progress(((k + 1) * batch).min(plan.starts.len()), plan.starts.len());
         }
+        plan.warnings = warnings(poor, &counts);
         Ok(plan)
     }
+}
+
+fn warnings(poor: usize, counts: &[usize]) -> Vec<String> {
+    let n = counts.iter().copied().max().unwrap_or(0);
+    let mut w = Vec::new();
+    if poor * 2 > n {
+        w.push(format!("fewer than two views have data in {poor} of {n} frames; STA-TFM needs at least two views, so accuracy will be poor"));
+    }
+    if counts.iter().any(|&l| l * 2 < n) {
+        w.push(format!("views have very different frame counts ({counts:?}); frames are aligned by index and missing frames are masked"));
+    }
+    w
 }
 
 /// One finished output frame.
@@ -234,10 +284,10 @@ pub struct LiftPlan {
 /// (confidence, valid views) of frame `t`: a view counts when it has at least
 /// MIN_VISIBLE keypoints; confidence is the mean over `slots` view slots of the
 /// valid views' mean keypoint confidence.
-fn frame_stats(views: &[Vec<Frame2d>], t: usize, slots: usize) -> (f32, usize) {
+fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> (f32, usize) {
     let (mut conf, mut valid) = (0.0f32, 0usize);
-    for seq in views {
-        if let Some(Some(kp)) = seq.get(t) {
+    for f in frames {
+        if let Some(kp) = f {
             let (s, k) = kp.iter().filter(|k| k[2] > 0.0).fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
             if k >= MIN_VISIBLE {
                 valid += 1;
@@ -283,7 +333,8 @@ impl<'a> Streaming<'a> {
         if !full || (self.seen - self.model.window) % self.stride != 0 {
             return Ok(vec![]);
         }
-        let out = self.model.run(&self.buf, &[0])?.remove(0);
+        let buf = &self.buf;
+        let out = self.model.run(&|v, t| buf[v].get(t).copied().flatten(), buf.len(), &[0])?.remove(0);
         let first = self.seen - self.model.window;
         let t0 = if self.seen == self.model.window { 0 } else { self.model.window - self.stride };
         Ok((t0..self.model.window)

@@ -47,21 +47,19 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     };
     let model = Model::load(&weights, device)?;
     let mut report = String::new();
-    let mut seqs = Vec::new();
+    // Views are opened, not loaded: OpenPose folders and CSV files are read
+    // frame by frame as the windows need them.
+    let mut streams = Vec::new();
     for (i, v) in req.views.iter().enumerate() {
-        let s = readers::read_view(v, fmt)?;
-        let with = s.frames.iter().filter(|f| f.is_some()).count();
-        let _ = writeln!(report, "view {}: {} ({}), {} frames, a person in {with}", i + 1, v.display(), s.format, s.frames.len());
+        let s = readers::open_view(v, fmt)?;
+        let _ = writeln!(report, "view {}: {} ({}), {} frames", i + 1, v.display(), s.format, readers::FrameSource::frames(&s));
         for n in &s.notes {
             let _ = writeln!(report, "  {n}");
         }
-        seqs.push(s.frames);
+        streams.push(s);
     }
-    let plan = model.plan(&seqs)?;
-    for w in &plan.warnings {
-        let _ = writeln!(report, "warning: {w}");
-        eprintln!("warning: {w}");
-    }
+    let counts: Vec<usize> = streams.iter().map(readers::FrameSource::frames).collect();
+    let plan = model.plan_counts(&counts)?;
     let shown = match &req.render {
         Some(r) => Some(render::frames_shown(r, plan.frames, 120)?),
         None => None,
@@ -71,17 +69,48 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         None => output::Scaling::Fixed(1.0),
     };
     // Poses stream to the output as windows finish; only the frames the
-    // picture shows are kept.
+    // picture shows are kept, with their 2D.
     let mut writer = output::PoseWriter::create(&req.out, out_fmt, plan.frames, plan.window, plan.stride, req.fps, scaling, req.angles)?;
+    let mut bounds = render::ViewBounds::new(streams.len());
+    let mut inputs: std::collections::BTreeMap<usize, Vec<lift::Frame2d>> = Default::default();
     let mut kept = Vec::new();
+    let mut with_person = vec![0usize; streams.len()];
     let mut prog: Option<crate::progress::Progress> = None;
-    model.lift_each(&seqs, &mut |d, t| prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t)).set(d), &mut |f| {
-        if shown.as_ref().is_some_and(|(picks, _)| picks.binary_search(&f.index).is_ok()) {
-            kept.push(f);
-        }
-        writer.push(f)
-    })?;
+    let is_shown = |t: usize| shown.as_ref().is_some_and(|(picks, _)| picks.binary_search(&t).is_ok());
+    let mut refs: Vec<&mut dyn readers::FrameSource> = streams.iter_mut().map(|s| s as &mut dyn readers::FrameSource).collect();
+    let done = model.lift_sources(
+        &mut refs,
+        &mut |d, t| prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t)).set(d),
+        &mut |t, frame| {
+            for (c, f) in with_person.iter_mut().zip(frame) {
+                *c += f.is_some() as usize;
+            }
+            if shown.is_some() {
+                bounds.add(frame);
+                if is_shown(t) {
+                    inputs.insert(t, frame.to_vec());
+                }
+            }
+        },
+        &mut |f| {
+            if is_shown(f.index) {
+                kept.push(f);
+            }
+            writer.push(f)
+        },
+    )?;
     let scale = writer.finish()?;
+    drop(refs);
+    for (i, s) in streams.iter().enumerate() {
+        let _ = writeln!(report, "view {}: a person in {} of {} frames", i + 1, with_person[i], counts[i]);
+        if s.multi_person_frames() > 0 {
+            let _ = writeln!(report, "  {} frames had several people; the main subject was followed (largest, most confident, then nearest)", s.multi_person_frames());
+        }
+    }
+    for w in &done.warnings {
+        let _ = writeln!(report, "warning: {w}");
+        eprintln!("warning: {w}");
+    }
     let units = match req.height {
         Some(h) => format!("metres (scaled by {scale:.4} so the median standing height over the first {} frames is {h} m)", output::HEIGHT_FRAMES),
         None => "normalised".into(),
@@ -90,11 +119,15 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let _ = writeln!(report, "wrote {}", req.out.display());
     if let (Some(r), Some((_, step))) = (&req.render, &shown) {
         // The picture shows poses at the output's scale.
-        let kept: Vec<_> = kept.into_iter().map(|mut f| {
-            f.pose = f.pose.map(|q| q.map(|c| c * scale));
-            f
-        }).collect();
-        render::render_frames(r, &seqs, &kept, req.fps, *step)?;
+        let kept: Vec<_> = kept
+            .into_iter()
+            .map(|mut f| {
+                f.pose = f.pose.map(|q| q.map(|c| c * scale));
+                let input = inputs.remove(&f.index).unwrap_or_default();
+                (f, input)
+            })
+            .collect();
+        render::render_frames(r, &bounds, &kept, req.fps, *step)?;
         let _ = writeln!(report, "wrote {}", r.display());
     }
     Ok(report)

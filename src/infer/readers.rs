@@ -11,6 +11,7 @@
 
 use crate::data::skeleton::{Format2d, J};
 use crate::error::{Error, Result};
+use crate::infer::lift::Frame2d;
 use std::path::{Path, PathBuf};
 
 /// One person's raw keypoints (x, y, confidence) in a source format.
@@ -97,32 +98,44 @@ fn bbox(p: &Person) -> Option<([f32; 4], f32)> {
     Some((b, vis.iter().map(|k| k[2]).sum::<f32>() / vis.len() as f32))
 }
 
-/// Follow the main subject through frames of candidate people.
-pub fn track_main_person(frames: Vec<Vec<Person>>) -> (Vec<Option<Person>>, usize) {
-    let mut prev: Option<[f32; 2]> = None;
-    let mut multi = 0;
-    let out = frames
-        .into_iter()
-        .map(|people| {
-            let cands: Vec<(Person, [f32; 4], f32)> = people.into_iter().filter_map(|p| bbox(&p).map(|(b, c)| (p, b, c))).collect();
-            if cands.len() > 1 {
-                multi += 1;
-            }
-            let score = |b: &[f32; 4], c: f32| (b[2] - b[0]).max(1.0) * (b[3] - b[1]).max(1.0) * c;
-            let pick = match prev {
-                None => cands.into_iter().max_by(|a, b| score(&a.1, a.2).partial_cmp(&score(&b.1, b.2)).unwrap()),
-                Some(pc) => cands.into_iter().min_by(|a, b| {
-                    let d = |x: &[f32; 4]| ((x[0] + x[2]) * 0.5 - pc[0]).powi(2) + ((x[1] + x[3]) * 0.5 - pc[1]).powi(2);
-                    d(&a.1).partial_cmp(&d(&b.1)).unwrap()
-                }),
-            };
-            pick.map(|(p, b, _)| {
-                prev = Some([(b[0] + b[2]) * 0.5, (b[1] + b[3]) * 0.5]);
-                p
-            })
+/// Follows the main subject frame by frame: the first frame with anyone picks
+/// the largest box weighted by mean confidence, later frames the person whose
+/// box centre is nearest the previous pick.
+#[derive(Clone, Debug, Default)]
+pub struct Tracker {
+    prev: Option<[f32; 2]>,
+    /// Frames where more than one person was seen.
+    pub multi: usize,
+}
+
+impl Tracker {
+    /// The main subject among one frame's people.
+    pub fn pick(&mut self, people: Vec<Person>) -> Option<Person> {
+        let cands: Vec<(Person, [f32; 4], f32)> = people.into_iter().filter_map(|p| bbox(&p).map(|(b, c)| (p, b, c))).collect();
+        if cands.len() > 1 {
+            self.multi += 1;
+        }
+        let score = |b: &[f32; 4], c: f32| (b[2] - b[0]).max(1.0) * (b[3] - b[1]).max(1.0) * c;
+        let pick = match self.prev {
+            None => cands.into_iter().max_by(|a, b| score(&a.1, a.2).total_cmp(&score(&b.1, b.2))),
+            Some(pc) => cands.into_iter().min_by(|a, b| {
+                let d = |x: &[f32; 4]| ((x[0] + x[2]) * 0.5 - pc[0]).powi(2) + ((x[1] + x[3]) * 0.5 - pc[1]).powi(2);
+                d(&a.1).total_cmp(&d(&b.1))
+            }),
+        };
+        pick.map(|(p, b, _)| {
+            self.prev = Some([(b[0] + b[2]) * 0.5, (b[1] + b[3]) * 0.5]);
+            p
         })
-        .collect();
-    (out, multi)
+    }
+}
+
+/// Follow the main subject through frames of candidate people; also returns
+/// the number of frames with several people.
+pub fn track_main_person(frames: Vec<Vec<Person>>) -> (Vec<Option<Person>>, usize) {
+    let mut t = Tracker::default();
+    let out = frames.into_iter().map(|people| t.pick(people)).collect();
+    (out, t.multi)
 }
 
 /// Tell BODY_25 from BODY_25B: in BODY_25 point 1 is the neck, the midpoint of the
@@ -157,11 +170,29 @@ fn map_frames(path: &Path, fmt: Format2d, frames: Vec<Option<Person>>) -> Result
         .collect()
 }
 
-/// Read an OpenPose folder (one JSON per frame, sorted by name).
-///
-/// # Errors
-/// On unreadable or malformed files (file, position and expectation named).
-pub fn read_openpose(dir: &Path) -> Result<ViewSeq> {
+/// The people of one OpenPose frame file.
+fn openpose_people(f: &Path) -> Result<Vec<Person>> {
+    let v = read_json(f)?;
+    let people = v.get("people").and_then(|p| p.as_array()).ok_or_else(|| perr(f, "top level", "no `people` array (is this OpenPose output?)"))?;
+    let mut ps = Vec::new();
+    for (k, p) in people.iter().enumerate() {
+        let kp = p.get("pose_keypoints_2d").ok_or_else(|| perr(f, format!("people[{k}]"), "no `pose_keypoints_2d`"))?;
+        let t = triples(f, &format!("people[{k}].pose_keypoints_2d"), kp)?;
+        if t.is_empty() {
+            continue;
+        }
+        if t.len() != 25 {
+            return Err(perr(f, format!("people[{k}].pose_keypoints_2d"), format!("{} keypoints; BODY_25 and BODY_25B have 25", t.len())));
+        }
+        ps.push(t);
+    }
+    Ok(ps)
+}
+
+/// Frame files an OpenPose layout guess looks at (the first ones).
+pub const OPENPOSE_SCAN_FILES: usize = 200;
+
+fn open_openpose(dir: &Path) -> Result<ViewStream> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|err| Error::Io { path: dir.to_path_buf(), err })?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -171,32 +202,114 @@ pub fn read_openpose(dir: &Path) -> Result<ViewSeq> {
     if files.is_empty() {
         return Err(Error::Invalid(format!("{}: no .json files (an OpenPose output folder holds one per frame)", dir.display())));
     }
-    let mut frames = Vec::with_capacity(files.len());
-    for f in &files {
-        let v = read_json(f)?;
-        let people = v.get("people").and_then(|p| p.as_array()).ok_or_else(|| perr(f, "top level", "no `people` array (is this OpenPose output?)"))?;
-        let mut ps = Vec::new();
-        for (k, p) in people.iter().enumerate() {
-            let kp = p.get("pose_keypoints_2d").ok_or_else(|| perr(f, format!("people[{k}]"), "no `pose_keypoints_2d`"))?;
-            let t = triples(f, &format!("people[{k}].pose_keypoints_2d"), kp)?;
-            if t.is_empty() {
-                continue;
-            }
-            if t.len() != 25 {
-                return Err(perr(f, format!("people[{k}].pose_keypoints_2d"), format!("{} keypoints; BODY_25 and BODY_25B have 25", t.len())));
-            }
-            ps.push(t);
+    let scan: Vec<Vec<Person>> = files.iter().take(OPENPOSE_SCAN_FILES).map(|f| openpose_people(f)).collect::<Result<_>>()?;
+    let fmt = guess_body25_variant(&scan.iter().flatten().collect::<Vec<_>>());
+    let scanned = if files.len() > OPENPOSE_SCAN_FILES { format!(" in the first {OPENPOSE_SCAN_FILES}") } else { String::new() };
+    let notes = vec![format!("OpenPose {fmt:?} (detected from the keypoint layout{scanned}), {} frame files", files.len())];
+    Ok(ViewStream {
+        source: dir.to_path_buf(),
+        format: format!("openpose {fmt:?}"),
+        notes,
+        n: files.len(),
+        pos: 0,
+        parsed_multi: 0,
+        inner: Inner::OpenPose { files, fmt, tracker: Tracker::default() },
+    })
+}
+
+/// Read an OpenPose folder (one JSON per frame, sorted by name).
+///
+/// # Errors
+/// On unreadable or malformed files (file, position and expectation named).
+pub fn read_openpose(dir: &Path) -> Result<ViewSeq> {
+    open_openpose(dir)?.collect()
+}
+
+fn csv_columns() -> Vec<String> {
+    use crate::data::skeleton::H36M_NAMES;
+    std::iter::once("frame".to_string()).chain(H36M_NAMES.iter().flat_map(|n| ["x", "y", "c"].map(|a| format!("{n}_{a}")))).collect()
+}
+
+fn csv_header(path: &Path, line_no: usize, header: &str, want: &[String]) -> Result<()> {
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    if cols != want.iter().map(String::as_str).collect::<Vec<_>>() {
+        return Err(perr(path, format!("line {}", line_no + 1), format!("header must be {},... (52 columns, H36M order)", want[..4].join(","))));
+    }
+    Ok(())
+}
+
+/// One data row: (frame, keypoints); `i` is the 0-based line number.
+fn csv_row(path: &Path, i: usize, l: &str, want: &[String]) -> Result<(usize, [[f32; 3]; J])> {
+    let v: Vec<&str> = l.split(',').map(str::trim).collect();
+    if v.len() != 52 {
+        return Err(perr(path, format!("line {}", i + 1), format!("{} columns; expected 52", v.len())));
+    }
+    let f: usize = v[0].parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("frame `{}` is not a whole number", v[0])))?;
+    if f > 10_000_000 {
+        return Err(perr(path, format!("line {}", i + 1), format!("frame {f} is implausibly large")));
+    }
+    let mut kp = [[0.0f32; 3]; J];
+    for j in 0..J {
+        for c in 0..3 {
+            let s = v[1 + 3 * j + c];
+            let x: f32 = s.parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("`{s}` in column {} is not a number", want[1 + 3 * j + c])))?;
+            kp[j][c] = if x.is_finite() { x } else { 0.0 };
         }
-        frames.push(ps);
+        if kp[j][2] <= 0.0 || !kp[j][0].is_finite() {
+            kp[j] = [0.0; 3];
+        }
     }
-    let all: Vec<&Person> = frames.iter().flatten().collect();
-    let fmt = guess_body25_variant(&all);
-    let (tracked, multi) = track_main_person(frames);
-    let mut notes = vec![format!("OpenPose {fmt:?} (detected from the keypoint layout), {} frame files", files.len())];
-    if multi > 0 {
-        notes.push(format!("{multi} frames had several people; the main subject was followed (largest, most confident, then nearest)"));
+    Ok((f, kp))
+}
+
+type CsvLines = std::iter::Enumerate<std::io::Lines<std::io::BufReader<std::fs::File>>>;
+
+fn csv_lines(path: &Path) -> Result<CsvLines> {
+    use std::io::BufRead;
+    let f = std::fs::File::open(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    Ok(std::io::BufReader::new(f).lines().enumerate())
+}
+
+/// The next non-blank line, with its 0-based number.
+fn next_line(path: &Path, lines: &mut CsvLines) -> Result<Option<(usize, String)>> {
+    for (i, l) in lines.by_ref() {
+        let l = l.map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+        if !l.trim().is_empty() {
+            return Ok(Some((i, l)));
+        }
     }
-    Ok(ViewSeq { source: dir.to_path_buf(), format: format!("openpose {fmt:?}"), frames: map_frames(dir, fmt, tracked)?, multi_person_frames: multi, notes })
+    Ok(None)
+}
+
+fn open_csv(path: &Path) -> Result<ViewStream> {
+    let want = csv_columns();
+    // A first pass checks the header and that frames ascend, and finds the
+    // frame count, in constant memory; rows then stream in the second pass.
+    let mut lines = csv_lines(path)?;
+    let (hl, header) = next_line(path, &mut lines)?.ok_or_else(|| perr(path, "line 1", "empty file; expected a header frame,pelvis_x,pelvis_y,pelvis_c,..."))?;
+    csv_header(path, hl, &header, &want)?;
+    let (mut last, mut ascending) = (None::<usize>, true);
+    while let Some((i, l)) = next_line(path, &mut lines)? {
+        let (f, _) = csv_row(path, i, &l, &want)?;
+        ascending &= last.is_none_or(|p| f > p);
+        last = Some(last.map_or(f, |p| p.max(f)));
+    }
+    let n = last.map_or(0, |f| f + 1);
+    let base = ViewStream { source: path.to_path_buf(), format: "csv (h36m)".into(), notes: vec![], n, pos: 0, parsed_multi: 0, inner: Inner::Memory(Vec::new()) };
+    if !ascending {
+        // Rows out of order: place them by frame number in memory (a later duplicate wins).
+        let mut frames: Vec<Frame2d> = vec![None; n];
+        let mut lines = csv_lines(path)?;
+        next_line(path, &mut lines)?;
+        while let Some((i, l)) = next_line(path, &mut lines)? {
+            let (f, kp) = csv_row(path, i, &l, &want)?;
+            frames[f] = Some(kp);
+        }
+        return Ok(ViewStream { notes: vec!["rows are not in ascending frame order, so this view was read whole".into()], inner: Inner::Memory(frames), ..base });
+    }
+    let mut lines = csv_lines(path)?;
+    next_line(path, &mut lines)?;
+    Ok(ViewStream { inner: Inner::Csv { lines, want, row: None }, ..base })
 }
 
 /// Read a CSV: `frame, <17 H36M joints> x y confidence` (52 columns, header
@@ -205,42 +318,7 @@ pub fn read_openpose(dir: &Path) -> Result<ViewSeq> {
 /// # Errors
 /// On a wrong header, column counts or numbers (line named).
 pub fn read_csv(path: &Path) -> Result<ViewSeq> {
-    use crate::data::skeleton::H36M_NAMES;
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (hl, header) = lines.next().ok_or_else(|| perr(path, "line 1", "empty file; expected a header frame,pelvis_x,pelvis_y,pelvis_c,..."))?;
-    let want: Vec<String> = std::iter::once("frame".to_string()).chain(H36M_NAMES.iter().flat_map(|n| ["x", "y", "c"].map(|a| format!("{n}_{a}")))).collect();
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    if cols != want.iter().map(String::as_str).collect::<Vec<_>>() {
-        return Err(perr(path, format!("line {}", hl + 1), format!("header must be {},... (52 columns, H36M order)", want[..4].join(","))));
-    }
-    let mut frames: Vec<Option<[[f32; 3]; J]>> = Vec::new();
-    for (i, l) in lines {
-        let v: Vec<&str> = l.split(',').map(str::trim).collect();
-        if v.len() != 52 {
-            return Err(perr(path, format!("line {}", i + 1), format!("{} columns; expected 52", v.len())));
-        }
-        let f: usize = v[0].parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("frame `{}` is not a whole number", v[0])))?;
-        if f > 10_000_000 {
-            return Err(perr(path, format!("line {}", i + 1), format!("frame {f} is implausibly large")));
-        }
-        let mut kp = [[0.0f32; 3]; J];
-        for j in 0..J {
-            for c in 0..3 {
-                let s = v[1 + 3 * j + c];
-                let x: f32 = s.parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("`{s}` in column {} is not a number", want[1 + 3 * j + c])))?;
-                kp[j][c] = if x.is_finite() { x } else { 0.0 };
-            }
-            if kp[j][2] <= 0.0 || !kp[j][0].is_finite() {
-                kp[j] = [0.0; 3];
-            }
-        }
-        if frames.len() <= f {
-            frames.resize(f + 1, None);
-        }
-        frames[f] = Some(kp);
-    }
-    Ok(ViewSeq { source: path.to_path_buf(), format: "csv (h36m)".into(), frames, multi_person_frames: 0, notes: vec![] })
+    open_csv(path)?.collect()
 }
 
 fn format_for_count(path: &Path, n: usize) -> Result<(Format2d, usize)> {
@@ -373,11 +451,144 @@ pub fn read_mediapipe(path: &Path) -> Result<ViewSeq> {
     Ok(s)
 }
 
-/// Read a view with the given (or detected) format.
+/// One camera's frames, handed out in order.
+pub trait FrameSource {
+    /// How many frames this source yields.
+    fn frames(&self) -> usize;
+    /// The next frame; Ok(None) past the end.
+    ///
+    /// # Errors
+    /// When the underlying file turns out malformed.
+    fn next_frame(&mut self) -> Result<Option<Frame2d>>;
+}
+
+/// A sequence already in memory as a source.
+#[derive(Debug)]
+pub struct SliceSource<'a> {
+    frames: &'a [Frame2d],
+    pos: usize,
+}
+
+impl<'a> SliceSource<'a> {
+    pub fn new(frames: &'a [Frame2d]) -> Self {
+        SliceSource { frames, pos: 0 }
+    }
+}
+
+impl FrameSource for SliceSource<'_> {
+    fn frames(&self) -> usize {
+        self.frames.len()
+    }
+    fn next_frame(&mut self) -> Result<Option<Frame2d>> {
+        let f = self.frames.get(self.pos).copied();
+        self.pos += 1;
+        Ok(f)
+    }
+}
+
+/// A camera's file opened for reading in order: OpenPose folders (a file per
+/// frame) and CSV files stream in constant memory; the single-document JSON
+/// formats (MMPose, COCO, MediaPipe) are parsed whole when opened.
+#[derive(Debug)]
+pub struct ViewStream {
+    pub source: PathBuf,
+    pub format: String,
+    pub notes: Vec<String>,
+    n: usize,
+    pos: usize,
+    /// Multi-person frames found when the file was parsed whole.
+    parsed_multi: usize,
+    inner: Inner,
+}
+
+#[derive(Debug)]
+enum Inner {
+    Memory(Vec<Frame2d>),
+    OpenPose { files: Vec<PathBuf>, fmt: Format2d, tracker: Tracker },
+    Csv { lines: CsvLines, want: Vec<String>, row: Option<(usize, [[f32; 3]; J])> },
+}
+
+impl ViewStream {
+    /// A view parsed whole (its notes already count the multi-person frames).
+    fn from_seq(s: ViewSeq) -> ViewStream {
+        ViewStream { source: s.source, format: s.format, notes: s.notes, n: s.frames.len(), pos: 0, parsed_multi: s.multi_person_frames, inner: Inner::Memory(s.frames) }
+    }
+
+    /// Frames so far where several people were seen (the main one was followed).
+    pub fn multi_person_frames(&self) -> usize {
+        match &self.inner {
+            Inner::OpenPose { tracker, .. } => tracker.multi,
+            _ => self.parsed_multi,
+        }
+    }
+
+    /// Read the rest into a [`ViewSeq`].
+    ///
+    /// # Errors
+    /// As [`FrameSource::next_frame`].
+    pub fn collect(mut self) -> Result<ViewSeq> {
+        let mut frames = Vec::with_capacity(self.n);
+        while let Some(f) = self.next_frame()? {
+            frames.push(f);
+        }
+        let multi = self.multi_person_frames();
+        let mut notes = std::mem::take(&mut self.notes);
+        if multi > 0 && matches!(self.inner, Inner::OpenPose { .. }) {
+            notes.push(multi_note(multi));
+        }
+        Ok(ViewSeq { source: self.source, format: self.format, frames, multi_person_frames: multi, notes })
+    }
+}
+
+fn multi_note(multi: usize) -> String {
+    format!("{multi} frames had several people; the main subject was followed (largest, most confident, then nearest)")
+}
+
+impl FrameSource for ViewStream {
+    fn frames(&self) -> usize {
+        self.n
+    }
+    fn next_frame(&mut self) -> Result<Option<Frame2d>> {
+        if self.pos >= self.n {
+            return Ok(None);
+        }
+        let t = self.pos;
+        self.pos += 1;
+        let path = self.source.clone();
+        Ok(Some(match &mut self.inner {
+            Inner::Memory(frames) => frames.get_mut(t).and_then(Option::take),
+            Inner::OpenPose { files, fmt, tracker } => {
+                let f = &files[t];
+                match tracker.pick(openpose_people(f)?) {
+                    None => None,
+                    Some(p) => Some(fmt.to_h36m(&p).map_err(|e| perr(f, "people", e.to_string()))?),
+                }
+            }
+            Inner::Csv { lines, want, row } => {
+                if row.is_none() {
+                    if let Some((i, l)) = next_line(&path, lines)? {
+                        *row = Some(csv_row(&path, i, &l, want)?);
+                    }
+                }
+                match row {
+                    Some((f, kp)) if *f == t => {
+                        let kp = *kp;
+                        *row = None;
+                        Some(kp)
+                    }
+                    _ => None,
+                }
+            }
+        }))
+    }
+}
+
+/// Open a view with the given (or detected) format for reading in order.
 ///
 /// # Errors
-/// On unreadable input or an undetectable format.
-pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
+/// On an unreadable start of input or an undetectable format; later
+/// problems surface from [`FrameSource::next_frame`].
+pub fn open_view(path: &Path, format: FileFormat) -> Result<ViewStream> {
     let fmt = match format {
         FileFormat::Auto => {
             if path.is_dir() {
@@ -393,13 +604,21 @@ pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
         f => f,
     };
     match fmt {
-        FileFormat::OpenPose => read_openpose(path),
-        FileFormat::Csv => read_csv(path),
-        FileFormat::MmPose => read_mmpose(path),
-        FileFormat::CocoJson => read_coco(path),
-        FileFormat::MediaPipe => read_mediapipe(path),
+        FileFormat::OpenPose => open_openpose(path),
+        FileFormat::Csv => open_csv(path),
+        FileFormat::MmPose => read_mmpose(path).map(ViewStream::from_seq),
+        FileFormat::CocoJson => read_coco(path).map(ViewStream::from_seq),
+        FileFormat::MediaPipe => read_mediapipe(path).map(ViewStream::from_seq),
         FileFormat::Auto => unreachable!(),
     }
+}
+
+/// Read a whole view with the given (or detected) format.
+///
+/// # Errors
+/// On unreadable input or an undetectable format.
+pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
+    open_view(path, format)?.collect()
 }
 
 /// Tell the JSON formats apart by their keys.

@@ -10,12 +10,13 @@ use std::path::Path;
 
 const PANEL: usize = 240;
 
-fn frame_canvas(views: &[Vec<Frame2d>], bounds: &[[f32; 4]], f: &PoseFrame, extent: f32) -> Canvas {
+/// One frame's picture; `input` is that frame's 2D per view.
+fn frame_canvas(input: &[Frame2d], bounds: &[[f32; 4]], f: &PoseFrame, extent: f32) -> Canvas {
     let t = f.index;
-    let v_n = views.len();
+    let v_n = input.len();
     let mut c = Canvas::new(PANEL * (v_n + 2), PANEL + 24, viz::WHITE);
-    for (v, seq) in views.iter().enumerate() {
-        let kp = seq.get(t).copied().flatten().unwrap_or([[0.0; 3]; J]);
+    for (v, kp) in input.iter().enumerate() {
+        let kp = kp.unwrap_or([[0.0; 3]; J]);
         let p = viz::panel_2d(&kp, PANEL, bounds[v], &format!("CAM {}", v + 1));
         c.paste(&p, v * PANEL, 0);
     }
@@ -25,23 +26,26 @@ fn frame_canvas(views: &[Vec<Frame2d>], bounds: &[[f32; 4]], f: &PoseFrame, exte
     c
 }
 
-fn view_bounds(views: &[Vec<Frame2d>]) -> Vec<[f32; 4]> {
-    views
-        .iter()
-        .map(|seq| {
-            let mut b = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
-            for kp in seq.iter().flatten() {
-                for k in kp.iter().filter(|k| k[2] > 0.0) {
-                    b = [b[0].min(k[0]), b[1].min(k[1]), b[2].max(k[0]), b[3].max(k[1])];
-                }
+/// The 2D extent of each view over a clip, gathered frame by frame.
+#[derive(Clone, Debug)]
+pub struct ViewBounds(Vec<[f32; 4]>);
+
+impl ViewBounds {
+    pub fn new(views: usize) -> Self {
+        ViewBounds(vec![[f32::MAX, f32::MAX, f32::MIN, f32::MIN]; views])
+    }
+    /// Widen by one frame's 2D (one entry per view).
+    pub fn add(&mut self, frame: &[Frame2d]) {
+        for (b, kp) in self.0.iter_mut().zip(frame) {
+            for k in kp.iter().flatten().filter(|k| k[2] > 0.0) {
+                *b = [b[0].min(k[0]), b[1].min(k[1]), b[2].max(k[0]), b[3].max(k[1])];
             }
-            if b[0] > b[2] {
-                [0.0, 0.0, 1.0, 1.0]
-            } else {
-                b
-            }
-        })
-        .collect()
+        }
+    }
+    /// (min x, min y, max x, max y) per view; the unit square for a view that never had data.
+    pub fn get(&self) -> Vec<[f32; 4]> {
+        self.0.iter().map(|b| if b[0] > b[2] { [0.0, 0.0, 1.0, 1.0] } else { *b }).collect()
+    }
 }
 
 /// What a render of `n` frames shows: the frame indices and the GIF step
@@ -66,28 +70,29 @@ pub fn frames_shown(out: &Path, n: usize, max_frames: usize) -> Result<(Vec<usiz
     }
 }
 
-/// Write `out` (see [`frames_shown`]) from the shown frames' poses, in order.
+/// Write `out` (see [`frames_shown`]) from the shown frames' poses and 2D
+/// input, in order; `bounds` frame each view's 2D panel.
 ///
 /// # Errors
 /// For other extensions, no frames, or when encoding or writing fails.
-pub fn render_frames(out: &Path, views: &[Vec<Frame2d>], shown: &[PoseFrame], fps: f64, step: usize) -> Result<()> {
+pub fn render_frames(out: &Path, bounds: &ViewBounds, shown: &[(PoseFrame, Vec<Frame2d>)], fps: f64, step: usize) -> Result<()> {
     if shown.is_empty() {
         return Err(Error::Invalid(format!("--render {}: no frames to draw", out.display())));
     }
-    let bounds = view_bounds(views);
-    let extent = shown.iter().flat_map(|f| f.pose.iter().flat_map(|q| q.iter().map(|c| c.abs()))).fold(0.1f32, f32::max).min(2.0) * 1.1;
+    let bounds = bounds.get();
+    let extent = shown.iter().flat_map(|(f, _)| f.pose.iter().flat_map(|q| q.iter().map(|c| c.abs()))).fold(0.1f32, f32::max).min(2.0) * 1.1;
     let ext = out.extension().and_then(|x| x.to_str()).unwrap_or("").to_lowercase();
     match ext.as_str() {
         "gif" => {
-            let first = frame_canvas(views, &bounds, &shown[0], extent);
+            let first = frame_canvas(&shown[0].1, &bounds, &shown[0].0, extent);
             let mut bytes = Vec::new();
             {
                 let mut enc = gif::Encoder::new(&mut bytes, first.w as u16, first.h as u16, &[]).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                 enc.set_repeat(gif::Repeat::Infinite).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                 let delay = ((100.0 * step as f64 / fps).round() as u16).max(2);
                 let mut p = Progress::new("render", shown.len());
-                for (k, f) in shown.iter().enumerate() {
-                    let c = frame_canvas(views, &bounds, f, extent);
+                for (k, (f, input)) in shown.iter().enumerate() {
+                    let c = frame_canvas(input, &bounds, f, extent);
                     let rgb: Vec<u8> = c.px.iter().flatten().copied().collect();
                     let mut g = gif::Frame::from_rgb_speed(c.w as u16, c.h as u16, &rgb, 20);
                     g.delay = delay;
@@ -98,7 +103,7 @@ pub fn render_frames(out: &Path, views: &[Vec<Frame2d>], shown: &[PoseFrame], fp
             crate::nn::weights::write_atomic(out, &bytes)
         }
         "png" => {
-            let tiles: Vec<Canvas> = shown.iter().map(|f| frame_canvas(views, &bounds, f, extent)).collect();
+            let tiles: Vec<Canvas> = shown.iter().map(|(f, input)| frame_canvas(input, &bounds, f, extent)).collect();
             let (w, h) = (tiles[0].w, tiles[0].h);
             let mut strip = Canvas::new(w, h * tiles.len(), viz::WHITE);
             for (k, t) in tiles.iter().enumerate() {
@@ -116,6 +121,12 @@ pub fn render_frames(out: &Path, views: &[Vec<Frame2d>], shown: &[PoseFrame], fp
 /// As [`render_frames`].
 pub fn render(out: &Path, views: &[Vec<Frame2d>], l: &Lifted, fps: f64, max_frames: usize) -> Result<()> {
     let (picks, step) = frames_shown(out, l.poses.len(), max_frames)?;
-    let shown: Vec<PoseFrame> = picks.iter().map(|&t| PoseFrame { index: t, pose: l.poses[t], confidence: l.confidence[t], views: l.valid_views[t] }).collect();
-    render_frames(out, views, &shown, fps, step)
+    let mut bounds = ViewBounds::new(views.len());
+    let n = views.iter().map(Vec::len).max().unwrap_or(0);
+    let input = |t: usize| -> Vec<Frame2d> { views.iter().map(|s| s.get(t).copied().flatten()).collect() };
+    for t in 0..n {
+        bounds.add(&input(t));
+    }
+    let shown: Vec<(PoseFrame, Vec<Frame2d>)> = picks.iter().map(|&t| (PoseFrame { index: t, pose: l.poses[t], confidence: l.confidence[t], views: l.valid_views[t] }, input(t))).collect();
+    render_frames(out, &bounds, &shown, fps, step)
 }
