@@ -4,7 +4,7 @@
 //!
 //! Uses the bundled 4-camera OpenPose sample and the shipped weights by default.
 
-use sta_tfm::infer::readers::{read_view, FileFormat};
+use sta_tfm::infer::readers::{open_view, read_view, FileFormat, FrameSource};
 use sta_tfm::infer::{Model, Streaming};
 use sta_tfm::Device;
 use std::path::PathBuf;
@@ -30,6 +30,18 @@ fn main() -> anyhow::Result<()> {
         let frame: Vec<_> = views.iter().map(|v| v[t]).collect();
         done += stream.push(&frame)?.len();
     }
+    done += stream.finish()?.len(); // the last frames, once the input ends
     println!("streaming returned {done} poses");
+
+    // Files of any length, in bounded memory: open the views (not load them) and take
+    // each pose as soon as it is final.
+    let mut files: Vec<_> = (1..=4).map(|i| open_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto)).collect::<Result<_, _>>()?;
+    let mut sources: Vec<&mut dyn FrameSource> = files.iter_mut().map(|f| f as &mut dyn FrameSource).collect();
+    let mut last = None;
+    model.lift_sources(&mut sources, &mut |_, _| {}, &mut |_, _| {}, &mut |pose| {
+        last = Some(pose.index);
+        Ok(())
+    })?;
+    println!("lift_sources handed out frames up to {last:?}");
     Ok(())
 }

@@ -188,6 +188,43 @@ fn a_single_window_equals_the_streaming_output() {
 }
 
 #[test]
+fn a_stream_hands_out_every_frame_once_finished() {
+    let m = tiny_model();
+    // Longer than a window: push returns frames as windows complete, finish the tail.
+    let n = 3 * m.window + 1;
+    assert_ne!((n - m.window) % 4, 0, "the test needs a tail the stride does not reach");
+    let views: Vec<Vec<Frame2d>> = (0..2).map(|v| (0..n).map(|k| Some(person(k + 5 * v))).collect()).collect();
+    let mut s = Streaming::new(&m, 2, 4);
+    let mut got = Vec::new();
+    for k in 0..n {
+        got.extend(s.push(&[views[0][k], views[1][k]]).unwrap());
+    }
+    let before = got.len();
+    assert!(before < n);
+    got.extend(s.finish().unwrap());
+    assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), (0..n).collect::<Vec<_>>(), "each frame exactly once, in order");
+    assert!(s.finish().unwrap().is_empty());
+    // Shorter than a window: everything comes from finish, equal to lifting the whole (padded) sequence.
+    let short: Vec<Vec<Frame2d>> = views.iter().map(|v| v[..m.window - 3].to_vec()).collect();
+    let whole = m.lift(&short, &mut |_, _| {}).unwrap();
+    let mut s = Streaming::new(&m, 2, 4);
+    for k in 0..short[0].len() {
+        assert!(s.push(&[short[0][k], short[1][k]]).unwrap().is_empty());
+    }
+    let tail = s.finish().unwrap();
+    assert_eq!(tail.len(), short[0].len());
+    for (k, p) in tail {
+        // lift blends (w * pose) / w: two f32 roundings, so a few ulp apart at most.
+        for j in 0..J {
+            for c in 0..3 {
+                let (a, b) = (p[j][c], whole.poses[k][j][c]);
+                assert!((a - b).abs() <= 5e-7 * b.abs() + 1e-12, "frame {k} joint {j}: {a} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
 fn outputs_in_every_format() {
     let m = tiny_model();
     let views: Vec<Vec<Frame2d>> = (0..3).map(|v| (0..20).map(|k| Some(person(k + v))).collect()).collect();

@@ -305,13 +305,15 @@ pub struct Streaming<'a> {
     model: &'a Model,
     buf: Vec<Vec<Frame2d>>,
     seen: usize,
+    /// Frames 0..returned have been handed out.
+    returned: usize,
     pub stride: usize,
 }
 
 impl<'a> Streaming<'a> {
     /// A stream over `views` cameras.
     pub fn new(model: &'a Model, views: usize, stride: usize) -> Streaming<'a> {
-        Streaming { model, buf: vec![Vec::new(); views], seen: 0, stride: stride.clamp(1, model.window) }
+        Streaming { model, buf: vec![Vec::new(); views], seen: 0, returned: 0, stride: stride.clamp(1, model.window) }
     }
 
     /// Add one frame; returns (frame index, pose) for each frame that became final.
@@ -333,12 +335,34 @@ impl<'a> Streaming<'a> {
         if !full || (self.seen - self.model.window) % self.stride != 0 {
             return Ok(vec![]);
         }
+        self.run_tail()
+    }
+
+    /// End of the stream: the poses of the frames not returned yet (the last
+    /// window's tail, or every frame of a stream shorter than a window, which
+    /// is padded and masked).
+    ///
+    /// # Errors
+    /// When the model fails.
+    pub fn finish(&mut self) -> Result<Vec<(usize, [[f32; 3]; J])>> {
+        if self.returned == self.seen {
+            return Ok(vec![]);
+        }
+        self.run_tail()
+    }
+
+    /// Run the buffered window and return frames returned..seen.
+    fn run_tail(&mut self) -> Result<Vec<(usize, [[f32; 3]; J])>> {
         let buf = &self.buf;
         let out = self.model.run(&|v, t| buf[v].get(t).copied().flatten(), buf.len(), &[0])?.remove(0);
-        let first = self.seen - self.model.window;
-        let t0 = if self.seen == self.model.window { 0 } else { self.model.window - self.stride };
-        Ok((t0..self.model.window)
-            .map(|t| (first + t, std::array::from_fn(|j| [out[(t * J + j) * 3], out[(t * J + j) * 3 + 1], out[(t * J + j) * 3 + 2]])))
+        let first = self.seen - buf[0].len();
+        let from = self.returned.max(first);
+        self.returned = self.seen;
+        Ok((from..self.seen)
+            .map(|f| {
+                let t = f - first;
+                (f, std::array::from_fn(|j| [out[(t * J + j) * 3], out[(t * J + j) * 3 + 1], out[(t * J + j) * 3 + 2]]))
+            })
             .collect())
     }
 }
