@@ -1,8 +1,10 @@
 //! The embedding API: load a trained STA-TFM once, feed per-view 2D keypoint
 //! sequences with masks, get root-centred, normalised 3D poses back; long
 //! sequences run as overlapping windows of the model's length, blended with
-//! triangular weights so window seams do not show; a streaming form for live
-//! capture returns each frame once its window is complete.
+//! triangular weights so window seams do not show. Three forms: `lift` (whole
+//! sequences in memory), `lift_sources` (views read in order from files of any
+//! length, each frame handed out once final, memory bounded), and `Streaming`
+//! (live capture: push frames, get each pose once its window is complete).
 //! Legend: V views, T frames, J = 17 joints (H36M order).
 
 use crate::autograd::Tape;
