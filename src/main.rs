@@ -170,6 +170,9 @@ enum Cmd {
         split: String,
         #[arg(long)]
         json: bool,
+        /// A PNG of a few test windows: ground truth and each method's aligned prediction.
+        #[arg(long)]
+        render: Option<PathBuf>,
         #[arg(long)]
         device: Option<String>,
     },
@@ -432,7 +435,7 @@ fn run(cli: Cli) -> Result<()> {
             println!("best: {}\nlatest: {}\nlog: {}", r.best.display(), r.latest.display(), out.join("log.jsonl").display());
             Ok(())
         }
-        Cmd::Eval { weights, data, views, drop, noise, kp_drop, window, baselines, mpl_weights, split, json, device, max_windows } => {
+        Cmd::Eval { weights, data, views, drop, noise, kp_drop, window, baselines, mpl_weights, split, json, render, device, max_windows } => {
             use sta_tfm::eval::run::{self as ev, Condition, Drop, EvalRequest};
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
@@ -453,11 +456,14 @@ fn run(cli: Cli) -> Result<()> {
                 o => anyhow::bail!("--split {o}: test or val"),
             };
             let condition = Condition { views, drop, noise, kp_drop: kp_drop.as_deref().map(parse_range).transpose()?, window, max_windows, ..Default::default() };
-            let rows = ev::evaluate(&ds, &EvalRequest { weights, mpl_weights, baselines, condition, split }, &dev)?;
+            let rows = ev::evaluate_with(&ds, &EvalRequest { weights, mpl_weights, baselines, condition, split }, &dev, render.as_deref())?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&ev::to_json(&rows))?);
             } else {
                 print!("{}", ev::table(&rows));
+            }
+            if let Some(r) = render {
+                eprintln!("wrote {}", r.display());
             }
             Ok(())
         }

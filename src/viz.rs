@@ -188,6 +188,29 @@ pub fn panel_3d(p: &[[f32; 3]; J], size: usize, az_deg: f32, extent: f32, title:
     c
 }
 
+/// `p` drawn over a reference pose `reference` (light grey, thicker) in one
+/// panel, as [`panel_3d`]; with no reference, just `p`. For prediction vs
+/// ground truth pictures.
+pub fn panel_3d_over(p: &[[f32; 3]; J], reference: Option<&[[f32; 3]; J]>, size: usize, az_deg: f32, extent: f32, title: &str) -> Canvas {
+    let mut c = Canvas::new(size, size, WHITE);
+    let (sa, ca) = az_deg.to_radians().sin_cos();
+    let s = 0.45 * size as f32 / extent.max(1e-6);
+    let proj = |q: [f32; 3]| [size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]), size as f32 * 0.5 - s * q[2]];
+    let width = (size as f32 / 80.0).max(1.5);
+    if let Some(r) = reference {
+        let pts: [[f32; 2]; J] = std::array::from_fn(|j| proj(r[j]));
+        for &(a, b) in &BONES {
+            c.line(pts[a][0], pts[a][1], pts[b][0], pts[b][1], width * 2.2, LIGHT);
+        }
+    }
+    let pts: [[f32; 2]; J] = std::array::from_fn(|j| proj(p[j]));
+    draw_skeleton(&mut c, &pts, &[true; J], width);
+    // The 5x7 font is 6 px a character at scale 1: shrink long titles to fit.
+    let scale = if title.len() * 12 + 8 > size { 1 } else { 2.max(size / 200) };
+    c.text(4, 4, title, scale, BLACK);
+    c
+}
+
 /// A line plot of one or more series (x, y), with axis ticks labelled.
 pub fn line_plot(series: &[(&str, [u8; 3], Vec<(f64, f64)>)], w: usize, h: usize, title: &str, log_y: bool) -> Canvas {
     let mut c = Canvas::new(w, h, WHITE);

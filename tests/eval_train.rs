@@ -250,3 +250,32 @@ fn mixed_precision_training_learns_and_recovers_from_overflow() {
     assert!(skipped >= 1.0 && scale < 16_777_216.0, "no overflow was seen: scale {scale}, skipped {skipped}");
     assert_eq!(step + skipped, batches as f64, "applied + skipped steps must equal the batches run");
 }
+
+#[test]
+fn eval_scores_a_model_and_triangulation_and_draws_them() {
+    use sta_tfm::eval::run::{evaluate_with, to_json, Condition, EvalRequest};
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let w = std::env::temp_dir().join(format!("sta-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&w).unwrap();
+    let weights = w.join("tiny.safetensors");
+    let m = sta_tfm::model::LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0).unwrap();
+    m.save(&weights, &Default::default()).unwrap();
+    let png = w.join("cmp.png");
+    let req = EvalRequest { weights: Some(weights), mpl_weights: None, baselines: vec!["triangulation".into()], condition: Condition::default(), split: sta_tfm::data::dataset::Split::Test };
+    let rows = evaluate_with(&ds, &req, &Device::Cpu, Some(&png)).unwrap();
+    assert_eq!(rows.iter().map(|r| r.model.as_str()).collect::<Vec<_>>(), ["sta-tfm", "triangulation"]);
+    // With the true cameras and 1% noise, triangulation is accurate; an untrained model is not.
+    let (model, tri) = (rows[0].summary.p_mpjpe.mean, rows[1].summary.p_mpjpe.mean);
+    assert!(tri < 40.0 && model > 2.0 * tri, "untrained {model} mm vs triangulation {tri} mm");
+    let j = to_json(&rows);
+    for k in ["mpjpe", "p_mpjpe", "pck", "p_pck", "mpjve", "p_mpjve", "map"] {
+        assert!(j["rows"][0][k]["mean"].is_f64() && j["rows"][0][k]["std"].is_f64(), "{k}: {}", j["rows"][0]);
+    }
+    // The picture: ground truth plus one column per method, two 200 px rows per sample window.
+    let d = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap())).read_info().unwrap();
+    assert_eq!(d.info().width, 200 * 3);
+    assert!(d.info().height > 400);
+    let bad = EvalRequest { baselines: vec!["oracle".into()], ..req };
+    assert!(evaluate_with(&ds, &bad, &Device::Cpu, None).unwrap_err().to_string().contains("unknown baseline"));
+}

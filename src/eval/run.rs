@@ -13,7 +13,7 @@ use crate::eval::{predict, savgol, triangulation};
 use crate::model::LoadedModel;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Which cameras are removed when fewer than all are kept.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -214,6 +214,17 @@ pub struct EvalRequest {
 /// # Errors
 /// On unknown baselines, missing MPL weights, or model/data errors.
 pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device) -> Result<Vec<Row>> {
+    evaluate_with(ds, req, device, None)
+}
+
+/// [`evaluate`], and with `render` = Some(path) a PNG of the first frame of
+/// `RENDER_SAMPLES` evenly spaced test windows: the ground truth, then every
+/// method's prediction, each similarity-aligned to the ground truth (as
+/// P-MPJPE scores it) and drawn over it in grey, from the front and the side.
+///
+/// # Errors
+/// As [`evaluate`], or when the picture cannot be written.
+pub fn evaluate_with(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device, render: Option<&Path>) -> Result<Vec<Row>> {
     for b in &req.baselines {
         if !["triangulation", "mpl", "mpl-sg"].contains(&b.as_str()) {
             return Err(Error::Invalid(format!("unknown baseline {b:?} (triangulation, mpl, mpl-sg)")));
@@ -223,6 +234,8 @@ pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device)
     let refs: Vec<&Window> = ws.iter().collect();
     let (views, frames) = (cfg.views, cfg.window);
     let mut rows = Vec::new();
+    // (row label, predictions) for the picture.
+    let mut shown: Vec<(String, Vec<Vec<f32>>)> = Vec::new();
     if let Some(p) = &req.weights {
         let m = LoadedModel::load(p, device)?;
         let name = match m.arch() {
@@ -231,7 +244,10 @@ pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device)
         };
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
         let summary = score_model(m.arch() == "dstformer", &refs, &preds, frames);
-        rows.push(Row { model: name, views: if m.arch() == "dstformer" { 1 } else { req.condition.views }, summary });
+        rows.push(Row { model: name.clone(), views: if m.arch() == "dstformer" { 1 } else { req.condition.views }, summary });
+        if render.is_some() {
+            shown.push((name, preds));
+        }
     }
     let wants = |b: &str| req.baselines.iter().any(|x| x == b);
     if wants("mpl") || wants("mpl-sg") {
@@ -248,13 +264,81 @@ pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device)
             let val = ds.load(Split::Val)?;
             let vr: Vec<&Window> = val.iter().take(200).collect();
             let (w, order, _) = choose_savgol(&m, &vr, views, frames)?;
-            rows.push(Row { model: format!("mpl-sg (window {w}, order {order})"), views: req.condition.views, summary: score(&refs, &filter_all(&preds, frames, w, order)) });
+            let smoothed = filter_all(&preds, frames, w, order);
+            rows.push(Row { model: format!("mpl-sg (window {w}, order {order})"), views: req.condition.views, summary: score(&refs, &smoothed) });
+            if render.is_some() {
+                shown.push(("mpl-sg".into(), smoothed));
+            }
+        }
+        if render.is_some() && wants("mpl") {
+            shown.push(("mpl".into(), preds));
         }
     }
     if wants("triangulation") {
-        rows.push(Row { model: "triangulation".into(), views: req.condition.views, summary: score(&refs, &triangulate_all(&refs, views, frames)) });
+        let tri = triangulate_all(&refs, views, frames);
+        rows.push(Row { model: "triangulation".into(), views: req.condition.views, summary: score(&refs, &tri) });
+        if render.is_some() {
+            shown.push(("triangulation".into(), tri));
+        }
+    }
+    if let Some(out) = render {
+        render_comparison(out, &refs, &shown)?;
     }
     Ok(rows)
+}
+
+/// Test windows shown by `eval --render`.
+pub const RENDER_SAMPLES: usize = 4;
+
+fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>)]) -> Result<()> {
+    use crate::data::skeleton::h36m;
+    use crate::viz::{self, Canvas};
+    use glam::DVec3;
+    if ws.is_empty() {
+        return Err(Error::Invalid(format!("--render {}: no test windows to draw", out.display())));
+    }
+    const PANEL: usize = 200;
+    let picks: Vec<usize> = (0..RENDER_SAMPLES.min(ws.len())).map(|k| k * ws.len() / RENDER_SAMPLES.min(ws.len())).collect();
+    let pose = |v: &[f32], t: usize| -> [[f32; 3]; J] { std::array::from_fn(|j| [v[(t * J + j) * 3], v[(t * J + j) * 3 + 1], v[(t * J + j) * 3 + 2]]) };
+    let cols = 1 + shown.len();
+    let mut c = Canvas::new(PANEL * cols, 30 + 2 * PANEL * picks.len(), viz::WHITE);
+    c.text(6, 8, "GROUND TRUTH; EACH METHOD ALIGNED TO IT, OVER IT IN GREY", if cols > 3 { 2 } else { 1 }, viz::BLACK);
+    for (r, &wi) in picks.iter().enumerate() {
+        let w = ws[wi];
+        // The first frame (a window always starts on real data; padding is at the end).
+        let t = 0;
+        let gt = pose(&w.target, t);
+        let gt_v: Vec<DVec3> = gt.iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect();
+        // Face the viewer: the hips' left-right line runs across the front panel.
+        let hip = gt_v[h36m::L_HIP] - gt_v[h36m::R_HIP];
+        let az = (hip.y.atan2(hip.x) as f32).to_degrees();
+        let extent = gt.iter().flat_map(|q| q.iter().map(|c| c.abs())).fold(0.3f32, f32::max) * 1.1;
+        let y0 = 30 + 2 * PANEL * r;
+        c.paste(&viz::panel_3d_over(&gt, None, PANEL, az, extent, &format!("CLIP {} FRONT", w.clip)), 0, y0);
+        c.paste(&viz::panel_3d_over(&gt, None, PANEL, az + 90.0, extent, "SIDE"), 0, y0 + PANEL);
+        for (k, (name, preds)) in shown.iter().enumerate() {
+            let p = pose(&preds[wi], t);
+            let pv: Vec<DVec3> = p.iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect();
+            let al = crate::eval::procrustes::align(&pv, &gt_v);
+            let a: [[f32; 3]; J] = std::array::from_fn(|j| [al[j].x as f32, al[j].y as f32, al[j].z as f32]);
+            let err = (0..J).map(|j| (al[j] - gt_v[j]).length()).sum::<f64>() / J as f64;
+            // Normalised units -> mm through the window's metric scale.
+            let mm = err * metres_per_unit(w, t) * 1000.0;
+            let label = format!("{} {mm:.0}MM", name.to_uppercase());
+            let x = PANEL * (k + 1);
+            c.paste(&viz::panel_3d_over(&a, Some(&gt), PANEL, az, extent, &label), x, y0);
+            c.paste(&viz::panel_3d_over(&a, Some(&gt), PANEL, az + 90.0, extent, ""), x, y0 + PANEL);
+        }
+    }
+    c.save_png(out)
+}
+
+/// Metres per normalised unit of window `w` at frame `t` (the rig's per-frame scale).
+fn metres_per_unit(w: &Window, t: usize) -> f64 {
+    let b = t * J * 3;
+    let (n, m) = (&w.target[b..b + J * 3], &w.target_m[b..b + J * 3]);
+    let (sn, sm) = n.iter().zip(m).fold((0.0f64, 0.0f64), |a, (x, y)| (a.0 + (*x as f64).powi(2), a.1 + (*y as f64).powi(2)));
+    if sn > 0.0 { (sm / sn).sqrt() } else { 0.0 }
 }
 
 /// The JSON form: {"rows": [{"model", "views", "mpjpe": {"mean", "std"}, ...}]}.
