@@ -119,7 +119,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     let mut n_values = 0usize;
     tk.expect("ROOT")?;
     parse_joint(&mut tk, &mut joints, None, &mut n_values, false)?;
-    while tk.peek().is_some_and(|t| t.eq_ignore_ascii_case("ROOT")) {
+    if tk.peek().is_some_and(|t| t.eq_ignore_ascii_case("ROOT")) {
         return Err(tk.err("more than one ROOT; only single-hierarchy files are supported"));
     }
     tk.expect("MOTION")?;

@@ -288,13 +288,11 @@ pub struct LiftPlan {
 /// valid views' mean keypoint confidence.
 fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> (f32, usize) {
     let (mut conf, mut valid) = (0.0f32, 0usize);
-    for f in frames {
-        if let Some(kp) = f {
-            let (s, k) = kp.iter().filter(|k| k[2] > 0.0).fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
-            if k >= MIN_VISIBLE {
-                valid += 1;
-                conf += s / k as f32 / slots as f32;
-            }
+    for kp in frames.flatten() {
+        let (s, k) = kp.iter().filter(|k| k[2] > 0.0).fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
+        if k >= MIN_VISIBLE {
+            valid += 1;
+            conf += s / k as f32 / slots as f32;
         }
     }
     (conf, valid)

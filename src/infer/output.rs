@@ -94,6 +94,7 @@ impl PoseWriter {
     ///
     /// # Errors
     /// When the file cannot be created.
+    #[allow(clippy::too_many_arguments)]
     pub fn create(path: &Path, fmt: OutFormat, frames: usize, window: usize, stride: usize, fps: f64, scaling: Scaling, with_angles: bool) -> Result<PoseWriter> {
         let mut file = weights::AtomicFile::create(path)?;
         let units = match scaling {

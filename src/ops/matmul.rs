@@ -338,7 +338,7 @@ fn launch_part(
     }
     Err(Error::Gpu(format!(
         "matmul {g:?}: an operand needs more than one binding ({} MiB max) and cannot be split along this layout",
-        max * 4 >> 20
+        (max * 4) >> 20
     )))
 }
 
