@@ -421,3 +421,37 @@ fn tiny_model_path() -> PathBuf {
     LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1).unwrap().save(&p, &Default::default()).unwrap();
     p
 }
+
+#[test]
+fn single_document_json_views_stream_and_match_the_whole_file_reader() {
+    let d = tmp("jsonstream");
+    let n = 3000;
+    let frame = |t: usize| {
+        let kp: Vec<[f64; 2]> = (0..17).map(|j| [300.0 + j as f64 + (t % 13) as f64, 200.0 + 5.0 * j as f64]).collect();
+        serde_json::json!({"frame_id": t, "instances": [{"keypoints": kp, "keypoint_scores": vec![0.9; 17]}]})
+    };
+    // Every 10th frame absent; wrapped in MMPose's {"meta_info", "instance_info"} object.
+    let frames: Vec<serde_json::Value> = (0..n).filter(|t| t % 10 != 4).map(frame).collect();
+    let p = d.join("long.json");
+    std::fs::write(&p, serde_json::json!({"meta_info": {"dataset_name": "coco"}, "instance_info": frames}).to_string()).unwrap();
+    let streamed = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    let whole = readers::read_mmpose(&p).unwrap();
+    assert!(streamed.notes.iter().any(|x| x.contains("stream")), "{:?}", streamed.notes);
+    assert_eq!(streamed.frames.len(), n);
+    assert_eq!(streamed.frames, whole.frames);
+    assert!(streamed.frames[4].is_none() && streamed.frames[5].is_some());
+    // Out of frame order: read whole, with a note, same result as the whole-file reader.
+    let shuffled = serde_json::json!([frame(3), frame(1), frame(2)]);
+    let q = d.join("shuffled.json");
+    std::fs::write(&q, shuffled.to_string()).unwrap();
+    let v = readers::read_view(&q, readers::FileFormat::Auto).unwrap();
+    assert!(v.notes.iter().any(|x| x.contains("not in increasing order")), "{:?}", v.notes);
+    assert_eq!(v.frames, readers::read_mmpose(&q).unwrap().frames);
+    // Malformed deep in the file: the error names the file, line and column.
+    let mut text = serde_json::json!(frames[..200]).to_string();
+    text.truncate(text.len() - 40);
+    let r = d.join("cut.json");
+    std::fs::write(&r, format!("{text}}}]")).unwrap();
+    let e = readers::read_view(&r, readers::FileFormat::MmPose).unwrap_err().to_string();
+    assert!(e.contains("cut.json") && e.contains("line 1, column") && e.contains("malformed JSON"), "{e}");
+}

@@ -349,6 +349,57 @@ fn finish_json(path: &Path, label: &str, frames: Vec<Vec<Person>>) -> Result<Vie
     Ok(ViewSeq { source: path.to_path_buf(), format: format!("{label} {fmt:?}"), frames: map_frames(path, fmt, tracked)?, multi_person_frames: multi, notes })
 }
 
+/// One MMPose frame object: (frame_id, or its position `i` without one; people).
+fn mmpose_frame(path: &Path, i: usize, f: &serde_json::Value) -> Result<(usize, Vec<Person>)> {
+    let id = f.get("frame_id").and_then(|x| x.as_u64()).map_or(i, |x| x as usize);
+    let inst = f.get("instances").and_then(|x| x.as_array()).ok_or_else(|| perr(path, format!("frame {i}"), "no `instances` list"))?;
+    let mut ps = Vec::new();
+    for (k, p) in inst.iter().enumerate() {
+        let pos = format!("frame {i}, instance {k}");
+        let kp = p.get("keypoints").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoints`"))?;
+        let sc = p.get("keypoint_scores").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoint_scores`"))?;
+        if kp.len() != sc.len() {
+            return Err(perr(path, &pos, format!("{} keypoints but {} scores", kp.len(), sc.len())));
+        }
+        let person: Person = kp
+            .iter()
+            .zip(sc)
+            .map(|(xy, s)| {
+                let x = xy.get(0).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
+                let y = xy.get(1).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
+                let c = s.as_f64().unwrap_or(0.0) as f32;
+                if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
+            })
+            .collect();
+        ps.push(person);
+    }
+    Ok((id, ps))
+}
+
+/// One COCO detection: (image_id, person).
+fn coco_detection(path: &Path, i: usize, d: &serde_json::Value) -> Result<(i64, Person)> {
+    let id = d.get("image_id").and_then(|x| x.as_i64()).ok_or_else(|| perr(path, format!("detection {i}"), "no integer `image_id`"))?;
+    let kp = d.get("keypoints").ok_or_else(|| perr(path, format!("detection {i}"), "no `keypoints`"))?;
+    Ok((id, triples(path, &format!("detection {i}.keypoints"), kp)?))
+}
+
+/// One MediaPipe frame (null: nobody), pixel scale (sw, sh).
+fn mediapipe_frame(path: &Path, i: usize, f: &serde_json::Value, sw: f32, sh: f32) -> Result<Vec<Person>> {
+    if f.is_null() {
+        return Ok(vec![]);
+    }
+    let lm = f.get("landmarks").unwrap_or(f).as_array().ok_or_else(|| perr(path, format!("frame {i}"), "expected a list of 33 landmarks"))?;
+    let p: Person = lm
+        .iter()
+        .map(|l| {
+            let g = |k: &str| l.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN) as f32;
+            let (x, y, c) = (g("x") * sw, g("y") * sh, g("visibility"));
+            if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
+        })
+        .collect();
+    Ok(vec![p])
+}
+
 /// MMPose / RTMPose prediction JSON: a list of `{"frame_id", "instances": [{"keypoints": [[x, y]..],
 /// "keypoint_scores": [..]}]}` (or an object whose `instance_info` is that list).
 ///
@@ -359,29 +410,7 @@ pub fn read_mmpose(path: &Path) -> Result<ViewSeq> {
     let list = v.get("instance_info").unwrap_or(&v).as_array().ok_or_else(|| perr(path, "top level", "expected a list of frames (or an object with `instance_info`)"))?;
     let mut frames: Vec<(usize, Vec<Person>)> = Vec::new();
     for (i, f) in list.iter().enumerate() {
-        let id = f.get("frame_id").and_then(|x| x.as_u64()).map_or(i, |x| x as usize);
-        let inst = f.get("instances").and_then(|x| x.as_array()).ok_or_else(|| perr(path, format!("frame {i}"), "no `instances` list"))?;
-        let mut ps = Vec::new();
-        for (k, p) in inst.iter().enumerate() {
-            let pos = format!("frame {i}, instance {k}");
-            let kp = p.get("keypoints").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoints`"))?;
-            let sc = p.get("keypoint_scores").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoint_scores`"))?;
-            if kp.len() != sc.len() {
-                return Err(perr(path, &pos, format!("{} keypoints but {} scores", kp.len(), sc.len())));
-            }
-            let person: Person = kp
-                .iter()
-                .zip(sc)
-                .map(|(xy, s)| {
-                    let x = xy.get(0).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
-                    let y = xy.get(1).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
-                    let c = s.as_f64().unwrap_or(0.0) as f32;
-                    if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
-                })
-                .collect();
-            ps.push(person);
-        }
-        frames.push((id, ps));
+        frames.push(mmpose_frame(path, i, f)?);
     }
     frames.sort_by_key(|f| f.0);
     let first = frames.first().map_or(0, |f| f.0);
@@ -409,9 +438,8 @@ pub fn read_coco(path: &Path) -> Result<ViewSeq> {
     let list = v.as_array().ok_or_else(|| perr(path, "top level", "expected a list of detections"))?;
     let mut by_image: std::collections::BTreeMap<i64, Vec<Person>> = Default::default();
     for (i, d) in list.iter().enumerate() {
-        let id = d.get("image_id").and_then(|x| x.as_i64()).ok_or_else(|| perr(path, format!("detection {i}"), "no integer `image_id`"))?;
-        let kp = d.get("keypoints").ok_or_else(|| perr(path, format!("detection {i}"), "no `keypoints`"))?;
-        by_image.entry(id).or_default().push(triples(path, &format!("detection {i}.keypoints"), kp)?);
+        let (id, p) = coco_detection(path, i, d)?;
+        by_image.entry(id).or_default().push(p);
     }
     finish_json(path, "coco", by_image.into_values().collect())
 }
@@ -429,20 +457,7 @@ pub fn read_mediapipe(path: &Path) -> Result<ViewSeq> {
     let (sw, sh) = (w.unwrap_or(1000.0) as f32, h.unwrap_or(1000.0) as f32);
     let mut out: Vec<Vec<Person>> = Vec::new();
     for (i, f) in frames.iter().enumerate() {
-        if f.is_null() {
-            out.push(vec![]);
-            continue;
-        }
-        let lm = f.get("landmarks").unwrap_or(f).as_array().ok_or_else(|| perr(path, format!("frame {i}"), "expected a list of 33 landmarks"))?;
-        let p: Person = lm
-            .iter()
-            .map(|l| {
-                let g = |k: &str| l.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN) as f32;
-                let (x, y, c) = (g("x") * sw, g("y") * sh, g("visibility"));
-                if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
-            })
-            .collect();
-        out.push(vec![p]);
+        out.push(mediapipe_frame(path, i, f, sw, sh)?);
     }
     let mut s = finish_json(path, "mediapipe", out)?;
     if w.is_none() || h.is_none() {
@@ -506,6 +521,9 @@ enum Inner {
     Memory(Vec<Frame2d>),
     OpenPose { files: Vec<PathBuf>, fmt: Format2d, tracker: Tracker },
     Csv { lines: CsvLines, want: Vec<String>, row: Option<(usize, [[f32; 3]; J])> },
+    /// A single-document JSON file parsed incrementally on a reader thread
+    /// that sends (frame index, people) in frame order through a bounded channel.
+    Json { rx: std::sync::mpsc::Receiver<Result<(usize, Vec<Person>)>>, pending: Option<(usize, Vec<Person>)>, fmt: Format2d, keep: usize, tracker: Tracker },
 }
 
 impl ViewStream {
@@ -517,7 +535,7 @@ impl ViewStream {
     /// Frames so far where several people were seen (the main one was followed).
     pub fn multi_person_frames(&self) -> usize {
         match &self.inner {
-            Inner::OpenPose { tracker, .. } => tracker.multi,
+            Inner::OpenPose { tracker, .. } | Inner::Json { tracker, .. } => tracker.multi,
             _ => self.parsed_multi,
         }
     }
@@ -533,7 +551,7 @@ impl ViewStream {
         }
         let multi = self.multi_person_frames();
         let mut notes = std::mem::take(&mut self.notes);
-        if multi > 0 && matches!(self.inner, Inner::OpenPose { .. }) {
+        if multi > 0 && matches!(self.inner, Inner::OpenPose { .. } | Inner::Json { .. }) {
             notes.push(multi_note(multi));
         }
         Ok(ViewSeq { source: self.source, format: self.format, frames, multi_person_frames: multi, notes })
@@ -562,6 +580,28 @@ impl FrameSource for ViewStream {
                 match tracker.pick(openpose_people(f)?) {
                     None => None,
                     Some(p) => Some(fmt.to_h36m(&p).map_err(|e| perr(f, "people", e.to_string()))?),
+                }
+            }
+            Inner::Json { rx, pending, fmt, keep, tracker } => {
+                if pending.is_none() {
+                    // A closed channel means the reader finished: no more frames.
+                    if let Ok(msg) = rx.recv() {
+                        *pending = Some(msg?);
+                    }
+                }
+                match pending {
+                    Some((f, _)) if *f == t => {
+                        let (_, people) = pending.take().unwrap();
+                        let people = people.into_iter().map(|mut p| {
+                            p.truncate(*keep);
+                            p
+                        });
+                        match tracker.pick(people.collect()) {
+                            None => None,
+                            Some(p) => Some(fmt.to_h36m(&p).map_err(|e| perr(&path, format!("frame {t}"), e.to_string()))?),
+                        }
+                    }
+                    _ => None,
                 }
             }
             Inner::Csv { lines, want, row } => {
@@ -606,9 +646,9 @@ pub fn open_view(path: &Path, format: FileFormat) -> Result<ViewStream> {
     match fmt {
         FileFormat::OpenPose => open_openpose(path),
         FileFormat::Csv => open_csv(path),
-        FileFormat::MmPose => read_mmpose(path).map(ViewStream::from_seq),
-        FileFormat::CocoJson => read_coco(path).map(ViewStream::from_seq),
-        FileFormat::MediaPipe => read_mediapipe(path).map(ViewStream::from_seq),
+        FileFormat::MmPose => open_json(path, JsonKind::MmPose),
+        FileFormat::CocoJson => open_json(path, JsonKind::Coco),
+        FileFormat::MediaPipe => open_json(path, JsonKind::MediaPipe),
         FileFormat::Auto => unreachable!(),
     }
 }
@@ -621,8 +661,268 @@ pub fn read_view(path: &Path, format: FileFormat) -> Result<ViewSeq> {
     open_view(path, format)?.collect()
 }
 
-/// Tell the JSON formats apart by their keys.
+/// The single-document JSON formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum JsonKind {
+    MmPose,
+    Coco,
+    MediaPipe,
+}
+
+impl JsonKind {
+    /// The top-level key holding the frame list when the top level is an object.
+    fn key(self) -> &'static str {
+        match self {
+            JsonKind::MmPose => "instance_info",
+            JsonKind::Coco => "",
+            JsonKind::MediaPipe => "frames",
+        }
+    }
+    fn label(self) -> &'static str {
+        match self {
+            JsonKind::MmPose => "mmpose",
+            JsonKind::Coco => "coco",
+            JsonKind::MediaPipe => "mediapipe",
+        }
+    }
+}
+
+/// Visit each element of the JSON array at the top of `path`, or under the
+/// top-level key `key` when the top is an object, parsing the file as it is
+/// read: one element is in memory at a time. Returns the object's other
+/// top-level entries (MediaPipe's image size), and whether the list was found.
+fn json_elements(path: &Path, key: &str, f: &mut dyn FnMut(usize, serde_json::Value) -> Result<()>) -> Result<(serde_json::Map<String, serde_json::Value>, bool)> {
+    use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
+    struct Elements<'a> {
+        f: &'a mut dyn FnMut(usize, serde_json::Value) -> Result<()>,
+        stop: &'a mut Option<Error>,
+    }
+    impl<'de> Visitor<'de> for Elements<'_> {
+        type Value = ();
+        fn expecting(&self, fm: &mut std::fmt::Formatter) -> std::fmt::Result {
+            fm.write_str("a list")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<(), A::Error> {
+            let mut i = 0;
+            while let Some(v) = seq.next_element::<serde_json::Value>()? {
+                if let Err(e) = (self.f)(i, v) {
+                    *self.stop = Some(e);
+                    return Err(de::Error::custom("stopped"));
+                }
+                i += 1;
+            }
+            Ok(())
+        }
+    }
+    impl<'de> DeserializeSeed<'de> for Elements<'_> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+            d.deserialize_seq(self)
+        }
+    }
+    struct Top<'a> {
+        key: &'a str,
+        f: &'a mut dyn FnMut(usize, serde_json::Value) -> Result<()>,
+        stop: &'a mut Option<Error>,
+        others: &'a mut serde_json::Map<String, serde_json::Value>,
+        found: &'a mut bool,
+    }
+    impl<'de> Visitor<'de> for Top<'_> {
+        type Value = ();
+        fn expecting(&self, fm: &mut std::fmt::Formatter) -> std::fmt::Result {
+            fm.write_str("a list of frames, or an object holding one")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> std::result::Result<(), A::Error> {
+            *self.found = true;
+            Elements { f: self.f, stop: self.stop }.visit_seq(seq)
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<(), A::Error> {
+            while let Some(k) = map.next_key::<String>()? {
+                if !self.key.is_empty() && k == self.key && !*self.found {
+                    *self.found = true;
+                    map.next_value_seed(Elements { f: &mut *self.f, stop: &mut *self.stop })?;
+                } else {
+                    let v: serde_json::Value = map.next_value()?;
+                    self.others.insert(k, v);
+                }
+            }
+            Ok(())
+        }
+    }
+    let file = std::fs::File::open(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    if file.metadata().map(|m| m.len() == 0).unwrap_or(false) {
+        return Err(perr(path, "line 1", "empty file; expected JSON"));
+    }
+    let mut de = serde_json::Deserializer::from_reader(std::io::BufReader::with_capacity(1 << 16, file));
+    let (mut stop, mut others, mut found) = (None, serde_json::Map::new(), false);
+    let r = de.deserialize_any(Top { key, f, stop: &mut stop, others: &mut others, found: &mut found }).and_then(|_| de.end());
+    if let Some(e) = stop {
+        return Err(e);
+    }
+    r.map_err(|e| perr(path, format!("line {}, column {}", e.line(), e.column()), format!("malformed JSON: {e}")))?;
+    Ok((others, found))
+}
+
+/// Frames of one JSON element, as the reader thread sends them.
+struct JsonWalk {
+    kind: JsonKind,
+    /// MMPose: the first frame_id; COCO: the current image id and its people.
+    first_id: Option<usize>,
+    coco: Option<(i64, Vec<Person>)>,
+    /// Dense index of the next frame and of the last one sent.
+    next: usize,
+    last_id: Option<i64>,
+    ascending: bool,
+    scale: (f32, f32),
+    keypoints: Option<usize>,
+}
+
+impl JsonWalk {
+    fn new(kind: JsonKind, scale: (f32, f32)) -> JsonWalk {
+        JsonWalk { kind, first_id: None, coco: None, next: 0, last_id: None, ascending: true, scale, keypoints: None }
+    }
+
+    /// Take element `i`; `out` receives finished (dense index, people).
+    fn element(&mut self, path: &Path, i: usize, v: &serde_json::Value, out: &mut dyn FnMut(usize, Vec<Person>) -> Result<()>) -> Result<()> {
+        let check = |ps: &[Person], kp: &mut Option<usize>, pos: String| -> Result<()> {
+            for p in ps {
+                let n = *kp.get_or_insert(p.len());
+                if p.len() != n {
+                    return Err(perr(path, &pos, format!("a person with {} keypoints; earlier ones have {n}", p.len())));
+                }
+            }
+            Ok(())
+        };
+        match self.kind {
+            JsonKind::MmPose => {
+                let (id, ps) = mmpose_frame(path, i, v)?;
+                check(&ps, &mut self.keypoints, format!("frame {i}"))?;
+                let first = *self.first_id.get_or_insert(id);
+                if self.last_id.is_some_and(|l| id as i64 <= l) || id < first {
+                    self.ascending = false;
+                    return Ok(());
+                }
+                self.last_id = Some(id as i64);
+                let slot = id - first;
+                if slot > 10_000_000 {
+                    return Err(perr(path, format!("frame_id {id}"), "implausibly large frame number"));
+                }
+                self.next = slot + 1;
+                out(slot, ps)
+            }
+            JsonKind::Coco => {
+                let (id, p) = coco_detection(path, i, v)?;
+                check(std::slice::from_ref(&p), &mut self.keypoints, format!("detection {i}"))?;
+                match &mut self.coco {
+                    Some((cur, ps)) if *cur == id => {
+                        ps.push(p);
+                        Ok(())
+                    }
+                    _ => {
+                        if self.last_id.is_some_and(|l| id < l) {
+                            self.ascending = false;
+                            return Ok(());
+                        }
+                        self.last_id = Some(id);
+                        let prev = self.coco.replace((id, vec![p]));
+                        match prev {
+                            Some((_, ps)) => {
+                                self.next += 1;
+                                out(self.next - 1, ps)
+                            }
+                            None => Ok(()),
+                        }
+                    }
+                }
+            }
+            JsonKind::MediaPipe => {
+                let ps = mediapipe_frame(path, i, v, self.scale.0, self.scale.1)?;
+                check(&ps, &mut self.keypoints, format!("frame {i}"))?;
+                self.next = i + 1;
+                out(i, ps)
+            }
+        }
+    }
+
+    /// End of the list: COCO's last image.
+    fn finish(&mut self, out: &mut dyn FnMut(usize, Vec<Person>) -> Result<()>) -> Result<()> {
+        if let Some((_, ps)) = self.coco.take() {
+            self.next += 1;
+            return out(self.next - 1, ps);
+        }
+        Ok(())
+    }
+}
+
+/// Open a single-document JSON view: a first pass validates every element and
+/// counts the frames in constant memory; a reader thread then streams them.
+/// Files not in frame order are read whole instead (noted).
+fn open_json(path: &Path, kind: JsonKind) -> Result<ViewStream> {
+    let mut walk = JsonWalk::new(kind, (1.0, 1.0));
+    let (others, found) = json_elements(path, kind.key(), &mut |i, v| walk.element(path, i, &v, &mut |_, _| Ok(())))?;
+    walk.finish(&mut |_, _| Ok(()))?;
+    if !found {
+        let want = match kind {
+            JsonKind::MmPose => "expected a list of frames (or an object with `instance_info`)",
+            JsonKind::Coco => "expected a list of detections",
+            JsonKind::MediaPipe => "no `frames` list",
+        };
+        return Err(perr(path, "top level", want));
+    }
+    let whole = |note: &str| -> Result<ViewStream> {
+        let mut s = match kind {
+            JsonKind::MmPose => read_mmpose(path)?,
+            JsonKind::Coco => read_coco(path)?,
+            JsonKind::MediaPipe => read_mediapipe(path)?,
+        };
+        s.notes.push(note.into());
+        Ok(ViewStream::from_seq(s))
+    };
+    if !walk.ascending {
+        return whole("frames are not in increasing order, so this view was read whole");
+    }
+    let n_kp = walk.keypoints.unwrap_or(17);
+    let (fmt, keep) = format_for_count(path, n_kp)?;
+    let (w, h) = (others.get("image_width").and_then(|x| x.as_f64()), others.get("image_height").and_then(|x| x.as_f64()));
+    let scale = (w.unwrap_or(1000.0) as f32, h.unwrap_or(1000.0) as f32);
+    let frames = walk.next;
+    let mut notes = vec![format!("{}, {fmt:?} layout ({n_kp} keypoints), read as a stream", kind.label())];
+    if kind == JsonKind::MediaPipe && (w.is_none() || h.is_none()) {
+        notes.push("no image_width/image_height: square images assumed (aspect ratio matters for lifting)".into());
+    }
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(usize, Vec<Person>)>>(256);
+    let p = path.to_path_buf();
+    std::thread::spawn(move || {
+        let mut walk = JsonWalk::new(kind, scale);
+        let send = |tx: &std::sync::mpsc::SyncSender<Result<(usize, Vec<Person>)>>, i: usize, ps: Vec<Person>| tx.send(Ok((i, ps))).map_err(|_| Error::Invalid("reader stopped".into()));
+        let r = json_elements(&p, kind.key(), &mut |i, v| walk.element(&p, i, &v, &mut |k, ps| send(&tx, k, ps))).and_then(|_| walk.finish(&mut |k, ps| send(&tx, k, ps)));
+        if let Err(e) = r {
+            let _ = tx.send(Err(e));
+        }
+    });
+    Ok(ViewStream { source: path.to_path_buf(), format: format!("{} {fmt:?}", kind.label()), notes, n: frames, pos: 0, parsed_multi: 0, inner: Inner::Json { rx, pending: None, fmt, keep, tracker: Tracker::default() } })
+}
+
+/// Tell the JSON formats apart by the first of their keys in the file's first
+/// MiB (so a huge file is not parsed to find out), else by parsing it.
 fn detect_json(path: &Path) -> Result<FileFormat> {
+    use std::io::Read;
+    let mut head = Vec::new();
+    let f = std::fs::File::open(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    f.take(1 << 20).read_to_end(&mut head).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let text = String::from_utf8_lossy(&head);
+    let keys = [("\"instance_info\"", Some(FileFormat::MmPose)), ("\"instances\"", Some(FileFormat::MmPose)), ("\"image_id\"", Some(FileFormat::CocoJson)), ("\"frames\"", Some(FileFormat::MediaPipe)), ("\"people\"", None)];
+    if let Some((_, k)) = keys.iter().filter_map(|(k, f)| text.find(k).map(|at| (at, f))).min_by_key(|(at, _)| *at) {
+        return match k {
+            Some(f) => Ok(*f),
+            None => Err(Error::Invalid(format!("{}: an OpenPose frame file; pass the folder of frame files as --view", path.display()))),
+        };
+    }
+    detect_json_parsed(path)
+}
+
+/// Tell the JSON formats apart by their keys, parsing the file.
+fn detect_json_parsed(path: &Path) -> Result<FileFormat> {
     let v = read_json(path)?;
     let first = v.get("instance_info").unwrap_or(&v).as_array().and_then(|a| a.first()).cloned();
     Ok(if v.get("frames").is_some() {
