@@ -1,6 +1,6 @@
 //! `sta-tfm experiments`: the paper's experiment grid on our data, written as
 //! markdown tables and plots. Models are given in a JSON config:
-//! {"data": "DATASET", "sta_tfm": "W", "sta_tfm_mpjpe_only": "W", "mpl": "W",
+//! {"data": "DATASET", "sta_tfm": "W", "sta_tfm_mpjpe_only": "W", "sta_tfm_composite": "W", "mpl": "W",
 //!  "dstformer": "W", "windows": {"81": "W", "54": "W"}}; missing entries skip their rows.
 
 use crate::data::dataset::{Dataset, Split};
@@ -17,6 +17,9 @@ pub struct ExperimentConfig {
     pub data: PathBuf,
     pub sta_tfm: Option<PathBuf>,
     pub sta_tfm_mpjpe_only: Option<PathBuf>,
+    /// The lambda = 1 model the MPJPE-only one is compared with, trained the
+    /// same way (default: `sta_tfm`).
+    pub sta_tfm_composite: Option<PathBuf>,
     pub mpl: Option<PathBuf>,
     pub dstformer: Option<PathBuf>,
     #[serde(default)]
@@ -95,8 +98,8 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         let mut r = grid.eval(Some(&w), None, &[], Condition::default())?;
         r[0].model = "sta-tfm, MPJPE only (lambda 0)".into();
         loss.push(("default".to_string(), r));
-        if let Some(s) = &sta {
-            let mut r = grid.eval(Some(s), None, &[], Condition::default())?;
+        if let Some(s) = cfg.sta_tfm_composite.as_deref().map(abs).or_else(|| sta.clone()) {
+            let mut r = grid.eval(Some(&s), None, &[], Condition::default())?;
             r[0].model = "sta-tfm, MPJPE + MPJVE (lambda 1)".into();
             loss.push(("default".to_string(), r));
         }
