@@ -302,7 +302,7 @@ fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>
     let pose = |v: &[f32], t: usize| -> [[f32; 3]; J] { std::array::from_fn(|j| [v[(t * J + j) * 3], v[(t * J + j) * 3 + 1], v[(t * J + j) * 3 + 2]]) };
     let cols = 1 + shown.len();
     let mut c = Canvas::new(PANEL * cols, 30 + 2 * PANEL * picks.len(), viz::WHITE);
-    c.text(6, 8, "GROUND TRUTH; EACH METHOD ALIGNED TO IT, OVER IT IN GREY", if cols > 3 { 2 } else { 1 }, viz::BLACK);
+    c.text(6, 8, "GROUND TRUTH, THEN EACH METHOD ALIGNED TO IT (GREY)", if cols > 3 { 2 } else { 1 }, viz::BLACK);
     for (r, &wi) in picks.iter().enumerate() {
         let w = ws[wi];
         // The first frame (a window always starts on real data; padding is at the end).
