@@ -113,6 +113,9 @@ enum Cmd {
         /// Fine-tune the backbone instead of freezing it.
         #[arg(long)]
         finetune_backbone: bool,
+        /// Start from a trained model of the same arch (its config and weights, a fresh optimizer).
+        #[arg(long)]
+        init: Option<PathBuf>,
         /// Continue from a checkpoint (its configuration is used).
         #[arg(long)]
         resume: Option<PathBuf>,
@@ -421,12 +424,12 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {} ({} clips)", out.display(), m.clips.len());
             Ok(())
         }
-        Cmd::Train { arch, preset, data, out, epochs, batch, lr, lambda, weight_decay, clip, seed, backbone, finetune_backbone, resume, max_train, max_val, cache_gib, precision, loss_scale, device } => {
+        Cmd::Train { arch, preset, data, out, epochs, batch, lr, lambda, weight_decay, clip, seed, backbone, finetune_backbone, init, resume, max_train, max_val, cache_gib, precision, loss_scale, device } => {
             use sta_tfm::train::run::{train, TrainConfig};
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
             anyhow::ensure!(epochs >= 1 && batch >= 1, "--epochs and --batch must be at least 1");
-            let cfg = TrainConfig { arch, preset, epochs, batch, lr, lambda, weight_decay, clip: (clip > 0.0).then_some(clip), seed, backbone, finetune_backbone, max_train, max_val, cache_backbone_gib: cache_gib, precision: sta_tfm::train::run::Precision::parse(&precision)?, loss_scale, ..Default::default() };
+            let cfg = TrainConfig { arch, preset, epochs, batch, lr, lambda, weight_decay, clip: (clip > 0.0).then_some(clip), seed, backbone, finetune_backbone, max_train, max_val, cache_backbone_gib: cache_gib, precision: sta_tfm::train::run::Precision::parse(&precision)?, loss_scale, init, ..Default::default() };
             eprintln!("training {} ({}) on {} with {}", cfg.arch, cfg.preset, data.display(), dev.name());
             let r = train(&cfg, &ds, &out, &dev, resume.as_deref(), None)?;
             if let Some(l) = r.log.last() {

@@ -279,3 +279,21 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
     let bad = EvalRequest { baselines: vec!["oracle".into()], ..req };
     assert!(evaluate_with(&ds, &bad, &Device::Cpu, None).unwrap_err().to_string().contains("unknown baseline"));
 }
+
+#[test]
+fn init_starts_from_a_trained_model() {
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let base = std::env::temp_dir().join(format!("sta-init-{}", std::process::id()));
+    let cfg = quick_cfg("sta-tfm");
+    let a = run::train(&cfg, &ds, &base.join("a"), &Device::Cpu, None, None).unwrap();
+    let best_val = a.log.iter().map(|l| l.val_p_mpjpe_mm).fold(f64::INFINITY, f64::min);
+    // A vanishing learning rate: the first validation must be the trained model's own.
+    let again = TrainConfig { epochs: 1, lr: 1e-12, init: Some(a.best.clone()), ..cfg.clone() };
+    let b = run::train(&again, &ds, &base.join("b"), &Device::Cpu, None, None).unwrap();
+    let v = b.log[0].val_p_mpjpe_mm;
+    assert!((v - best_val).abs() < 1e-3 * best_val, "started at {v} mm, the trained model scored {best_val} mm");
+    let wrong = TrainConfig { arch: "mpl".into(), ..again };
+    let e = run::train(&wrong, &ds, &base.join("c"), &Device::Cpu, None, None).unwrap_err().to_string();
+    assert!(e.contains("--init holds a sta-tfm model"), "{e}");
+}

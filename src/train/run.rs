@@ -60,6 +60,11 @@ pub struct TrainConfig {
     /// after `LOSS_SCALE_GROWTH` good steps).
     #[serde(default = "default_loss_scale")]
     pub loss_scale: f32,
+    /// Start from this trained model of the same arch (its config, not the
+    /// preset's, and its weights; a fresh optimizer), e.g. to fine-tune the
+    /// backbone of a trained STA-TFM.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
 }
 
 /// Arithmetic of the training run.
@@ -170,6 +175,7 @@ impl Default for TrainConfig {
             cache_backbone_gib: default_cache_gib(),
             precision: Precision::F32,
             loss_scale: default_loss_scale(),
+            init: None,
         }
     }
 }
@@ -197,6 +203,27 @@ pub struct TrainResult {
 }
 
 fn model_for(cfg: &TrainConfig, views: usize, frames: usize, device: &Device) -> Result<LoadedModel> {
+    if let Some(path) = &cfg.init {
+        let mut m = LoadedModel::load(path, device)?;
+        if m.arch() != cfg.arch {
+            return Err(Error::Invalid(format!("{}: --init holds a {} model; this run trains {}", path.display(), m.arch(), cfg.arch)));
+        }
+        let slots = match &mut m.model {
+            AnyModel::StaTfm(s) => {
+                s.cfg.frames = frames;
+                s.cfg.freeze_backbone = !cfg.finetune_backbone;
+                let s2 = s.clone();
+                s2.apply_freezing(&mut m.store);
+                Some(s.cfg.views)
+            }
+            AnyModel::Mpl(p) => Some(p.cfg.views),
+            AnyModel::Dstformer(_) => None,
+        };
+        if slots.is_some_and(|v| v != views) {
+            return Err(Error::Invalid(format!("{}: a model with {} view slots; the dataset has {views} views", path.display(), slots.unwrap())));
+        }
+        return Ok(m);
+    }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
     if let AnyModel::StaTfm(s) = &mut m.model {
         if s.cfg.views != views {
