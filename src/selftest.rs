@@ -98,7 +98,7 @@ fn r32(v: &[f64]) -> Vec<f64> {
 /// Kernel names in the order `run` checks them.
 pub const KERNELS: &[&str] = &[
     "matmul", "elementwise", "gelu", "tanh", "exp", "softmax2", "layernorm", "attention_view", "attention_joint", "attention_time", "reduce", "permute", "mpjpe",
-    "mpjve", "adamw",
+    "mpjve", "adamw", "matmul_f16",
 ];
 
 /// Run every case of the kernels whose names pass `filter` on `dev`.
@@ -125,6 +125,7 @@ pub fn run(dev: &Device, filter: &dyn Fn(&str) -> bool) -> Result<Vec<CaseResult
                 "mpjpe" => loss_cases(&mut c, false)?,
                 "mpjve" => loss_cases(&mut c, true)?,
                 "adamw" => adamw_cases(&mut c)?,
+                "matmul_f16" => matmul_f16_cases(&mut c)?,
                 _ => unreachable!(),
             }
         }
@@ -186,6 +187,30 @@ fn matmul_cases(c: &mut Ctx) -> Result<()> {
         if has_bias {
             c.check("matmul", Pass::Backward, format!("{label} dbias"), &dbias.unwrap(), &wbias, TOL_MATMUL)?;
         }
+    }
+    Ok(())
+}
+
+/// Mixed precision's matmul (f16 products, f32 accumulation) against the f64
+/// product, on the CPU twin or a GPU with SHADER_F16 (skipped on one without).
+fn matmul_f16_cases(c: &mut Ctx) -> Result<()> {
+    if c.dev.gpu().is_some_and(|g| !g.has_f16()) {
+        return Ok(());
+    }
+    for (batch, m, n, k, ta, tb) in [(1, 3, 17, 65, false, false), (2, 33, 31, 64, true, true), (1, 243, 65, 17, false, true)] {
+        let a_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }.into_iter().chain(if ta { [k, m] } else { [m, k] }).collect();
+        let b_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }.into_iter().chain(if tb { [n, k] } else { [k, n] }).collect();
+        let a = r32(&c.rand(a_shape.iter().product(), -1.0, 1.0));
+        let b = r32(&c.rand(b_shape.iter().product(), -1.0, 1.0));
+        let (g, _) = matmul::geometry(&a_shape, &b_shape, ta, tb)?;
+        let want = matmul::cpu::matmul_naive(&g, &a, &b, None);
+        let got = matmul::forward_f16(&c.t(&a_shape, &a)?, &c.t(&b_shape, &b)?, None, ta, tb)?;
+        // Each of the K products of values in [-1, 1] is off by at most (1 + 2^-11)^3 - 1
+        // (both operands and the product rounded to f16), the f32 sum adds K 2^-24, and an
+        // underflowing product loses < 2^-25: a bound on the absolute error.
+        let kf = k as f64;
+        let atol = ((1.0 + 2f64.powi(-11)).powi(3) - 1.0 + kf * 2f64.powi(-24)) * kf + kf * 2f64.powi(-25);
+        c.check("matmul_f16", Pass::Forward, format!("{a_shape:?}x{b_shape:?} ta={} tb={}", ta as u8, tb as u8), &got, &want, Tolerance { atol, rtol: 0.0 })?;
     }
     Ok(())
 }

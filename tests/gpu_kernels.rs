@@ -8,6 +8,10 @@ use sta_tfm::selftest;
 use sta_tfm::Device;
 
 fn run_kernel(dev: &Device, kernel: &str) {
+    if kernel == "matmul_f16" && dev.gpu().is_some_and(|g| !g.has_f16()) {
+        eprintln!("SKIPPING matmul_f16 on {}: no SHADER_F16", dev.name());
+        return;
+    }
     let results = selftest::run(dev, &|k| k == kernel).expect("device error");
     assert!(!results.is_empty(), "{kernel}: no cases ran");
     let failed: Vec<String> = results
@@ -17,7 +21,8 @@ fn run_kernel(dev: &Device, kernel: &str) {
         .collect();
     assert!(failed.is_empty(), "{kernel} on {}: {} of {} cases failed:\n{}", dev.name(), failed.len(), results.len(), failed.join("\n"));
     for pass in [selftest::Pass::Forward, selftest::Pass::Backward] {
-        if kernel != "adamw" {
+        // AdamW has no backward; matmul_f16's backward is itself with transposes (forward cases cover them).
+        if kernel != "adamw" && kernel != "matmul_f16" {
             assert!(results.iter().any(|r| r.pass == pass), "{kernel}: no {pass:?} case");
         }
     }
@@ -55,6 +60,7 @@ kernel_tests! {
     mpjpe => "mpjpe",
     mpjve => "mpjve",
     adamw => "adamw",
+    matmul_f16 => "matmul_f16",
 }
 
 #[test]
