@@ -159,11 +159,16 @@ fn quick_cfg(arch: &str) -> TrainConfig {
 
 #[test]
 fn resuming_continues_bit_for_bit() {
+    resume_case(quick_cfg("sta-tfm"), "live");
+    // A frozen backbone trains from its cached output: the cache is rebuilt on resume, identically.
+    resume_case(TrainConfig { finetune_backbone: false, ..quick_cfg("sta-tfm") }, "cached");
+}
+
+fn resume_case(cfg: TrainConfig, tag: &str) {
     let _serial = common::serial();
     let ds = Dataset::open(&tiny_dataset()).unwrap();
-    let base = std::env::temp_dir().join(format!("sta-resume-{}", std::process::id()));
+    let base = std::env::temp_dir().join(format!("sta-resume-{tag}-{}", std::process::id()));
     let (a, b) = (base.join("straight"), base.join("resumed"));
-    let cfg = quick_cfg("sta-tfm");
     run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
     run::train(&cfg, &ds, &b, &Device::Cpu, None, Some(1)).unwrap();
     run::train(&cfg, &ds, &b, &Device::Cpu, Some(&b.join("latest.safetensors")), None).unwrap();
