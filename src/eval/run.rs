@@ -307,7 +307,8 @@ fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>
         let w = ws[wi];
         // The first frame (a window always starts on real data; padding is at the end).
         let t = 0;
-        let gt = pose(&w.target, t);
+        // Metres, so the aligned error reads in mm as P-MPJPE scores it.
+        let gt = pose(&w.target_m, t);
         let gt_v: Vec<DVec3> = gt.iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect();
         // Face the viewer: the hips' left-right line runs across the front panel.
         let hip = gt_v[h36m::L_HIP] - gt_v[h36m::R_HIP];
@@ -321,9 +322,7 @@ fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>
             let pv: Vec<DVec3> = p.iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect();
             let al = crate::eval::procrustes::align(&pv, &gt_v);
             let a: [[f32; 3]; J] = std::array::from_fn(|j| [al[j].x as f32, al[j].y as f32, al[j].z as f32]);
-            let err = (0..J).map(|j| (al[j] - gt_v[j]).length()).sum::<f64>() / J as f64;
-            // Normalised units -> mm through the window's metric scale.
-            let mm = err * metres_per_unit(w, t) * 1000.0;
+            let mm = 1000.0 * (0..J).map(|j| (al[j] - gt_v[j]).length()).sum::<f64>() / J as f64;
             let label = format!("{} {mm:.0}MM", name.to_uppercase());
             let x = PANEL * (k + 1);
             c.paste(&viz::panel_3d_over(&a, Some(&gt), PANEL, az, extent, &label), x, y0);
@@ -331,14 +330,6 @@ fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>
         }
     }
     c.save_png(out)
-}
-
-/// Metres per normalised unit of window `w` at frame `t` (the rig's per-frame scale).
-fn metres_per_unit(w: &Window, t: usize) -> f64 {
-    let b = t * J * 3;
-    let (n, m) = (&w.target[b..b + J * 3], &w.target_m[b..b + J * 3]);
-    let (sn, sm) = n.iter().zip(m).fold((0.0f64, 0.0f64), |a, (x, y)| (a.0 + (*x as f64).powi(2), a.1 + (*y as f64).powi(2)));
-    if sn > 0.0 { (sm / sn).sqrt() } else { 0.0 }
 }
 
 /// The JSON form: {"rows": [{"model", "views", "mpjpe": {"mean", "std"}, ...}]}.

@@ -76,31 +76,12 @@ pub fn geometry(a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> Resul
     Ok((Geometry { batch, m, n, k: ka, trans_a, trans_b, b_batched }, out))
 }
 
-/// `op(a) @ op(b) (+ bias)`.
+/// `op(a) @ op(b) (+ bias)`; on a GPU in mixed precision, with f16 products.
 ///
 /// # Errors
 /// On shape mismatch (see [`geometry`]) or a bias that is not [N].
 pub fn forward(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool) -> Result<Tensor> {
-    let (g, out_shape) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
-    if let Some(bias) = bias {
-        if bias.shape() != [g.n] {
-            return Err(Error::shape("matmul", format!("bias must be [{}], got {:?}", g.n, bias.shape())));
-        }
-    }
-    let mut ts = vec![a, b];
-    ts.extend(bias);
-    match common_gpu("matmul", &ts) {
-        None => {
-            let mut c = vec![0.0f32; g.batch * g.m * g.n];
-            cpu::matmul(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
-            Ok(Tensor::from_cpu(&out_shape, c))
-        }
-        Some(gpu) => {
-            let c = gpu.alloc(g.batch * g.m * g.n);
-            launch(&gpu, &g, a.buf(), b.buf(), bias.map(|t| t.buf()), &c, false)?;
-            Ok(Tensor::from_gpu(&gpu, &out_shape, c))
-        }
-    }
+    forward_as(a, b, bias, trans_a, trans_b, false)
 }
 
 /// `op(a) @ op(b) (+ bias)` with f16 products and f32 accumulation whatever
@@ -110,6 +91,11 @@ pub fn forward(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, tra
 /// # Errors
 /// On shape mismatch, or a GPU without f16.
 pub fn forward_f16(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool) -> Result<Tensor> {
+    forward_as(a, b, bias, trans_a, trans_b, true)
+}
+
+/// The matmul with f16 arithmetic when `f16` is set, else the device's setting.
+fn forward_as(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool, f16: bool) -> Result<Tensor> {
     let (g, out_shape) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
     if let Some(bias) = bias {
         if bias.shape() != [g.n] {
@@ -121,17 +107,19 @@ pub fn forward_f16(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool,
     match common_gpu("matmul", &ts) {
         None => {
             let mut c = vec![0.0f32; g.batch * g.m * g.n];
-            cpu::matmul_f16(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
+            if f16 {
+                cpu::matmul_f16(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
+            } else {
+                cpu::matmul(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
+            }
             Ok(Tensor::from_cpu(&out_shape, c))
         }
         Some(gpu) => {
-            if !gpu.has_f16() {
+            if f16 && !gpu.has_f16() {
                 return Err(Error::Gpu(format!("{}: no SHADER_F16, so no f16 matmul", gpu.describe())));
             }
             let c = gpu.alloc(g.batch * g.m * g.n);
-            let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
-            let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate: false, bias: true, f16: true };
-            launch_part(&gpu, &g, [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs], a.buf(), b.buf(), bias.map(|t| t.buf()), &c, part)?;
+            launch_as(&gpu, &g, a.buf(), b.buf(), bias.map(|t| t.buf()), &c, false, f16 || gpu.mixed_precision())?;
             Ok(Tensor::from_gpu(&gpu, &out_shape, c))
         }
     }
@@ -233,9 +221,23 @@ pub fn launch(
     c: &crate::gpu::GpuBuffer,
     accumulate: bool,
 ) -> Result<()> {
-    let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
-    let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate, bias: true, f16: gpu.mixed_precision() };
-    launch_part(gpu, g, [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs], a, b, bias, c, part)
+    launch_as(gpu, g, a, b, bias, c, accumulate, gpu.mixed_precision())
+}
+
+/// [`launch`] with the arithmetic chosen: f16 products (matmul_f16.wgsl) or f32.
+#[allow(clippy::too_many_arguments)]
+fn launch_as(
+    gpu: &Arc<Gpu>,
+    g: &Geometry,
+    a: &crate::gpu::GpuBuffer,
+    b: &crate::gpu::GpuBuffer,
+    bias: Option<&crate::gpu::GpuBuffer>,
+    c: &crate::gpu::GpuBuffer,
+    accumulate: bool,
+    f16: bool,
+) -> Result<()> {
+    let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate, bias: true, f16 };
+    launch_part(gpu, g, g.strides(), a, b, bias, c, part)
 }
 
 #[derive(Clone, Copy, Debug)]
