@@ -31,11 +31,20 @@ fn devices() -> Vec<(String, Device)> {
 
 fn input(dev: &Device, b: usize) -> Tensor {
     let n = b * 4 * 36 * 17 * 3;
-    Tensor::from_vec(dev, &[b, 4, 36, 17, 3], (0..n).map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0).collect()).unwrap()
+    Tensor::from_vec(
+        dev,
+        &[b, 4, 36, 17, 3],
+        (0..n)
+            .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
+            .collect(),
+    )
+    .unwrap()
 }
 
 fn forward(m: &LoadedModel, x: &Tensor, mask: &[f32]) -> Tensor {
-    let AnyModel::StaTfm(s) = &m.model else { unreachable!() };
+    let AnyModel::StaTfm(s) = &m.model else {
+        unreachable!()
+    };
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
     let xv = f.tape.leaf(x.clone(), false);
@@ -45,7 +54,10 @@ fn forward(m: &LoadedModel, x: &Tensor, mask: &[f32]) -> Tensor {
 
 fn bench_forward(c: &mut Criterion) {
     let mut group = c.benchmark_group("sta-tfm forward");
-    group.sample_size(10).measurement_time(Duration::from_secs(5)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(5))
+        .warm_up_time(Duration::from_secs(1));
     for (name, dev) in devices() {
         let slow = dev.gpu().is_some_and(|g| g.is_cpu_adapter());
         for preset in ["tiny", "small", "paper"] {
@@ -54,19 +66,24 @@ fn bench_forward(c: &mut Criterion) {
                 s.cfg.frames = 36;
             }
             for b in [1usize, 16] {
-                if (slow && (preset == "paper" || b > 1)) || (name == "cpu" && preset == "paper" && b > 1) {
+                if (slow && (preset == "paper" || b > 1))
+                    || (name == "cpu" && preset == "paper" && b > 1)
+                {
                     continue;
                 }
                 let x = input(&dev, b);
                 let mask = vec![1.0f32; b * 4 * 36];
                 group.throughput(Throughput::Elements(b as u64));
-                group.bench_function(BenchmarkId::new(format!("{name} {preset}"), format!("B={b} V=4 T=36")), |bch| {
-                    bch.iter(|| {
-                        let y = forward(&m, &x, &mask);
-                        dev.sync().unwrap();
-                        y
-                    })
-                });
+                group.bench_function(
+                    BenchmarkId::new(format!("{name} {preset}"), format!("B={b} V=4 T=36")),
+                    |bch| {
+                        bch.iter(|| {
+                            let y = forward(&m, &x, &mask);
+                            dev.sync().unwrap();
+                            y
+                        })
+                    },
+                );
             }
         }
     }
@@ -75,7 +92,10 @@ fn bench_forward(c: &mut Criterion) {
 
 fn bench_train_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("sta-tfm train step");
-    group.sample_size(10).measurement_time(Duration::from_secs(5)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(5))
+        .warm_up_time(Duration::from_secs(1));
     for (name, dev) in devices() {
         let slow = dev.gpu().is_some_and(|g| g.is_cpu_adapter());
         let b = if slow { 1 } else { 16 };
@@ -85,24 +105,32 @@ fn bench_train_step(c: &mut Criterion) {
         let target = Tensor::zeros(&dev, &[b, 36, 17, 3]);
         let mask = vec![1.0f32; b * 4 * 36];
         group.throughput(Throughput::Elements(b as u64));
-        group.bench_function(BenchmarkId::new(format!("{name} small fwd+bwd+step"), format!("B={b} V=4 T=36")), |bch| {
-            bch.iter(|| {
-                let AnyModel::StaTfm(s) = &m.model else { unreachable!() };
-                let mut tape = Tape::new();
-                let mut f = Fwd::new(&mut tape, &m.store);
-                let xv = f.tape.leaf(x.clone(), false);
-                let y = s.forward(&mut f, xv, &mask).unwrap();
-                let tg = f.tape.leaf(target.clone(), false);
-                let l1 = f.tape.mpjpe(y, tg, None).unwrap();
-                let l2 = f.tape.mpjve(y, tg, None).unwrap();
-                let l = f.tape.add(l1, l2).unwrap();
-                let vars = f.param_vars().to_vec();
-                let grads = tape.backward(l).unwrap();
-                opt.step(&mut m.store, &vars, &grads).unwrap();
-                let v = tape.value(l).to_vec().unwrap(); // the one readback per step: the loss
-                v
-            })
-        });
+        group.bench_function(
+            BenchmarkId::new(
+                format!("{name} small fwd+bwd+step"),
+                format!("B={b} V=4 T=36"),
+            ),
+            |bch| {
+                bch.iter(|| {
+                    let AnyModel::StaTfm(s) = &m.model else {
+                        unreachable!()
+                    };
+                    let mut tape = Tape::new();
+                    let mut f = Fwd::new(&mut tape, &m.store);
+                    let xv = f.tape.leaf(x.clone(), false);
+                    let y = s.forward(&mut f, xv, &mask).unwrap();
+                    let tg = f.tape.leaf(target.clone(), false);
+                    let l1 = f.tape.mpjpe(y, tg, None).unwrap();
+                    let l2 = f.tape.mpjve(y, tg, None).unwrap();
+                    let l = f.tape.add(l1, l2).unwrap();
+                    let vars = f.param_vars().to_vec();
+                    let grads = tape.backward(l).unwrap();
+                    opt.step(&mut m.store, &vars, &grads).unwrap();
+                    let v = tape.value(l).to_vec().unwrap(); // the one readback per step: the loss
+                    v
+                })
+            },
+        );
     }
     group.finish();
 }

@@ -10,18 +10,33 @@ use sta_tfm::Device;
 use std::path::PathBuf;
 
 fn main() -> anyhow::Result<()> {
-    let weights = std::env::args().nth(1).map(PathBuf::from).or_else(sta_tfm::eval::run::default_weights).ok_or_else(|| anyhow::anyhow!("pass a weights file (no shipped model found)"))?;
+    let weights = std::env::args()
+        .nth(1)
+        .map(PathBuf::from)
+        .or_else(sta_tfm::eval::run::default_weights)
+        .ok_or_else(|| anyhow::anyhow!("pass a weights file (no shipped model found)"))?;
     let (device, _) = Device::default_compute_device();
     let model = Model::load(&weights, &device)?;
-    let data = sta_tfm::infer::demo_data().ok_or_else(|| anyhow::anyhow!("bundled sample missing"))?;
+    let data =
+        sta_tfm::infer::demo_data().ok_or_else(|| anyhow::anyhow!("bundled sample missing"))?;
 
     // Per-view sequences of H36M-17 keypoints (pixels + confidence; None where nobody was seen).
-    let views: Vec<_> = (1..=4).map(|i| read_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto).map(|v| v.frames)).collect::<Result<_, _>>()?;
+    let views: Vec<_> = (1..=4)
+        .map(|i| read_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto).map(|v| v.frames))
+        .collect::<Result<_, _>>()?;
 
     // Whole sequence at once: overlapping windows, blended.
     let lifted = model.lift(&views, &mut |_, _| {})?;
-    println!("{} frames lifted (window {}, stride {})", lifted.poses.len(), lifted.window, lifted.stride);
-    println!("frame 0, head (x, y, z), normalised: {:?}", lifted.poses[0][10]);
+    println!(
+        "{} frames lifted (window {}, stride {})",
+        lifted.poses.len(),
+        lifted.window,
+        lifted.stride
+    );
+    println!(
+        "frame 0, head (x, y, z), normalised: {:?}",
+        lifted.poses[0][10]
+    );
 
     // Streaming, as frames arrive from live capture: each pose comes back once its window is complete.
     let mut stream = Streaming::new(&model, views.len(), 6);
@@ -35,8 +50,13 @@ fn main() -> anyhow::Result<()> {
 
     // Files of any length, in bounded memory: open the views (not load them) and take
     // each pose as soon as it is final.
-    let mut files: Vec<_> = (1..=4).map(|i| open_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto)).collect::<Result<_, _>>()?;
-    let mut sources: Vec<&mut dyn FrameSource> = files.iter_mut().map(|f| f as &mut dyn FrameSource).collect();
+    let mut files: Vec<_> = (1..=4)
+        .map(|i| open_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto))
+        .collect::<Result<_, _>>()?;
+    let mut sources: Vec<&mut dyn FrameSource> = files
+        .iter_mut()
+        .map(|f| f as &mut dyn FrameSource)
+        .collect();
     let mut last = None;
     model.lift_sources(&mut sources, &mut |_, _| {}, &mut |_, _| {}, &mut |pose| {
         last = Some(pose.index);

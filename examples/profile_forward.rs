@@ -13,9 +13,17 @@ fn main() -> anyhow::Result<()> {
     let b: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(16);
     let dev = Device::from_choice(args.get(3).map(String::as_str).unwrap_or("cpu"))?;
     let m = LoadedModel::init("sta-tfm", preset, &dev, 0)?;
-    let AnyModel::StaTfm(s) = &m.model else { unreachable!() };
+    let AnyModel::StaTfm(s) = &m.model else {
+        unreachable!()
+    };
     let n = b * 4 * 36 * 51;
-    let x = Tensor::from_vec(&dev, &[b, 4, 36, 17, 3], (0..n).map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0).collect())?;
+    let x = Tensor::from_vec(
+        &dev,
+        &[b, 4, 36, 17, 3],
+        (0..n)
+            .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
+            .collect(),
+    )?;
     let mask = vec![1.0f32; b * 4 * 36];
     for _ in 0..3 {
         let t0 = std::time::Instant::now();
@@ -24,7 +32,12 @@ fn main() -> anyhow::Result<()> {
         let xv = f.tape.leaf(x.clone(), false);
         let y = s.forward(&mut f, xv, &mask)?;
         let v = f.tape.value(y).to_vec()?;
-        println!("{preset} B={b}: {:.1} ms ({} outputs, {} tape nodes)", t0.elapsed().as_secs_f64() * 1e3, v.len(), tape.len());
+        println!(
+            "{preset} B={b}: {:.1} ms ({} outputs, {} tape nodes)",
+            t0.elapsed().as_secs_f64() * 1e3,
+            v.len(),
+            tape.len()
+        );
     }
     Ok(())
 }

@@ -14,7 +14,11 @@ pub enum Error {
     Gpu(String),
     /// A file could not be parsed; `position` says where (line, tensor name, ...).
     #[error("{path}: {position}: {msg}")]
-    Parse { path: PathBuf, position: String, msg: String },
+    Parse {
+        path: PathBuf,
+        position: String,
+        msg: String,
+    },
     /// Reading or writing a file failed.
     #[error("{path}: {err}")]
     Io { path: PathBuf, err: std::io::Error },
@@ -28,6 +32,9 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
     pub(crate) fn shape(op: &'static str, msg: impl Into<String>) -> Self {
-        Error::Shape { op, msg: msg.into() }
+        Error::Shape {
+            op,
+            msg: msg.into(),
+        }
     }
 }

@@ -19,8 +19,8 @@ pub mod progress;
 pub mod real;
 pub mod selftest;
 pub mod tensor;
-pub mod viz;
 pub mod train;
+pub mod viz;
 
 pub use error::{Error, Result};
 pub use tensor::{Device, Tensor};

@@ -8,7 +8,10 @@ pub fn sym_eig4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
         row[i] = 1.0;
     }
     for _ in 0..100 {
-        let off: f64 = (0..4).flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum();
+        let off: f64 = (0..4)
+            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i][j] * a[i][j])
+            .sum();
         let diag: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum();
         if off <= 1e-30 * diag.max(1e-300) {
             break;
@@ -19,7 +22,11 @@ pub fn sym_eig4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
                     continue;
                 }
                 let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = if theta == 0.0 { 1.0 } else { theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt()) };
+                let t = if theta == 0.0 {
+                    1.0
+                } else {
+                    theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
+                };
                 let c = 1.0 / (t * t + 1.0).sqrt();
                 let s = t * c;
                 for row in a.iter_mut() {
@@ -46,6 +53,14 @@ pub fn sym_eig4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
 /// The eigenvector of the smallest (`largest = false`) or largest eigenvalue.
 pub fn extreme_eigenvector(a: [[f64; 4]; 4], largest: bool) -> [f64; 4] {
     let (vals, v) = sym_eig4(a);
-    let k = (0..4).max_by(|&i, &j| if largest { vals[i].partial_cmp(&vals[j]).unwrap() } else { vals[j].partial_cmp(&vals[i]).unwrap() }).unwrap();
+    let k = (0..4)
+        .max_by(|&i, &j| {
+            if largest {
+                vals[i].partial_cmp(&vals[j]).unwrap()
+            } else {
+                vals[j].partial_cmp(&vals[i]).unwrap()
+            }
+        })
+        .unwrap();
     [v[0][k], v[1][k], v[2][k], v[3][k]]
 }

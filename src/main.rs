@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use sta_tfm::selftest::{self, CaseResult};
 use sta_tfm::model::{run, LoadedModel};
 use sta_tfm::nn::weights;
+use sta_tfm::selftest::{self, CaseResult};
 use sta_tfm::Device;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -16,7 +16,11 @@ use std::path::PathBuf;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
-#[command(name = "sta-tfm", version, about = "Calibration-free multi-view 3D human pose lifting (STA-TFM) on WGSL compute kernels")]
+#[command(
+    name = "sta-tfm",
+    version,
+    about = "Calibration-free multi-view 3D human pose lifting (STA-TFM) on WGSL compute kernels"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -325,7 +329,14 @@ impl LoadArgs {
 
 fn parse_range(s: &str) -> Result<(usize, usize)> {
     let (a, b) = s.split_once('-').unwrap_or((s, s));
-    let (a, b): (usize, usize) = (a.trim().parse().with_context(|| format!("range {s:?}: expected MIN-MAX"))?, b.trim().parse().with_context(|| format!("range {s:?}: expected MIN-MAX"))?);
+    let (a, b): (usize, usize) = (
+        a.trim()
+            .parse()
+            .with_context(|| format!("range {s:?}: expected MIN-MAX"))?,
+        b.trim()
+            .parse()
+            .with_context(|| format!("range {s:?}: expected MIN-MAX"))?,
+    );
     anyhow::ensure!(a <= b, "range {s:?}: MIN is larger than MAX");
     Ok((a, b))
 }
@@ -339,7 +350,11 @@ fn open_device_for(choice: Option<&str>, check_kernels: bool) -> Result<Device> 
     match choice {
         Some(c) => Device::from_choice(c).with_context(|| format!("--device {c}")),
         None => {
-            let (d, notice) = if check_kernels { Device::default_device() } else { Device::default_compute_device() };
+            let (d, notice) = if check_kernels {
+                Device::default_device()
+            } else {
+                Device::default_compute_device()
+            };
             if let Some(n) = notice {
                 eprintln!("note: {n}");
             }
@@ -357,7 +372,11 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Selftest { device, kernel, json } => {
+        Cmd::Selftest {
+            device,
+            kernel,
+            json,
+        } => {
             let dev = open_device_for(device.as_deref(), true)?;
             let filter = |k: &str| kernel.as_deref().is_none_or(|f| k.contains(f));
             let results = selftest::run(&dev, &filter)?;
@@ -378,18 +397,32 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Inspect { weights: path, brief } => {
+        Cmd::Inspect {
+            weights: path,
+            brief,
+        } => {
             let m = LoadedModel::load(&path, &Device::Cpu)?;
             print!("{}", run::describe(&m, !brief));
             Ok(())
         }
-        Cmd::Forward { weights: wpath, input, output, device } => {
+        Cmd::Forward {
+            weights: wpath,
+            input,
+            output,
+            device,
+        } => {
             let dev = open_device(device.as_deref())?;
             let m = LoadedModel::load(&wpath, &dev)?;
             let inputs = weights::read(&input)?;
             let outs = run::forward(&m, &inputs, &input)?;
-            let refs: Vec<(String, Vec<usize>, &[f32])> = outs.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
-            let meta = HashMap::from([("arch".to_string(), m.arch().to_string()), ("device".to_string(), dev.name())]);
+            let refs: Vec<(String, Vec<usize>, &[f32])> = outs
+                .iter()
+                .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+                .collect();
+            let meta = HashMap::from([
+                ("arch".to_string(), m.arch().to_string()),
+                ("device".to_string(), dev.name()),
+            ]);
             weights::write(&output, &refs, &meta)?;
             for (n, s, _) in &outs {
                 println!("{n}: {s:?}");
@@ -397,9 +430,17 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {} on {}", output.display(), dev.name());
             Ok(())
         }
-        Cmd::Init { arch, preset, seed, out } => {
+        Cmd::Init {
+            arch,
+            preset,
+            seed,
+            out,
+        } => {
             let m = LoadedModel::init(&arch, &preset, &Device::Cpu, seed)?;
-            let extra = HashMap::from([("preset".to_string(), preset.clone()), ("seed".to_string(), seed.to_string())]);
+            let extra = HashMap::from([
+                ("preset".to_string(), preset.clone()),
+                ("seed".to_string(), seed.to_string()),
+            ]);
             m.save(&out, &extra)?;
             let (total, trainable) = m.store.counts();
             println!("wrote {} ({arch}, preset {preset}, seed {seed}): {total} parameters, {trainable} trainable", out.display());
@@ -411,38 +452,153 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}", sta_tfm::data::tools::summary(&clips));
             Ok(())
         }
-        Cmd::Synth { paths, out, load, views, window, stride, rate, seed, noise, kp_drop, view_drop, flicker, split_by_subject } => {
+        Cmd::Synth {
+            paths,
+            out,
+            load,
+            views,
+            window,
+            stride,
+            rate,
+            seed,
+            noise,
+            kp_drop,
+            view_drop,
+            flicker,
+            split_by_subject,
+        } => {
             anyhow::ensure!(!paths.is_empty(), "name at least one motion file or folder");
-            anyhow::ensure!(views >= 1 && window >= 2 && stride >= 1, "need --views >= 1, --window >= 2, --stride >= 1");
-            anyhow::ensure!((0.0..=1.0).contains(&view_drop) && (0.0..=1.0).contains(&flicker), "--view-drop and --flicker are probabilities");
-            let rig = sta_tfm::data::rig::RigConfig { views, window, stride, fps: rate, seed, noise, kp_drop: parse_range(&kp_drop)?, view_drop, flicker, ..Default::default() };
-            let split = sta_tfm::data::dataset::SplitConfig { by_subject: split_by_subject, seed, ..Default::default() };
+            anyhow::ensure!(
+                views >= 1 && window >= 2 && stride >= 1,
+                "need --views >= 1, --window >= 2, --stride >= 1"
+            );
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&view_drop) && (0.0..=1.0).contains(&flicker),
+                "--view-drop and --flicker are probabilities"
+            );
+            let rig = sta_tfm::data::rig::RigConfig {
+                views,
+                window,
+                stride,
+                fps: rate,
+                seed,
+                noise,
+                kp_drop: parse_range(&kp_drop)?,
+                view_drop,
+                flicker,
+                ..Default::default()
+            };
+            let split = sta_tfm::data::dataset::SplitConfig {
+                by_subject: split_by_subject,
+                seed,
+                ..Default::default()
+            };
             let m = sta_tfm::data::tools::synth(&paths, &load.options()?, &rig, &split, &out)?;
             for (s, n) in &m.windows {
-                println!("{:>5}: {n} windows of {window} frames x {views} views", s.name());
+                println!(
+                    "{:>5}: {n} windows of {window} frames x {views} views",
+                    s.name()
+                );
             }
             println!("wrote {} ({} clips)", out.display(), m.clips.len());
             Ok(())
         }
-        Cmd::Train { arch, preset, data, out, epochs, batch, lr, lambda, weight_decay, clip, seed, backbone, finetune_backbone, init, resume, max_train, max_val, cache_gib, precision, loss_scale, device } => {
+        Cmd::Train {
+            arch,
+            preset,
+            data,
+            out,
+            epochs,
+            batch,
+            lr,
+            lambda,
+            weight_decay,
+            clip,
+            seed,
+            backbone,
+            finetune_backbone,
+            init,
+            resume,
+            max_train,
+            max_val,
+            cache_gib,
+            precision,
+            loss_scale,
+            device,
+        } => {
             use sta_tfm::train::run::{train, TrainConfig};
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
-            anyhow::ensure!(epochs >= 1 && batch >= 1, "--epochs and --batch must be at least 1");
-            let cfg = TrainConfig { arch, preset, epochs, batch, lr, lambda, weight_decay, clip: (clip > 0.0).then_some(clip), seed, backbone, finetune_backbone, max_train, max_val, cache_backbone_gib: cache_gib, precision: sta_tfm::train::run::Precision::parse(&precision)?, loss_scale, init, ..Default::default() };
-            eprintln!("training {} ({}) on {} with {}", cfg.arch, cfg.preset, data.display(), dev.name());
+            anyhow::ensure!(
+                epochs >= 1 && batch >= 1,
+                "--epochs and --batch must be at least 1"
+            );
+            let cfg = TrainConfig {
+                arch,
+                preset,
+                epochs,
+                batch,
+                lr,
+                lambda,
+                weight_decay,
+                clip: (clip > 0.0).then_some(clip),
+                seed,
+                backbone,
+                finetune_backbone,
+                max_train,
+                max_val,
+                cache_backbone_gib: cache_gib,
+                precision: sta_tfm::train::run::Precision::parse(&precision)?,
+                loss_scale,
+                init,
+                ..Default::default()
+            };
+            eprintln!(
+                "training {} ({}) on {} with {}",
+                cfg.arch,
+                cfg.preset,
+                data.display(),
+                dev.name()
+            );
             let r = train(&cfg, &ds, &out, &dev, resume.as_deref(), None)?;
             if let Some(l) = r.log.last() {
-                println!("final: train loss {:.4}, val P-MPJPE {:.1} mm", l.train_loss, l.val_p_mpjpe_mm);
+                println!(
+                    "final: train loss {:.4}, val P-MPJPE {:.1} mm",
+                    l.train_loss, l.val_p_mpjpe_mm
+                );
             }
-            println!("best: {}\nlatest: {}\nlog: {}", r.best.display(), r.latest.display(), out.join("log.jsonl").display());
+            println!(
+                "best: {}\nlatest: {}\nlog: {}",
+                r.best.display(),
+                r.latest.display(),
+                out.join("log.jsonl").display()
+            );
             Ok(())
         }
-        Cmd::Eval { weights, data, views, drop, noise, kp_drop, window, baselines, mpl_weights, split, json, render, device, max_windows } => {
+        Cmd::Eval {
+            weights,
+            data,
+            views,
+            drop,
+            noise,
+            kp_drop,
+            window,
+            baselines,
+            mpl_weights,
+            split,
+            json,
+            render,
+            device,
+            max_windows,
+        } => {
             use sta_tfm::eval::run::{self as ev, Condition, Drop, EvalRequest};
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
-            let baselines: Vec<String> = baselines.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
+            let baselines: Vec<String> = baselines
+                .split(',')
+                .map(|s| s.trim().to_string())
+                .filter(|s| !s.is_empty())
+                .collect();
             let weights = match (weights, baselines.is_empty()) {
                 (Some(w), _) => Some(w),
                 (None, true) => Some(ev::default_weights().context("no --weights given and no shipped model found (weights/sta-tfm-small.safetensors)")?),
@@ -458,8 +614,27 @@ fn run(cli: Cli) -> Result<()> {
                 "val" => sta_tfm::data::dataset::Split::Val,
                 o => anyhow::bail!("--split {o}: test or val"),
             };
-            let condition = Condition { views, drop, noise, kp_drop: kp_drop.as_deref().map(parse_range).transpose()?, window, max_windows, ..Default::default() };
-            let rows = ev::evaluate_with(&ds, &EvalRequest { weights, mpl_weights, baselines, condition, split }, &dev, render.as_deref())?;
+            let condition = Condition {
+                views,
+                drop,
+                noise,
+                kp_drop: kp_drop.as_deref().map(parse_range).transpose()?,
+                window,
+                max_windows,
+                ..Default::default()
+            };
+            let rows = ev::evaluate_with(
+                &ds,
+                &EvalRequest {
+                    weights,
+                    mpl_weights,
+                    baselines,
+                    condition,
+                    split,
+                },
+                &dev,
+                render.as_deref(),
+            )?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&ev::to_json(&rows))?);
             } else {
@@ -470,9 +645,30 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Infer { views, format, weights, device, out, out_format, height, angles, render, fps } => {
+        Cmd::Infer {
+            views,
+            format,
+            weights,
+            device,
+            out,
+            out_format,
+            height,
+            angles,
+            render,
+            fps,
+        } => {
             let dev = open_device(device.as_deref())?;
-            let req = sta_tfm::infer::InferRequest { views, format, weights, out, out_format, height, angles, render, fps };
+            let req = sta_tfm::infer::InferRequest {
+                views,
+                format,
+                weights,
+                out,
+                out_format,
+                height,
+                angles,
+                render,
+                fps,
+            };
             let report = sta_tfm::infer::run(&req, &dev)?;
             print!("{report}");
             Ok(())
@@ -483,11 +679,19 @@ fn run(cli: Cli) -> Result<()> {
             print!("{report}");
             Ok(())
         }
-        Cmd::CompareTriangulation { views, calib, weights, json, device } => {
+        Cmd::CompareTriangulation {
+            views,
+            calib,
+            weights,
+            json,
+            device,
+        } => {
             let dev = open_device(device.as_deref())?;
             let data = sta_tfm::infer::demo_data();
             let views = if views.is_empty() {
-                let d = data.clone().context("no bundled sample (examples/data/pose2sim)")?;
+                let d = data
+                    .clone()
+                    .context("no bundled sample (examples/data/pose2sim)")?;
                 (1..=4).map(|i| d.join(format!("cam0{i}_json"))).collect()
             } else {
                 views
@@ -496,7 +700,8 @@ fn run(cli: Cli) -> Result<()> {
                 Some(c) => c,
                 None => data.context("no bundled sample")?.join("Calib.qca.txt"),
             };
-            let (c, r) = sta_tfm::infer::compare_triangulation(&views, &calib, weights.as_deref(), &dev)?;
+            let (c, r) =
+                sta_tfm::infer::compare_triangulation(&views, &calib, weights.as_deref(), &dev)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&c)?);
             } else {
@@ -504,14 +709,24 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Experiments { config, out, device } => {
+        Cmd::Experiments {
+            config,
+            out,
+            device,
+        } => {
             let dev = open_device(device.as_deref())?;
             let md = sta_tfm::eval::experiments::run_grid(&config, &out, &dev)?;
             print!("{md}");
             println!("wrote {}", out.join("RESULTS.md").display());
             Ok(())
         }
-        Cmd::RenderSample { dataset, index, split, frame, out } => {
+        Cmd::RenderSample {
+            dataset,
+            index,
+            split,
+            frame,
+            out,
+        } => {
             use sta_tfm::data::dataset::{Dataset, Split};
             let split = match split.as_str() {
                 "train" => Split::Train,
@@ -527,7 +742,9 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Devices => {
             let list = sta_tfm::gpu::list_adapters();
             if list.is_empty() {
-                println!("no GPU adapters found (the CPU backend is always available: --device cpu)");
+                println!(
+                    "no GPU adapters found (the CPU backend is always available: --device cpu)"
+                );
             }
             for a in list {
                 println!("{a}");
@@ -539,7 +756,10 @@ fn run(cli: Cli) -> Result<()> {
 
 fn print_table(dev: &Device, results: &[CaseResult]) {
     println!("device: {}", dev.name());
-    println!("{:<16} {:<9} {:<52} {:>11} {:>11}  result", "kernel", "pass", "shape", "max abs err", "max rel err");
+    println!(
+        "{:<16} {:<9} {:<52} {:>11} {:>11}  result",
+        "kernel", "pass", "shape", "max abs err", "max rel err"
+    );
     for r in results {
         let pass = match r.pass {
             selftest::Pass::Forward => "forward",

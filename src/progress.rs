@@ -21,13 +21,25 @@ impl Progress {
     /// Start.
     pub fn new(label: &str, total: usize) -> Progress {
         let now = Instant::now();
-        Progress { label: label.to_string(), total, start: now, last: now, last_decile: 0, tty: std::io::stderr().is_terminal(), info: String::new() }
+        Progress {
+            label: label.to_string(),
+            total,
+            start: now,
+            last: now,
+            last_decile: 0,
+            tty: std::io::stderr().is_terminal(),
+            info: String::new(),
+        }
     }
 
     /// Report `done` steps.
     pub fn set(&mut self, done: usize) {
         let now = Instant::now();
-        let decile = if self.total > 0 { done * 10 / self.total } else { 10 };
+        let decile = if self.total > 0 {
+            done * 10 / self.total
+        } else {
+            10
+        };
         let finished = done >= self.total;
         if self.tty {
             if now.duration_since(self.last).as_millis() < 100 && !finished {
@@ -40,11 +52,22 @@ impl Progress {
         self.last_decile = decile;
         let el = now.duration_since(self.start).as_secs_f64();
         let rate = done as f64 / el.max(1e-9);
-        let left = if rate > 0.0 { (self.total.saturating_sub(done)) as f64 / rate } else { 0.0 };
+        let left = if rate > 0.0 {
+            (self.total.saturating_sub(done)) as f64 / rate
+        } else {
+            0.0
+        };
         let width = 30;
-        let fill = if self.total > 0 { (done * width / self.total).min(width) } else { width };
+        let fill = if self.total > 0 {
+            (done * width / self.total).min(width)
+        } else {
+            width
+        };
         let bar: String = "#".repeat(fill) + &".".repeat(width - fill);
-        let line = format!("{} [{bar}] {done}/{} {rate:.1}/s, {el:.0}s elapsed, ~{left:.0}s left {}", self.label, self.total, self.info);
+        let line = format!(
+            "{} [{bar}] {done}/{} {rate:.1}/s, {el:.0}s elapsed, ~{left:.0}s left {}",
+            self.label, self.total, self.info
+        );
         let mut e = std::io::stderr();
         if self.tty {
             let _ = write!(e, "\r\x1b[2K{line}");

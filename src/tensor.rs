@@ -25,7 +25,9 @@ impl Device {
         match choice.trim().to_lowercase().as_str() {
             "cpu" => Ok(Device::Cpu),
             "gpu" | "auto" | "" => Ok(Device::Gpu(Arc::new(Gpu::new(&DeviceRequest::Auto)?))),
-            name => Ok(Device::Gpu(Arc::new(Gpu::new(&DeviceRequest::Named(name.to_string()))?))),
+            name => Ok(Device::Gpu(Arc::new(Gpu::new(&DeviceRequest::Named(
+                name.to_string(),
+            ))?))),
         }
     }
 
@@ -37,8 +39,15 @@ impl Device {
         let choice = std::env::var("STA_TFM_DEVICE").unwrap_or_default();
         match Device::from_choice(&choice) {
             Ok(d) => (d, None),
-            Err(e) if choice.is_empty() => (Device::Cpu, Some(format!("{e}; using the CPU backend"))),
-            Err(e) => (Device::Cpu, Some(format!("STA_TFM_DEVICE={choice}: {e}; using the CPU backend"))),
+            Err(e) if choice.is_empty() => {
+                (Device::Cpu, Some(format!("{e}; using the CPU backend")))
+            }
+            Err(e) => (
+                Device::Cpu,
+                Some(format!(
+                    "STA_TFM_DEVICE={choice}: {e}; using the CPU backend"
+                )),
+            ),
         }
     }
 
@@ -117,10 +126,16 @@ impl Tensor {
     pub fn from_vec(device: &Device, shape: &[usize], data: Vec<f32>) -> Result<Tensor> {
         let n: usize = shape.iter().product();
         if n != data.len() {
-            return Err(Error::shape("tensor", format!("shape {shape:?} needs {n} values, got {}", data.len())));
+            return Err(Error::shape(
+                "tensor",
+                format!("shape {shape:?} needs {n} values, got {}", data.len()),
+            ));
         }
         Ok(match device {
-            Device::Cpu => Tensor { shape: shape.to_vec(), storage: Storage::Cpu(Arc::new(data)) },
+            Device::Cpu => Tensor {
+                shape: shape.to_vec(),
+                storage: Storage::Cpu(Arc::new(data)),
+            },
             Device::Gpu(g) => Tensor::from_gpu(g, shape, g.upload(&data)),
         })
     }
@@ -129,7 +144,10 @@ impl Tensor {
     pub fn zeros(device: &Device, shape: &[usize]) -> Tensor {
         let n: usize = shape.iter().product();
         match device {
-            Device::Cpu => Tensor { shape: shape.to_vec(), storage: Storage::Cpu(Arc::new(vec![0.0; n])) },
+            Device::Cpu => Tensor {
+                shape: shape.to_vec(),
+                storage: Storage::Cpu(Arc::new(vec![0.0; n])),
+            },
             Device::Gpu(g) => Tensor::from_gpu(g, shape, g.zeros(n)),
         }
     }
@@ -142,12 +160,21 @@ impl Tensor {
 
     pub(crate) fn from_cpu(shape: &[usize], data: Vec<f32>) -> Tensor {
         debug_assert_eq!(shape.iter().product::<usize>(), data.len());
-        Tensor { shape: shape.to_vec(), storage: Storage::Cpu(Arc::new(data)) }
+        Tensor {
+            shape: shape.to_vec(),
+            storage: Storage::Cpu(Arc::new(data)),
+        }
     }
 
     pub(crate) fn from_gpu(gpu: &Arc<Gpu>, shape: &[usize], buf: GpuBuffer) -> Tensor {
         debug_assert_eq!(shape.iter().product::<usize>(), buf.len());
-        Tensor { shape: shape.to_vec(), storage: Storage::Gpu { gpu: gpu.clone(), buf: Arc::new(buf) } }
+        Tensor {
+            shape: shape.to_vec(),
+            storage: Storage::Gpu {
+                gpu: gpu.clone(),
+                buf: Arc::new(buf),
+            },
+        }
     }
 
     /// The shape.
@@ -207,9 +234,15 @@ impl Tensor {
     pub fn reshape(&self, shape: &[usize]) -> Result<Tensor> {
         let n: usize = shape.iter().product();
         if n != self.numel() {
-            return Err(Error::shape("reshape", format!("{:?} -> {shape:?} changes the element count", self.shape)));
+            return Err(Error::shape(
+                "reshape",
+                format!("{:?} -> {shape:?} changes the element count", self.shape),
+            ));
         }
-        Ok(Tensor { shape: shape.to_vec(), storage: self.storage.clone() })
+        Ok(Tensor {
+            shape: shape.to_vec(),
+            storage: self.storage.clone(),
+        })
     }
 
     /// The CPU data. Panics for GPU tensors (an engine bug: ops dispatch on the device first).

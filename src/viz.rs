@@ -29,7 +29,11 @@ pub const ORANGE: [u8; 3] = [240, 150, 30];
 impl Canvas {
     /// A canvas filled with `bg`.
     pub fn new(w: usize, h: usize, bg: [u8; 3]) -> Canvas {
-        Canvas { w, h, px: vec![bg; w * h] }
+        Canvas {
+            w,
+            h,
+            px: vec![bg; w * h],
+        }
     }
 
     /// Blend `c` into pixel (x, y) with coverage `a` in [0, 1].
@@ -50,8 +54,14 @@ impl Canvas {
             return;
         }
         let r = width * 0.5;
-        let (minx, maxx) = ((x0.min(x1) - r - 1.0).floor() as i64, (x0.max(x1) + r + 1.0).ceil() as i64);
-        let (miny, maxy) = ((y0.min(y1) - r - 1.0).floor() as i64, (y0.max(y1) + r + 1.0).ceil() as i64);
+        let (minx, maxx) = (
+            (x0.min(x1) - r - 1.0).floor() as i64,
+            (x0.max(x1) + r + 1.0).ceil() as i64,
+        );
+        let (miny, maxy) = (
+            (y0.min(y1) - r - 1.0).floor() as i64,
+            (y0.max(y1) + r + 1.0).ceil() as i64,
+        );
         let (dx, dy) = (x1 - x0, y1 - y0);
         let len2 = (dx * dx + dy * dy).max(1e-12);
         for y in miny.max(0)..=maxy.min(self.h as i64 - 1) {
@@ -114,9 +124,12 @@ impl Canvas {
             let mut enc = png::Encoder::new(&mut out, self.w as u32, self.h as u32);
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
-            let mut wr = enc.write_header().map_err(|e| Error::Invalid(format!("png: {e}")))?;
+            let mut wr = enc
+                .write_header()
+                .map_err(|e| Error::Invalid(format!("png: {e}")))?;
             let flat: Vec<u8> = self.px.iter().flatten().copied().collect();
-            wr.write_image_data(&flat).map_err(|e| Error::Invalid(format!("png: {e}")))?;
+            wr.write_image_data(&flat)
+                .map_err(|e| Error::Invalid(format!("png: {e}")))?;
         }
         Ok(out)
     }
@@ -146,7 +159,14 @@ fn bone_colour(a: usize, b: usize) -> [u8; 3] {
 pub fn draw_skeleton(c: &mut Canvas, pts: &[[f32; 2]; J], visible: &[bool; J], width: f32) {
     for &(a, b) in &BONES {
         if visible[a] && visible[b] {
-            c.line(pts[a][0], pts[a][1], pts[b][0], pts[b][1], width, bone_colour(a, b));
+            c.line(
+                pts[a][0],
+                pts[a][1],
+                pts[b][0],
+                pts[b][1],
+                width,
+                bone_colour(a, b),
+            );
         }
     }
     for j in 0..J {
@@ -161,9 +181,15 @@ pub fn draw_skeleton(c: &mut Canvas, pts: &[[f32; 2]; J], visible: &[bool; J], w
 pub fn panel_2d(kp: &[[f32; 3]; J], size: usize, bounds: [f32; 4], title: &str) -> Canvas {
     let mut c = Canvas::new(size, size, WHITE);
     c.rect(0, 0, size, 1, LIGHT);
-    let (w, h) = ((bounds[2] - bounds[0]).max(1e-6), (bounds[3] - bounds[1]).max(1e-6));
+    let (w, h) = (
+        (bounds[2] - bounds[0]).max(1e-6),
+        (bounds[3] - bounds[1]).max(1e-6),
+    );
     let s = 0.86 * size as f32 / w.max(h);
-    let (ox, oy) = (size as f32 * 0.5 - s * (bounds[0] + bounds[2]) * 0.5, size as f32 * 0.5 - s * (bounds[1] + bounds[3]) * 0.5);
+    let (ox, oy) = (
+        size as f32 * 0.5 - s * (bounds[0] + bounds[2]) * 0.5,
+        size as f32 * 0.5 - s * (bounds[1] + bounds[3]) * 0.5,
+    );
     let pts: [[f32; 2]; J] = std::array::from_fn(|j| [ox + s * kp[j][0], oy + s * kp[j][1]]);
     let vis: [bool; J] = std::array::from_fn(|j| kp[j][2] > 0.0);
     draw_skeleton(&mut c, &pts, &vis, (size as f32 / 80.0).max(1.5));
@@ -177,7 +203,12 @@ pub fn panel_3d(p: &[[f32; 3]; J], size: usize, az_deg: f32, extent: f32, title:
     let mut c = Canvas::new(size, size, WHITE);
     let (sa, ca) = az_deg.to_radians().sin_cos();
     let s = 0.45 * size as f32 / extent.max(1e-6);
-    let proj = |q: [f32; 3]| [size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]), size as f32 * 0.5 - s * q[2]];
+    let proj = |q: [f32; 3]| {
+        [
+            size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]),
+            size as f32 * 0.5 - s * q[2],
+        ]
+    };
     // Ground line at the lowest joint.
     let floor = p.iter().map(|q| q[2]).fold(f32::MAX, f32::min);
     let y = size as f32 * 0.5 - s * floor;
@@ -191,56 +222,117 @@ pub fn panel_3d(p: &[[f32; 3]; J], size: usize, az_deg: f32, extent: f32, title:
 /// `p` drawn over a reference pose `reference` (light grey, thicker) in one
 /// panel, as [`panel_3d`]; with no reference, just `p`. For prediction vs
 /// ground truth pictures.
-pub fn panel_3d_over(p: &[[f32; 3]; J], reference: Option<&[[f32; 3]; J]>, size: usize, az_deg: f32, extent: f32, title: &str) -> Canvas {
+pub fn panel_3d_over(
+    p: &[[f32; 3]; J],
+    reference: Option<&[[f32; 3]; J]>,
+    size: usize,
+    az_deg: f32,
+    extent: f32,
+    title: &str,
+) -> Canvas {
     let mut c = Canvas::new(size, size, WHITE);
     let (sa, ca) = az_deg.to_radians().sin_cos();
     let s = 0.45 * size as f32 / extent.max(1e-6);
-    let proj = |q: [f32; 3]| [size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]), size as f32 * 0.5 - s * q[2]];
+    let proj = |q: [f32; 3]| {
+        [
+            size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]),
+            size as f32 * 0.5 - s * q[2],
+        ]
+    };
     let width = (size as f32 / 80.0).max(1.5);
     if let Some(r) = reference {
         let pts: [[f32; 2]; J] = std::array::from_fn(|j| proj(r[j]));
         for &(a, b) in &BONES {
-            c.line(pts[a][0], pts[a][1], pts[b][0], pts[b][1], width * 2.2, LIGHT);
+            c.line(
+                pts[a][0],
+                pts[a][1],
+                pts[b][0],
+                pts[b][1],
+                width * 2.2,
+                LIGHT,
+            );
         }
     }
     let pts: [[f32; 2]; J] = std::array::from_fn(|j| proj(p[j]));
     draw_skeleton(&mut c, &pts, &[true; J], width);
     // The 5x7 font is 6 px a character at scale 1: shrink long titles to fit.
-    let scale = if title.len() * 12 + 8 > size { 1 } else { 2.max(size / 200) };
+    let scale = if title.len() * 12 + 8 > size {
+        1
+    } else {
+        2.max(size / 200)
+    };
     c.text(4, 4, title, scale, BLACK);
     c
 }
 
 /// A line plot of one or more series (x, y), with axis ticks labelled.
-pub fn line_plot(series: &[(&str, [u8; 3], Vec<(f64, f64)>)], w: usize, h: usize, title: &str, log_y: bool) -> Canvas {
+pub fn line_plot(
+    series: &[(&str, [u8; 3], Vec<(f64, f64)>)],
+    w: usize,
+    h: usize,
+    title: &str,
+    log_y: bool,
+) -> Canvas {
     let mut c = Canvas::new(w, h, WHITE);
     let (l, r, t, b) = (70usize, 20usize, 40usize, 40usize);
     let fy = |y: f64| if log_y { y.max(1e-12).log10() } else { y };
-    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.2.iter().map(|&(x, y)| (x, fy(y)))).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.2.iter().map(|&(x, y)| (x, fy(y))))
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .collect();
     c.text(l, 10, title, 2, BLACK);
     if pts.is_empty() {
         return c;
     }
-    let (x0, x1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
-    let (y0, y1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
-    let (x1, y1) = (if x1 > x0 { x1 } else { x0 + 1.0 }, if y1 > y0 { y1 } else { y0 + 1.0 });
+    let (x0, x1) = pts
+        .iter()
+        .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+    let (y0, y1) = pts
+        .iter()
+        .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
+    let (x1, y1) = (
+        if x1 > x0 { x1 } else { x0 + 1.0 },
+        if y1 > y0 { y1 } else { y0 + 1.0 },
+    );
     let pw = (w - l - r) as f64;
     let ph = (h - t - b) as f64;
     let mx = |x: f64| l as f32 + ((x - x0) / (x1 - x0) * pw) as f32;
     let my = |y: f64| (t as f64 + ph - (y - y0) / (y1 - y0) * ph) as f32;
     c.line(l as f32, t as f32, l as f32, (h - b) as f32, 1.0, BLACK);
-    c.line(l as f32, (h - b) as f32, (w - r) as f32, (h - b) as f32, 1.0, BLACK);
+    c.line(
+        l as f32,
+        (h - b) as f32,
+        (w - r) as f32,
+        (h - b) as f32,
+        1.0,
+        BLACK,
+    );
     for k in 0..=4 {
         let yv = y0 + (y1 - y0) * k as f64 / 4.0;
         let yy = my(yv);
         c.line(l as f32 - 4.0, yy, (w - r) as f32, yy, 1.0, LIGHT);
-        let label = if log_y { format!("{:.3}", 10f64.powf(yv)) } else { format!("{yv:.3}") };
+        let label = if log_y {
+            format!("{:.3}", 10f64.powf(yv))
+        } else {
+            format!("{yv:.3}")
+        };
         c.text(2, yy as usize - 3, &label, 1, BLACK);
         let xv = x0 + (x1 - x0) * k as f64 / 4.0;
-        c.text(mx(xv) as usize - 6, h - b + 8, &format!("{xv:.0}"), 1, BLACK);
+        c.text(
+            mx(xv) as usize - 6,
+            h - b + 8,
+            &format!("{xv:.0}"),
+            1,
+            BLACK,
+        );
     }
     for (i, (name, col, s)) in series.iter().enumerate() {
-        let s: Vec<(f64, f64)> = s.iter().map(|&(x, y)| (x, fy(y))).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+        let s: Vec<(f64, f64)> = s
+            .iter()
+            .map(|&(x, y)| (x, fy(y)))
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
         for p in s.windows(2) {
             c.line(mx(p[0].0), my(p[0].1), mx(p[1].0), my(p[1].1), 2.0, *col);
         }

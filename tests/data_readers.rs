@@ -6,7 +6,9 @@ use sta_tfm::data::{asfamc, bvh};
 use std::path::{Path, PathBuf};
 
 fn fx(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/mocap")
+        .join(name)
 }
 
 const TWO_JOINTS: &str = "HIERARCHY
@@ -38,7 +40,11 @@ fn bvh_forward_kinematics_by_hand() {
     let p = b.positions();
     // Frame 0: rest pose. root (0,0,0), arm at offset (1,0,0), end at (1,2,0).
     let close = |a: glam::DVec3, b: [f64; 3]| (a - glam::DVec3::from_array(b)).length() < 1e-12;
-    assert!(close(p[0][0], [0., 0., 0.]) && close(p[0][1], [1., 0., 0.]) && close(p[0][2], [1., 2., 0.]));
+    assert!(
+        close(p[0][0], [0., 0., 0.])
+            && close(p[0][1], [1., 0., 0.])
+            && close(p[0][2], [1., 2., 0.])
+    );
     // Frame 1: root at (1,2,3) turned 90 deg about z: (1,0,0) -> (0,1,0), so arm at (1,3,3).
     // The arm turns another 90 deg about z: end offset (0,2,0) -> Rz(180)(0,2,0) = (0,-2,0): end at (1,1,3).
     assert!(close(p[1][0], [1., 2., 3.]), "{:?}", p[1][0]);
@@ -50,15 +56,45 @@ fn bvh_forward_kinematics_by_hand() {
 fn malformed_bvh_gives_errors_with_line_numbers() {
     let cases: Vec<(&str, String, &str)> = vec![
         ("empty", String::new(), "empty file"),
-        ("truncated", TWO_JOINTS[..TWO_JOINTS.len() - 12].to_string(), "frame 1"),
-        ("text in a number", TWO_JOINTS.replace("1 2 3 90", "1 2 x 90"), "line 20"),
-        ("wrong channel count", TWO_JOINTS.replace("CHANNELS 3 Xrotation Yrotation Zrotation", "CHANNELS 2 Xrotation Yrotation Zrotation"), "line 9"),
-        ("extra values", TWO_JOINTS.replace("0 0 0 0 0 0 0 0 0", "0 0 0 0 0 0 0 0 0 0"), "more than the 9 values"),
-        ("missing brace", TWO_JOINTS.replacen("{", "", 1), "expected `{`"),
-        ("nan", TWO_JOINTS.replace("1 2 3 90", "1 2 NaN 90"), "not finite"),
+        (
+            "truncated",
+            TWO_JOINTS[..TWO_JOINTS.len() - 12].to_string(),
+            "frame 1",
+        ),
+        (
+            "text in a number",
+            TWO_JOINTS.replace("1 2 3 90", "1 2 x 90"),
+            "line 20",
+        ),
+        (
+            "wrong channel count",
+            TWO_JOINTS.replace(
+                "CHANNELS 3 Xrotation Yrotation Zrotation",
+                "CHANNELS 2 Xrotation Yrotation Zrotation",
+            ),
+            "line 9",
+        ),
+        (
+            "extra values",
+            TWO_JOINTS.replace("0 0 0 0 0 0 0 0 0", "0 0 0 0 0 0 0 0 0 0"),
+            "more than the 9 values",
+        ),
+        (
+            "missing brace",
+            TWO_JOINTS.replacen("{", "", 1),
+            "expected `{`",
+        ),
+        (
+            "nan",
+            TWO_JOINTS.replace("1 2 3 90", "1 2 NaN 90"),
+            "not finite",
+        ),
     ];
     for (what, text, needle) in cases {
-        let e = bvh::parse(Path::new("bad.bvh"), &text).err().unwrap_or_else(|| panic!("{what}: parsed")).to_string();
+        let e = bvh::parse(Path::new("bad.bvh"), &text)
+            .err()
+            .unwrap_or_else(|| panic!("{what}: parsed"))
+            .to_string();
         assert!(e.contains("bad.bvh") && e.contains(needle), "{what}: {e}");
     }
 }
@@ -73,18 +109,37 @@ fn real_cmu_files_parse_map_and_keep_bone_lengths() {
         // Standing height in metres and Z up: the head is above the ankles by 1.2-2.0 m.
         let fr = &m.joints[0];
         let h = fr[h36m::HEAD][2] - fr[h36m::L_ANKLE][2];
-        assert!((1.1..2.1).contains(&h), "{f}: head above ankle by {h} m; notes {:?}", m.notes);
+        assert!(
+            (1.1..2.1).contains(&h),
+            "{f}: head above ankle by {h} m; notes {:?}",
+            m.notes
+        );
         // Limb bones (one rigid segment each in every source skeleton) keep their length
         // over the clip up to file precision. (H36M's spine and neck bones span several
         // source segments, so their lengths legitimately vary.)
-        let limbs = [(1, 2), (2, 3), (4, 5), (5, 6), (11, 12), (12, 13), (14, 15), (15, 16)];
+        let limbs = [
+            (1, 2),
+            (2, 3),
+            (4, 5),
+            (5, 6),
+            (11, 12),
+            (12, 13),
+            (14, 15),
+            (15, 16),
+        ];
         assert!(limbs.iter().all(|l| BONES.contains(l)));
         for &(a, b) in &limbs {
-            let len = |fr: &[[f32; 3]; J]| ((0..3).map(|c| (fr[a][c] - fr[b][c]).powi(2)).sum::<f32>()).sqrt();
+            let len = |fr: &[[f32; 3]; J]| {
+                ((0..3).map(|c| (fr[a][c] - fr[b][c]).powi(2)).sum::<f32>()).sqrt()
+            };
             let l0 = len(&m.joints[0]);
             for fr in &m.joints {
                 // 1e-4 m: positions are f32 metres after FK in f64 from 4-6 digit files.
-                assert!((len(fr) - l0).abs() < 1e-4, "{f}: bone {a}-{b} changes from {l0} to {}", len(fr));
+                assert!(
+                    (len(fr) - l0).abs() < 1e-4,
+                    "{f}: bone {a}-{b} changes from {l0} to {}",
+                    len(fr)
+                );
             }
         }
     }
@@ -98,9 +153,17 @@ fn every_source_segment_is_rigid() {
         for (i, j) in b.joints.iter().enumerate() {
             let Some(p) = j.parent else { continue };
             let l0 = (pos[0][i] - pos[0][p]).length();
-            let worst = pos.iter().map(|fr| ((fr[i] - fr[p]).length() - l0).abs()).fold(0.0, f64::max);
+            let worst = pos
+                .iter()
+                .map(|fr| ((fr[i] - fr[p]).length() - l0).abs())
+                .fold(0.0, f64::max);
             // f64 FK of 4-6 digit angles: rigid to rounding.
-            assert!(worst < 1e-9 * l0.max(1.0), "{f}: {} -> {} varies by {worst}", b.joints[p].name, j.name);
+            assert!(
+                worst < 1e-9 * l0.max(1.0),
+                "{f}: {} -> {} varies by {worst}",
+                b.joints[p].name,
+                j.name
+            );
         }
     }
 }
@@ -109,12 +172,27 @@ fn every_source_segment_is_rigid() {
 fn bvh_and_amc_of_the_same_trial_agree_on_the_legs() {
     // cgspeed's BVH prepends a reference frame; BVH frame k+1 is AMC frame k, and the
     // leg joints match exactly (shared/data README).
-    let opts = LoadOptions { units: Units::parse("cmu").unwrap(), ..Default::default() };
+    let opts = LoadOptions {
+        units: Units::parse("cmu").unwrap(),
+        ..Default::default()
+    };
     let b = motion::load_file(&fx("02_01.bvh"), &opts).unwrap();
     let a = motion::load_file(&fx("02_01.amc"), &LoadOptions::default()).unwrap();
-    assert!(b.notes.iter().any(|n| n.contains("dropped frame 0")), "{:?}", b.notes);
+    assert!(
+        b.notes.iter().any(|n| n.contains("dropped frame 0")),
+        "{:?}",
+        b.notes
+    );
     assert_eq!(b.joints.len(), a.joints.len());
-    let legs = [h36m::PELVIS, h36m::R_HIP, h36m::R_KNEE, h36m::R_ANKLE, h36m::L_HIP, h36m::L_KNEE, h36m::L_ANKLE];
+    let legs = [
+        h36m::PELVIS,
+        h36m::R_HIP,
+        h36m::R_KNEE,
+        h36m::R_ANKLE,
+        h36m::L_HIP,
+        h36m::L_KNEE,
+        h36m::L_ANKLE,
+    ];
     let mut worst = 0.0f32;
     for (fb, fa) in b.joints.iter().zip(&a.joints) {
         for &j in &legs {
@@ -134,9 +212,17 @@ fn asf_is_found_by_longest_prefix() {
     for f in ["HDM.asf", "HDM_dg.asf", "02.asf"] {
         std::fs::write(dir.join(f), "").unwrap();
     }
-    assert_eq!(asfamc::find_asf(&dir.join("HDM_dg_01-03_01_120.amc")).unwrap(), dir.join("HDM_dg.asf"));
-    assert_eq!(asfamc::find_asf(&dir.join("02_01.amc")).unwrap(), dir.join("02.asf"));
-    let e = asfamc::find_asf(&dir.join("07_01.amc")).unwrap_err().to_string();
+    assert_eq!(
+        asfamc::find_asf(&dir.join("HDM_dg_01-03_01_120.amc")).unwrap(),
+        dir.join("HDM_dg.asf")
+    );
+    assert_eq!(
+        asfamc::find_asf(&dir.join("02_01.amc")).unwrap(),
+        dir.join("02.asf")
+    );
+    let e = asfamc::find_asf(&dir.join("07_01.amc"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--asf") && e.contains("07_01"), "{e}");
 }
 
@@ -145,10 +231,17 @@ fn amc_errors_name_bone_and_line() {
     let asf = asfamc::read_asf(&fx("02.asf")).unwrap();
     let good = std::fs::read_to_string(fx("02_01.amc")).unwrap();
     let bad = good.replacen("lfemur", "lfemurx", 1);
-    let e = asfamc::parse_amc(Path::new("x.amc"), &bad, &asf).unwrap_err().to_string();
-    assert!(e.contains("x.amc") && e.contains("lfemurx") && e.contains("line"), "{e}");
+    let e = asfamc::parse_amc(Path::new("x.amc"), &bad, &asf)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("x.amc") && e.contains("lfemurx") && e.contains("line"),
+        "{e}"
+    );
     let short = good.replacen("\nroot ", "\nroot 1 2 ", 1);
-    let e = asfamc::parse_amc(Path::new("x.amc"), &short, &asf).unwrap_err().to_string();
+    let e = asfamc::parse_amc(Path::new("x.amc"), &short, &asf)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("root has 8 values"), "{e}");
 }
 
@@ -157,8 +250,21 @@ fn unmapped_skeletons_list_their_joints() {
     let text = TWO_JOINTS;
     let p = std::env::temp_dir().join(format!("two-{}.bvh", std::process::id()));
     std::fs::write(&p, text).unwrap();
-    let e = motion::load_file(&p, &LoadOptions { units: Units::MetresPer(1.0), ..Default::default() }).unwrap_err().to_string();
-    assert!(e.contains("no built-in joint map") && e.contains("root, arm, arm_end") && e.contains("--mapping"), "{e}");
+    let e = motion::load_file(
+        &p,
+        &LoadOptions {
+            units: Units::MetresPer(1.0),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("no built-in joint map")
+            && e.contains("root, arm, arm_end")
+            && e.contains("--mapping"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -206,13 +312,24 @@ fn every_format_maps_a_hand_made_person() {
             Format2d::Body25 => (12.0, 9.0),
             Format2d::BlazePose33 => (23.0, 24.0),
         };
-        assert_eq!((h[h36m::L_HIP][0], h[h36m::R_HIP][0]), (lhip, rhip), "{fmt:?}");
-        assert!(fmt.to_h36m(&k[..n - 1]).unwrap_err().to_string().contains(&format!("{n} keypoints")));
+        assert_eq!(
+            (h[h36m::L_HIP][0], h[h36m::R_HIP][0]),
+            (lhip, rhip),
+            "{fmt:?}"
+        );
+        assert!(fmt
+            .to_h36m(&k[..n - 1])
+            .unwrap_err()
+            .to_string()
+            .contains(&format!("{n} keypoints")));
     }
     // NaN coordinates count as missing.
     let mut k = kp(25, |i| [i as f32, 0.0, 1.0]);
     k[8] = [f32::NAN, 0.0, 0.9];
-    assert_eq!(Format2d::Body25.to_h36m(&k).unwrap()[h36m::PELVIS], [0.0; 3]);
+    assert_eq!(
+        Format2d::Body25.to_h36m(&k).unwrap()[h36m::PELVIS],
+        [0.0; 3]
+    );
 }
 
 #[test]
@@ -220,7 +337,25 @@ fn a_user_mapping_file_maps_other_skeletons() {
     let dir = std::env::temp_dir().join(format!("sta-map-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     // The two-joint file cannot cover H36M; use the MotionBuilder names under different keys.
-    let names = ["Hips", "RightUpLeg", "RightLeg", "RightFoot", "LeftUpLeg", "LeftLeg", "LeftFoot", "Spine", "Neck", "Head", "Head_end", "LeftArm", "LeftForeArm", "LeftHand", "RightArm", "RightForeArm", "RightHand"];
+    let names = [
+        "Hips",
+        "RightUpLeg",
+        "RightLeg",
+        "RightFoot",
+        "LeftUpLeg",
+        "LeftLeg",
+        "LeftFoot",
+        "Spine",
+        "Neck",
+        "Head",
+        "Head_end",
+        "LeftArm",
+        "LeftForeArm",
+        "LeftHand",
+        "RightArm",
+        "RightForeArm",
+        "RightHand",
+    ];
     let mut obj = serde_json::Map::new();
     for (h, n) in sta_tfm::data::skeleton::H36M_NAMES.iter().zip(names) {
         obj.insert(h.to_string(), serde_json::Value::String(n.to_string()));
@@ -230,21 +365,42 @@ fn a_user_mapping_file_maps_other_skeletons() {
     let p = dir.join("map.json");
     std::fs::write(&p, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
     let map = motion::JointMap::read(&p).unwrap();
-    let m = motion::load_file(&fx("02_01.bvh"), &LoadOptions { mapping: Some(map), ..Default::default() }).unwrap();
+    let m = motion::load_file(
+        &fx("02_01.bvh"),
+        &LoadOptions {
+            mapping: Some(map),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let builtin = motion::load_file(&fx("02_01.bvh"), &LoadOptions::default()).unwrap();
     assert_eq!(m.joints[5][h36m::L_KNEE], builtin.joints[5][h36m::L_KNEE]);
     assert_ne!(m.joints[5][h36m::SPINE], builtin.joints[5][h36m::SPINE]);
     // Errors: an unknown H36M name, a missing one, and a joint the file lacks.
     obj.insert("tail".into(), serde_json::json!("Hips"));
     std::fs::write(&p, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
-    assert!(motion::JointMap::read(&p).unwrap_err().to_string().contains("not an H36M joint name"));
+    assert!(motion::JointMap::read(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("not an H36M joint name"));
     obj.remove("tail");
     obj.remove("head");
     std::fs::write(&p, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
-    assert!(motion::JointMap::read(&p).unwrap_err().to_string().contains("head"));
+    assert!(motion::JointMap::read(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("head"));
     obj.insert("head".into(), serde_json::json!("NoSuchJoint"));
     std::fs::write(&p, serde_json::Value::Object(obj).to_string()).unwrap();
     let map = motion::JointMap::read(&p).unwrap();
-    let e = motion::load_file(&fx("02_01.bvh"), &LoadOptions { mapping: Some(map), ..Default::default() }).unwrap_err().to_string();
+    let e = motion::load_file(
+        &fx("02_01.bvh"),
+        &LoadOptions {
+            mapping: Some(map),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("NoSuchJoint"), "{e}");
 }

@@ -11,26 +11,53 @@ use std::path::Path;
 
 fn walk() -> Motion3d {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
-    motion::resample(&motion::load_file(&p, &LoadOptions::default()).unwrap(), 30.0)
+    motion::resample(
+        &motion::load_file(&p, &LoadOptions::default()).unwrap(),
+        30.0,
+    )
 }
 
 #[test]
 fn projecting_a_known_point() {
     // Camera at the origin looking down +z: pixel = (f x / z + cx, f y / z + cy).
-    let cam = Camera { fx: 1000.0, fy: 800.0, cx: 960.0, cy: 540.0, r: DMat3::IDENTITY, t: DVec3::ZERO, size: (1920.0, 1080.0) };
+    let cam = Camera {
+        fx: 1000.0,
+        fy: 800.0,
+        cx: 960.0,
+        cy: 540.0,
+        r: DMat3::IDENTITY,
+        t: DVec3::ZERO,
+        size: (1920.0, 1080.0),
+    };
     let (u, v, z) = cam.project(DVec3::new(0.5, -0.25, 2.0));
-    assert_eq!((u, v, z), (1000.0 * 0.25 + 960.0, 800.0 * -0.125 + 540.0, 2.0));
+    assert_eq!(
+        (u, v, z),
+        (1000.0 * 0.25 + 960.0, 800.0 * -0.125 + 540.0, 2.0)
+    );
     // The same camera moved to c = (0, 0, -3): t = -R c.
-    let cam2 = Camera { t: DVec3::new(0.0, 0.0, 3.0), ..cam };
+    let cam2 = Camera {
+        t: DVec3::new(0.0, 0.0, 3.0),
+        ..cam
+    };
     assert_eq!(cam2.centre(), DVec3::new(0.0, 0.0, -3.0));
-    assert_eq!(cam2.project(DVec3::new(0.5, 0.0, 2.0)).0, 1000.0 * 0.1 + 960.0);
+    assert_eq!(
+        cam2.project(DVec3::new(0.5, 0.0, 2.0)).0,
+        1000.0 * 0.1 + 960.0
+    );
     // Round trip through the stored array form.
-    assert_eq!(Camera::from_array(&cam2.to_array()).project(DVec3::new(0.3, 0.2, 1.0)), cam2.project(DVec3::new(0.3, 0.2, 1.0)));
+    assert_eq!(
+        Camera::from_array(&cam2.to_array()).project(DVec3::new(0.3, 0.2, 1.0)),
+        cam2.project(DVec3::new(0.3, 0.2, 1.0))
+    );
 }
 
 #[test]
 fn triangulating_noise_free_projections_recovers_the_pose() {
-    let cfg = RigConfig { noise: 0.0, kp_drop: (0, 0), ..Default::default() };
+    let cfg = RigConfig {
+        noise: 0.0,
+        kp_drop: (0, 0),
+        ..Default::default()
+    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let m = walk();
     let rc = rig::rig_clip(&cfg, &m, &mut rng).unwrap();
@@ -38,10 +65,12 @@ fn triangulating_noise_free_projections_recovers_the_pose() {
     for t in (0..rc.norm.len()).step_by(7) {
         for j in 0..J {
             // px_clean is f32; the DLT itself is exact, so the error is f32 rounding of pixels.
-            let obs: Vec<_> = (0..cfg.views).map(|v| {
-                let (u, w, _) = rc.cameras[v].project(rc.norm[t][j]);
-                (rc.cameras[v], u, w, 1.0)
-            }).collect();
+            let obs: Vec<_> = (0..cfg.views)
+                .map(|v| {
+                    let (u, w, _) = rc.cameras[v].project(rc.norm[t][j]);
+                    (rc.cameras[v], u, w, 1.0)
+                })
+                .collect();
             let x = triangulate(&obs).unwrap();
             let scale = rc.norm[t].iter().map(|p| p.length()).fold(0.0, f64::max);
             worst = worst.max((x - rc.norm[t][j]).length() / scale);
@@ -49,7 +78,10 @@ fn triangulating_noise_free_projections_recovers_the_pose() {
     }
     assert!(worst < 1e-6, "relative error {worst}");
     // Fewer than two weighted views: no answer.
-    let one = [(rc.cameras[0], 1.0, 1.0, 1.0), (rc.cameras[1], 1.0, 1.0, 0.0)];
+    let one = [
+        (rc.cameras[0], 1.0, 1.0, 1.0),
+        (rc.cameras[1], 1.0, 1.0, 0.0),
+    ];
     assert!(triangulate(&one).is_none());
 }
 
@@ -59,7 +91,11 @@ fn normalisation_centres_and_scales() {
     let (norm, metres) = rig::normalise_3d(&m.joints);
     for (n, me) in norm.iter().zip(&metres) {
         assert_eq!(n[0], DVec3::ZERO);
-        let (lo, hi) = n.iter().fold((DVec3::splat(9.0), DVec3::splat(-9.0)), |(a, b), p| (a.min(*p), b.max(*p)));
+        let (lo, hi) = n
+            .iter()
+            .fold((DVec3::splat(9.0), DVec3::splat(-9.0)), |(a, b), p| {
+                (a.min(*p), b.max(*p))
+            });
         assert!(((hi - lo).max_element() - 1.0).abs() < 1e-12);
         // Mid-hips at the origin in metres too.
         assert!(((me[1] + me[4]) * 0.5).length() < 1e-12);
@@ -68,13 +104,18 @@ fn normalisation_centres_and_scales() {
 
 #[test]
 fn measured_2d_noise_matches_eps_times_body_height() {
-    let cfg = RigConfig { noise: 0.03, kp_drop: (0, 0), ..Default::default() };
+    let cfg = RigConfig {
+        noise: 0.03,
+        kp_drop: (0, 0),
+        ..Default::default()
+    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     let rc = rig::rig_clip(&cfg, &walk(), &mut rng).unwrap();
     for v in 0..cfg.views {
         let (mut ss, mut n) = (0.0f64, 0usize);
         for (noisy, clean) in rc.px[v].iter().zip(&rc.px_clean[v]) {
-            let h = clean.iter().map(|p| p[1]).fold(f32::MIN, f32::max) - clean.iter().map(|p| p[1]).fold(f32::MAX, f32::min);
+            let h = clean.iter().map(|p| p[1]).fold(f32::MIN, f32::max)
+                - clean.iter().map(|p| p[1]).fold(f32::MAX, f32::min);
             for j in 0..J {
                 for c in 0..2 {
                     let e = (noisy[j][c] - clean[j][c]) as f64 / h as f64;
@@ -87,14 +128,22 @@ fn measured_2d_noise_matches_eps_times_body_height() {
         // n ~ 3,000 samples: the standard error of a standard deviation is sigma / sqrt(2n) ~ 1.3%;
         // allow 5%.
         let want = rc.eps_view[v];
-        assert!((measured / want - 1.0).abs() < 0.05, "view {v}: measured {measured:.5}, eps_v {want:.5}");
+        assert!(
+            (measured / want - 1.0).abs() < 0.05,
+            "view {v}: measured {measured:.5}, eps_v {want:.5}"
+        );
         assert!((want / cfg.noise - 1.0).abs() <= cfg.noise_view_spread + 1e-12);
     }
 }
 
 #[test]
 fn dropout_rates_and_padding() {
-    let cfg = RigConfig { view_drop: 0.25, flicker: 0.01, kp_drop: (1, 3), ..Default::default() };
+    let cfg = RigConfig {
+        view_drop: 0.25,
+        flicker: 0.01,
+        kp_drop: (1, 3),
+        ..Default::default()
+    };
     let m = walk();
     let mut dropped_views = 0;
     let mut views = 0;
@@ -102,7 +151,9 @@ fn dropout_rates_and_padding() {
     let mut kp = 0;
     for clip in 0..40 {
         for w in rig::clip_windows(&cfg, &m, clip).unwrap() {
-            let live: Vec<bool> = (0..cfg.views).map(|v| (0..cfg.window).any(|t| w.mask[v * cfg.window + t] > 0.0)).collect();
+            let live: Vec<bool> = (0..cfg.views)
+                .map(|v| (0..cfg.window).any(|t| w.mask[v * cfg.window + t] > 0.0))
+                .collect();
             assert!(live.iter().any(|&l| l), "a window with every view dropped");
             dropped_views += live.iter().filter(|&&l| !l).count();
             views += cfg.views;
@@ -111,7 +162,8 @@ fn dropout_rates_and_padding() {
                     if w.mask[v * cfg.window + t] > 0.0 {
                         for j in 0..J {
                             kp += 1;
-                            masked_kp += (w.x2d[((v * cfg.window + t) * J + j) * 3 + 2] == 0.0) as usize;
+                            masked_kp +=
+                                (w.x2d[((v * cfg.window + t) * J + j) * 3 + 2] == 0.0) as usize;
                         }
                     }
                 }
@@ -123,7 +175,10 @@ fn dropout_rates_and_padding() {
     assert!((rate - 0.25).abs() < 0.04, "view dropout rate {rate}");
     // 1..=3 dropped keypoints per view-frame (duplicates possible): mean just under 2 of 17.
     let kp_rate = masked_kp as f64 / kp as f64;
-    assert!((0.09..0.12).contains(&kp_rate), "keypoint dropout rate {kp_rate}");
+    assert!(
+        (0.09..0.12).contains(&kp_rate),
+        "keypoint dropout rate {kp_rate}"
+    );
     // A clip shorter than the window: one window, padding masked and weighted 0.
     let mut short = m.clone();
     short.joints.truncate(20);
@@ -150,7 +205,10 @@ fn clips() -> Vec<Motion3d> {
 #[test]
 fn same_seed_gives_byte_identical_datasets() {
     let base = std::env::temp_dir().join(format!("sta-ds-{}", std::process::id()));
-    let cfg = RigConfig { seed: 5, ..Default::default() };
+    let cfg = RigConfig {
+        seed: 5,
+        ..Default::default()
+    };
     let sc = SplitConfig::default();
     let cs = clips();
     let a = base.join("a");
@@ -158,36 +216,73 @@ fn same_seed_gives_byte_identical_datasets() {
     let c = base.join("c");
     dataset::write(&a, &cs, &cfg, &sc, &mut |_, _| {}).unwrap();
     dataset::write(&b, &cs, &cfg, &sc, &mut |_, _| {}).unwrap();
-    dataset::write(&c, &cs, &RigConfig { seed: 6, ..cfg.clone() }, &sc, &mut |_, _| {}).unwrap();
+    dataset::write(
+        &c,
+        &cs,
+        &RigConfig {
+            seed: 6,
+            ..cfg.clone()
+        },
+        &sc,
+        &mut |_, _| {},
+    )
+    .unwrap();
     let files = |d: &Path| {
-        let mut v: Vec<_> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let mut v: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         v.sort();
         v
     };
     assert_eq!(files(&a), files(&b));
     for f in files(&a) {
-        assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{f:?} differs between equal seeds");
+        assert_eq!(
+            std::fs::read(a.join(&f)).unwrap(),
+            std::fs::read(b.join(&f)).unwrap(),
+            "{f:?} differs between equal seeds"
+        );
     }
     let name = "train-00000.safetensors";
-    assert_ne!(std::fs::read(a.join(name)).unwrap(), std::fs::read(c.join(name)).unwrap(), "different seeds gave equal data");
+    assert_ne!(
+        std::fs::read(a.join(name)).unwrap(),
+        std::fs::read(c.join(name)).unwrap(),
+        "different seeds gave equal data"
+    );
     // Reading back.
     let ds = Dataset::open(&a).unwrap();
     let train = ds.load(Split::Train).unwrap();
     assert_eq!(train.len(), ds.manifest.windows[&Split::Train]);
     let total: usize = ds.manifest.clips.iter().map(|c| c.windows).sum();
     assert_eq!(total, ds.manifest.windows.values().sum::<usize>());
-    let again = rig::clip_windows(&cfg, &motion::resample(&cs[train[0].clip], 30.0), train[0].clip).unwrap();
+    let again = rig::clip_windows(
+        &cfg,
+        &motion::resample(&cs[train[0].clip], 30.0),
+        train[0].clip,
+    )
+    .unwrap();
     assert_eq!(again[0].x2d, train[0].x2d);
 }
 
 #[test]
 fn splits_follow_the_paper_and_can_go_by_subject() {
-    let names: Vec<String> = (0..100).map(|i| format!("{:02}_{:02}", i / 10, i)).collect();
+    let names: Vec<String> = (0..100)
+        .map(|i| format!("{:02}_{:02}", i / 10, i))
+        .collect();
     let s = dataset::split_clips(&names, &SplitConfig::default());
     let count = |x: Split| s.iter().filter(|&&y| y == x).count();
-    assert_eq!((count(Split::Test), count(Split::Val), count(Split::Train)), (30, 14, 56));
+    assert_eq!(
+        (count(Split::Test), count(Split::Val), count(Split::Train)),
+        (30, 14, 56)
+    );
     assert_eq!(s, dataset::split_clips(&names, &SplitConfig::default()));
-    let by = dataset::split_clips(&names, &SplitConfig { by_subject: true, ..Default::default() });
+    let by = dataset::split_clips(
+        &names,
+        &SplitConfig {
+            by_subject: true,
+            ..Default::default()
+        },
+    );
     for i in 0..100 {
         assert_eq!(by[i], by[(i / 10) * 10], "clips of one subject split apart");
     }

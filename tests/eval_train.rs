@@ -27,21 +27,34 @@ fn pose(seed: u64) -> Vec<DVec3> {
 }
 
 fn flat(p: &[DVec3]) -> Vec<f32> {
-    p.iter().flat_map(|q| [q.x as f32, q.y as f32, q.z as f32]).collect()
+    p.iter()
+        .flat_map(|q| [q.x as f32, q.y as f32, q.z as f32])
+        .collect()
 }
 
 #[test]
 fn a_rotated_scaled_shifted_copy_has_zero_p_mpjpe() {
     let g = pose(1);
     let r = DMat3::from_euler(glam::EulerRot::ZYX, 0.7, -0.3, 1.1);
-    let p: Vec<DVec3> = g.iter().map(|q| 2.5 * (r * *q) + DVec3::new(0.3, -1.0, 2.0)).collect();
+    let p: Vec<DVec3> = g
+        .iter()
+        .map(|q| 2.5 * (r * *q) + DVec3::new(0.3, -1.0, 2.0))
+        .collect();
     let a = procrustes::align(&p, &g);
-    let err = a.iter().zip(&g).map(|(x, y)| (*x - *y).length()).fold(0.0, f64::max);
+    let err = a
+        .iter()
+        .zip(&g)
+        .map(|(x, y)| (*x - *y).length())
+        .fold(0.0, f64::max);
     assert!(err < 1e-9, "{err}");
     let mut acc = Accumulator::default();
     acc.add(0, &flat(&p), &flat(&g), &[1.0]);
     // The accumulator reads f32 coordinates: 1e-3 mm (a micrometre) covers their rounding.
-    assert!(acc.summary().p_mpjpe.mean < 1e-3, "{}", acc.summary().p_mpjpe.mean);
+    assert!(
+        acc.summary().p_mpjpe.mean < 1e-3,
+        "{}",
+        acc.summary().p_mpjpe.mean
+    );
     assert_eq!(acc.summary().map.mean, 100.0);
 }
 
@@ -51,11 +64,27 @@ fn a_known_offset_gives_a_known_mpjpe() {
     // along x (orthogonal to g). MPJPE first applies the least-squares scale
     // s = sum p.g / sum p.p = G / (G + 16 * 0.01^2), G = sum |g_j|^2 = 0.01 * sum j^2,
     // so joint j is off by sqrt(((s - 1) 0.1 j)^2 + (0.01 s)^2) for j > 0.
-    let g: Vec<DVec3> = (0..J).map(|j| DVec3::new(0.0, 0.0, 0.1 * j as f64)).collect();
-    let p: Vec<DVec3> = g.iter().enumerate().map(|(j, q)| if j == 0 { *q } else { *q + DVec3::new(0.010, 0.0, 0.0) }).collect();
+    let g: Vec<DVec3> = (0..J)
+        .map(|j| DVec3::new(0.0, 0.0, 0.1 * j as f64))
+        .collect();
+    let p: Vec<DVec3> = g
+        .iter()
+        .enumerate()
+        .map(|(j, q)| {
+            if j == 0 {
+                *q
+            } else {
+                *q + DVec3::new(0.010, 0.0, 0.0)
+            }
+        })
+        .collect();
     let big_g: f64 = (0..J).map(|j| (0.1 * j as f64).powi(2)).sum();
     let s = big_g / (big_g + 16.0 * 1e-4);
-    let want = 1000.0 * (1..J).map(|j| (((s - 1.0) * 0.1 * j as f64).powi(2) + (0.01 * s).powi(2)).sqrt()).sum::<f64>() / J as f64;
+    let want = 1000.0
+        * (1..J)
+            .map(|j| (((s - 1.0) * 0.1 * j as f64).powi(2) + (0.01 * s).powi(2)).sqrt())
+            .sum::<f64>()
+        / J as f64;
     assert!((want - 10.0 * 16.0 / 17.0).abs() < 0.01); // about 9.41 mm
     let mut acc = Accumulator::default();
     acc.add(0, &flat(&p), &flat(&g), &[1.0]);
@@ -69,7 +98,12 @@ fn a_mirrored_pose_is_not_aligned_away() {
     let g = pose(2);
     let p: Vec<DVec3> = g.iter().map(|q| DVec3::new(-q.x, q.y, q.z)).collect();
     let a = procrustes::align(&p, &g);
-    let err = a.iter().zip(&g).map(|(x, y)| (*x - *y).length()).sum::<f64>() / J as f64;
+    let err = a
+        .iter()
+        .zip(&g)
+        .map(|(x, y)| (*x - *y).length())
+        .sum::<f64>()
+        / J as f64;
     assert!(err > 0.05, "a reflection was used: residual {err}");
 }
 
@@ -77,17 +111,26 @@ fn a_mirrored_pose_is_not_aligned_away() {
 fn velocity_error_of_a_constant_offset_is_zero() {
     let (g0, g1) = (pose(3), pose(4));
     let off = DVec3::new(0.0, 0.02, 0.0);
-    let pred: Vec<f32> = [&g0, &g1].iter().flat_map(|g| flat(&g.iter().map(|q| *q + off).collect::<Vec<_>>())).collect();
+    let pred: Vec<f32> = [&g0, &g1]
+        .iter()
+        .flat_map(|g| flat(&g.iter().map(|q| *q + off).collect::<Vec<_>>()))
+        .collect();
     let gt: Vec<f32> = [&g0, &g1].iter().flat_map(|g| flat(g)).collect();
     let mut acc = Accumulator::default();
     acc.add(0, &pred, &gt, &[1.0, 1.0]);
-    assert!(acc.summary().p_mpjve.mean < 1e-3, "{}", acc.summary().p_mpjve.mean);
+    assert!(
+        acc.summary().p_mpjve.mean < 1e-3,
+        "{}",
+        acc.summary().p_mpjve.mean
+    );
 }
 
 #[test]
 fn savitzky_golay_keeps_polynomials_of_its_order() {
     // A quadratic in time is reproduced exactly by an order-2 filter, ends included.
-    let x: Vec<f32> = (0..20).map(|t| (0.5 * t as f32 * t as f32 - 3.0 * t as f32 + 1.0) / 100.0).collect();
+    let x: Vec<f32> = (0..20)
+        .map(|t| (0.5 * t as f32 * t as f32 - 3.0 * t as f32 + 1.0) / 100.0)
+        .collect();
     let y = savgol::smooth(&x, 20, 1, 7, 2);
     for (a, b) in x.iter().zip(&y) {
         assert!((a - b).abs() < 1e-5, "{a} vs {b}");
@@ -104,14 +147,35 @@ fn savitzky_golay_keeps_polynomials_of_its_order() {
 fn adamw_step_equals_a_hand_computed_step() {
     // One step from m = v = 0 at step 1: m = 0.1 g, v = 0.001 g^2, bias-corrected m/bc1 = g,
     // v/bc2 = g^2, so p' = p (1 - lr wd) - lr g / (|g| + eps).
-    let cfg = AdamWConfig { lr: 0.1, weight_decay: 0.5, max_grad_norm: None, ..Default::default() };
+    let cfg = AdamWConfig {
+        lr: 0.1,
+        weight_decay: 0.5,
+        max_grad_norm: None,
+        ..Default::default()
+    };
     let (p0, g) = (2.0f32, -4.0f32);
     let mut p = Tensor::from_vec(&Device::Cpu, &[1], vec![p0]).unwrap();
     let gt = Tensor::from_vec(&Device::Cpu, &[1], vec![g]).unwrap();
-    let (mut m, mut v) = (Tensor::zeros(&Device::Cpu, &[1]), Tensor::zeros(&Device::Cpu, &[1]));
-    adamw::step(&mut p, &gt, &mut m, &mut v, &Tensor::zeros(&Device::Cpu, &[1]), 1, &cfg).unwrap();
+    let (mut m, mut v) = (
+        Tensor::zeros(&Device::Cpu, &[1]),
+        Tensor::zeros(&Device::Cpu, &[1]),
+    );
+    adamw::step(
+        &mut p,
+        &gt,
+        &mut m,
+        &mut v,
+        &Tensor::zeros(&Device::Cpu, &[1]),
+        1,
+        &cfg,
+    )
+    .unwrap();
     let want = p0 * (1.0 - 0.1 * 0.5) - 0.1 * g / (g.abs() + 1e-8);
-    assert!((p.to_vec().unwrap()[0] - want).abs() < 1e-6, "{} vs {want}", p.to_vec().unwrap()[0]);
+    assert!(
+        (p.to_vec().unwrap()[0] - want).abs() < 1e-6,
+        "{} vs {want}",
+        p.to_vec().unwrap()[0]
+    );
 }
 
 #[test]
@@ -125,7 +189,11 @@ fn clipping_caps_the_gradient_norm() {
 
 #[test]
 fn the_cosine_schedule_hits_its_endpoints() {
-    let s = Cosine { lr: 1e-3, min_lr: 1e-5, total_steps: 101 };
+    let s = Cosine {
+        lr: 1e-3,
+        min_lr: 1e-5,
+        total_steps: 101,
+    };
     assert_eq!(s.at(0), 1e-3);
     assert!((s.at(100) - 1e-5).abs() < 1e-12);
     assert!((s.at(50) - (1e-5 + 0.5 * (1e-3 - 1e-5))).abs() < 1e-9);
@@ -148,20 +216,50 @@ fn tiny_dataset() -> PathBuf {
             c
         })
         .collect();
-    let rig = RigConfig { window: 9, stride: 9, seed: 3, ..Default::default() };
-    dataset::write(&dir, &clips, &rig, &SplitConfig { test: 0.2, val: 0.25, ..Default::default() }, &mut |_, _| {}).unwrap();
+    let rig = RigConfig {
+        window: 9,
+        stride: 9,
+        seed: 3,
+        ..Default::default()
+    };
+    dataset::write(
+        &dir,
+        &clips,
+        &rig,
+        &SplitConfig {
+            test: 0.2,
+            val: 0.25,
+            ..Default::default()
+        },
+        &mut |_, _| {},
+    )
+    .unwrap();
     dir
 }
 
 fn quick_cfg(arch: &str) -> TrainConfig {
-    TrainConfig { arch: arch.into(), preset: "tiny".into(), epochs: 2, batch: 4, lr: 3e-3, finetune_backbone: true, ..Default::default() }
+    TrainConfig {
+        arch: arch.into(),
+        preset: "tiny".into(),
+        epochs: 2,
+        batch: 4,
+        lr: 3e-3,
+        finetune_backbone: true,
+        ..Default::default()
+    }
 }
 
 #[test]
 fn resuming_continues_bit_for_bit() {
     resume_case(quick_cfg("sta-tfm"), "live");
     // A frozen backbone trains from its cached output: the cache is rebuilt on resume, identically.
-    resume_case(TrainConfig { finetune_backbone: false, ..quick_cfg("sta-tfm") }, "cached");
+    resume_case(
+        TrainConfig {
+            finetune_backbone: false,
+            ..quick_cfg("sta-tfm")
+        },
+        "cached",
+    );
 }
 
 fn resume_case(cfg: TrainConfig, tag: &str) {
@@ -171,10 +269,25 @@ fn resume_case(cfg: TrainConfig, tag: &str) {
     let (a, b) = (base.join("straight"), base.join("resumed"));
     run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
     run::train(&cfg, &ds, &b, &Device::Cpu, None, Some(1)).unwrap();
-    run::train(&cfg, &ds, &b, &Device::Cpu, Some(&b.join("latest.safetensors")), None).unwrap();
+    run::train(
+        &cfg,
+        &ds,
+        &b,
+        &Device::Cpu,
+        Some(&b.join("latest.safetensors")),
+        None,
+    )
+    .unwrap();
     let steps = |d: &Path| std::fs::read_to_string(d.join("steps.csv")).unwrap();
-    assert_eq!(steps(&a), steps(&b), "the loss curve after resuming differs");
-    let (wa, wb) = (sta_tfm::nn::weights::read(&a.join("latest.safetensors")).unwrap(), sta_tfm::nn::weights::read(&b.join("latest.safetensors")).unwrap());
+    assert_eq!(
+        steps(&a),
+        steps(&b),
+        "the loss curve after resuming differs"
+    );
+    let (wa, wb) = (
+        sta_tfm::nn::weights::read(&a.join("latest.safetensors")).unwrap(),
+        sta_tfm::nn::weights::read(&b.join("latest.safetensors")).unwrap(),
+    );
     for (k, t) in &wa.tensors {
         assert_eq!(t.data, wb.tensors[k].data, "{k} differs");
     }
@@ -188,16 +301,32 @@ fn short_training_lowers_validation_p_mpjpe_on_every_device() {
     devs.extend(common::gpu());
     for dev in devs {
         for arch in ["sta-tfm", "mpl"] {
-            let out = std::env::temp_dir().join(format!("sta-short-{}-{arch}-{}", std::process::id(), dev.gpu().is_some()));
-            let cfg = TrainConfig { epochs: 4, ..quick_cfg(arch) };
+            let out = std::env::temp_dir().join(format!(
+                "sta-short-{}-{arch}-{}",
+                std::process::id(),
+                dev.gpu().is_some()
+            ));
+            let cfg = TrainConfig {
+                epochs: 4,
+                ..quick_cfg(arch)
+            };
             let m0 = sta_tfm::model::LoadedModel::init(arch, "tiny", &dev, cfg.seed).unwrap();
             let val = ds.load(sta_tfm::data::dataset::Split::Val).unwrap();
             let vr: Vec<_> = val.iter().collect();
             let (_, before) = run::validate(&m0, &vr, None, 4, 9, 4, 1.0).unwrap();
             let r = run::train(&cfg, &ds, &out, &dev, None, None).unwrap();
             let after = r.log.last().unwrap().val_p_mpjpe_mm;
-            eprintln!("{arch} on {}: val P-MPJPE {:.1} -> {after:.1} mm", dev.name(), before.p_mpjpe.mean);
-            assert!(after < before.p_mpjpe.mean, "{arch} on {}: {} -> {after}", dev.name(), before.p_mpjpe.mean);
+            eprintln!(
+                "{arch} on {}: val P-MPJPE {:.1} -> {after:.1} mm",
+                dev.name(),
+                before.p_mpjpe.mean
+            );
+            assert!(
+                after < before.p_mpjpe.mean,
+                "{arch} on {}: {} -> {after}",
+                dev.name(),
+                before.p_mpjpe.mean
+            );
             assert!(out.join("loss_curve.png").exists() && out.join("best.safetensors").exists());
         }
     }
@@ -209,10 +338,31 @@ fn a_cached_frozen_backbone_trains_like_a_live_one() {
     let ds = Dataset::open(&tiny_dataset()).unwrap();
     let base = std::env::temp_dir().join(format!("sta-cache-{}", std::process::id()));
     let (a, b) = (base.join("cached"), base.join("live"));
-    let cfg = TrainConfig { finetune_backbone: false, ..quick_cfg("sta-tfm") };
+    let cfg = TrainConfig {
+        finetune_backbone: false,
+        ..quick_cfg("sta-tfm")
+    };
     run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
-    run::train(&TrainConfig { cache_backbone_gib: 0.0, ..cfg.clone() }, &ds, &b, &Device::Cpu, None, None).unwrap();
-    let losses = |d: &Path| -> Vec<f64> { std::fs::read_to_string(d.join("steps.csv")).unwrap().lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse().unwrap()).collect() };
+    run::train(
+        &TrainConfig {
+            cache_backbone_gib: 0.0,
+            ..cfg.clone()
+        },
+        &ds,
+        &b,
+        &Device::Cpu,
+        None,
+        None,
+    )
+    .unwrap();
+    let losses = |d: &Path| -> Vec<f64> {
+        std::fs::read_to_string(d.join("steps.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+            .collect()
+    };
     let (la, lb) = (losses(&a), losses(&b));
     assert_eq!(la.len(), lb.len());
     assert!(la.len() >= 4, "too few steps to compare: {}", la.len());
@@ -220,7 +370,10 @@ fn a_cached_frozen_backbone_trains_like_a_live_one() {
     // the batch it was computed in differs, which may change f32 rounding in the
     // gemm (~1e-7 relative), amplified over a few optimizer steps: 1e-4 relative.
     for (i, (x, y)) in la.iter().zip(&lb).enumerate() {
-        assert!((x - y).abs() <= 1e-4 * y.abs(), "step {i}: cached loss {x} vs live {y}");
+        assert!(
+            (x - y).abs() <= 1e-4 * y.abs(),
+            "step {i}: cached loss {x} vs live {y}"
+        );
     }
 }
 
@@ -228,8 +381,21 @@ fn a_cached_frozen_backbone_trains_like_a_live_one() {
 fn mixed_precision_training_learns_and_recovers_from_overflow() {
     let _serial = common::serial();
     let ds = Dataset::open(&tiny_dataset()).unwrap();
-    let cfg = TrainConfig { epochs: 4, precision: run::Precision::Mixed, ..quick_cfg("sta-tfm") };
-    let e = run::train(&cfg, &ds, &std::env::temp_dir().join(format!("sta-mixed-cpu-{}", std::process::id())), &Device::Cpu, None, None).unwrap_err().to_string();
+    let cfg = TrainConfig {
+        epochs: 4,
+        precision: run::Precision::Mixed,
+        ..quick_cfg("sta-tfm")
+    };
+    let e = run::train(
+        &cfg,
+        &ds,
+        &std::env::temp_dir().join(format!("sta-mixed-cpu-{}", std::process::id())),
+        &Device::Cpu,
+        None,
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("GPU"), "{e}");
     let Some(dev) = common::gpu() else { return };
     if !dev.gpu().unwrap().has_f16() {
@@ -243,17 +409,54 @@ fn mixed_precision_training_learns_and_recovers_from_overflow() {
     // Started at 2^24, the scaled gradients overflow f16 (max 65504): those steps are
     // skipped and the scale halves until they fit; training then proceeds.
     let out = std::env::temp_dir().join(format!("sta-mixed-{}", std::process::id()));
-    let r = run::train(&TrainConfig { loss_scale: 16_777_216.0, ..cfg.clone() }, &ds, &out, &dev, None, None).unwrap();
-    assert!(!dev.gpu().unwrap().mixed_precision(), "training must switch mixed precision off again");
+    let r = run::train(
+        &TrainConfig {
+            loss_scale: 16_777_216.0,
+            ..cfg.clone()
+        },
+        &ds,
+        &out,
+        &dev,
+        None,
+        None,
+    )
+    .unwrap();
+    assert!(
+        !dev.gpu().unwrap().mixed_precision(),
+        "training must switch mixed precision off again"
+    );
     let after = r.log.last().unwrap().val_p_mpjpe_mm;
-    eprintln!("mixed precision on {}: val P-MPJPE {:.1} -> {after:.1} mm", dev.name(), before.p_mpjpe.mean);
-    assert!(after < before.p_mpjpe.mean, "{} -> {after}", before.p_mpjpe.mean);
+    eprintln!(
+        "mixed precision on {}: val P-MPJPE {:.1} -> {after:.1} mm",
+        dev.name(),
+        before.p_mpjpe.mean
+    );
+    assert!(
+        after < before.p_mpjpe.mean,
+        "{} -> {after}",
+        before.p_mpjpe.mean
+    );
     let ck = sta_tfm::nn::weights::read(&r.latest).unwrap();
-    let f: Vec<f64> = ck.metadata["loss_scale"].split(' ').map(|x| x.parse().unwrap()).collect();
-    let (scale, skipped, step): (f64, f64, f64) = (f[0], f[2], ck.metadata["step"].parse().unwrap());
-    let batches = std::fs::read_to_string(out.join("steps.csv")).unwrap().lines().count() - 1;
-    assert!(skipped >= 1.0 && scale < 16_777_216.0, "no overflow was seen: scale {scale}, skipped {skipped}");
-    assert_eq!(step + skipped, batches as f64, "applied + skipped steps must equal the batches run");
+    let f: Vec<f64> = ck.metadata["loss_scale"]
+        .split(' ')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let (scale, skipped, step): (f64, f64, f64) =
+        (f[0], f[2], ck.metadata["step"].parse().unwrap());
+    let batches = std::fs::read_to_string(out.join("steps.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(
+        skipped >= 1.0 && scale < 16_777_216.0,
+        "no overflow was seen: scale {scale}, skipped {skipped}"
+    );
+    assert_eq!(
+        step + skipped,
+        batches as f64,
+        "applied + skipped steps must equal the batches run"
+    );
 }
 
 #[test]
@@ -267,22 +470,48 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
     let m = sta_tfm::model::LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0).unwrap();
     m.save(&weights, &Default::default()).unwrap();
     let png = w.join("cmp.png");
-    let req = EvalRequest { weights: Some(weights), mpl_weights: None, baselines: vec!["triangulation".into()], condition: Condition::default(), split: sta_tfm::data::dataset::Split::Test };
+    let req = EvalRequest {
+        weights: Some(weights),
+        mpl_weights: None,
+        baselines: vec!["triangulation".into()],
+        condition: Condition::default(),
+        split: sta_tfm::data::dataset::Split::Test,
+    };
     let rows = evaluate_with(&ds, &req, &Device::Cpu, Some(&png)).unwrap();
-    assert_eq!(rows.iter().map(|r| r.model.as_str()).collect::<Vec<_>>(), ["sta-tfm", "triangulation"]);
+    assert_eq!(
+        rows.iter().map(|r| r.model.as_str()).collect::<Vec<_>>(),
+        ["sta-tfm", "triangulation"]
+    );
     // With the true cameras and 1% noise, triangulation is accurate; an untrained model is not.
     let (model, tri) = (rows[0].summary.p_mpjpe.mean, rows[1].summary.p_mpjpe.mean);
-    assert!(tri < 40.0 && model > 2.0 * tri, "untrained {model} mm vs triangulation {tri} mm");
+    assert!(
+        tri < 40.0 && model > 2.0 * tri,
+        "untrained {model} mm vs triangulation {tri} mm"
+    );
     let j = to_json(&rows);
-    for k in ["mpjpe", "p_mpjpe", "pck", "p_pck", "mpjve", "p_mpjve", "map"] {
-        assert!(j["rows"][0][k]["mean"].is_f64() && j["rows"][0][k]["std"].is_f64(), "{k}: {}", j["rows"][0]);
+    for k in [
+        "mpjpe", "p_mpjpe", "pck", "p_pck", "mpjve", "p_mpjve", "map",
+    ] {
+        assert!(
+            j["rows"][0][k]["mean"].is_f64() && j["rows"][0][k]["std"].is_f64(),
+            "{k}: {}",
+            j["rows"][0]
+        );
     }
     // The picture: ground truth plus one column per method, two 200 px rows per sample window.
-    let d = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap())).read_info().unwrap();
+    let d = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()))
+        .read_info()
+        .unwrap();
     assert_eq!(d.info().width, 200 * 3);
     assert!(d.info().height > 400);
-    let bad = EvalRequest { baselines: vec!["oracle".into()], ..req };
-    assert!(evaluate_with(&ds, &bad, &Device::Cpu, None).unwrap_err().to_string().contains("unknown baseline"));
+    let bad = EvalRequest {
+        baselines: vec!["oracle".into()],
+        ..req
+    };
+    assert!(evaluate_with(&ds, &bad, &Device::Cpu, None)
+        .unwrap_err()
+        .to_string()
+        .contains("unknown baseline"));
 }
 
 #[test]
@@ -292,13 +521,30 @@ fn init_starts_from_a_trained_model() {
     let base = std::env::temp_dir().join(format!("sta-init-{}", std::process::id()));
     let cfg = quick_cfg("sta-tfm");
     let a = run::train(&cfg, &ds, &base.join("a"), &Device::Cpu, None, None).unwrap();
-    let best_val = a.log.iter().map(|l| l.val_p_mpjpe_mm).fold(f64::INFINITY, f64::min);
+    let best_val = a
+        .log
+        .iter()
+        .map(|l| l.val_p_mpjpe_mm)
+        .fold(f64::INFINITY, f64::min);
     // A vanishing learning rate: the first validation must be the trained model's own.
-    let again = TrainConfig { epochs: 1, lr: 1e-12, init: Some(a.best.clone()), ..cfg.clone() };
+    let again = TrainConfig {
+        epochs: 1,
+        lr: 1e-12,
+        init: Some(a.best.clone()),
+        ..cfg.clone()
+    };
     let b = run::train(&again, &ds, &base.join("b"), &Device::Cpu, None, None).unwrap();
     let v = b.log[0].val_p_mpjpe_mm;
-    assert!((v - best_val).abs() < 1e-3 * best_val, "started at {v} mm, the trained model scored {best_val} mm");
-    let wrong = TrainConfig { arch: "mpl".into(), ..again };
-    let e = run::train(&wrong, &ds, &base.join("c"), &Device::Cpu, None, None).unwrap_err().to_string();
+    assert!(
+        (v - best_val).abs() < 1e-3 * best_val,
+        "started at {v} mm, the trained model scored {best_val} mm"
+    );
+    let wrong = TrainConfig {
+        arch: "mpl".into(),
+        ..again
+    };
+    let e = run::train(&wrong, &ds, &base.join("c"), &Device::Cpu, None, None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--init holds a sta-tfm model"), "{e}");
 }

@@ -28,7 +28,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// Finite-difference gradient of L = <dy, f(inputs)> w.r.t. input `which`, at
 /// up to `max` evenly spaced coordinates; returns (indices, fd values).
-fn fd_grad(inputs: &[Vec<f64>], which: usize, dy: &[f64], max: usize, f: &dyn Fn(&[Vec<f64>]) -> Vec<f64>) -> (Vec<usize>, Vec<f64>) {
+fn fd_grad(
+    inputs: &[Vec<f64>],
+    which: usize,
+    dy: &[f64],
+    max: usize,
+    f: &dyn Fn(&[Vec<f64>]) -> Vec<f64>,
+) -> (Vec<usize>, Vec<f64>) {
     let n = inputs[which].len();
     let step = n.div_ceil(max).max(1);
     let idx: Vec<usize> = (0..n).step_by(step).collect();
@@ -46,7 +52,15 @@ fn fd_grad(inputs: &[Vec<f64>], which: usize, dy: &[f64], max: usize, f: &dyn Fn
 }
 
 #[track_caller]
-fn check(what: &str, inputs: &[Vec<f64>], which: usize, dy: &[f64], analytic: &[f64], f: &dyn Fn(&[Vec<f64>]) -> Vec<f64>, tight: bool) {
+fn check(
+    what: &str,
+    inputs: &[Vec<f64>],
+    which: usize,
+    dy: &[f64],
+    analytic: &[f64],
+    f: &dyn Fn(&[Vec<f64>]) -> Vec<f64>,
+    tight: bool,
+) {
     let (idx, fd) = fd_grad(inputs, which, dy, 60, f);
     let got: Vec<f64> = idx.iter().map(|&i| analytic[i]).collect();
     let (atol, rtol) = if tight { (1e-6, 1e-5) } else { (1e-4, 1e-3) };
@@ -63,11 +77,20 @@ fn v64(t: &Tensor) -> Vec<f64> {
 
 #[test]
 fn gelu_tanh_scale() {
-    for op in [UnaryOp::Gelu, UnaryOp::Tanh, UnaryOp::Scale(-1.7), UnaryOp::Exp] {
+    for op in [
+        UnaryOp::Gelu,
+        UnaryOp::Tanh,
+        UnaryOp::Scale(-1.7),
+        UnaryOp::Exp,
+    ] {
         let x = rand_vec(1, 200, -5.0, 5.0);
         let dy = rand_vec(2, 200, -1.0, 1.0);
         let f = |i: &[Vec<f64>]| unary::cpu::forward(&i[0], op);
-        let saved = if matches!(op, UnaryOp::Tanh | UnaryOp::Exp) { f(&[x.clone()]) } else { x.clone() };
+        let saved = if matches!(op, UnaryOp::Tanh | UnaryOp::Exp) {
+            f(&[x.clone()])
+        } else {
+            x.clone()
+        };
         let an = unary::cpu::backward(&dy, &saved, op);
         check(&format!("{op:?}"), &[x], 0, &dy, &an, &f, true);
     }
@@ -76,7 +99,11 @@ fn gelu_tanh_scale() {
 #[test]
 fn softmax2_mix() {
     let (r, c) = (7, 5);
-    let ins = vec![rand_vec(3, r * 2, -3.0, 3.0), rand_vec(4, r * c, -1.0, 1.0), rand_vec(5, r * c, -1.0, 1.0)];
+    let ins = vec![
+        rand_vec(3, r * 2, -3.0, 3.0),
+        rand_vec(4, r * c, -1.0, 1.0),
+        rand_vec(5, r * c, -1.0, 1.0),
+    ];
     let dy = rand_vec(6, r * c, -1.0, 1.0);
     let f = |i: &[Vec<f64>]| mix2::cpu::forward(&i[0], &i[1], &i[2], c);
     let (dl, da, db) = mix2::cpu::backward(&dy, &ins[0], &ins[1], &ins[2], c);
@@ -88,7 +115,11 @@ fn softmax2_mix() {
 #[test]
 fn layernorm_all_inputs() {
     let (r, c) = (5, 17);
-    let ins = vec![rand_vec(7, r * c, -2.0, 2.0), rand_vec(8, c, 0.5, 1.5), rand_vec(9, c, -0.5, 0.5)];
+    let ins = vec![
+        rand_vec(7, r * c, -2.0, 2.0),
+        rand_vec(8, c, 0.5, 1.5),
+        rand_vec(9, c, -0.5, 0.5),
+    ];
     let dy = rand_vec(10, r * c, -1.0, 1.0);
     let f = |i: &[Vec<f64>]| layernorm::cpu::forward(&i[0], &i[1], &i[2], c, 1e-6).0;
     let (_, mean, rstd) = layernorm::cpu::forward(&ins[0], &ins[1], &ins[2], c, 1e-6);
@@ -102,13 +133,31 @@ fn attention_fd(outer: usize, len: usize, inner: usize, heads: usize, ch: usize,
     let g = AttnGeometry::fused(outer, len, inner, heads, ch).unwrap();
     let rows = g.rows();
     let qkv = rand_vec(11, rows * 3 * ch, -1.0, 1.0);
-    let mask: Option<Vec<f64>> = masked.then(|| (0..rows).map(|r| if r % 3 == 1 || r < len * inner { 0.0 } else { 1.0 }).collect());
+    let mask: Option<Vec<f64>> = masked.then(|| {
+        (0..rows)
+            .map(|r| {
+                if r % 3 == 1 || r < len * inner {
+                    0.0
+                } else {
+                    1.0
+                }
+            })
+            .collect()
+    });
     let dy = rand_vec(12, rows * ch, -1.0, 1.0);
     let m = mask.clone();
     let f = move |i: &[Vec<f64>]| attention::cpu::forward(&i[0], m.as_deref(), &g).0;
     let (o, lse) = attention::cpu::forward(&qkv, mask.as_deref(), &g);
     let an = attention::cpu::backward(&dy, &qkv, mask.as_deref(), &lse, &o, &g);
-    check(&format!("attention [{outer},{len},{inner}] masked={masked}"), &[qkv], 0, &dy, &an, &f, true);
+    check(
+        &format!("attention [{outer},{len},{inner}] masked={masked}"),
+        &[qkv],
+        0,
+        &dy,
+        &an,
+        &f,
+        true,
+    );
 }
 
 #[test]
@@ -132,14 +181,22 @@ fn mpjpe_and_mpjve_with_padding_weights() {
     let (b, tt, j) = (2, 6, 4);
     let n = b * tt * j * 3;
     let ins = vec![rand_vec(13, n, -1.0, 1.0), rand_vec(14, n, -1.0, 1.0)];
-    let w: Vec<f32> = (0..b * tt).map(|i| if i % tt == tt - 1 { 0.0 } else { 1.0 }).collect();
+    let w: Vec<f32> = (0..b * tt)
+        .map(|i| if i % tt == tt - 1 { 0.0 } else { 1.0 })
+        .collect();
     let w64: Vec<f64> = w.iter().map(|&v| v as f64).collect();
     let dy = [0.8];
     let inv_pe = 1.0 / (j as f64 * w64.iter().sum::<f64>());
     let f_pe = |i: &[Vec<f64>]| vec![loss::cpu::mpjpe(&i[0], &i[1], &w, j) * inv_pe];
     let an = loss::cpu::mpjpe_backward(0.8, &ins[0], &ins[1], &w64, j, inv_pe as f32);
     check("mpjpe dpred", &ins, 0, &dy, &an, &f_pe, false);
-    let pairs: f64 = (0..b).map(|bb| (0..tt - 1).map(|t| w64[bb * tt + t] * w64[bb * tt + t + 1]).sum::<f64>()).sum();
+    let pairs: f64 = (0..b)
+        .map(|bb| {
+            (0..tt - 1)
+                .map(|t| w64[bb * tt + t] * w64[bb * tt + t + 1])
+                .sum::<f64>()
+        })
+        .sum();
     let inv_ve = 1.0 / (j as f64 * pairs);
     let f_ve = |i: &[Vec<f64>]| vec![loss::cpu::mpjve(&i[0], &i[1], &w, b, tt, j) * inv_ve];
     let an = loss::cpu::mpjve_backward(0.8, &ins[0], &ins[1], &w64, b, tt, j, inv_ve as f32);
@@ -149,10 +206,19 @@ fn mpjpe_and_mpjve_with_padding_weights() {
 
 #[test]
 fn matmul_all_transposes_with_bias() {
-    for (ta, tb, batched) in [(false, false, false), (true, false, false), (false, true, true), (true, true, true), (true, false, true)] {
+    for (ta, tb, batched) in [
+        (false, false, false),
+        (true, false, false),
+        (false, true, true),
+        (true, true, true),
+        (true, false, true),
+    ] {
         let (bt, m, n, k) = (2, 3, 4, 5);
         let a_shape = if ta { vec![bt, k, m] } else { vec![bt, m, k] };
-        let b_shape: Vec<usize> = if batched { vec![bt] } else { vec![] }.into_iter().chain(if tb { [n, k] } else { [k, n] }).collect();
+        let b_shape: Vec<usize> = if batched { vec![bt] } else { vec![] }
+            .into_iter()
+            .chain(if tb { [n, k] } else { [k, n] })
+            .collect();
         let ins = vec![
             rand_vec(15, a_shape.iter().product(), -1.0, 1.0),
             rand_vec(16, b_shape.iter().product(), -1.0, 1.0),
@@ -161,28 +227,95 @@ fn matmul_all_transposes_with_bias() {
         let (g, out_shape) = matmul::geometry(&a_shape, &b_shape, ta, tb).unwrap();
         let f = |i: &[Vec<f64>]| matmul::cpu::matmul_naive(&g, &i[0], &i[1], Some(&i[2]));
         let dy = rand_vec(18, out_shape.iter().product(), -1.0, 1.0);
-        let [da, db, dbias] = matmul::backward(&t(&out_shape, &dy), &t(&a_shape, &ins[0]), &t(&b_shape, &ins[1]), true, ta, tb, [true, true, true]).unwrap();
+        let [da, db, dbias] = matmul::backward(
+            &t(&out_shape, &dy),
+            &t(&a_shape, &ins[0]),
+            &t(&b_shape, &ins[1]),
+            true,
+            ta,
+            tb,
+            [true, true, true],
+        )
+        .unwrap();
         let what = format!("matmul ta={ta} tb={tb} b batched={batched}");
-        check(&format!("{what} dA"), &ins, 0, &dy, &v64(&da.unwrap()), &f, false);
-        check(&format!("{what} dB"), &ins, 1, &dy, &v64(&db.unwrap()), &f, false);
-        check(&format!("{what} dbias"), &ins, 2, &dy, &v64(&dbias.unwrap()), &f, false);
+        check(
+            &format!("{what} dA"),
+            &ins,
+            0,
+            &dy,
+            &v64(&da.unwrap()),
+            &f,
+            false,
+        );
+        check(
+            &format!("{what} dB"),
+            &ins,
+            1,
+            &dy,
+            &v64(&db.unwrap()),
+            &f,
+            false,
+        );
+        check(
+            &format!("{what} dbias"),
+            &ins,
+            2,
+            &dy,
+            &v64(&dbias.unwrap()),
+            &f,
+            false,
+        );
     }
 }
 
 #[test]
 fn binary_ops_with_broadcasting() {
     let ash = [2usize, 3, 4, 5];
-    for (bsh, op) in [(&[5usize][..], BinaryOp::Add), (&[3, 1, 5][..], BinaryOp::Mul), (&[2, 3, 4, 5][..], BinaryOp::Sub), (&[1][..], BinaryOp::Mul), (&[2, 3, 4, 1][..], BinaryOp::Div)] {
-        let mut ins = vec![rand_vec(19, ash.iter().product(), -1.0, 1.0), rand_vec(20, bsh.iter().product(), -1.0, 1.0)];
+    for (bsh, op) in [
+        (&[5usize][..], BinaryOp::Add),
+        (&[3, 1, 5][..], BinaryOp::Mul),
+        (&[2, 3, 4, 5][..], BinaryOp::Sub),
+        (&[1][..], BinaryOp::Mul),
+        (&[2, 3, 4, 1][..], BinaryOp::Div),
+    ] {
+        let mut ins = vec![
+            rand_vec(19, ash.iter().product(), -1.0, 1.0),
+            rand_vec(20, bsh.iter().product(), -1.0, 1.0),
+        ];
         if op == BinaryOp::Div {
-            ins[1].iter_mut().for_each(|v| *v = (v.abs() + 0.5) as f32 as f64);
+            ins[1]
+                .iter_mut()
+                .for_each(|v| *v = (v.abs() + 0.5) as f32 as f64);
         }
         let pl = binary::plan(&ash, bsh).unwrap();
         let f = |i: &[Vec<f64>]| binary::cpu::binary(&i[0], &i[1], &pl, op, 1.0, 1.0);
         let dy = rand_vec(21, ash.iter().product(), -1.0, 1.0);
-        let [da, db] = binary::backward(&t(&ash, &dy), &t(&ash, &ins[0]), &t(bsh, &ins[1]), op, [true, true]).unwrap();
-        check(&format!("{op:?} {bsh:?} da"), &ins, 0, &dy, &v64(&da.unwrap()), &f, false);
-        check(&format!("{op:?} {bsh:?} db"), &ins, 1, &dy, &v64(&db.unwrap()), &f, false);
+        let [da, db] = binary::backward(
+            &t(&ash, &dy),
+            &t(&ash, &ins[0]),
+            &t(bsh, &ins[1]),
+            op,
+            [true, true],
+        )
+        .unwrap();
+        check(
+            &format!("{op:?} {bsh:?} da"),
+            &ins,
+            0,
+            &dy,
+            &v64(&da.unwrap()),
+            &f,
+            false,
+        );
+        check(
+            &format!("{op:?} {bsh:?} db"),
+            &ins,
+            1,
+            &dy,
+            &v64(&db.unwrap()),
+            &f,
+            false,
+        );
     }
 }
 
@@ -198,7 +331,13 @@ fn permute_concat_slice_sum() {
     let out: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
     // f64 forward through the strided-copy reference: y[i0,i1,i2,i3] = x[i0,i2,i1,i3].
     let xs = [24usize, 8, 2, 1];
-    let plan = copy::Copy { dims: out.clone(), src_strides: perm.iter().map(|&p| xs[p]).collect(), dst_strides: vec![24, 6, 2, 1], src_off: 0, dst_off: 0 };
+    let plan = copy::Copy {
+        dims: out.clone(),
+        src_strides: perm.iter().map(|&p| xs[p]).collect(),
+        dst_strides: vec![24, 6, 2, 1],
+        src_off: 0,
+        dst_off: 0,
+    };
     let f = |i: &[Vec<f64>]| {
         let mut y = vec![0.0; n];
         copy::cpu::strided_copy(&i[0], &mut y, &plan);
@@ -208,7 +347,13 @@ fn permute_concat_slice_sum() {
     check("permute", &[x.clone()], 0, &dy, &an, &f, false);
     // slice: the backward is unslice.
     // y = x[:, :, 1..3, :] in f64.
-    let plan = copy::Copy { dims: vec![2, 3, 2, 2], src_strides: xs.to_vec(), dst_strides: vec![12, 4, 2, 1], src_off: 2, dst_off: 0 };
+    let plan = copy::Copy {
+        dims: vec![2, 3, 2, 2],
+        src_strides: xs.to_vec(),
+        dst_strides: vec![12, 4, 2, 1],
+        src_off: 2,
+        dst_off: 0,
+    };
     let f = |i: &[Vec<f64>]| {
         let mut y = vec![0.0; 24];
         copy::cpu::strided_copy(&i[0], &mut y, &plan);

@@ -17,13 +17,32 @@ fn run_kernel(dev: &Device, kernel: &str) {
     let failed: Vec<String> = results
         .iter()
         .filter(|r| !r.ok)
-        .map(|r| format!("{:?} {}: max abs {:.3e}, max rel {:.3e}\n    {}", r.pass, r.shape, r.max_abs_err, r.max_rel_err, r.mismatches.join("\n    ")))
+        .map(|r| {
+            format!(
+                "{:?} {}: max abs {:.3e}, max rel {:.3e}\n    {}",
+                r.pass,
+                r.shape,
+                r.max_abs_err,
+                r.max_rel_err,
+                r.mismatches.join("\n    ")
+            )
+        })
         .collect();
-    assert!(failed.is_empty(), "{kernel} on {}: {} of {} cases failed:\n{}", dev.name(), failed.len(), results.len(), failed.join("\n"));
+    assert!(
+        failed.is_empty(),
+        "{kernel} on {}: {} of {} cases failed:\n{}",
+        dev.name(),
+        failed.len(),
+        results.len(),
+        failed.join("\n")
+    );
     for pass in [selftest::Pass::Forward, selftest::Pass::Backward] {
         // AdamW has no backward; matmul_f16's backward is itself with transposes (forward cases cover them).
         if kernel != "adamw" && kernel != "matmul_f16" {
-            assert!(results.iter().any(|r| r.pass == pass), "{kernel}: no {pass:?} case");
+            assert!(
+                results.iter().any(|r| r.pass == pass),
+                "{kernel}: no {pass:?} case"
+            );
         }
     }
 }
@@ -65,7 +84,23 @@ kernel_tests! {
 
 #[test]
 fn selftest_covers_every_kernel_name_the_issue_lists() {
-    for k in ["matmul", "elementwise", "gelu", "layernorm", "attention_view", "attention_joint", "attention_time", "reduce", "permute", "mpjpe", "mpjve", "adamw"] {
-        assert!(selftest::KERNELS.contains(&k), "{k} missing from the selftest table");
+    for k in [
+        "matmul",
+        "elementwise",
+        "gelu",
+        "layernorm",
+        "attention_view",
+        "attention_joint",
+        "attention_time",
+        "reduce",
+        "permute",
+        "mpjpe",
+        "mpjve",
+        "adamw",
+    ] {
+        assert!(
+            selftest::KERNELS.contains(&k),
+            "{k} missing from the selftest table"
+        );
     }
 }

@@ -21,26 +21,43 @@ fn tmp(name: &str) -> PathBuf {
 fn tiny_model() -> Model {
     let d = tmp(&format!("model-{:?}", std::thread::current().id()).replace(['(', ')'], ""));
     let p = d.join("m.safetensors");
-    LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1).unwrap().save(&p, &Default::default()).unwrap();
+    LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1)
+        .unwrap()
+        .save(&p, &Default::default())
+        .unwrap();
     Model::load(&p, &Device::Cpu).unwrap()
 }
 
 fn person(seed: usize) -> [[f32; 3]; J] {
-    std::array::from_fn(|j| [500.0 + 13.0 * j as f32 + seed as f32, 300.0 + 29.0 * ((j * 7) % 17) as f32, 0.9])
+    std::array::from_fn(|j| {
+        [
+            500.0 + 13.0 * j as f32 + seed as f32,
+            300.0 + 29.0 * ((j * 7) % 17) as f32,
+            0.9,
+        ]
+    })
 }
 
 #[test]
 fn the_bundled_openpose_sample_reads_as_body25b_with_one_subject() {
     for cam in 1..=4 {
-        let v = readers::read_view(&sample().join(format!("cam0{cam}_json")), readers::FileFormat::Auto).unwrap();
+        let v = readers::read_view(
+            &sample().join(format!("cam0{cam}_json")),
+            readers::FileFormat::Auto,
+        )
+        .unwrap();
         assert_eq!(v.frames.len(), 100);
         assert!(v.format.contains("Body25B"), "{}", v.format);
         assert!(v.frames.iter().all(|f| f.is_some()));
         // The subject, not the bystander: the pelvis moves little between frames.
-        let jumps = v.frames.windows(2).filter(|w| {
-            let (a, b) = (w[0].unwrap()[0], w[1].unwrap()[0]);
-            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() > 150.0
-        }).count();
+        let jumps = v
+            .frames
+            .windows(2)
+            .filter(|w| {
+                let (a, b) = (w[0].unwrap()[0], w[1].unwrap()[0]);
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() > 150.0
+            })
+            .count();
         assert_eq!(jumps, 0, "cam{cam}: the track jumps between people");
     }
 }
@@ -58,14 +75,29 @@ fn bad_openpose_input_names_file_and_problem() {
         ("empty", "", "empty file"),
         ("malformed", "{\"people\": [", "malformed JSON"),
         ("nopeople", "{\"version\": 1.3}", "no `people`"),
-        ("count", "{\"people\": [{\"pose_keypoints_2d\": [1, 2, 0.5, 3, 4, 0.5]}]}", "2 keypoints"),
-        ("ragged", "{\"people\": [{\"pose_keypoints_2d\": [1, 2, 0.5, 3]}]}", "whole number"),
+        (
+            "count",
+            "{\"people\": [{\"pose_keypoints_2d\": [1, 2, 0.5, 3, 4, 0.5]}]}",
+            "2 keypoints",
+        ),
+        (
+            "ragged",
+            "{\"people\": [{\"pose_keypoints_2d\": [1, 2, 0.5, 3]}]}",
+            "whole number",
+        ),
     ];
     for (name, body, needle) in cases {
-        let e = readers::read_view(&write(name, body), readers::FileFormat::OpenPose).unwrap_err().to_string();
-        assert!(e.contains(needle) && e.contains("f.0000.json"), "{name}: {e}");
+        let e = readers::read_view(&write(name, body), readers::FileFormat::OpenPose)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(needle) && e.contains("f.0000.json"),
+            "{name}: {e}"
+        );
     }
-    let e = readers::read_view(&d.join("nothing-here"), readers::FileFormat::Auto).unwrap_err().to_string();
+    let e = readers::read_view(&d.join("nothing-here"), readers::FileFormat::Auto)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("nothing-here"), "{e}");
     // NaN coordinates become missing keypoints, not NaN poses.
     let mut kp = vec![0.0f64; 75];
@@ -85,31 +117,61 @@ fn views_zero_one_many_and_ragged() {
     let seq = |n: usize| -> Vec<Frame2d> { (0..n).map(|t| Some(person(t))).collect() };
     let e = m.lift(&[], &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("no views"), "{e}");
-    let e = m.lift(&vec![seq(10); 5], &mut |_, _| {}).unwrap_err().to_string();
+    let e = m
+        .lift(&vec![seq(10); 5], &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("5 views") && e.contains("4 view slots"), "{e}");
     let one = m.lift(&[seq(20)], &mut |_, _| {}).unwrap();
-    assert!(one.warnings.iter().any(|w| w.contains("at least two views")), "{:?}", one.warnings);
+    assert!(
+        one.warnings
+            .iter()
+            .any(|w| w.contains("at least two views")),
+        "{:?}",
+        one.warnings
+    );
     let ragged = m.lift(&[seq(40), seq(5)], &mut |_, _| {}).unwrap();
     assert_eq!(ragged.poses.len(), 40);
-    assert!(ragged.warnings.iter().any(|w| w.contains("different frame counts")));
+    assert!(ragged
+        .warnings
+        .iter()
+        .any(|w| w.contains("different frame counts")));
     assert_eq!(ragged.valid_views[30], 1);
-    assert!(ragged.poses.iter().flatten().flatten().all(|v| v.is_finite()));
+    assert!(ragged
+        .poses
+        .iter()
+        .flatten()
+        .flatten()
+        .all(|v| v.is_finite()));
     // Shorter than a window: padded and masked; no frames at all: an error.
-    assert_eq!(m.lift(&[seq(3), seq(3)], &mut |_, _| {}).unwrap().poses.len(), 3);
+    assert_eq!(
+        m.lift(&[seq(3), seq(3)], &mut |_, _| {})
+            .unwrap()
+            .poses
+            .len(),
+        3
+    );
     assert!(m.lift(&[vec![], vec![]], &mut |_, _| {}).is_err());
     // Frames with nobody are masked, not errors.
     let mut gaps = seq(30);
     for t in (0..30).step_by(3) {
         gaps[t] = None;
     }
-    assert_eq!(m.lift(&[gaps, seq(30)], &mut |_, _| {}).unwrap().valid_views[3], 1);
+    assert_eq!(
+        m.lift(&[gaps, seq(30)], &mut |_, _| {})
+            .unwrap()
+            .valid_views[3],
+        1
+    );
 }
 
 #[test]
 fn long_inputs_stream_their_output_in_bounded_memory() {
     let m = tiny_model();
     let n = 5000;
-    let views: Vec<Vec<Frame2d>> = (0..2).map(|v| (0..n).map(|t| Some(person((t + 7 * v) % 50))).collect()).collect();
+    let views: Vec<Vec<Frame2d>> = (0..2)
+        .map(|v| (0..n).map(|t| Some(person((t + 7 * v) % 50))).collect())
+        .collect();
     let whole = m.lift(&views, &mut |_, _| {}).unwrap();
     let plan = m.plan(&views).unwrap();
     assert_eq!((whole.poses.len(), plan.stride), (n, m.window / 2));
@@ -119,7 +181,11 @@ fn long_inputs_stream_their_output_in_bounded_memory() {
     let mut checks = 0;
     let mut progress = |done: usize, total: usize| {
         if done < total {
-            assert!(emitted.get() >= plan.starts[done], "after {done} of {total} windows only {} frames were emitted", emitted.get());
+            assert!(
+                emitted.get() >= plan.starts[done],
+                "after {done} of {total} windows only {} frames were emitted",
+                emitted.get()
+            );
             checks += 1;
         }
     };
@@ -130,18 +196,44 @@ fn long_inputs_stream_their_output_in_bounded_memory() {
         Ok(())
     })
     .unwrap();
-    assert!(checks > 10, "too few progress calls to check streaming: {checks}");
+    assert!(
+        checks > 10,
+        "too few progress calls to check streaming: {checks}"
+    );
     assert_eq!(emitted.get(), n);
     // The writer streams too: with --height the scale is fixed by the first HEIGHT_FRAMES frames.
     let d = tmp("stream");
     let p = d.join("long.csv");
-    let mut w = output::PoseWriter::create(&p, output::OutFormat::Csv, n, plan.window, plan.stride, 30.0, output::Scaling::Height(1.7), false).unwrap();
+    let mut w = output::PoseWriter::create(
+        &p,
+        output::OutFormat::Csv,
+        n,
+        plan.window,
+        plan.stride,
+        30.0,
+        output::Scaling::Height(1.7),
+        false,
+    )
+    .unwrap();
     for t in 0..n {
-        w.push(sta_tfm::infer::lift::PoseFrame { index: t, pose: whole.poses[t], confidence: whole.confidence[t], views: whole.valid_views[t] }).unwrap();
-        assert_eq!(w.scale().is_some(), t + 1 >= output::HEIGHT_FRAMES, "frame {t}");
+        w.push(sta_tfm::infer::lift::PoseFrame {
+            index: t,
+            pose: whole.poses[t],
+            confidence: whole.confidence[t],
+            views: whole.valid_views[t],
+        })
+        .unwrap();
+        assert_eq!(
+            w.scale().is_some(),
+            t + 1 >= output::HEIGHT_FRAMES,
+            "frame {t}"
+        );
     }
     let scale = w.finish().unwrap();
-    assert_eq!(scale, output::height_scale(&whole.poses[..output::HEIGHT_FRAMES], 1.7));
+    assert_eq!(
+        scale,
+        output::height_scale(&whole.poses[..output::HEIGHT_FRAMES], 1.7)
+    );
     assert_eq!(std::fs::read_to_string(&p).unwrap().lines().count(), n + 1);
 }
 
@@ -149,28 +241,59 @@ fn long_inputs_stream_their_output_in_bounded_memory() {
 fn an_interrupted_output_leaves_no_file() {
     let d = tmp("interrupted");
     let p = d.join("o.json");
-    let frame = |t| sta_tfm::infer::lift::PoseFrame { index: t, pose: person(t), confidence: 1.0, views: 2 };
+    let frame = |t| sta_tfm::infer::lift::PoseFrame {
+        index: t,
+        pose: person(t),
+        confidence: 1.0,
+        views: 2,
+    };
     {
-        let mut w = output::PoseWriter::create(&p, output::OutFormat::Json, 10, 9, 4, 30.0, output::Scaling::Fixed(1.0), false).unwrap();
+        let mut w = output::PoseWriter::create(
+            &p,
+            output::OutFormat::Json,
+            10,
+            9,
+            4,
+            30.0,
+            output::Scaling::Fixed(1.0),
+            false,
+        )
+        .unwrap();
         w.push(frame(0)).unwrap();
         let e = w.push(frame(2)).unwrap_err().to_string();
         assert!(e.contains("frame 2 given where frame 1"), "{e}");
         // Dropped unfinished (a crash, an error upstream).
     }
     assert!(!p.exists());
-    let mut w = output::PoseWriter::create(&p, output::OutFormat::Json, 10, 9, 4, 30.0, output::Scaling::Fixed(1.0), false).unwrap();
+    let mut w = output::PoseWriter::create(
+        &p,
+        output::OutFormat::Json,
+        10,
+        9,
+        4,
+        30.0,
+        output::Scaling::Fixed(1.0),
+        false,
+    )
+    .unwrap();
     w.push(frame(0)).unwrap();
     let e = w.finish().unwrap_err().to_string();
     assert!(e.contains("1 of 10 frames"), "{e}");
     assert!(!p.exists());
-    assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0, "a temporary file was left behind");
+    assert_eq!(
+        std::fs::read_dir(&d).unwrap().count(),
+        0,
+        "a temporary file was left behind"
+    );
 }
 
 #[test]
 fn a_single_window_equals_the_streaming_output() {
     let m = tiny_model();
     let t = m.window;
-    let views: Vec<Vec<Frame2d>> = (0..2).map(|v| (0..t).map(|k| Some(person(k + 3 * v))).collect()).collect();
+    let views: Vec<Vec<Frame2d>> = (0..2)
+        .map(|v| (0..t).map(|k| Some(person(k + 3 * v))).collect())
+        .collect();
     let whole = m.lift(&views, &mut |_, _| {}).unwrap();
     let mut s = Streaming::new(&m, 2, 3);
     let mut got = Vec::new();
@@ -192,8 +315,14 @@ fn a_stream_hands_out_every_frame_once_finished() {
     let m = tiny_model();
     // Longer than a window: push returns frames as windows complete, finish the tail.
     let n = 3 * m.window + 1;
-    assert_ne!((n - m.window) % 4, 0, "the test needs a tail the stride does not reach");
-    let views: Vec<Vec<Frame2d>> = (0..2).map(|v| (0..n).map(|k| Some(person(k + 5 * v))).collect()).collect();
+    assert_ne!(
+        (n - m.window) % 4,
+        0,
+        "the test needs a tail the stride does not reach"
+    );
+    let views: Vec<Vec<Frame2d>> = (0..2)
+        .map(|v| (0..n).map(|k| Some(person(k + 5 * v))).collect())
+        .collect();
     let mut s = Streaming::new(&m, 2, 4);
     let mut got = Vec::new();
     for k in 0..n {
@@ -202,7 +331,11 @@ fn a_stream_hands_out_every_frame_once_finished() {
     let before = got.len();
     assert!(before < n);
     got.extend(s.finish().unwrap());
-    assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), (0..n).collect::<Vec<_>>(), "each frame exactly once, in order");
+    assert_eq!(
+        got.iter().map(|g| g.0).collect::<Vec<_>>(),
+        (0..n).collect::<Vec<_>>(),
+        "each frame exactly once, in order"
+    );
     assert!(s.finish().unwrap().is_empty());
     // Shorter than a window: everything comes from finish, equal to lifting the whole (padded) sequence.
     let short: Vec<Vec<Frame2d>> = views.iter().map(|v| v[..m.window - 3].to_vec()).collect();
@@ -218,7 +351,10 @@ fn a_stream_hands_out_every_frame_once_finished() {
         for j in 0..J {
             for c in 0..3 {
                 let (a, b) = (p[j][c], whole.poses[k][j][c]);
-                assert!((a - b).abs() <= 5e-7 * b.abs() + 1e-12, "frame {k} joint {j}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 5e-7 * b.abs() + 1e-12,
+                    "frame {k} joint {j}: {a} vs {b}"
+                );
             }
         }
     }
@@ -227,7 +363,9 @@ fn a_stream_hands_out_every_frame_once_finished() {
 #[test]
 fn outputs_in_every_format() {
     let m = tiny_model();
-    let views: Vec<Vec<Frame2d>> = (0..3).map(|v| (0..20).map(|k| Some(person(k + v))).collect()).collect();
+    let views: Vec<Vec<Frame2d>> = (0..3)
+        .map(|v| (0..20).map(|k| Some(person(k + v))).collect())
+        .collect();
     let l = m.lift(&views, &mut |_, _| {}).unwrap();
     let d = tmp("out");
     let scale = output::height_scale(&l.poses, 1.8);
@@ -235,20 +373,37 @@ fn outputs_in_every_format() {
         let p = d.join(format!("o.{ext}"));
         let f = output::OutFormat::choose(None, &p).unwrap();
         let used = output::write(&p, f, &l, output::Scaling::Height(1.8), 30.0, true).unwrap();
-        assert_eq!(used, scale, "{ext}: a clip shorter than HEIGHT_FRAMES is scaled by its whole median");
+        assert_eq!(
+            used, scale,
+            "{ext}: a clip shorter than HEIGHT_FRAMES is scaled by its whole median"
+        );
         assert!(std::fs::metadata(&p).unwrap().len() > 100, "{ext}");
     }
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("o.json")).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("o.json")).unwrap()).unwrap();
     assert_eq!(v["frames"].as_array().unwrap().len(), 20);
     assert_eq!(v["frames"][0]["pose"].as_array().unwrap().len(), J);
-    assert_eq!(v["frames"][0]["angles"].as_array().unwrap().len(), sta_tfm::infer::angles::NAMES.len());
+    assert_eq!(
+        v["frames"][0]["angles"].as_array().unwrap().len(),
+        sta_tfm::infer::angles::NAMES.len()
+    );
     let trc = std::fs::read_to_string(d.join("o.trc")).unwrap();
-    assert!(trc.starts_with("PathFileType\t4") && trc.contains("pelvis") && trc.lines().count() == 6 + 20);
+    assert!(
+        trc.starts_with("PathFileType\t4")
+            && trc.contains("pelvis")
+            && trc.lines().count() == 6 + 20
+    );
     // The safetensors output reads back as a motion clip (joints3d [T, 17, 3]).
-    let clip = sta_tfm::data::motion::load_safetensors(&d.join("o.safetensors"), &Default::default()).unwrap();
+    let clip =
+        sta_tfm::data::motion::load_safetensors(&d.join("o.safetensors"), &Default::default())
+            .unwrap();
     assert_eq!(clip.joints.len(), 20);
     // Height rescaling: the median standing height is 1.8 m.
-    let mut h: Vec<f32> = l.poses.iter().map(|p| output::height_proxy(&p.map(|q| q.map(|c| c * scale)))).collect();
+    let mut h: Vec<f32> = l
+        .poses
+        .iter()
+        .map(|p| output::height_proxy(&p.map(|q| q.map(|c| c * scale))))
+        .collect();
     h.sort_by(|a, b| a.partial_cmp(b).unwrap());
     assert!((h[h.len() / 2] - 1.8).abs() < 1e-4);
     assert!(output::OutFormat::choose(None, Path::new("x.txt")).is_err());
@@ -280,8 +435,16 @@ fn joint_angles_of_a_straight_and_a_bent_leg() {
     assert!(get("left_hip_flexion").abs() < 1e-3 && get("left_hip_abduction").abs() < 1e-3);
     assert!(get("trunk_inclination").abs() < 1e-3);
     assert!((get("right_elbow_flexion") - 90.0).abs() < 1e-3);
-    assert!((get("left_shoulder_abduction") - 90.0).abs() < 1e-3, "{}", get("left_shoulder_abduction"));
-    assert!((get("right_shoulder_abduction") - 90.0).abs() < 1e-3, "{}", get("right_shoulder_abduction"));
+    assert!(
+        (get("left_shoulder_abduction") - 90.0).abs() < 1e-3,
+        "{}",
+        get("left_shoulder_abduction")
+    );
+    assert!(
+        (get("right_shoulder_abduction") - 90.0).abs() < 1e-3,
+        "{}",
+        get("right_shoulder_abduction")
+    );
     // Bend the left knee 90 degrees with the shank going backward (-y is back when forward is +y).
     p[h36m::L_ANKLE] = [0.1, -0.45, -0.45];
     assert!((angles::angles(&p)[0] - 90.0).abs() < 1e-3);
@@ -290,7 +453,9 @@ fn joint_angles_of_a_straight_and_a_bent_leg() {
 #[test]
 fn mmpose_coco_and_mediapipe_files() {
     let d = tmp("formats");
-    let kp17: Vec<[f64; 2]> = (0..17).map(|j| [100.0 + j as f64, 200.0 + 3.0 * j as f64]).collect();
+    let kp17: Vec<[f64; 2]> = (0..17)
+        .map(|j| [100.0 + j as f64, 200.0 + 3.0 * j as f64])
+        .collect();
     let big: Vec<[f64; 2]> = kp17.iter().map(|p| [p[0] * 3.0, p[1] * 3.0]).collect();
     let mm = serde_json::json!([
         {"frame_id": 0, "instances": [{"keypoints": kp17, "keypoint_scores": vec![0.9; 17]}, {"keypoints": big, "keypoint_scores": vec![0.9; 17]}]},
@@ -311,19 +476,27 @@ fn mmpose_coco_and_mediapipe_files() {
     let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
     assert_eq!(v.frames.len(), 3);
     assert!(v.format.starts_with("coco"));
-    let lm: Vec<serde_json::Value> = (0..33).map(|j| serde_json::json!({"x": 0.4 + 0.001 * j as f64, "y": 0.5, "visibility": 0.9})).collect();
-    let mp = serde_json::json!({"image_width": 1280, "image_height": 720, "frames": [lm, null, lm]});
+    let lm: Vec<serde_json::Value> = (0..33)
+        .map(|j| serde_json::json!({"x": 0.4 + 0.001 * j as f64, "y": 0.5, "visibility": 0.9}))
+        .collect();
+    let mp =
+        serde_json::json!({"image_width": 1280, "image_height": 720, "frames": [lm, null, lm]});
     let p = d.join("mp.json");
     std::fs::write(&p, mp.to_string()).unwrap();
     let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
     assert_eq!(v.frames.len(), 3);
     assert!(v.frames[1].is_none());
-    assert!((v.frames[0].unwrap()[0][1] - 360.0).abs() < 1e-3, "pixels from normalised coordinates");
+    assert!(
+        (v.frames[0].unwrap()[0][1] - 360.0).abs() < 1e-3,
+        "pixels from normalised coordinates"
+    );
     // Wrong keypoint counts for the declared format.
     let (k12, s12) = (vec![[1.0, 2.0]; 12], vec![0.5; 12]);
     let bad = serde_json::json!([{"frame_id": 0, "instances": [{"keypoints": k12, "keypoint_scores": s12}]}]);
     std::fs::write(d.join("bad.json"), bad.to_string()).unwrap();
-    let e = readers::read_view(&d.join("bad.json"), readers::FileFormat::MmPose).unwrap_err().to_string();
+    let e = readers::read_view(&d.join("bad.json"), readers::FileFormat::MmPose)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("12 keypoints") && e.contains("bad.json"), "{e}");
 }
 
@@ -353,72 +526,166 @@ fn csv_views_stream_frame_by_frame() {
         .map(|v| {
             let p = d.join(format!("cam{v}.csv"));
             // Every 7th frame missing (rows may be absent).
-            let rows: Vec<String> = (0..n).filter(|t| t % 7 != 3).map(|t| csv_row(t, &person((t + v) % 40))).collect();
+            let rows: Vec<String> = (0..n)
+                .filter(|t| t % 7 != 3)
+                .map(|t| csv_row(t, &person((t + v) % 40)))
+                .collect();
             std::fs::write(&p, format!("{}\n{}\n", csv_header(), rows.join("\n"))).unwrap();
             p
         })
         .collect();
-    let whole: Vec<Vec<Frame2d>> = paths.iter().map(|p| readers::read_view(p, readers::FileFormat::Auto).unwrap().frames).collect();
+    let whole: Vec<Vec<Frame2d>> = paths
+        .iter()
+        .map(|p| {
+            readers::read_view(p, readers::FileFormat::Auto)
+                .unwrap()
+                .frames
+        })
+        .collect();
     assert_eq!(whole[0].len(), n);
     assert!(whole[0][3].is_none() && whole[0][4].is_some());
     let want = m.lift(&whole, &mut |_, _| {}).unwrap();
-    let mut streams: Vec<_> = paths.iter().map(|p| readers::open_view(p, readers::FileFormat::Auto).unwrap()).collect();
+    let mut streams: Vec<_> = paths
+        .iter()
+        .map(|p| readers::open_view(p, readers::FileFormat::Auto).unwrap())
+        .collect();
     assert_eq!(streams[0].frames(), n);
-    let mut refs: Vec<&mut dyn FrameSource> = streams.iter_mut().map(|s| s as &mut dyn FrameSource).collect();
+    let mut refs: Vec<&mut dyn FrameSource> = streams
+        .iter_mut()
+        .map(|s| s as &mut dyn FrameSource)
+        .collect();
     let read = std::cell::Cell::new(0usize);
     let mut most_ahead = 0usize;
     let mut got = 0usize;
-    m.lift_sources(&mut refs, &mut |_, _| {}, &mut |t, f| {
-        assert_eq!((t, f), (read.get(), &[whole[0][t], whole[1][t]][..]));
-        read.set(t + 1);
-    }, &mut |f| {
-        assert_eq!(f.pose, want.poses[f.index]);
-        most_ahead = most_ahead.max(read.get() - f.index);
-        got += 1;
-        Ok(())
-    })
+    m.lift_sources(
+        &mut refs,
+        &mut |_, _| {},
+        &mut |t, f| {
+            assert_eq!((t, f), (read.get(), &[whole[0][t], whole[1][t]][..]));
+            read.set(t + 1);
+        },
+        &mut |f| {
+            assert_eq!(f.pose, want.poses[f.index]);
+            most_ahead = most_ahead.max(read.get() - f.index);
+            got += 1;
+            Ok(())
+        },
+    )
     .unwrap();
     assert_eq!(got, n);
     // Reading runs ahead of the output by at most one batch of 8 windows plus a window.
     let bound = 8 * (m.window / 2) + m.window;
-    assert!(most_ahead <= bound, "input ran {most_ahead} frames ahead of the output (bound {bound})");
+    assert!(
+        most_ahead <= bound,
+        "input ran {most_ahead} frames ahead of the output (bound {bound})"
+    );
 }
 
 #[test]
 fn a_bad_row_deep_in_a_streamed_view_names_its_line_and_leaves_no_output() {
     let d = tmp("csvbad");
-    let rows: Vec<String> = (0..300).map(|t| if t == 250 { format!("{t},oops") } else { csv_row(t, &person(t % 9)) }).collect();
+    let rows: Vec<String> = (0..300)
+        .map(|t| {
+            if t == 250 {
+                format!("{t},oops")
+            } else {
+                csv_row(t, &person(t % 9))
+            }
+        })
+        .collect();
     let a = d.join("a.csv");
     std::fs::write(&a, format!("{}\n{}\n", csv_header(), rows.join("\n"))).unwrap();
-    let e = readers::open_view(&a, readers::FileFormat::Csv).unwrap_err().to_string();
+    let e = readers::open_view(&a, readers::FileFormat::Csv)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("line 252") && e.contains("columns"), "{e}");
     // Out-of-order rows still read (whole), with a note.
     let b = d.join("b.csv");
-    std::fs::write(&b, format!("{}\n{}\n{}\n", csv_header(), csv_row(5, &person(1)), csv_row(2, &person(2)))).unwrap();
+    std::fs::write(
+        &b,
+        format!(
+            "{}\n{}\n{}\n",
+            csv_header(),
+            csv_row(5, &person(1)),
+            csv_row(2, &person(2))
+        ),
+    )
+    .unwrap();
     let v = readers::read_view(&b, readers::FileFormat::Csv).unwrap();
     assert_eq!(v.frames.len(), 6);
     assert!(v.frames[2].is_some() && v.frames[5].is_some() && v.frames[3].is_none());
-    assert!(v.notes.iter().any(|n| n.contains("ascending")), "{:?}", v.notes);
+    assert!(
+        v.notes.iter().any(|n| n.contains("ascending")),
+        "{:?}",
+        v.notes
+    );
     // An OpenPose folder whose late frame file is broken: the error names it, and
     // `infer` leaves no partial output behind.
     let op = d.join("op");
     std::fs::create_dir_all(&op).unwrap();
-    let good = std::fs::read_to_string(sample().join("cam01_json").read_dir().unwrap().map(|e| e.unwrap().path()).min().unwrap()).unwrap();
+    let good = std::fs::read_to_string(
+        sample()
+            .join("cam01_json")
+            .read_dir()
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .min()
+            .unwrap(),
+    )
+    .unwrap();
     for t in 0..260 {
-        std::fs::write(op.join(format!("f{t:05}.json")), if t == 240 { "{\"people\": [" } else { good.as_str() }).unwrap();
+        std::fs::write(
+            op.join(format!("f{t:05}.json")),
+            if t == 240 {
+                "{\"people\": ["
+            } else {
+                good.as_str()
+            },
+        )
+        .unwrap();
     }
     let out = d.join("poses.json");
-    let req = sta_tfm::infer::InferRequest { views: vec![op.clone(), op.clone()], format: "auto".into(), weights: Some(tiny_model_path()), out: out.clone(), out_format: None, height: None, angles: false, render: None, fps: 30.0 };
-    let e = sta_tfm::infer::run(&req, &Device::Cpu).unwrap_err().to_string();
-    assert!(e.contains("f00240.json") && e.contains("malformed JSON"), "{e}");
+    let req = sta_tfm::infer::InferRequest {
+        views: vec![op.clone(), op.clone()],
+        format: "auto".into(),
+        weights: Some(tiny_model_path()),
+        out: out.clone(),
+        out_format: None,
+        height: None,
+        angles: false,
+        render: None,
+        fps: 30.0,
+    };
+    let e = sta_tfm::infer::run(&req, &Device::Cpu)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("f00240.json") && e.contains("malformed JSON"),
+        "{e}"
+    );
     assert!(!out.exists());
-    assert_eq!(std::fs::read_dir(&d).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("poses")).count(), 0, "a temporary output file was left");
+    assert_eq!(
+        std::fs::read_dir(&d)
+            .unwrap()
+            .filter(|e| e
+                .as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("poses"))
+            .count(),
+        0,
+        "a temporary output file was left"
+    );
 }
 
 fn tiny_model_path() -> PathBuf {
     let d = tmp(&format!("modelp-{:?}", std::thread::current().id()).replace(['(', ')'], ""));
     let p = d.join("m.safetensors");
-    LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1).unwrap().save(&p, &Default::default()).unwrap();
+    LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 1)
+        .unwrap()
+        .save(&p, &Default::default())
+        .unwrap();
     p
 }
 
@@ -427,16 +694,27 @@ fn single_document_json_views_stream_and_match_the_whole_file_reader() {
     let d = tmp("jsonstream");
     let n = 3000;
     let frame = |t: usize| {
-        let kp: Vec<[f64; 2]> = (0..17).map(|j| [300.0 + j as f64 + (t % 13) as f64, 200.0 + 5.0 * j as f64]).collect();
+        let kp: Vec<[f64; 2]> = (0..17)
+            .map(|j| [300.0 + j as f64 + (t % 13) as f64, 200.0 + 5.0 * j as f64])
+            .collect();
         serde_json::json!({"frame_id": t, "instances": [{"keypoints": kp, "keypoint_scores": vec![0.9; 17]}]})
     };
     // Every 10th frame absent; wrapped in MMPose's {"meta_info", "instance_info"} object.
     let frames: Vec<serde_json::Value> = (0..n).filter(|t| t % 10 != 4).map(frame).collect();
     let p = d.join("long.json");
-    std::fs::write(&p, serde_json::json!({"meta_info": {"dataset_name": "coco"}, "instance_info": frames}).to_string()).unwrap();
+    std::fs::write(
+        &p,
+        serde_json::json!({"meta_info": {"dataset_name": "coco"}, "instance_info": frames})
+            .to_string(),
+    )
+    .unwrap();
     let streamed = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
     let whole = readers::read_mmpose(&p).unwrap();
-    assert!(streamed.notes.iter().any(|x| x.contains("stream")), "{:?}", streamed.notes);
+    assert!(
+        streamed.notes.iter().any(|x| x.contains("stream")),
+        "{:?}",
+        streamed.notes
+    );
     assert_eq!(streamed.frames.len(), n);
     assert_eq!(streamed.frames, whole.frames);
     assert!(streamed.frames[4].is_none() && streamed.frames[5].is_some());
@@ -445,13 +723,24 @@ fn single_document_json_views_stream_and_match_the_whole_file_reader() {
     let q = d.join("shuffled.json");
     std::fs::write(&q, shuffled.to_string()).unwrap();
     let v = readers::read_view(&q, readers::FileFormat::Auto).unwrap();
-    assert!(v.notes.iter().any(|x| x.contains("not in increasing order")), "{:?}", v.notes);
+    assert!(
+        v.notes
+            .iter()
+            .any(|x| x.contains("not in increasing order")),
+        "{:?}",
+        v.notes
+    );
     assert_eq!(v.frames, readers::read_mmpose(&q).unwrap().frames);
     // Malformed deep in the file: the error names the file, line and column.
     let mut text = serde_json::json!(frames[..200]).to_string();
     text.truncate(text.len() - 40);
     let r = d.join("cut.json");
     std::fs::write(&r, format!("{text}}}]")).unwrap();
-    let e = readers::read_view(&r, readers::FileFormat::MmPose).unwrap_err().to_string();
-    assert!(e.contains("cut.json") && e.contains("line 1, column") && e.contains("malformed JSON"), "{e}");
+    let e = readers::read_view(&r, readers::FileFormat::MmPose)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("cut.json") && e.contains("line 1, column") && e.contains("malformed JSON"),
+        "{e}"
+    );
 }

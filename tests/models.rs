@@ -38,7 +38,10 @@ fn mpl(m: &LoadedModel) -> &Mpl {
 fn sta_forward(m: &LoadedModel, dev: &Device, x: &[f64], mask: &[f32]) -> Vec<f32> {
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let xv = f.tape.leaf(Tensor::from_vec(dev, &[2, 4, 9, 17, 3], f32s(x)).unwrap(), false);
+    let xv = f.tape.leaf(
+        Tensor::from_vec(dev, &[2, 4, 9, 17, 3], f32s(x)).unwrap(),
+        false,
+    );
     let y = sta(m).forward(&mut f, xv, mask).unwrap();
     f.tape.value(y).to_vec().unwrap()
 }
@@ -46,13 +49,19 @@ fn sta_forward(m: &LoadedModel, dev: &Device, x: &[f64], mask: &[f32]) -> Vec<f3
 fn mpl_forward(m: &LoadedModel, dev: &Device, x: &[f64], mask: Option<&[f32]>) -> Vec<f32> {
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let xv = f.tape.leaf(Tensor::from_vec(dev, &[3, 4, 17, 3], f32s(x)).unwrap(), false);
+    let xv = f.tape.leaf(
+        Tensor::from_vec(dev, &[3, 4, 17, 3], f32s(x)).unwrap(),
+        false,
+    );
     let y = mpl(m).forward(&mut f, xv, mask).unwrap();
     f.tape.value(y).to_vec().unwrap()
 }
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -63,7 +72,11 @@ fn paper_preset_has_the_papers_size() {
     // The paper: about 51M parameters of which about 35M trainable.
     assert!((50_000_000..53_000_000).contains(&total), "{total}");
     assert!((34_000_000..37_000_000).contains(&trainable), "{trainable}");
-    assert_eq!(total - trainable, 16_001_549, "the frozen part is exactly MotionBERT-Lite");
+    assert_eq!(
+        total - trainable,
+        16_001_549,
+        "the frozen part is exactly MotionBERT-Lite"
+    );
 }
 
 #[test]
@@ -71,10 +84,15 @@ fn sta_tfm_gpu_forward_equals_cpu_forward() {
     let _serial = common::serial();
     let Some(gpu) = common::gpu() else { return };
     let x = rand_vec(1, 2 * 4 * 9 * 51, -1.0, 1.0);
-    let mask: Vec<f32> = (0..2 * 4 * 9).map(|i| if i % 7 == 3 { 0.0 } else { 1.0 }).collect();
+    let mask: Vec<f32> = (0..2 * 4 * 9)
+        .map(|i| if i % 7 == 3 { 0.0 } else { 1.0 })
+        .collect();
     let cpu = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 5).unwrap();
     let gpum = LoadedModel::init("sta-tfm", "tiny", &gpu, 5).unwrap();
-    let (a, b) = (sta_forward(&cpu, &Device::Cpu, &x, &mask), sta_forward(&gpum, &gpu, &x, &mask));
+    let (a, b) = (
+        sta_forward(&cpu, &Device::Cpu, &x, &mask),
+        sta_forward(&gpum, &gpu, &x, &mask),
+    );
     // f32 on both sides through ~60 ops; outputs are O(0.1).
     assert!(max_diff(&a, &b) < 2e-5, "max diff {}", max_diff(&a, &b));
 }
@@ -87,7 +105,10 @@ fn mpl_gpu_forward_equals_cpu_forward() {
     let cpu = LoadedModel::init("mpl", "tiny", &Device::Cpu, 6).unwrap();
     let gpum = LoadedModel::init("mpl", "tiny", &gpu, 6).unwrap();
     let mask = [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0];
-    let (a, b) = (mpl_forward(&cpu, &Device::Cpu, &x, Some(&mask)), mpl_forward(&gpum, &gpu, &x, Some(&mask)));
+    let (a, b) = (
+        mpl_forward(&cpu, &Device::Cpu, &x, Some(&mask)),
+        mpl_forward(&gpum, &gpu, &x, Some(&mask)),
+    );
     assert!(max_diff(&a, &b) < 2e-5, "max diff {}", max_diff(&a, &b));
 }
 
@@ -114,14 +135,22 @@ fn masked_view_data_does_not_leak() {
                 *v = noise[i];
             }
         }
-        let (a, b) = (sta_forward(&m, &dev, &x, &mask), sta_forward(&m, &dev, &x2, &mask));
+        let (a, b) = (
+            sta_forward(&m, &dev, &x, &mask),
+            sta_forward(&m, &dev, &x2, &mask),
+        );
         // The backbone runs per view and frames mix only within a view, so a
         // masked view's data reaches nothing but its own (masked) tokens.
         // A flickered frame changes that view's other frames through temporal
         // attention, but those tokens are still valid inputs, so compare only
         // sample 0 (a whole view missing) exactly, and sample 1 for finiteness.
         let per = 9 * 17 * 3;
-        assert_eq!(&a[..per], &b[..per], "{}: masked view leaked into the output", dev.name());
+        assert_eq!(
+            &a[..per],
+            &b[..per],
+            "{}: masked view leaked into the output",
+            dev.name()
+        );
         assert!(b.iter().all(|v| v.is_finite()));
     }
 }
@@ -131,7 +160,9 @@ fn fewer_cameras_than_slots_work() {
     let m = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 8).unwrap();
     let x = rand_vec(5, 2 * 4 * 9 * 51, -1.0, 1.0);
     for valid in 1..=4usize {
-        let mask: Vec<f32> = (0..2 * 4 * 9).map(|i| if (i / 9) % 4 < valid { 1.0 } else { 0.0 }).collect();
+        let mask: Vec<f32> = (0..2 * 4 * 9)
+            .map(|i| if (i / 9) % 4 < valid { 1.0 } else { 0.0 })
+            .collect();
         let y = sta_forward(&m, &Device::Cpu, &x, &mask);
         assert!(y.iter().all(|v| v.is_finite()), "{valid} cameras");
     }
@@ -147,23 +178,61 @@ fn sta_tfm_gradients_match_finite_differences() {
     let mut m = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 9).unwrap();
     m.store.set_requires_grad("", true); // check the backbone too
     let x = rand_vec(6, 2 * 4 * 9 * 51, -1.0, 1.0);
-    let mask: Vec<f32> = (0..72).map(|i| if i % 5 == 0 { 0.0 } else { 1.0 }).collect();
+    let mask: Vec<f32> = (0..72)
+        .map(|i| if i % 5 == 0 { 0.0 } else { 1.0 })
+        .collect();
     let w = rand_vec(7, 2 * 9 * 51, -1.0, 1.0);
-    let loss = |m: &LoadedModel| -> f64 { sta_forward(m, &Device::Cpu, &x, &mask).iter().zip(&w).map(|(a, b)| *a as f64 * b).sum() };
+    let loss = |m: &LoadedModel| -> f64 {
+        sta_forward(m, &Device::Cpu, &x, &mask)
+            .iter()
+            .zip(&w)
+            .map(|(a, b)| *a as f64 * b)
+            .sum()
+    };
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let xv = f.tape.leaf(Tensor::from_vec(&Device::Cpu, &[2, 4, 9, 17, 3], f32s(&x)).unwrap(), false);
+    let xv = f.tape.leaf(
+        Tensor::from_vec(&Device::Cpu, &[2, 4, 9, 17, 3], f32s(&x)).unwrap(),
+        false,
+    );
     let y = sta(&m).forward(&mut f, xv, &mask).unwrap();
     let vars = f.param_vars().to_vec();
     let seed = Tensor::from_vec(&Device::Cpu, &[2, 9, 17, 3], f32s(&w)).unwrap();
     let grads = tape.backward_with(&[(y, seed)]).unwrap();
-    let names = ["backbone.joints_embed.weight", "backbone.blocks_st.0.attn_t.qkv.weight", "backbone.ts_attn.0.weight", "bottleneck.weight", "view_embed", "fusion.0.attn.qkv.weight", "fusion.0.mlp.fc1.bias", "norm.weight", "weighted_mean.weight", "head.fc2.weight"];
-    check_fd(&mut m, &grads, &vars, &names, 1e-2, |n| [0, n / 3, n - 1], &loss);
+    let names = [
+        "backbone.joints_embed.weight",
+        "backbone.blocks_st.0.attn_t.qkv.weight",
+        "backbone.ts_attn.0.weight",
+        "bottleneck.weight",
+        "view_embed",
+        "fusion.0.attn.qkv.weight",
+        "fusion.0.mlp.fc1.bias",
+        "norm.weight",
+        "weighted_mean.weight",
+        "head.fc2.weight",
+    ];
+    check_fd(
+        &mut m,
+        &grads,
+        &vars,
+        &names,
+        1e-2,
+        |n| [0, n / 3, n - 1],
+        &loss,
+    );
 }
 
 /// Central differences of `loss` at three coordinates (`at(len)`) of each named parameter,
 /// against the tape's gradients: |fd - analytic| <= 2e-3 + 2e-2 |fd|.
-fn check_fd(m: &mut LoadedModel, grads: &sta_tfm::autograd::Grads, vars: &[sta_tfm::autograd::Var], names: &[&str], h: f32, at: fn(usize) -> [usize; 3], loss: &dyn Fn(&LoadedModel) -> f64) {
+fn check_fd(
+    m: &mut LoadedModel,
+    grads: &sta_tfm::autograd::Grads,
+    vars: &[sta_tfm::autograd::Var],
+    names: &[&str],
+    h: f32,
+    at: fn(usize) -> [usize; 3],
+    loss: &dyn Fn(&LoadedModel) -> f64,
+) {
     for &name in names {
         let id = m.store.id(name).unwrap_or_else(|| panic!("{name}"));
         let g = grads.get(vars[id.0]).unwrap().to_vec().unwrap();
@@ -182,7 +251,10 @@ fn check_fd(m: &mut LoadedModel, grads: &sta_tfm::autograd::Grads, vars: &[sta_t
             set(m, base[i]);
             let fd = (lp - lm) / (2.0 * h as f64);
             let an = g[i] as f64;
-            assert!((fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(), "{name}[{i}]: analytic {an:.6e}, finite difference {fd:.6e}");
+            assert!(
+                (fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(),
+                "{name}[{i}]: analytic {an:.6e}, finite difference {fd:.6e}"
+            );
         }
     }
 }
@@ -194,25 +266,59 @@ fn mpl_gradients_match_finite_differences() {
     let x = rand_vec(8, 3 * 4 * 51, -1.0, 1.0);
     let w = rand_vec(9, 3 * 51, -1.0, 1.0);
     let mask = [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0];
-    let loss = |m: &LoadedModel| -> f64 { mpl_forward(m, &Device::Cpu, &x, Some(&mask)).iter().zip(&w).map(|(a, b)| *a as f64 * b).sum() };
+    let loss = |m: &LoadedModel| -> f64 {
+        mpl_forward(m, &Device::Cpu, &x, Some(&mask))
+            .iter()
+            .zip(&w)
+            .map(|(a, b)| *a as f64 * b)
+            .sum()
+    };
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let xv = f.tape.leaf(Tensor::from_vec(&Device::Cpu, &[3, 4, 17, 3], f32s(&x)).unwrap(), false);
+    let xv = f.tape.leaf(
+        Tensor::from_vec(&Device::Cpu, &[3, 4, 17, 3], f32s(&x)).unwrap(),
+        false,
+    );
     let y = mpl(&m).forward(&mut f, xv, Some(&mask)).unwrap();
     let vars = f.param_vars().to_vec();
     let seed = Tensor::from_vec(&Device::Cpu, &[3, 17, 3], f32s(&w)).unwrap();
     let grads = tape.backward_with(&[(y, seed)]).unwrap();
-    let names = ["Spatial_patch_to_embedding.0.weight", "Spatial_blocks.1.0.attn.qkv.weight", "Spatial_norm.weight", "pos_3d_embed", "blocks.0.mlp.fc2.weight", "View_norm.bias", "weighted_mean.weight", "head.1.weight"];
+    let names = [
+        "Spatial_patch_to_embedding.0.weight",
+        "Spatial_blocks.1.0.attn.qkv.weight",
+        "Spatial_norm.weight",
+        "pos_3d_embed",
+        "blocks.0.mlp.fc2.weight",
+        "View_norm.bias",
+        "weighted_mean.weight",
+        "head.1.weight",
+    ];
     // MPL's tiny widths (8 channels per LayerNorm) make it strongly curved: h = 1e-2 leaves a
     // 3-4% truncation error on the largest gradients, h = 1e-3 does not (f32 rounding of L,
     // ~1e-5, over 2h stays below the 2e-3 absolute allowance).
-    check_fd(&mut m, &grads, &vars, &names, 1e-3, |n| [0, n / 2, n - 1], &loss);
+    check_fd(
+        &mut m,
+        &grads,
+        &vars,
+        &names,
+        1e-3,
+        |n| [0, n / 2, n - 1],
+        &loss,
+    );
 }
 
 fn overfit(arch: &str, dev: &Device) -> (f32, f32) {
     let mut m = LoadedModel::init(arch, "tiny", dev, 11).unwrap();
     m.store.set_requires_grad("", true);
-    let mut opt = AdamW::new(AdamWConfig { lr: 1e-2, weight_decay: 0.0, max_grad_norm: Some(1.0), ..Default::default() }, &m.store);
+    let mut opt = AdamW::new(
+        AdamWConfig {
+            lr: 1e-2,
+            weight_decay: 0.0,
+            max_grad_norm: Some(1.0),
+            ..Default::default()
+        },
+        &m.store,
+    );
     let (first, mut last) = (f32::NAN, f32::NAN);
     let mut first = first;
     let steps = 300;
@@ -220,22 +326,50 @@ fn overfit(arch: &str, dev: &Device) -> (f32, f32) {
         let mut tape = Tape::new();
         let mut f = Fwd::new(&mut tape, &m.store);
         let loss = if arch == "sta-tfm" {
-            let x = f.tape.leaf(Tensor::from_vec(dev, &[1, 4, 9, 17, 3], f32s(&rand_vec(12, 4 * 9 * 51, -1.0, 1.0))).unwrap(), false);
+            let x = f.tape.leaf(
+                Tensor::from_vec(
+                    dev,
+                    &[1, 4, 9, 17, 3],
+                    f32s(&rand_vec(12, 4 * 9 * 51, -1.0, 1.0)),
+                )
+                .unwrap(),
+                false,
+            );
             let y = sta(&m).forward(&mut f, x, &[1.0; 36]).unwrap();
-            let tg = f.tape.leaf(Tensor::from_vec(dev, &[1, 9, 17, 3], f32s(&rand_vec(13, 9 * 51, -0.5, 0.5))).unwrap(), false);
+            let tg = f.tape.leaf(
+                Tensor::from_vec(dev, &[1, 9, 17, 3], f32s(&rand_vec(13, 9 * 51, -0.5, 0.5)))
+                    .unwrap(),
+                false,
+            );
             f.tape.mpjpe(y, tg, None).unwrap()
         } else {
-            let x = f.tape.leaf(Tensor::from_vec(dev, &[3, 4, 17, 3], f32s(&rand_vec(14, 3 * 4 * 51, -1.0, 1.0))).unwrap(), false);
+            let x = f.tape.leaf(
+                Tensor::from_vec(
+                    dev,
+                    &[3, 4, 17, 3],
+                    f32s(&rand_vec(14, 3 * 4 * 51, -1.0, 1.0)),
+                )
+                .unwrap(),
+                false,
+            );
             let y = mpl(&m).forward(&mut f, x, None).unwrap();
             let y = f.tape.reshape(y, &[3, 1, 17, 3]).unwrap();
-            let tg = f.tape.leaf(Tensor::from_vec(dev, &[3, 1, 17, 3], f32s(&rand_vec(15, 3 * 51, -0.5, 0.5))).unwrap(), false);
+            let tg = f.tape.leaf(
+                Tensor::from_vec(dev, &[3, 1, 17, 3], f32s(&rand_vec(15, 3 * 51, -0.5, 0.5)))
+                    .unwrap(),
+                false,
+            );
             f.tape.mpjpe(y, tg, None).unwrap()
         };
         let vars = f.param_vars().to_vec();
         let grads = tape.backward(loss).unwrap();
         if step == 0 || step == steps - 1 {
             let l = tape.value(loss).to_vec().unwrap()[0];
-            if step == 0 { first = l } else { last = l }
+            if step == 0 {
+                first = l
+            } else {
+                last = l
+            }
         }
         opt.step(&mut m.store, &vars, &grads).unwrap();
     }
@@ -249,7 +383,11 @@ fn tiny_models_overfit_one_batch_on_every_device() {
         for arch in ["sta-tfm", "mpl"] {
             let (first, last) = overfit(arch, &dev);
             eprintln!("{arch} on {}: loss {first:.4} -> {last:.4}", dev.name());
-            assert!(last * 10.0 <= first, "{arch} on {}: loss fell only from {first} to {last}", dev.name());
+            assert!(
+                last * 10.0 <= first,
+                "{arch} on {}: loss fell only from {first} to {last}",
+                dev.name()
+            );
         }
     }
 }
@@ -266,14 +404,23 @@ fn weights_round_trip_through_a_file() {
         assert_eq!(back.store.counts(), m.store.counts());
         for ((_, a), (_, b)) in m.store.iter().zip(back.store.iter()) {
             assert_eq!(a.name, b.name);
-            assert_eq!(a.value.to_vec().unwrap(), b.value.to_vec().unwrap(), "{}", a.name);
+            assert_eq!(
+                a.value.to_vec().unwrap(),
+                b.value.to_vec().unwrap(),
+                "{}",
+                a.name
+            );
             assert_eq!(a.requires_grad, b.requires_grad, "{}", a.name);
         }
     }
 }
 
 fn tempdir() -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("sta-tfm-test-{}-{:?}", std::process::id(), std::thread::current().id()));
+    let d = std::env::temp_dir().join(format!(
+        "sta-tfm-test-{}-{:?}",
+        std::process::id(),
+        std::thread::current().id()
+    ));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -287,18 +434,25 @@ fn loading_errors_say_what_is_wrong() {
     let meta = m.metadata();
     let write = |name: &str, ts: &[(String, Vec<usize>, Vec<f32>)]| {
         let p = dir.join(name);
-        let refs: Vec<(String, Vec<usize>, &[f32])> = ts.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+        let refs: Vec<(String, Vec<usize>, &[f32])> = ts
+            .iter()
+            .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+            .collect();
         weights::write(&p, &refs, &meta).unwrap();
         p
     };
-    let load_err = |p: &std::path::Path| LoadedModel::load(p, &Device::Cpu).unwrap_err().to_string();
+    let load_err =
+        |p: &std::path::Path| LoadedModel::load(p, &Device::Cpu).unwrap_err().to_string();
     // Missing key.
     let removed = tensors.remove(3);
     let e = load_err(&write("missing.safetensors", &tensors));
     assert!(e.contains("missing") && e.contains(&removed.0), "{e}");
     // Extra key, and a `module.` prefix is accepted.
     tensors.insert(3, removed);
-    let mut extra: Vec<_> = tensors.iter().map(|(n, s, d)| (format!("module.{n}"), s.clone(), d.clone())).collect();
+    let mut extra: Vec<_> = tensors
+        .iter()
+        .map(|(n, s, d)| (format!("module.{n}"), s.clone(), d.clone()))
+        .collect();
     assert!(LoadedModel::load(&write("prefixed.safetensors", &extra), &Device::Cpu).is_ok());
     extra.push(("module.not_a_param".into(), vec![2], vec![0.0, 1.0]));
     let e = load_err(&write("extra.safetensors", &extra));
@@ -307,31 +461,47 @@ fn loading_errors_say_what_is_wrong() {
     let mut wrong = tensors.clone();
     wrong[0].1 = vec![wrong[0].2.len(), 1];
     let e = load_err(&write("shape.safetensors", &wrong));
-    assert!(e.contains("wrong shape") && e.contains(&wrong[0].0) && e.contains("expected"), "{e}");
+    assert!(
+        e.contains("wrong shape") && e.contains(&wrong[0].0) && e.contains("expected"),
+        "{e}"
+    );
     // Wrong dtype: an I32 tensor.
     let p = dir.join("dtype.safetensors");
     let bytes = safetensors::serialize(
-        [("x".to_string(), safetensors::tensor::TensorView::new(safetensors::Dtype::I32, vec![2], &[0u8; 8]).unwrap())],
+        [(
+            "x".to_string(),
+            safetensors::tensor::TensorView::new(safetensors::Dtype::I32, vec![2], &[0u8; 8])
+                .unwrap(),
+        )],
         Some(meta.clone()),
     )
     .unwrap();
     std::fs::write(&p, bytes).unwrap();
     let e = load_err(&p);
-    assert!(e.contains("dtype") && e.contains("I32") && e.contains("dtype.safetensors"), "{e}");
+    assert!(
+        e.contains("dtype") && e.contains("I32") && e.contains("dtype.safetensors"),
+        "{e}"
+    );
     // Truncated file.
     let good = write("good.safetensors", &tensors);
     let bytes = std::fs::read(&good).unwrap();
     let p = dir.join("truncated.safetensors");
     std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
     let e = load_err(&p);
-    assert!(e.contains("truncated.safetensors") && e.contains("truncated or corrupt"), "{e}");
+    assert!(
+        e.contains("truncated.safetensors") && e.contains("truncated or corrupt"),
+        "{e}"
+    );
     // Empty file, no arch.
     std::fs::write(dir.join("empty.safetensors"), b"").unwrap();
     let e = load_err(&dir.join("empty.safetensors"));
     assert!(e.contains("0 bytes"), "{e}");
     let mut no_arch = meta.clone();
     no_arch.remove("arch");
-    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors
+        .iter()
+        .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+        .collect();
     weights::write(&dir.join("noarch.safetensors"), &refs, &no_arch).unwrap();
     assert!(load_err(&dir.join("noarch.safetensors")).contains("arch"));
 }

@@ -40,7 +40,13 @@ fn polynomial_with_fan_out() {
         assert_close("y", &v64(tape.value(y)), &[20.75], 1e-6, 0.0);
         let g = tape.backward(y).unwrap();
         // dy/dx = [-4 + 5, 5, 1 + 5, 6 + 5]
-        assert_close(&format!("dy/dx on {}", dev.name()), &v64(g.get(x).unwrap()), &[1.0, 5.0, 6.0, 11.0], 1e-6, 0.0);
+        assert_close(
+            &format!("dy/dx on {}", dev.name()),
+            &v64(g.get(x).unwrap()),
+            &[1.0, 5.0, 6.0, 11.0],
+            1e-6,
+            0.0,
+        );
     }
 }
 
@@ -61,9 +67,21 @@ fn linear_layer_gradients_by_hand() {
         assert_close("y", &v64(tape.value(y)), &[1.9, 1.5, 3.7, 1.5], 1e-6, 1e-6);
         let l = tape.sum(y).unwrap();
         let g = tape.backward(l).unwrap();
-        assert_close("dW", &v64(g.get(w).unwrap()), &[5.0, 7.0, 9.0, 5.0, 7.0, 9.0], 1e-6, 0.0);
+        assert_close(
+            "dW",
+            &v64(g.get(w).unwrap()),
+            &[5.0, 7.0, 9.0, 5.0, 7.0, 9.0],
+            1e-6,
+            0.0,
+        );
         assert_close("db", &v64(g.get(b).unwrap()), &[2.0, 2.0], 1e-6, 0.0);
-        assert_close("dx", &v64(g.get(x).unwrap()), &[-0.9, 0.2, 1.3, -0.9, 0.2, 1.3], 1e-6, 1e-6);
+        assert_close(
+            "dx",
+            &v64(g.get(x).unwrap()),
+            &[-0.9, 0.2, 1.3, -0.9, 0.2, 1.3],
+            1e-6,
+            1e-6,
+        );
     }
 }
 
@@ -96,7 +114,11 @@ fn frozen_parameters_get_no_gradient_and_cost_no_kernels() {
         };
         let (frozen, trained) = (count(false), count(true));
         // The trainable case adds exactly the dW matmul.
-        assert_eq!(trained, frozen + 1, "frozen {frozen} vs trained {trained} dispatches");
+        assert_eq!(
+            trained,
+            frozen + 1,
+            "frozen {frozen} vs trained {trained} dispatches"
+        );
     }
 }
 
@@ -124,7 +146,11 @@ fn composite_graph_matches_finite_differences_on_every_device() {
     let mut per_device = Vec::new();
     for dev in devices() {
         let mut tape = Tape::new();
-        let vars: Vec<_> = ins.iter().zip(shapes).map(|(v, s)| tape.leaf(t(&dev, s, v), true)).collect();
+        let vars: Vec<_> = ins
+            .iter()
+            .zip(shapes)
+            .map(|(v, s)| tape.leaf(t(&dev, s, v), true))
+            .collect();
         let tg = tape.leaf(t(&dev, &[2, 3, 2, 3], &target), false);
         let y = tape.linear(vars[0], vars[1], Some(vars[2])).unwrap();
         let y = tape.gelu(y).unwrap();
@@ -133,7 +159,11 @@ fn composite_graph_matches_finite_differences_on_every_device() {
         let l = tape.mpjpe(y, tg, None).unwrap();
         let lv = v64(tape.value(l))[0];
         let want = composite_f64(&ins[0], &ins[1], &ins[2], &ins[3], &ins[4], &target);
-        assert!((lv - want).abs() < 1e-5, "{}: loss {lv} vs f64 {want}", dev.name());
+        assert!(
+            (lv - want).abs() < 1e-5,
+            "{}: loss {lv} vs f64 {want}",
+            dev.name()
+        );
         let g = tape.backward(l).unwrap();
         let grads: Vec<Vec<f64>> = vars.iter().map(|&v| v64(g.get(v).unwrap())).collect();
         for (k, an) in grads.iter().enumerate() {
@@ -144,7 +174,9 @@ fn composite_graph_matches_finite_differences_on_every_device() {
                     p[k][i] += h;
                     let mut m = ins.clone();
                     m[k][i] -= h;
-                    let f = |a: &[Vec<f64>; 5]| composite_f64(&a[0], &a[1], &a[2], &a[3], &a[4], &target);
+                    let f = |a: &[Vec<f64>; 5]| {
+                        composite_f64(&a[0], &a[1], &a[2], &a[3], &a[4], &target)
+                    };
                     (f(&p) - f(&m)) / (2.0 * h)
                 })
                 .collect();
@@ -158,7 +190,13 @@ fn composite_graph_matches_finite_differences_on_every_device() {
         assert!((cpu.0 - gpu.0).abs() < 1e-6);
         for k in 0..5 {
             // GPU vs CPU backend on the same graph: both f32, same formulae.
-            assert_close(&format!("GPU vs CPU grad {k}"), &gpu.1[k], &cpu.1[k], 1e-6, 1e-5);
+            assert_close(
+                &format!("GPU vs CPU grad {k}"),
+                &gpu.1[k],
+                &cpu.1[k],
+                1e-6,
+                1e-5,
+            );
         }
     }
 }
@@ -168,7 +206,11 @@ fn forward_backward_is_one_submission() {
     let _serial = common::serial();
     let Some(dev) = common::gpu() else { return };
     let gpu = dev.gpu().unwrap().clone();
-    let x = t(&dev, &[2, 17, 3, 16], &rand_vec(9, 2 * 17 * 3 * 16, -1.0, 1.0));
+    let x = t(
+        &dev,
+        &[2, 17, 3, 16],
+        &rand_vec(9, 2 * 17 * 3 * 16, -1.0, 1.0),
+    );
     let wq = t(&dev, &[48, 16], &rand_vec(10, 48 * 16, -0.3, 0.3));
     let target = t(&dev, &[2, 17, 16, 3], &rand_vec(11, 2 * 17 * 48, -1.0, 1.0));
     gpu.sync().unwrap();
@@ -178,17 +220,26 @@ fn forward_backward_is_one_submission() {
     let w = tape.leaf(wq, true);
     let qkv = tape.linear(xv, w, None).unwrap();
     // Temporal attention over T = 17 of [B, T, J = 3, C = 16].
-    let o = tape.attention(qkv, None, AttnGeometry::fused(2, 17, 3, 4, 16).unwrap()).unwrap();
+    let o = tape
+        .attention(qkv, None, AttnGeometry::fused(2, 17, 3, 4, 16).unwrap())
+        .unwrap();
     let o = tape.reshape(o, &[2, 17, 16, 3]).unwrap();
     let tg = tape.leaf(target, false);
     let l = tape.mpjve(o, tg, None).unwrap();
     let g = tape.backward(l).unwrap();
     let after_record = gpu.stats();
-    assert_eq!(after_record.submissions, before.submissions, "recording forward+backward submitted work");
+    assert_eq!(
+        after_record.submissions, before.submissions,
+        "recording forward+backward submitted work"
+    );
     assert_eq!(after_record.readbacks, before.readbacks);
     let _ = g.get(w).unwrap().to_vec().unwrap();
     let after = gpu.stats();
-    assert_eq!(after.submissions - before.submissions, 1, "forward + backward + readback should be one submission");
+    assert_eq!(
+        after.submissions - before.submissions,
+        1,
+        "forward + backward + readback should be one submission"
+    );
     assert_eq!(after.readbacks - before.readbacks, 1);
 }
 
@@ -213,7 +264,13 @@ fn matmul_splits_operands_larger_than_one_binding() {
         let got = matmul::forward(&t(&dev, &ash, &a), &t(&dev, &bsh, &b), None, ta, tb).unwrap();
         let (g, _) = matmul::geometry(&ash, &bsh, ta, tb).unwrap();
         let want = matmul::cpu::matmul_naive(&g, &a, &b, None);
-        assert_close(&format!("split matmul {ash:?} x {bsh:?}"), &v64(&got), &want, 1e-5, 1e-4);
+        assert_close(
+            &format!("split matmul {ash:?} x {bsh:?}"),
+            &v64(&got),
+            &want,
+            1e-5,
+            1e-4,
+        );
     }
     gpu.set_max_binding_bytes(u64::MAX);
 }
@@ -223,10 +280,19 @@ fn shape_errors_name_the_op_and_shapes() {
     let _serial = common::serial();
     let a = Tensor::zeros(&Device::Cpu, &[4, 17]);
     let b = Tensor::zeros(&Device::Cpu, &[16, 3]);
-    let e = matmul::forward(&a, &b, None, false, false).unwrap_err().to_string();
-    assert!(e.contains("matmul") && e.contains("[4, 17]") && e.contains("[16, 3]"), "{e}");
-    let e = sta_tfm::ops::binary::forward(&a, &b, sta_tfm::ops::binary::BinaryOp::Add).unwrap_err().to_string();
+    let e = matmul::forward(&a, &b, None, false, false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("matmul") && e.contains("[4, 17]") && e.contains("[16, 3]"),
+        "{e}"
+    );
+    let e = sta_tfm::ops::binary::forward(&a, &b, sta_tfm::ops::binary::BinaryOp::Add)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("broadcast") && e.contains("[16, 3]"), "{e}");
-    let e = Tensor::from_vec(&Device::Cpu, &[2, 2], vec![1.0; 3]).unwrap_err().to_string();
+    let e = Tensor::from_vec(&Device::Cpu, &[2, 2], vec![1.0; 3])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("[2, 2]") && e.contains('3'), "{e}");
 }

@@ -24,22 +24,73 @@ pub struct Var(pub u32);
 pub enum Op {
     /// An input or a parameter.
     Leaf,
-    MatMul { a: Var, b: Var, bias: Option<Var>, trans_a: bool, trans_b: bool },
-    Binary { a: Var, b: Var, op: BinaryOp },
+    MatMul {
+        a: Var,
+        b: Var,
+        bias: Option<Var>,
+        trans_a: bool,
+        trans_b: bool,
+    },
+    Binary {
+        a: Var,
+        b: Var,
+        op: BinaryOp,
+    },
     /// `saved` is the input for GELU and the output for tanh.
-    Unary { x: Var, op: UnaryOp },
-    Mix2 { logits: Var, a: Var, b: Var },
-    LayerNorm { x: Var, gamma: Var, beta: Var, saved: layernorm::Saved },
-    Attention { qkv: Var, mask: Option<Tensor>, geom: AttnGeometry, lse: Tensor },
-    Permute { x: Var, perm: Vec<usize> },
-    Concat { xs: Vec<Var>, axis: usize },
-    Slice { x: Var, axis: usize, start: usize },
-    Reshape { x: Var },
-    Sum { x: Var },
+    Unary {
+        x: Var,
+        op: UnaryOp,
+    },
+    Mix2 {
+        logits: Var,
+        a: Var,
+        b: Var,
+    },
+    LayerNorm {
+        x: Var,
+        gamma: Var,
+        beta: Var,
+        saved: layernorm::Saved,
+    },
+    Attention {
+        qkv: Var,
+        mask: Option<Tensor>,
+        geom: AttnGeometry,
+        lse: Tensor,
+    },
+    Permute {
+        x: Var,
+        perm: Vec<usize>,
+    },
+    Concat {
+        xs: Vec<Var>,
+        axis: usize,
+    },
+    Slice {
+        x: Var,
+        axis: usize,
+        start: usize,
+    },
+    Reshape {
+        x: Var,
+    },
+    Sum {
+        x: Var,
+    },
     /// Sum down to a broadcastable shape (the adjoint of broadcasting).
-    SumTo { x: Var },
-    Mpjpe { pred: Var, target: Var, saved: loss::Saved },
-    Mpjve { pred: Var, target: Var, saved: loss::Saved },
+    SumTo {
+        x: Var,
+    },
+    Mpjpe {
+        pred: Var,
+        target: Var,
+        saved: loss::Saved,
+    },
+    Mpjve {
+        pred: Var,
+        target: Var,
+        saved: loss::Saved,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -91,8 +142,14 @@ impl Tape {
     }
 
     fn push(&mut self, value: Tensor, op: Op, inputs: &[Var]) -> Var {
-        let requires_grad = inputs.iter().any(|v| self.nodes[v.0 as usize].requires_grad);
-        self.nodes.push(Node { value, op, requires_grad });
+        let requires_grad = inputs
+            .iter()
+            .any(|v| self.nodes[v.0 as usize].requires_grad);
+        self.nodes.push(Node {
+            value,
+            op,
+            requires_grad,
+        });
         Var(self.nodes.len() as u32 - 1)
     }
 
@@ -102,7 +159,11 @@ impl Tape {
 
     /// A leaf: an input (requires_grad false) or a trainable value.
     pub fn leaf(&mut self, value: Tensor, requires_grad: bool) -> Var {
-        self.nodes.push(Node { value, op: Op::Leaf, requires_grad });
+        self.nodes.push(Node {
+            value,
+            op: Op::Leaf,
+            requires_grad,
+        });
         Var(self.nodes.len() as u32 - 1)
     }
 
@@ -120,11 +181,34 @@ impl Tape {
     ///
     /// # Errors
     /// On shape mismatch.
-    pub fn matmul(&mut self, a: Var, b: Var, bias: Option<Var>, trans_a: bool, trans_b: bool) -> Result<Var> {
-        let y = matmul::forward(self.value(a), self.value(b), bias.map(|v| self.value(v)), trans_a, trans_b)?;
+    pub fn matmul(
+        &mut self,
+        a: Var,
+        b: Var,
+        bias: Option<Var>,
+        trans_a: bool,
+        trans_b: bool,
+    ) -> Result<Var> {
+        let y = matmul::forward(
+            self.value(a),
+            self.value(b),
+            bias.map(|v| self.value(v)),
+            trans_a,
+            trans_b,
+        )?;
         let mut ins = vec![a, b];
         ins.extend(bias);
-        Ok(self.push(y, Op::MatMul { a, b, bias, trans_a, trans_b }, &ins))
+        Ok(self.push(
+            y,
+            Op::MatMul {
+                a,
+                b,
+                bias,
+                trans_a,
+                trans_b,
+            },
+            &ins,
+        ))
     }
 
     /// PyTorch's Linear: x: [.., in], weight: [out, in], bias: [out].
@@ -207,17 +291,41 @@ impl Tape {
     /// # Errors
     /// On shape mismatch.
     pub fn layernorm(&mut self, x: Var, gamma: Var, beta: Var, eps: f32) -> Result<Var> {
-        let (y, saved) = layernorm::forward(self.value(x), self.value(gamma), self.value(beta), eps)?;
-        Ok(self.push(y, Op::LayerNorm { x, gamma, beta, saved }, &[x, gamma, beta]))
+        let (y, saved) =
+            layernorm::forward(self.value(x), self.value(gamma), self.value(beta), eps)?;
+        Ok(self.push(
+            y,
+            Op::LayerNorm {
+                x,
+                gamma,
+                beta,
+                saved,
+            },
+            &[x, gamma, beta],
+        ))
     }
 
     /// Masked attention (see [`attention`]); `mask` is data, not differentiated.
     ///
     /// # Errors
     /// On shape mismatch.
-    pub fn attention(&mut self, qkv: Var, mask: Option<&Tensor>, geom: AttnGeometry) -> Result<Var> {
+    pub fn attention(
+        &mut self,
+        qkv: Var,
+        mask: Option<&Tensor>,
+        geom: AttnGeometry,
+    ) -> Result<Var> {
         let (o, lse) = attention::forward(self.value(qkv), mask, &geom)?;
-        Ok(self.push(o, Op::Attention { qkv, mask: mask.cloned(), geom, lse }, &[qkv]))
+        Ok(self.push(
+            o,
+            Op::Attention {
+                qkv,
+                mask: mask.cloned(),
+                geom,
+                lse,
+            },
+            &[qkv],
+        ))
     }
 
     /// Permute axes.
@@ -226,7 +334,14 @@ impl Tape {
     /// When perm is not a permutation.
     pub fn permute(&mut self, x: Var, perm: &[usize]) -> Result<Var> {
         let y = copy::permute(self.value(x), perm)?;
-        Ok(self.push(y, Op::Permute { x, perm: perm.to_vec() }, &[x]))
+        Ok(self.push(
+            y,
+            Op::Permute {
+                x,
+                perm: perm.to_vec(),
+            },
+            &[x],
+        ))
     }
 
     /// Concatenate along an axis.
@@ -236,7 +351,14 @@ impl Tape {
     pub fn concat(&mut self, xs: &[Var], axis: usize) -> Result<Var> {
         let ts: Vec<&Tensor> = xs.iter().map(|&v| self.value(v)).collect();
         let y = copy::concat(&ts, axis)?;
-        Ok(self.push(y, Op::Concat { xs: xs.to_vec(), axis }, xs))
+        Ok(self.push(
+            y,
+            Op::Concat {
+                xs: xs.to_vec(),
+                axis,
+            },
+            xs,
+        ))
     }
 
     /// `x[.., start..start+len, ..]` along `axis`.
@@ -289,7 +411,15 @@ impl Tape {
     /// On shape mismatch.
     pub fn mpjpe(&mut self, pred: Var, target: Var, weights: Option<&[f32]>) -> Result<Var> {
         let (y, saved) = loss::mpjpe(self.value(pred), self.value(target), weights)?;
-        Ok(self.push(y, Op::Mpjpe { pred, target, saved }, &[pred, target]))
+        Ok(self.push(
+            y,
+            Op::Mpjpe {
+                pred,
+                target,
+                saved,
+            },
+            &[pred, target],
+        ))
     }
 
     /// MPJVE with optional frame weights [B*T] (host data).
@@ -298,7 +428,15 @@ impl Tape {
     /// On shape mismatch.
     pub fn mpjve(&mut self, pred: Var, target: Var, weights: Option<&[f32]>) -> Result<Var> {
         let (y, saved) = loss::mpjve(self.value(pred), self.value(target), weights)?;
-        Ok(self.push(y, Op::Mpjve { pred, target, saved }, &[pred, target]))
+        Ok(self.push(
+            y,
+            Op::Mpjve {
+                pred,
+                target,
+                saved,
+            },
+            &[pred, target],
+        ))
     }
 
     /// Backward from a scalar ([1]) loss with seed 1.
@@ -308,7 +446,10 @@ impl Tape {
     pub fn backward(&self, loss: Var) -> Result<Grads> {
         let v = self.value(loss);
         if v.numel() != 1 {
-            return Err(Error::shape("backward", format!("loss must hold one value, got {:?}", v.shape())));
+            return Err(Error::shape(
+                "backward",
+                format!("loss must hold one value, got {:?}", v.shape()),
+            ));
         }
         let seed = Tensor::full(&v.device(), v.shape(), 1.0);
         self.backward_with(&[(loss, seed)])
@@ -323,7 +464,14 @@ impl Tape {
         let mut grads: Vec<Option<Tensor>> = vec![None; self.nodes.len()];
         for (v, s) in seeds {
             if s.shape() != self.value(*v).shape() {
-                return Err(Error::shape("backward", format!("seed {:?} for a value of shape {:?}", s.shape(), self.value(*v).shape())));
+                return Err(Error::shape(
+                    "backward",
+                    format!(
+                        "seed {:?} for a value of shape {:?}",
+                        s.shape(),
+                        self.value(*v).shape()
+                    ),
+                ));
             }
             accumulate(&mut grads, *v, s.clone())?;
         }
@@ -343,9 +491,23 @@ impl Tape {
         let val = |v: Var| self.value(v);
         match &node.op {
             Op::Leaf => {}
-            Op::MatMul { a, b, bias, trans_a, trans_b } => {
+            Op::MatMul {
+                a,
+                b,
+                bias,
+                trans_a,
+                trans_b,
+            } => {
                 let need = [self.rg(*a), self.rg(*b), bias.is_some_and(|v| self.rg(v))];
-                let [da, db, dbias] = matmul::backward(g, val(*a), val(*b), bias.is_some(), *trans_a, *trans_b, need)?;
+                let [da, db, dbias] = matmul::backward(
+                    g,
+                    val(*a),
+                    val(*b),
+                    bias.is_some(),
+                    *trans_a,
+                    *trans_b,
+                    need,
+                )?;
                 acc_opt(grads, *a, da)?;
                 acc_opt(grads, *b, db)?;
                 if let Some(bv) = bias {
@@ -353,7 +515,8 @@ impl Tape {
                 }
             }
             Op::Binary { a, b, op } => {
-                let [da, db] = binary::backward(g, val(*a), val(*b), *op, [self.rg(*a), self.rg(*b)])?;
+                let [da, db] =
+                    binary::backward(g, val(*a), val(*b), *op, [self.rg(*a), self.rg(*b)])?;
                 acc_opt(grads, *a, da)?;
                 acc_opt(grads, *b, db)?;
             }
@@ -372,9 +535,15 @@ impl Tape {
                     }
                 }
             }
-            Op::LayerNorm { x, gamma, beta, saved } => {
+            Op::LayerNorm {
+                x,
+                gamma,
+                beta,
+                saved,
+            } => {
                 let need_affine = self.rg(*gamma) || self.rg(*beta);
-                let (dx, affine) = layernorm::backward(g, val(*x), val(*gamma), saved, self.rg(*x), need_affine)?;
+                let (dx, affine) =
+                    layernorm::backward(g, val(*x), val(*gamma), saved, self.rg(*x), need_affine)?;
                 acc_opt(grads, *x, dx)?;
                 if let Some((dg, db)) = affine {
                     if self.rg(*gamma) {
@@ -385,7 +554,12 @@ impl Tape {
                     }
                 }
             }
-            Op::Attention { qkv, mask, geom, lse } => {
+            Op::Attention {
+                qkv,
+                mask,
+                geom,
+                lse,
+            } => {
                 let d = attention::backward(g, val(*qkv), mask.as_ref(), &node.value, lse, geom)?;
                 accumulate(grads, *qkv, d)?;
             }
@@ -416,9 +590,17 @@ impl Tape {
                 let zeros = Tensor::zeros(&g.device(), val(*x).shape());
                 accumulate(grads, *x, binary::forward(&zeros, g, BinaryOp::Add)?)?;
             }
-            Op::Mpjpe { pred, target, saved } => {
+            Op::Mpjpe {
+                pred,
+                target,
+                saved,
+            } => {
                 if self.rg(*pred) {
-                    accumulate(grads, *pred, loss::mpjpe_backward(g, val(*pred), val(*target), saved)?)?;
+                    accumulate(
+                        grads,
+                        *pred,
+                        loss::mpjpe_backward(g, val(*pred), val(*target), saved)?,
+                    )?;
                 }
                 if self.rg(*target) {
                     // d/dtarget = -d/dpred.
@@ -426,9 +608,17 @@ impl Tape {
                     accumulate(grads, *target, unary::forward(&d, UnaryOp::Scale(-1.0))?)?;
                 }
             }
-            Op::Mpjve { pred, target, saved } => {
+            Op::Mpjve {
+                pred,
+                target,
+                saved,
+            } => {
                 if self.rg(*pred) {
-                    accumulate(grads, *pred, loss::mpjve_backward(g, val(*pred), val(*target), saved)?)?;
+                    accumulate(
+                        grads,
+                        *pred,
+                        loss::mpjve_backward(g, val(*pred), val(*target), saved)?,
+                    )?;
                 }
                 if self.rg(*target) {
                     let d = loss::mpjve_backward(g, val(*pred), val(*target), saved)?;

@@ -39,11 +39,24 @@ pub struct Asf {
 }
 
 fn perr(path: &Path, line: usize, msg: impl Into<String>) -> Error {
-    Error::Parse { path: path.to_path_buf(), position: format!("line {line}"), msg: msg.into() }
+    Error::Parse {
+        path: path.to_path_buf(),
+        position: format!("line {line}"),
+        msg: msg.into(),
+    }
 }
 
 fn num(path: &Path, line: usize, t: &str, what: &str) -> Result<f64> {
-    let v: f64 = t.trim_matches(|c| c == '(' || c == ')').parse().map_err(|_| perr(path, line, format!("expected a number for {what}, found `{t}`")))?;
+    let v: f64 = t
+        .trim_matches(|c| c == '(' || c == ')')
+        .parse()
+        .map_err(|_| {
+            perr(
+                path,
+                line,
+                format!("expected a number for {what}, found `{t}`"),
+            )
+        })?;
     if !v.is_finite() {
         return Err(perr(path, line, format!("{what}: value {v} is not finite")));
     }
@@ -81,7 +94,10 @@ fn ordered(order: &[usize], angles: &[f64]) -> DMat3 {
 /// # Errors
 /// On I/O failure or malformed content (file and line named).
 pub fn read_asf(path: &Path) -> Result<Asf> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     parse_asf(path, &text)
 }
 
@@ -93,7 +109,8 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
     let mut section = String::new();
     let (mut length_mult, mut degrees) = (1.0, true);
     let mut root_order = vec![0, 1, 2, 3, 4, 5];
-    let (mut root_axis_order, mut root_orient, mut root_position) = (vec![0, 1, 2], [0.0; 3], DVec3::ZERO);
+    let (mut root_axis_order, mut root_orient, mut root_position) =
+        (vec![0, 1, 2], [0.0; 3], DVec3::ZERO);
     struct Raw {
         name: String,
         direction: DVec3,
@@ -134,13 +151,25 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
                             match (t.chars().next(), a) {
                                 (Some('t'), Some(a)) => Ok(a),
                                 (Some('r'), Some(a)) => Ok(3 + a),
-                                _ => Err(perr(path, ln, format!("root order: unknown channel `{t}`"))),
+                                _ => Err(perr(
+                                    path,
+                                    ln,
+                                    format!("root order: unknown channel `{t}`"),
+                                )),
                             }
                         })
                         .collect::<Result<_>>()?
                 }
-                "axis" if toks.len() > 1 => root_axis_order = toks[1].chars().filter_map(axis_index).collect(),
-                "position" if toks.len() > 3 => root_position = DVec3::new(num(path, ln, toks[1], "root position")?, num(path, ln, toks[2], "root position")?, num(path, ln, toks[3], "root position")?),
+                "axis" if toks.len() > 1 => {
+                    root_axis_order = toks[1].chars().filter_map(axis_index).collect()
+                }
+                "position" if toks.len() > 3 => {
+                    root_position = DVec3::new(
+                        num(path, ln, toks[1], "root position")?,
+                        num(path, ln, toks[2], "root position")?,
+                        num(path, ln, toks[3], "root position")?,
+                    )
+                }
                 "orientation" if toks.len() > 3 => {
                     for k in 0..3 {
                         root_orient[k] = num(path, ln, toks[k + 1], "root orientation")?;
@@ -149,19 +178,38 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
                 _ => {}
             },
             "bonedata" => match toks[0] {
-                "begin" => cur = Some(Raw { name: String::new(), direction: DVec3::ZERO, length: 0.0, axis: [0.0; 3], axis_order: vec![0, 1, 2], dof: vec![] }),
+                "begin" => {
+                    cur = Some(Raw {
+                        name: String::new(),
+                        direction: DVec3::ZERO,
+                        length: 0.0,
+                        axis: [0.0; 3],
+                        axis_order: vec![0, 1, 2],
+                        dof: vec![],
+                    })
+                }
                 "end" => {
-                    let b = cur.take().ok_or_else(|| perr(path, ln, "`end` without `begin`"))?;
+                    let b = cur
+                        .take()
+                        .ok_or_else(|| perr(path, ln, "`end` without `begin`"))?;
                     if b.name.is_empty() {
                         return Err(perr(path, ln, "bone without a name"));
                     }
                     raws.push(b);
                 }
                 key => {
-                    let b = cur.as_mut().ok_or_else(|| perr(path, ln, format!("`{key}` outside a begin/end block")))?;
+                    let b = cur.as_mut().ok_or_else(|| {
+                        perr(path, ln, format!("`{key}` outside a begin/end block"))
+                    })?;
                     match key {
                         "name" if toks.len() > 1 => b.name = toks[1].to_string(),
-                        "direction" if toks.len() > 3 => b.direction = DVec3::new(num(path, ln, toks[1], "direction")?, num(path, ln, toks[2], "direction")?, num(path, ln, toks[3], "direction")?),
+                        "direction" if toks.len() > 3 => {
+                            b.direction = DVec3::new(
+                                num(path, ln, toks[1], "direction")?,
+                                num(path, ln, toks[2], "direction")?,
+                                num(path, ln, toks[3], "direction")?,
+                            )
+                        }
                         "length" if toks.len() > 1 => b.length = num(path, ln, toks[1], "length")?,
                         "axis" if toks.len() > 4 => {
                             for k in 0..3 {
@@ -176,7 +224,14 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
                                     "rx" => Ok(0),
                                     "ry" => Ok(1),
                                     "rz" => Ok(2),
-                                    o => Err(perr(path, ln, format!("bone {}: unsupported dof `{o}` (rx, ry, rz)", b.name))),
+                                    o => Err(perr(
+                                        path,
+                                        ln,
+                                        format!(
+                                            "bone {}: unsupported dof `{o}` (rx, ry, rz)",
+                                            b.name
+                                        ),
+                                    )),
                                 })
                                 .collect::<Result<_>>()?
                         }
@@ -186,25 +241,46 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
             },
             "hierarchy" => {
                 if toks[0] != "begin" && toks[0] != "end" {
-                    children.push((ln, toks[0].to_string(), toks[1..].iter().map(|s| s.to_string()).collect()));
+                    children.push((
+                        ln,
+                        toks[0].to_string(),
+                        toks[1..].iter().map(|s| s.to_string()).collect(),
+                    ));
                 }
             }
             _ => {}
         }
     }
     if !seen_any {
-        return Err(perr(path, 1, "empty file; an ASF skeleton starts with :version / :units / :root"));
+        return Err(perr(
+            path,
+            1,
+            "empty file; an ASF skeleton starts with :version / :units / :root",
+        ));
     }
     if raws.is_empty() {
         return Err(perr(path, 1, "no :bonedata bones found"));
     }
     let ang = |v: f64| if degrees { v.to_radians() } else { v };
-    let index: HashMap<String, usize> = raws.iter().enumerate().map(|(i, b)| (b.name.clone(), i)).collect();
+    let index: HashMap<String, usize> = raws
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (b.name.clone(), i))
+        .collect();
     let mut parent: Vec<Option<Option<usize>>> = vec![None; raws.len()];
     for (ln, p, cs) in &children {
-        let pi = if p == "root" { None } else { Some(*index.get(p).ok_or_else(|| perr(path, *ln, format!("hierarchy names unknown bone `{p}`")))?) };
+        let pi =
+            if p == "root" {
+                None
+            } else {
+                Some(*index.get(p).ok_or_else(|| {
+                    perr(path, *ln, format!("hierarchy names unknown bone `{p}`"))
+                })?)
+            };
         for c in cs {
-            let ci = *index.get(c).ok_or_else(|| perr(path, *ln, format!("hierarchy names unknown bone `{c}`")))?;
+            let ci = *index
+                .get(c)
+                .ok_or_else(|| perr(path, *ln, format!("hierarchy names unknown bone `{c}`")))?;
             parent[ci] = Some(pi);
         }
     }
@@ -218,7 +294,13 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
                 continue;
             }
             match parent[i] {
-                None => return Err(perr(path, 1, format!("bone {} is not in the :hierarchy", raws[i].name))),
+                None => {
+                    return Err(perr(
+                        path,
+                        1,
+                        format!("bone {} is not in the :hierarchy", raws[i].name),
+                    ))
+                }
                 Some(None) => {}
                 Some(Some(p)) if placed[p] => {}
                 Some(Some(_)) => continue,
@@ -269,7 +351,10 @@ pub struct Amc {
 /// # Errors
 /// On I/O failure, malformed lines, unknown bones or wrong value counts.
 pub fn read_amc(path: &Path, asf: &Asf) -> Result<Amc> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     parse_amc(path, &text, asf)
 }
 
@@ -278,7 +363,12 @@ pub fn read_amc(path: &Path, asf: &Asf) -> Result<Amc> {
 /// # Errors
 /// As [`read_amc`].
 pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
-    let index: HashMap<&str, usize> = asf.bones.iter().enumerate().map(|(i, b)| (b.name.as_str(), i)).collect();
+    let index: HashMap<&str, usize> = asf
+        .bones
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (b.name.as_str(), i))
+        .collect();
     let (mut root, mut bones): (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>) = (Vec::new(), Vec::new());
     let mut in_frame = false;
     for (i, line) in text.lines().enumerate() {
@@ -295,24 +385,58 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
             continue;
         }
         if !in_frame {
-            return Err(perr(path, ln, format!("expected a frame number before `{}`", toks[0])));
+            return Err(perr(
+                path,
+                ln,
+                format!("expected a frame number before `{}`", toks[0]),
+            ));
         }
-        let vals: Vec<f64> = toks[1..].iter().map(|t| num(path, ln, t, toks[0])).collect::<Result<_>>()?;
+        let vals: Vec<f64> = toks[1..]
+            .iter()
+            .map(|t| num(path, ln, t, toks[0]))
+            .collect::<Result<_>>()?;
         if toks[0] == "root" {
             if vals.len() != asf.root_order.len() {
-                return Err(perr(path, ln, format!("root has {} values; the skeleton's root order has {}", vals.len(), asf.root_order.len())));
+                return Err(perr(
+                    path,
+                    ln,
+                    format!(
+                        "root has {} values; the skeleton's root order has {}",
+                        vals.len(),
+                        asf.root_order.len()
+                    ),
+                ));
             }
             *root.last_mut().unwrap() = vals;
         } else {
-            let b = *index.get(toks[0]).ok_or_else(|| perr(path, ln, format!("bone `{}` is not in {}", toks[0], asf.path.display())))?;
+            let b = *index.get(toks[0]).ok_or_else(|| {
+                perr(
+                    path,
+                    ln,
+                    format!("bone `{}` is not in {}", toks[0], asf.path.display()),
+                )
+            })?;
             if vals.len() != asf.bones[b].dof.len() {
-                return Err(perr(path, ln, format!("bone {} has {} values; its dof in the skeleton has {}", toks[0], vals.len(), asf.bones[b].dof.len())));
+                return Err(perr(
+                    path,
+                    ln,
+                    format!(
+                        "bone {} has {} values; its dof in the skeleton has {}",
+                        toks[0],
+                        vals.len(),
+                        asf.bones[b].dof.len()
+                    ),
+                ));
             }
             bones.last_mut().unwrap()[b] = vals;
         }
     }
     if root.is_empty() {
-        return Err(perr(path, 1, "no frames (an AMC file lists a frame number, then one line per bone)"));
+        return Err(perr(
+            path,
+            1,
+            "no frames (an AMC file lists a frame number, then one line per bone)",
+        ));
     }
     Ok(Amc { root, bones })
 }
@@ -320,7 +444,9 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
 impl Asf {
     /// Joint names: `root`, then each bone's end point by bone name.
     pub fn names(&self) -> Vec<String> {
-        std::iter::once("root".to_string()).chain(self.bones.iter().map(|b| b.name.clone())).collect()
+        std::iter::once("root".to_string())
+            .chain(self.bones.iter().map(|b| b.name.clone()))
+            .collect()
     }
 
     /// World positions per frame: [root, bone ends...] in ASF units and axes.
@@ -364,14 +490,32 @@ impl Asf {
 /// # Errors
 /// When the folder cannot be read or no `.asf` matches.
 pub fn find_asf(amc: &Path) -> Result<PathBuf> {
-    let dir = amc.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = amc
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let stem = amc.file_stem().and_then(|s| s.to_str()).unwrap_or("");
     let mut best: Option<(usize, PathBuf)> = None;
     let mut found = Vec::new();
-    for e in std::fs::read_dir(dir).map_err(|err| Error::Io { path: dir.to_path_buf(), err })? {
-        let p = e.map_err(|err| Error::Io { path: dir.to_path_buf(), err })?.path();
-        if p.extension().and_then(|x| x.to_str()).is_some_and(|x| x.eq_ignore_ascii_case("asf")) {
-            let s = p.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string();
+    for e in std::fs::read_dir(dir).map_err(|err| Error::Io {
+        path: dir.to_path_buf(),
+        err,
+    })? {
+        let p = e
+            .map_err(|err| Error::Io {
+                path: dir.to_path_buf(),
+                err,
+            })?
+            .path();
+        if p.extension()
+            .and_then(|x| x.to_str())
+            .is_some_and(|x| x.eq_ignore_ascii_case("asf"))
+        {
+            let s = p
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("")
+                .to_string();
             found.push(s.clone());
             if stem.starts_with(&s) && best.as_ref().is_none_or(|(n, _)| s.len() > *n) {
                 best = Some((s.len(), p));

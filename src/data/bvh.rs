@@ -47,17 +47,35 @@ struct Tokens<'a> {
 
 impl<'a> Tokens<'a> {
     fn new(path: &'a Path, text: &'a str) -> Self {
-        let items = text.lines().enumerate().flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t))).collect();
-        Tokens { path, items, pos: 0 }
+        let items = text
+            .lines()
+            .enumerate()
+            .flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t)))
+            .collect();
+        Tokens {
+            path,
+            items,
+            pos: 0,
+        }
     }
     fn line(&self) -> usize {
-        self.items.get(self.pos.min(self.items.len().saturating_sub(1))).map_or(0, |t| t.0)
+        self.items
+            .get(self.pos.min(self.items.len().saturating_sub(1)))
+            .map_or(0, |t| t.0)
     }
     fn err(&self, msg: impl Into<String>) -> Error {
-        Error::Parse { path: self.path.to_path_buf(), position: format!("line {}", self.line()), msg: msg.into() }
+        Error::Parse {
+            path: self.path.to_path_buf(),
+            position: format!("line {}", self.line()),
+            msg: msg.into(),
+        }
     }
     fn next(&mut self, what: &str) -> Result<&'a str> {
-        let t = self.items.get(self.pos).map(|t| t.1).ok_or_else(|| self.err(format!("file ends where {what} was expected")))?;
+        let t = self
+            .items
+            .get(self.pos)
+            .map(|t| t.1)
+            .ok_or_else(|| self.err(format!("file ends where {what} was expected")))?;
         self.pos += 1;
         Ok(t)
     }
@@ -101,7 +119,10 @@ impl<'a> Tokens<'a> {
 /// # Errors
 /// On I/O failure or malformed content (the error names the file and line).
 pub fn read(path: &Path) -> Result<Bvh> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     parse(path, &text)
 }
 
@@ -112,7 +133,11 @@ pub fn read(path: &Path) -> Result<Bvh> {
 pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     let mut tk = Tokens::new(path, text);
     if tk.items.is_empty() {
-        return Err(Error::Parse { path: path.to_path_buf(), position: "line 1".into(), msg: "empty file; a BVH file starts with HIERARCHY".into() });
+        return Err(Error::Parse {
+            path: path.to_path_buf(),
+            position: "line 1".into(),
+            msg: "empty file; a BVH file starts with HIERARCHY".into(),
+        });
     }
     tk.expect("HIERARCHY")?;
     let mut joints: Vec<BvhJoint> = Vec::new();
@@ -148,37 +173,66 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
         // Every frame must be on its own line with exactly n_values numbers.
         if let Some(&(line, _)) = tk.items.get(tk.pos) {
             if line == tk.items[tk.pos - 1].0 {
-                return Err(tk.err(format!("frame {f} has more than the {n_values} values the hierarchy declares")));
+                return Err(tk.err(format!(
+                    "frame {f} has more than the {n_values} values the hierarchy declares"
+                )));
             }
         }
         let end_line = tk.items[tk.pos - 1].0;
         if n_values > 0 && end_line != start_line {
-            return Err(Error::Parse { path: path.to_path_buf(), position: format!("line {start_line}"), msg: format!("frame {f} has fewer than the {n_values} values the hierarchy declares") });
+            return Err(Error::Parse {
+                path: path.to_path_buf(),
+                position: format!("line {start_line}"),
+                msg: format!(
+                    "frame {f} has fewer than the {n_values} values the hierarchy declares"
+                ),
+            });
         }
         frames.push(row);
     }
     if tk.peek().is_some() {
-        return Err(tk.err(format!("unexpected data after the {n_frames} declared frames")));
+        return Err(tk.err(format!(
+            "unexpected data after the {n_frames} declared frames"
+        )));
     }
-    Ok(Bvh { joints, frames, frame_time })
+    Ok(Bvh {
+        joints,
+        frames,
+        frame_time,
+    })
 }
 
-fn parse_joint(tk: &mut Tokens, joints: &mut Vec<BvhJoint>, parent: Option<usize>, n_values: &mut usize, end_site: bool) -> Result<()> {
+fn parse_joint(
+    tk: &mut Tokens,
+    joints: &mut Vec<BvhJoint>,
+    parent: Option<usize>,
+    n_values: &mut usize,
+    end_site: bool,
+) -> Result<()> {
     let name = if end_site {
         tk.expect("Site")?;
-        format!("{}_end", parent.map(|p| joints[p].name.clone()).unwrap_or_default())
+        format!(
+            "{}_end",
+            parent.map(|p| joints[p].name.clone()).unwrap_or_default()
+        )
     } else {
         tk.next("a joint name")?.to_string()
     };
     tk.expect("{")?;
     tk.expect("OFFSET")?;
-    let offset = DVec3::new(tk.number("OFFSET x")?, tk.number("OFFSET y")?, tk.number("OFFSET z")?);
+    let offset = DVec3::new(
+        tk.number("OFFSET x")?,
+        tk.number("OFFSET y")?,
+        tk.number("OFFSET z")?,
+    );
     let mut channels = Vec::new();
     if !end_site {
         tk.expect("CHANNELS")?;
         let n = tk.count("the channel count")?;
         if n > 6 {
-            return Err(tk.err(format!("joint {name}: {n} channels; at most 6 (3 positions, 3 rotations)")));
+            return Err(tk.err(format!(
+                "joint {name}: {n} channels; at most 6 (3 positions, 3 rotations)"
+            )));
         }
         for _ in 0..n {
             let c = tk.next("a channel name")?;
@@ -195,22 +249,37 @@ fn parse_joint(tk: &mut Tokens, joints: &mut Vec<BvhJoint>, parent: Option<usize
                 Channel::Rot(axis)
             } else {
                 tk.pos -= 1;
-                return Err(tk.err(format!("joint {name}: unknown channel `{c}` (expected Xposition ... Zrotation)")));
+                return Err(tk.err(format!(
+                    "joint {name}: unknown channel `{c}` (expected Xposition ... Zrotation)"
+                )));
             });
         }
     }
     let idx = joints.len();
-    joints.push(BvhJoint { name, parent, offset, channels: channels.clone(), first_value: *n_values });
+    joints.push(BvhJoint {
+        name,
+        parent,
+        offset,
+        channels: channels.clone(),
+        first_value: *n_values,
+    });
     *n_values += channels.len();
     loop {
         let t = tk.next("`JOINT`, `End Site` or `}`")?;
         match t {
             "}" => return Ok(()),
-            _ if t.eq_ignore_ascii_case("JOINT") && !end_site => parse_joint(tk, joints, Some(idx), n_values, false)?,
-            _ if t.eq_ignore_ascii_case("End") && !end_site => parse_joint(tk, joints, Some(idx), n_values, true)?,
+            _ if t.eq_ignore_ascii_case("JOINT") && !end_site => {
+                parse_joint(tk, joints, Some(idx), n_values, false)?
+            }
+            _ if t.eq_ignore_ascii_case("End") && !end_site => {
+                parse_joint(tk, joints, Some(idx), n_values, true)?
+            }
             _ => {
                 tk.pos -= 1;
-                return Err(tk.err(format!("expected `JOINT`, `End Site` or `}}` inside {}, found `{t}`", joints[idx].name)));
+                return Err(tk.err(format!(
+                    "expected `JOINT`, `End Site` or `}}` inside {}, found `{t}`",
+                    joints[idx].name
+                )));
             }
         }
     }
@@ -272,7 +341,17 @@ impl Bvh {
             return false;
         }
         let rot_values = |row: &[f64]| -> Vec<f64> {
-            self.joints.iter().flat_map(|j| j.channels.iter().enumerate().filter(|(_, c)| matches!(c, Channel::Rot(_))).map(|(k, _)| row[j.first_value + k]).collect::<Vec<_>>()).collect()
+            self.joints
+                .iter()
+                .flat_map(|j| {
+                    j.channels
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| matches!(c, Channel::Rot(_)))
+                        .map(|(k, _)| row[j.first_value + k])
+                        .collect::<Vec<_>>()
+                })
+                .collect()
         };
         let whole = |v: &[f64]| v.iter().all(|x| x.fract() == 0.0);
         whole(&rot_values(&self.frames[0])) && !whole(&rot_values(&self.frames[1]))

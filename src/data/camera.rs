@@ -27,7 +27,11 @@ impl Camera {
     /// Pixel coordinates and depth of a world point.
     pub fn project(&self, x: DVec3) -> (f64, f64, f64) {
         let c = self.to_camera(x);
-        (self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy, c.z)
+        (
+            self.fx * c.x / c.z + self.cx,
+            self.fy * c.y / c.z + self.cy,
+            c.z,
+        )
     }
 
     /// The camera centre in world coordinates.
@@ -37,7 +41,11 @@ impl Camera {
 
     /// The 3x4 projection matrix P = K [R | t], row-major.
     pub fn projection(&self) -> [[f64; 4]; 3] {
-        let k = [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]];
+        let k = [
+            [self.fx, 0.0, self.cx],
+            [0.0, self.fy, self.cy],
+            [0.0, 0.0, 1.0],
+        ];
         let rt = |i: usize, j: usize| if j < 3 { self.r.col(j)[i] } else { self.t[i] };
         let mut p = [[0.0; 4]; 3];
         for (i, row) in p.iter_mut().enumerate() {
@@ -51,7 +59,12 @@ impl Camera {
     /// Flatten as [fx, fy, cx, cy, R row-major (9), t (3), width, height] (18 values).
     pub fn to_array(&self) -> [f32; 18] {
         let mut a = [0.0f32; 18];
-        a[..4].copy_from_slice(&[self.fx as f32, self.fy as f32, self.cx as f32, self.cy as f32]);
+        a[..4].copy_from_slice(&[
+            self.fx as f32,
+            self.fy as f32,
+            self.cx as f32,
+            self.cy as f32,
+        ]);
         for i in 0..3 {
             for j in 0..3 {
                 a[4 + 3 * i + j] = self.r.col(j)[i] as f32;
@@ -66,8 +79,20 @@ impl Camera {
     /// Inverse of [`Camera::to_array`].
     pub fn from_array(a: &[f32]) -> Camera {
         let g = |i: usize| a[i] as f64;
-        let r = DMat3::from_cols(DVec3::new(g(4), g(7), g(10)), DVec3::new(g(5), g(8), g(11)), DVec3::new(g(6), g(9), g(12)));
-        Camera { fx: g(0), fy: g(1), cx: g(2), cy: g(3), r, t: DVec3::new(g(13), g(14), g(15)), size: (g(16), g(17)) }
+        let r = DMat3::from_cols(
+            DVec3::new(g(4), g(7), g(10)),
+            DVec3::new(g(5), g(8), g(11)),
+            DVec3::new(g(6), g(9), g(12)),
+        );
+        Camera {
+            fx: g(0),
+            fy: g(1),
+            cx: g(2),
+            cy: g(3),
+            r,
+            t: DVec3::new(g(13), g(14), g(15)),
+            size: (g(16), g(17)),
+        }
     }
 }
 

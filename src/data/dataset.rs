@@ -22,7 +22,9 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 /// Which part of the data a clip belongs to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Split {
     Train,
@@ -54,7 +56,12 @@ pub struct SplitConfig {
 
 impl Default for SplitConfig {
     fn default() -> Self {
-        SplitConfig { test: 0.3, val: 0.2, by_subject: false, seed: 0 }
+        SplitConfig {
+            test: 0.3,
+            val: 0.2,
+            by_subject: false,
+            seed: 0,
+        }
     }
 }
 
@@ -65,7 +72,16 @@ pub fn subject_of(name: &str) -> &str {
 
 /// Assign each clip a split, deterministically.
 pub fn split_clips(names: &[String], cfg: &SplitConfig) -> Vec<Split> {
-    let keys: Vec<String> = names.iter().map(|n| if cfg.by_subject { subject_of(n).to_string() } else { n.clone() }).collect();
+    let keys: Vec<String> = names
+        .iter()
+        .map(|n| {
+            if cfg.by_subject {
+                subject_of(n).to_string()
+            } else {
+                n.clone()
+            }
+        })
+        .collect();
     let mut uniq: Vec<String> = keys.clone();
     uniq.sort();
     uniq.dedup();
@@ -77,7 +93,18 @@ pub fn split_clips(names: &[String], cfg: &SplitConfig) -> Vec<Split> {
     let of: HashMap<&String, Split> = uniq
         .iter()
         .enumerate()
-        .map(|(i, k)| (k, if i < n_test { Split::Test } else if i < n_test + n_val { Split::Val } else { Split::Train }))
+        .map(|(i, k)| {
+            (
+                k,
+                if i < n_test {
+                    Split::Test
+                } else if i < n_test + n_val {
+                    Split::Val
+                } else {
+                    Split::Train
+                },
+            )
+        })
         .collect();
     keys.iter().map(|k| of[k]).collect()
 }
@@ -114,8 +141,17 @@ pub const SHARD: usize = 256;
 ///
 /// # Errors
 /// On rig errors or write failures.
-pub fn write(out: &Path, clips: &[Motion3d], rig_cfg: &RigConfig, split_cfg: &SplitConfig, progress: &mut dyn FnMut(usize, usize)) -> Result<Manifest> {
-    std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
+pub fn write(
+    out: &Path,
+    clips: &[Motion3d],
+    rig_cfg: &RigConfig,
+    split_cfg: &SplitConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Manifest> {
+    std::fs::create_dir_all(out).map_err(|err| Error::Io {
+        path: out.to_path_buf(),
+        err,
+    })?;
     let names: Vec<String> = clips.iter().map(|c| c.name.clone()).collect();
     let splits = split_clips(&names, split_cfg);
     let mut per_split: BTreeMap<Split, Vec<Window>> = BTreeMap::new();
@@ -149,7 +185,14 @@ pub fn write(out: &Path, clips: &[Motion3d], rig_cfg: &RigConfig, split_cfg: &Sp
         }
         shards.insert(split, files);
     }
-    let m = Manifest { format: "sta-tfm-dataset-1".into(), rig: rig_cfg.clone(), split: split_cfg.clone(), clips: infos, shards, windows };
+    let m = Manifest {
+        format: "sta-tfm-dataset-1".into(),
+        rig: rig_cfg.clone(),
+        split: split_cfg.clone(),
+        clips: infos,
+        shards,
+        windows,
+    };
     let json = serde_json::to_string_pretty(&m).map_err(|e| Error::Invalid(e.to_string()))?;
     weights::write_atomic(&out.join("dataset.json"), json.as_bytes())?;
     Ok(m)
@@ -157,7 +200,11 @@ pub fn write(out: &Path, clips: &[Motion3d], rig_cfg: &RigConfig, split_cfg: &Sp
 
 fn write_shard(path: &Path, ws: &[Window], cfg: &RigConfig) -> Result<()> {
     let (n, v, t) = (ws.len(), cfg.views, cfg.window);
-    let cat = |f: &dyn Fn(&Window) -> &[f32]| ws.iter().flat_map(|w| f(w).iter().copied()).collect::<Vec<f32>>();
+    let cat = |f: &dyn Fn(&Window) -> &[f32]| {
+        ws.iter()
+            .flat_map(|w| f(w).iter().copied())
+            .collect::<Vec<f32>>()
+    };
     let tensors: Vec<(String, Vec<usize>, Vec<f32>)> = vec![
         ("x2d".into(), vec![n, v, t, J, 3], cat(&|w| &w.x2d)),
         ("x2d_px".into(), vec![n, v, t, J, 3], cat(&|w| &w.x2d_px)),
@@ -166,10 +213,21 @@ fn write_shard(path: &Path, ws: &[Window], cfg: &RigConfig) -> Result<()> {
         ("target".into(), vec![n, t, J, 3], cat(&|w| &w.target)),
         ("target_m".into(), vec![n, t, J, 3], cat(&|w| &w.target_m)),
         ("cameras".into(), vec![n, v, 18], cat(&|w| &w.cameras)),
-        ("clip".into(), vec![n], ws.iter().map(|w| w.clip as f32).collect()),
-        ("start".into(), vec![n], ws.iter().map(|w| w.start as f32).collect()),
+        (
+            "clip".into(),
+            vec![n],
+            ws.iter().map(|w| w.clip as f32).collect(),
+        ),
+        (
+            "start".into(),
+            vec![n],
+            ws.iter().map(|w| w.start as f32).collect(),
+        ),
     ];
-    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors.iter().map(|(a, b, c)| (a.clone(), b.clone(), c.as_slice())).collect();
+    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors
+        .iter()
+        .map(|(a, b, c)| (a.clone(), b.clone(), c.as_slice()))
+        .collect();
     let meta = HashMap::from([("format".to_string(), "sta-tfm-dataset-1".to_string())]);
     weights::write(path, &refs, &meta)
 }
@@ -188,9 +246,19 @@ impl Dataset {
     /// When the manifest is missing or malformed.
     pub fn open(dir: &Path) -> Result<Dataset> {
         let p = dir.join("dataset.json");
-        let text = std::fs::read_to_string(&p).map_err(|err| Error::Io { path: p.clone(), err })?;
-        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| Error::Parse { path: p.clone(), position: format!("line {}", e.line()), msg: e.to_string() })?;
-        Ok(Dataset { dir: dir.to_path_buf(), manifest })
+        let text = std::fs::read_to_string(&p).map_err(|err| Error::Io {
+            path: p.clone(),
+            err,
+        })?;
+        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| Error::Parse {
+            path: p.clone(),
+            position: format!("line {}", e.line()),
+            msg: e.to_string(),
+        })?;
+        Ok(Dataset {
+            dir: dir.to_path_buf(),
+            manifest,
+        })
     }
 
     /// Every window of a split, in file order.
@@ -205,24 +273,73 @@ impl Dataset {
             let path = self.dir.join(name);
             let f = weights::read(&path)?;
             let get = |k: &str, per: usize| -> Result<&[f32]> {
-                let tns = f.tensors.get(k).ok_or_else(|| Error::Parse { path: path.clone(), position: "tensors".into(), msg: format!("no tensor `{k}`") })?;
+                let tns = f.tensors.get(k).ok_or_else(|| Error::Parse {
+                    path: path.clone(),
+                    position: "tensors".into(),
+                    msg: format!("no tensor `{k}`"),
+                })?;
                 if per == 0 || tns.data.len() % per != 0 {
-                    return Err(Error::Parse { path: path.clone(), position: format!("tensor {k}"), msg: format!("shape {:?} is not a whole number of windows of {per}", tns.shape) });
+                    return Err(Error::Parse {
+                        path: path.clone(),
+                        position: format!("tensor {k}"),
+                        msg: format!(
+                            "shape {:?} is not a whole number of windows of {per}",
+                            tns.shape
+                        ),
+                    });
                 }
                 Ok(&tns.data)
             };
-            let sizes = [v * t * J * 3, v * t * J * 3, v * t, t, t * J * 3, t * J * 3, v * 18, 1, 1];
-            let keys = ["x2d", "x2d_px", "mask", "frame_weight", "target", "target_m", "cameras", "clip", "start"];
-            let data: Vec<&[f32]> = keys.iter().zip(sizes).map(|(k, s)| get(k, s)).collect::<Result<_>>()?;
+            let sizes = [
+                v * t * J * 3,
+                v * t * J * 3,
+                v * t,
+                t,
+                t * J * 3,
+                t * J * 3,
+                v * 18,
+                1,
+                1,
+            ];
+            let keys = [
+                "x2d",
+                "x2d_px",
+                "mask",
+                "frame_weight",
+                "target",
+                "target_m",
+                "cameras",
+                "clip",
+                "start",
+            ];
+            let data: Vec<&[f32]> = keys
+                .iter()
+                .zip(sizes)
+                .map(|(k, s)| get(k, s))
+                .collect::<Result<_>>()?;
             let n = data[7].len();
             for (k, d) in keys.iter().zip(&data) {
                 if d.len() / sizes[keys.iter().position(|x| x == k).unwrap()] != n {
-                    return Err(Error::Parse { path: path.clone(), position: format!("tensor {k}"), msg: format!("holds a different number of windows than `clip` ({n})") });
+                    return Err(Error::Parse {
+                        path: path.clone(),
+                        position: format!("tensor {k}"),
+                        msg: format!("holds a different number of windows than `clip` ({n})"),
+                    });
                 }
             }
             for i in 0..n {
                 let sl = |k: usize| data[k][i * sizes[k]..(i + 1) * sizes[k]].to_vec();
-                out.push(Window { x2d: sl(0), x2d_px: sl(1), mask: sl(2), frame_weight: sl(3), target: sl(4), target_m: sl(5), cameras: sl(6), clip: data[7][i] as usize, start: data[8][i] as usize });
+                out.push(Window {
+                    x2d: sl(0),
+                    x2d_px: sl(1),
+                    mask: sl(2),
+                    frame_weight: sl(3),
+                    target: sl(4),
+                    target_m: sl(5),
+                    cameras: sl(6),
+                    clip: data[7][i] as usize,
+                    start: data[8][i] as usize,
+                });
             }
         }
         Ok(out)

@@ -49,7 +49,11 @@ impl Units {
             "mm" => Units::MetresPer(0.001),
             "inch" | "in" => Units::MetresPer(0.0254),
             "cmu" => Units::MetresPer(0.0254 / 0.45),
-            o => Units::MetresPer(o.parse().ok().filter(|v: &f64| *v > 0.0).ok_or_else(|| Error::Invalid(format!("units {o:?}: auto, m, cm, mm, inch, cmu or metres per unit")))?),
+            o => Units::MetresPer(o.parse().ok().filter(|v: &f64| *v > 0.0).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "units {o:?}: auto, m, cm, mm, inch, cmu or metres per unit"
+                ))
+            })?),
         })
     }
 }
@@ -72,7 +76,14 @@ pub struct LoadOptions {
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions { fps: None, asf: None, mapping: None, units: Units::Auto, target_fps: None, drop_first_frame: None }
+        LoadOptions {
+            fps: None,
+            asf: None,
+            mapping: None,
+            units: Units::Auto,
+            target_fps: None,
+            drop_first_frame: None,
+        }
     }
 }
 
@@ -85,7 +96,13 @@ pub struct JointMap {
 
 impl JointMap {
     fn builtin(name: &str, entries: [&[&str]; J]) -> JointMap {
-        JointMap { name: name.into(), sources: entries.iter().map(|e| e.iter().map(|s| s.to_string()).collect()).collect() }
+        JointMap {
+            name: name.into(),
+            sources: entries
+                .iter()
+                .map(|e| e.iter().map(|s| s.to_string()).collect())
+                .collect(),
+        }
     }
 
     /// The built-in maps.
@@ -94,17 +111,71 @@ impl JointMap {
             // cgspeed MotionBuilder-friendly CMU BVH.
             Self::builtin(
                 "cmu-bvh-motionbuilder",
-                [&["Hips"], &["RightUpLeg"], &["RightLeg"], &["RightFoot"], &["LeftUpLeg"], &["LeftLeg"], &["LeftFoot"], &["Spine"], &["Neck"], &["Head"], &["Head_end"], &["LeftArm"], &["LeftForeArm"], &["LeftHand"], &["RightArm"], &["RightForeArm"], &["RightHand"]],
+                [
+                    &["Hips"],
+                    &["RightUpLeg"],
+                    &["RightLeg"],
+                    &["RightFoot"],
+                    &["LeftUpLeg"],
+                    &["LeftLeg"],
+                    &["LeftFoot"],
+                    &["Spine"],
+                    &["Neck"],
+                    &["Head"],
+                    &["Head_end"],
+                    &["LeftArm"],
+                    &["LeftForeArm"],
+                    &["LeftHand"],
+                    &["RightArm"],
+                    &["RightForeArm"],
+                    &["RightHand"],
+                ],
             ),
             // cgspeed Daz-friendly CMU BVH (one Daz figure; the eyes stand in for the head top).
             Self::builtin(
                 "cmu-bvh-daz",
-                [&["hip"], &["rThigh"], &["rShin"], &["rFoot"], &["lThigh"], &["lShin"], &["lFoot"], &["abdomen"], &["neck"], &["head"], &["leftEye", "rightEye"], &["lShldr"], &["lForeArm"], &["lHand"], &["rShldr"], &["rForeArm"], &["rHand"]],
+                [
+                    &["hip"],
+                    &["rThigh"],
+                    &["rShin"],
+                    &["rFoot"],
+                    &["lThigh"],
+                    &["lShin"],
+                    &["lFoot"],
+                    &["abdomen"],
+                    &["neck"],
+                    &["head"],
+                    &["leftEye", "rightEye"],
+                    &["lShldr"],
+                    &["lForeArm"],
+                    &["lHand"],
+                    &["rShldr"],
+                    &["rForeArm"],
+                    &["rHand"],
+                ],
             ),
             // CMU ASF/AMC: a bone's name stands for its end point.
             Self::builtin(
                 "cmu-asf",
-                [&["root"], &["rhipjoint"], &["rfemur"], &["rtibia"], &["lhipjoint"], &["lfemur"], &["ltibia"], &["lowerback"], &["thorax"], &["upperneck"], &["head"], &["lclavicle"], &["lhumerus"], &["lradius"], &["rclavicle"], &["rhumerus"], &["rradius"]],
+                [
+                    &["root"],
+                    &["rhipjoint"],
+                    &["rfemur"],
+                    &["rtibia"],
+                    &["lhipjoint"],
+                    &["lfemur"],
+                    &["ltibia"],
+                    &["lowerback"],
+                    &["thorax"],
+                    &["upperneck"],
+                    &["head"],
+                    &["lclavicle"],
+                    &["lhumerus"],
+                    &["lradius"],
+                    &["rclavicle"],
+                    &["rhumerus"],
+                    &["rradius"],
+                ],
             ),
         ]
     }
@@ -115,28 +186,78 @@ impl JointMap {
     /// # Errors
     /// On unreadable files, unknown or missing H36M names.
     pub fn read(path: &Path) -> Result<JointMap> {
-        let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse { path: path.to_path_buf(), position: format!("line {}", e.line()), msg: e.to_string() })?;
-        let obj = v.as_object().ok_or_else(|| Error::Parse { path: path.to_path_buf(), position: "top level".into(), msg: "expected a JSON object {\"pelvis\": \"Hips\", ...}".into() })?;
+        let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+            path: path.to_path_buf(),
+            err,
+        })?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            position: format!("line {}", e.line()),
+            msg: e.to_string(),
+        })?;
+        let obj = v.as_object().ok_or_else(|| Error::Parse {
+            path: path.to_path_buf(),
+            position: "top level".into(),
+            msg: "expected a JSON object {\"pelvis\": \"Hips\", ...}".into(),
+        })?;
         let mut sources = vec![Vec::new(); J];
         for (k, val) in obj {
-            let j = H36M_NAMES.iter().position(|n| n == k).ok_or_else(|| Error::Parse { path: path.to_path_buf(), position: format!("key {k:?}"), msg: format!("not an H36M joint name; expected one of {}", H36M_NAMES.join(", ")) })?;
+            let j = H36M_NAMES
+                .iter()
+                .position(|n| n == k)
+                .ok_or_else(|| Error::Parse {
+                    path: path.to_path_buf(),
+                    position: format!("key {k:?}"),
+                    msg: format!(
+                        "not an H36M joint name; expected one of {}",
+                        H36M_NAMES.join(", ")
+                    ),
+                })?;
             sources[j] = match val {
                 serde_json::Value::String(s) => vec![s.clone()],
-                serde_json::Value::Array(a) => a.iter().map(|x| x.as_str().map(String::from)).collect::<Option<Vec<_>>>().ok_or_else(|| Error::Parse { path: path.to_path_buf(), position: format!("key {k:?}"), msg: "expected a joint name or a list of names".into() })?,
-                _ => return Err(Error::Parse { path: path.to_path_buf(), position: format!("key {k:?}"), msg: "expected a joint name or a list of names".into() }),
+                serde_json::Value::Array(a) => a
+                    .iter()
+                    .map(|x| x.as_str().map(String::from))
+                    .collect::<Option<Vec<_>>>()
+                    .ok_or_else(|| Error::Parse {
+                        path: path.to_path_buf(),
+                        position: format!("key {k:?}"),
+                        msg: "expected a joint name or a list of names".into(),
+                    })?,
+                _ => {
+                    return Err(Error::Parse {
+                        path: path.to_path_buf(),
+                        position: format!("key {k:?}"),
+                        msg: "expected a joint name or a list of names".into(),
+                    })
+                }
             };
         }
-        let missing: Vec<&str> = (0..J).filter(|&j| sources[j].is_empty()).map(|j| H36M_NAMES[j]).collect();
+        let missing: Vec<&str> = (0..J)
+            .filter(|&j| sources[j].is_empty())
+            .map(|j| H36M_NAMES[j])
+            .collect();
         if !missing.is_empty() {
-            return Err(Error::Parse { path: path.to_path_buf(), position: "keys".into(), msg: format!("no source joint for: {}", missing.join(", ")) });
+            return Err(Error::Parse {
+                path: path.to_path_buf(),
+                position: "keys".into(),
+                msg: format!("no source joint for: {}", missing.join(", ")),
+            });
         }
-        Ok(JointMap { name: path.display().to_string(), sources })
+        Ok(JointMap {
+            name: path.display().to_string(),
+            sources,
+        })
     }
 
     /// Source names this map needs that `names` lacks.
     pub fn missing_in(&self, names: &[String]) -> Vec<String> {
-        self.sources.iter().flatten().filter(|s| !names.contains(s)).cloned().collect()
+        self.sources
+            .iter()
+            .flatten()
+            .filter(|s| !names.contains(s))
+            .cloned()
+            .collect()
     }
 }
 
@@ -144,7 +265,13 @@ fn choose_map(names: &[String], user: Option<&JointMap>, path: &Path) -> Result<
     if let Some(m) = user {
         let missing = m.missing_in(names);
         if !missing.is_empty() {
-            return Err(Error::Invalid(format!("{}: the joint map {} names joints the file lacks: {} (file joints: {})", path.display(), m.name, missing.join(", "), names.join(", "))));
+            return Err(Error::Invalid(format!(
+                "{}: the joint map {} names joints the file lacks: {} (file joints: {})",
+                path.display(),
+                m.name,
+                missing.join(", "),
+                names.join(", ")
+            )));
         }
         return Ok(m.clone());
     }
@@ -177,21 +304,43 @@ fn guess_units(height: f64) -> Option<(f64, &'static str)> {
 
 /// Build the canonical clip from articulated positions (file units, `y_up`).
 #[allow(clippy::too_many_arguments)]
-fn finish(path: &Path, names: &[String], frames: Vec<Vec<DVec3>>, fps: f64, units: Units, y_up: bool, opts: &LoadOptions, mut notes: Vec<String>, reader: &str) -> Result<Motion3d> {
+fn finish(
+    path: &Path,
+    names: &[String],
+    frames: Vec<Vec<DVec3>>,
+    fps: f64,
+    units: Units,
+    y_up: bool,
+    opts: &LoadOptions,
+    mut notes: Vec<String>,
+    reader: &str,
+) -> Result<Motion3d> {
     if frames.is_empty() {
         return Err(Error::Invalid(format!("{}: no frames", path.display())));
     }
     let map = choose_map(names, opts.mapping.as_ref(), path)?;
-    let idx: HashMap<&str, usize> = names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
-    let used: std::collections::HashSet<&str> = map.sources.iter().flatten().map(String::as_str).collect();
-    let unmapped: Vec<String> = names.iter().filter(|n| !used.contains(n.as_str())).cloned().collect();
+    let idx: HashMap<&str, usize> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.as_str(), i))
+        .collect();
+    let used: std::collections::HashSet<&str> =
+        map.sources.iter().flatten().map(String::as_str).collect();
+    let unmapped: Vec<String> = names
+        .iter()
+        .filter(|n| !used.contains(n.as_str()))
+        .cloned()
+        .collect();
     let up = |p: DVec3| if y_up { p.y } else { p.z };
-    let h = frames[0].iter().map(|p| up(*p)).fold(f64::MIN, f64::max) - frames[0].iter().map(|p| up(*p)).fold(f64::MAX, f64::min);
+    let h = frames[0].iter().map(|p| up(*p)).fold(f64::MIN, f64::max)
+        - frames[0].iter().map(|p| up(*p)).fold(f64::MAX, f64::min);
     let mpu = match units {
         Units::MetresPer(m) => m,
         Units::Auto => {
             let (m, what) = guess_units(h).ok_or_else(|| Error::Invalid(format!("{}: cannot guess the units from a body height of {h:.3} file units; pass --units", path.display())))?;
-            notes.push(format!("units: {what} (guessed from a body height of {h:.2} file units)"));
+            notes.push(format!(
+                "units: {what} (guessed from a body height of {h:.2} file units)"
+            ));
             m
         }
     };
@@ -206,14 +355,30 @@ fn finish(path: &Path, names: &[String], frames: Vec<Vec<DVec3>>, fps: f64, unit
             p /= srcs.len() as f64;
             let p = if y_up { y_up_to_z_up(p) } else { p } * mpu;
             if !p.is_finite() {
-                return Err(Error::Invalid(format!("{}: frame {f}, joint {}: non-finite position", path.display(), H36M_NAMES[j])));
+                return Err(Error::Invalid(format!(
+                    "{}: frame {f}, joint {}: non-finite position",
+                    path.display(),
+                    H36M_NAMES[j]
+                )));
             }
             out[j] = [p.x as f32, p.y as f32, p.z as f32];
         }
         joints.push(out);
     }
-    let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("clip").to_string();
-    let mut m = Motion3d { name, path: path.to_path_buf(), source: format!("{reader}, map {}", map.name), fps, joints, notes, unmapped };
+    let name = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("clip")
+        .to_string();
+    let mut m = Motion3d {
+        name,
+        path: path.to_path_buf(),
+        source: format!("{reader}, map {}", map.name),
+        fps,
+        joints,
+        notes,
+        unmapped,
+    };
     if let Some(t) = opts.target_fps {
         m = resample(&m, t);
     }
@@ -227,7 +392,9 @@ fn finish(path: &Path, names: &[String], frames: Vec<Vec<DVec3>>, fps: f64, unit
 pub fn load_bvh(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
     let mut b = bvh::read(path)?;
     let mut notes = Vec::new();
-    let drop = opts.drop_first_frame.unwrap_or_else(|| b.has_reference_frame());
+    let drop = opts
+        .drop_first_frame
+        .unwrap_or_else(|| b.has_reference_frame());
     if drop && b.frames.len() > 1 {
         b.frames.remove(0);
         notes.push("dropped frame 0 (a reference pose added by the BVH converter)".into());
@@ -241,9 +408,22 @@ pub fn load_bvh(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
     }
     let fps = opts.fps.unwrap_or(1.0 / b.frame_time);
     if opts.fps.is_some() {
-        notes.push(format!("frame rate {fps} Hz from the command line (the header says {:.3} Hz)", 1.0 / b.frame_time));
+        notes.push(format!(
+            "frame rate {fps} Hz from the command line (the header says {:.3} Hz)",
+            1.0 / b.frame_time
+        ));
     }
-    finish(path, &b.names(), pos, fps, opts.units, true, opts, notes, "bvh")
+    finish(
+        path,
+        &b.names(),
+        pos,
+        fps,
+        opts.units,
+        true,
+        opts,
+        notes,
+        "bvh",
+    )
 }
 
 /// Read an AMC clip with its ASF skeleton.
@@ -267,12 +447,25 @@ pub fn load_amc(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
     };
     let units = match opts.units {
         Units::Auto => {
-            notes.push(format!("units from the ASF: {:.6} m per unit", asf.metres_per_unit));
+            notes.push(format!(
+                "units from the ASF: {:.6} m per unit",
+                asf.metres_per_unit
+            ));
             Units::MetresPer(asf.metres_per_unit)
         }
         u => u,
     };
-    finish(path, &asf.names(), asf.positions(&amc), fps, units, true, opts, notes, "asf/amc")
+    finish(
+        path,
+        &asf.names(),
+        asf.positions(&amc),
+        fps,
+        units,
+        true,
+        opts,
+        notes,
+        "asf/amc",
+    )
 }
 
 /// Read `joints3d` [T, 17, 3] from safetensors (metadata: `fps`, `units`
@@ -282,22 +475,75 @@ pub fn load_amc(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
 /// On a missing tensor or wrong shape.
 pub fn load_safetensors(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
     let f = crate::nn::weights::read(path)?;
-    let t = f.tensors.get("joints3d").ok_or_else(|| Error::Parse { path: path.to_path_buf(), position: "tensors".into(), msg: "no tensor `joints3d` [T, 17, 3]".into() })?;
+    let t = f.tensors.get("joints3d").ok_or_else(|| Error::Parse {
+        path: path.to_path_buf(),
+        position: "tensors".into(),
+        msg: "no tensor `joints3d` [T, 17, 3]".into(),
+    })?;
     if t.shape.len() != 3 || t.shape[1] != J || t.shape[2] != 3 {
-        return Err(Error::Parse { path: path.to_path_buf(), position: "tensor joints3d".into(), msg: format!("shape {:?}; expected [T, 17, 3]", t.shape) });
+        return Err(Error::Parse {
+            path: path.to_path_buf(),
+            position: "tensor joints3d".into(),
+            msg: format!("shape {:?}; expected [T, 17, 3]", t.shape),
+        });
     }
-    let meta_units = f.metadata.get("units").map(|u| Units::parse(u)).transpose()?;
-    let units = if opts.units == Units::Auto { meta_units.unwrap_or(Units::MetresPer(1.0)) } else { opts.units };
+    let meta_units = f
+        .metadata
+        .get("units")
+        .map(|u| Units::parse(u))
+        .transpose()?;
+    let units = if opts.units == Units::Auto {
+        meta_units.unwrap_or(Units::MetresPer(1.0))
+    } else {
+        opts.units
+    };
     let fps = match (opts.fps, f.metadata.get("fps")) {
         (Some(v), _) => v,
-        (None, Some(s)) => s.parse().map_err(|_| Error::Parse { path: path.to_path_buf(), position: "metadata fps".into(), msg: format!("{s:?} is not a number") })?,
-        (None, None) => return Err(Error::Parse { path: path.to_path_buf(), position: "metadata".into(), msg: "no `fps`; pass --fps".into() }),
+        (None, Some(s)) => s.parse().map_err(|_| Error::Parse {
+            path: path.to_path_buf(),
+            position: "metadata fps".into(),
+            msg: format!("{s:?} is not a number"),
+        })?,
+        (None, None) => {
+            return Err(Error::Parse {
+                path: path.to_path_buf(),
+                position: "metadata".into(),
+                msg: "no `fps`; pass --fps".into(),
+            })
+        }
     };
-    let y_up = f.metadata.get("up").is_some_and(|u| u.eq_ignore_ascii_case("y"));
-    let frames: Vec<Vec<DVec3>> = t.data.chunks(J * 3).map(|fr| fr.chunks(3).map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()).collect();
+    let y_up = f
+        .metadata
+        .get("up")
+        .is_some_and(|u| u.eq_ignore_ascii_case("y"));
+    let frames: Vec<Vec<DVec3>> = t
+        .data
+        .chunks(J * 3)
+        .map(|fr| {
+            fr.chunks(3)
+                .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .collect()
+        })
+        .collect();
     let names: Vec<String> = H36M_NAMES.iter().map(|s| s.to_string()).collect();
-    let opts = LoadOptions { mapping: Some(JointMap { name: "h36m".into(), sources: names.iter().map(|n| vec![n.clone()]).collect() }), ..opts.clone() };
-    finish(path, &names, frames, fps, units, y_up, &opts, vec![], "safetensors")
+    let opts = LoadOptions {
+        mapping: Some(JointMap {
+            name: "h36m".into(),
+            sources: names.iter().map(|n| vec![n.clone()]).collect(),
+        }),
+        ..opts.clone()
+    };
+    finish(
+        path,
+        &names,
+        frames,
+        fps,
+        units,
+        y_up,
+        &opts,
+        vec![],
+        "safetensors",
+    )
 }
 
 /// Read CSV: a header of 51 columns `pelvis_x, pelvis_y, pelvis_z, ...` in H36M
@@ -307,38 +553,102 @@ pub fn load_safetensors(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
 /// # Errors
 /// On a wrong header, wrong column counts, or text in numbers (line named).
 pub fn load_csv(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
-    let perr = |line: usize, msg: String| Error::Parse { path: path.to_path_buf(), position: format!("line {line}"), msg };
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
-    let (hl, header) = lines.next().ok_or_else(|| perr(1, "empty file; expected a header of 51 joint columns".into()))?;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
+    let perr = |line: usize, msg: String| Error::Parse {
+        path: path.to_path_buf(),
+        position: format!("line {line}"),
+        msg,
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+    let (hl, header) = lines.next().ok_or_else(|| {
+        perr(
+            1,
+            "empty file; expected a header of 51 joint columns".into(),
+        )
+    })?;
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     let skip = usize::from(cols.first().is_some_and(|c| *c == "frame" || *c == "time"));
-    let expected: Vec<String> = H36M_NAMES.iter().flat_map(|n| ["x", "y", "z"].map(|a| format!("{n}_{a}"))).collect();
+    let expected: Vec<String> = H36M_NAMES
+        .iter()
+        .flat_map(|n| ["x", "y", "z"].map(|a| format!("{n}_{a}")))
+        .collect();
     if cols[skip..] != expected.iter().map(String::as_str).collect::<Vec<_>>()[..] {
-        return Err(perr(hl + 1, format!("header must be [frame,] {} ... (51 columns, H36M order)", expected[..3].join(","))));
+        return Err(perr(
+            hl + 1,
+            format!(
+                "header must be [frame,] {} ... (51 columns, H36M order)",
+                expected[..3].join(",")
+            ),
+        ));
     }
     let mut frames = Vec::new();
     for (i, l) in lines {
         let vals: Vec<&str> = l.split(',').map(str::trim).collect();
         if vals.len() != cols.len() {
-            return Err(perr(i + 1, format!("{} columns; the header has {}", vals.len(), cols.len())));
+            return Err(perr(
+                i + 1,
+                format!("{} columns; the header has {}", vals.len(), cols.len()),
+            ));
         }
         let mut fr = Vec::with_capacity(J);
         for j in 0..J {
             let mut p = [0.0; 3];
             for (a, pa) in p.iter_mut().enumerate() {
                 let s = vals[skip + 3 * j + a];
-                *pa = s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| perr(i + 1, format!("column {}: `{s}` is not a finite number", expected[3 * j + a])))?;
+                *pa = s
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| {
+                        perr(
+                            i + 1,
+                            format!(
+                                "column {}: `{s}` is not a finite number",
+                                expected[3 * j + a]
+                            ),
+                        )
+                    })?;
             }
             fr.push(DVec3::from_array(p));
         }
         frames.push(fr);
     }
-    let fps = opts.fps.ok_or_else(|| Error::Invalid(format!("{}: CSV stores no frame rate; pass --fps", path.display())))?;
+    let fps = opts.fps.ok_or_else(|| {
+        Error::Invalid(format!(
+            "{}: CSV stores no frame rate; pass --fps",
+            path.display()
+        ))
+    })?;
     let names: Vec<String> = H36M_NAMES.iter().map(|s| s.to_string()).collect();
-    let units = if opts.units == Units::Auto { Units::MetresPer(1.0) } else { opts.units };
-    let opts = LoadOptions { mapping: Some(JointMap { name: "h36m".into(), sources: names.iter().map(|n| vec![n.clone()]).collect() }), ..opts.clone() };
-    finish(path, &names, frames, fps, units, false, &opts, vec![], "csv")
+    let units = if opts.units == Units::Auto {
+        Units::MetresPer(1.0)
+    } else {
+        opts.units
+    };
+    let opts = LoadOptions {
+        mapping: Some(JointMap {
+            name: "h36m".into(),
+            sources: names.iter().map(|n| vec![n.clone()]).collect(),
+        }),
+        ..opts.clone()
+    };
+    finish(
+        path,
+        &names,
+        frames,
+        fps,
+        units,
+        false,
+        &opts,
+        vec![],
+        "csv",
+    )
 }
 
 /// Read every clip under the paths (files or folders, recursively): `.bvh`,
@@ -355,15 +665,26 @@ pub fn load_paths(paths: &[PathBuf], opts: &LoadOptions) -> Result<Vec<Motion3d>
         } else if p.exists() {
             files.insert(p.clone(), ());
         } else {
-            return Err(Error::Io { path: p.clone(), err: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder") });
+            return Err(Error::Io {
+                path: p.clone(),
+                err: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder"),
+            });
         }
     }
     files.keys().map(|f| load_file(f, opts)).collect()
 }
 
 fn collect(dir: &Path, out: &mut BTreeMap<PathBuf, ()>) -> Result<()> {
-    for e in std::fs::read_dir(dir).map_err(|err| Error::Io { path: dir.to_path_buf(), err })? {
-        let p = e.map_err(|err| Error::Io { path: dir.to_path_buf(), err })?.path();
+    for e in std::fs::read_dir(dir).map_err(|err| Error::Io {
+        path: dir.to_path_buf(),
+        err,
+    })? {
+        let p = e
+            .map_err(|err| Error::Io {
+                path: dir.to_path_buf(),
+                err,
+            })?
+            .path();
         if p.is_dir() {
             collect(&p, out)?;
         } else if matches!(ext(&p).as_str(), "bvh" | "amc") {
@@ -374,7 +695,10 @@ fn collect(dir: &Path, out: &mut BTreeMap<PathBuf, ()>) -> Result<()> {
 }
 
 fn ext(p: &Path) -> String {
-    p.extension().and_then(|x| x.to_str()).unwrap_or("").to_lowercase()
+    p.extension()
+        .and_then(|x| x.to_str())
+        .unwrap_or("")
+        .to_lowercase()
 }
 
 /// Read one file by its extension.
@@ -387,7 +711,10 @@ pub fn load_file(p: &Path, opts: &LoadOptions) -> Result<Motion3d> {
         "amc" => load_amc(p, opts),
         "safetensors" => load_safetensors(p, opts),
         "csv" => load_csv(p, opts),
-        e => Err(Error::Invalid(format!("{}: unknown motion format `.{e}` (bvh, amc, safetensors, csv)", p.display()))),
+        e => Err(Error::Invalid(format!(
+            "{}: unknown motion format `.{e}` (bvh, amc, safetensors, csv)",
+            p.display()
+        ))),
     }
 }
 
@@ -416,6 +743,7 @@ pub fn resample(m: &Motion3d, fps: f64) -> Motion3d {
     let mut r = m.clone();
     r.joints = joints;
     r.fps = fps;
-    r.notes.push(format!("resampled from {:.3} Hz to {fps} Hz", m.fps));
+    r.notes
+        .push(format!("resampled from {:.3} Hz to {fps} Hz", m.fps));
     r
 }

@@ -148,13 +148,23 @@ pub fn draw_cameras(cfg: &RigConfig, rng: &mut ChaCha8Rng) -> Vec<Camera> {
             let c = DVec3::new(d * az.cos(), d * az.sin(), cfg.height);
             let e = cfg.angle_noise_deg.to_radians();
             let (da, db, dg) = (sym(rng, e), sym(rng, e), sym(rng, e));
-            let noise = DMat3::from_rotation_z(dg) * DMat3::from_rotation_y(db) * DMat3::from_rotation_x(da);
+            let noise = DMat3::from_rotation_z(dg)
+                * DMat3::from_rotation_y(db)
+                * DMat3::from_rotation_x(da);
             let r = noise * look_at(c);
             let fx = cfg.focal * (1.0 + sym(rng, cfg.focal_noise));
             let fy = cfg.focal * (1.0 + sym(rng, cfg.focal_noise));
             let cx = cfg.image.0 * (0.5 + sym(rng, cfg.principal_noise));
             let cy = cfg.image.1 * (0.5 + sym(rng, cfg.principal_noise));
-            Camera { fx, fy, cx, cy, r, t: -(r * c), size: cfg.image }
+            Camera {
+                fx,
+                fy,
+                cx,
+                cy,
+                r,
+                t: -(r * c),
+                size: cfg.image,
+            }
         })
         .collect()
 }
@@ -165,11 +175,15 @@ pub fn normalise_3d(joints: &[[[f32; 3]; J]]) -> (Vec<[DVec3; J]>, Vec<[DVec3; J
     joints
         .iter()
         .map(|f| {
-            let p: [DVec3; J] = std::array::from_fn(|j| DVec3::new(f[j][0] as f64, f[j][1] as f64, f[j][2] as f64));
+            let p: [DVec3; J] =
+                std::array::from_fn(|j| DVec3::new(f[j][0] as f64, f[j][1] as f64, f[j][2] as f64));
             let root = (p[h36m::L_HIP] + p[h36m::R_HIP]) * 0.5;
             let mut m: [DVec3; J] = std::array::from_fn(|j| p[j] - root);
             m[h36m::PELVIS] = DVec3::ZERO;
-            let (lo, hi) = m.iter().fold((DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)), |(lo, hi), q| (lo.min(*q), hi.max(*q)));
+            let (lo, hi) = m.iter().fold(
+                (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)),
+                |(lo, hi), q| (lo.min(*q), hi.max(*q)),
+            );
             let s = (hi - lo).max_element().max(1e-9);
             (m.map(|q| q / s), m)
         })
@@ -189,7 +203,10 @@ pub fn normalise_2d(kp: &mut [[f32; 3]; J]) {
         [(l[0] + r[0]) * 0.5, (l[1] + r[1]) * 0.5]
     } else {
         let n = vis.len() as f32;
-        [vis.iter().map(|&j| kp[j][0]).sum::<f32>() / n, vis.iter().map(|&j| kp[j][1]).sum::<f32>() / n]
+        [
+            vis.iter().map(|&j| kp[j][0]).sum::<f32>() / n,
+            vis.iter().map(|&j| kp[j][1]).sum::<f32>() / n,
+        ]
     };
     let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
     for &j in &vis {
@@ -237,7 +254,9 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
         }
     }
     let cameras = draw_cameras(cfg, rng);
-    let eps_view: Vec<f64> = (0..cfg.views).map(|_| cfg.noise * (1.0 + sym(rng, cfg.noise_view_spread))).collect();
+    let eps_view: Vec<f64> = (0..cfg.views)
+        .map(|_| cfg.noise * (1.0 + sym(rng, cfg.noise_view_spread)))
+        .collect();
     let mut px = Vec::with_capacity(cfg.views);
     let mut px_clean = Vec::with_capacity(cfg.views);
     for (v, cam) in cameras.iter().enumerate() {
@@ -248,11 +267,15 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
             for j in 0..J {
                 let (u, w, z) = cam.project(f[j]);
                 if z <= 1e-6 {
-                    return Err(Error::Invalid(format!("{}: frame {t}, joint {j} is behind camera {v} (distance {} too small?)", m.name, cfg.distance)));
+                    return Err(Error::Invalid(format!(
+                        "{}: frame {t}, joint {j} is behind camera {v} (distance {} too small?)",
+                        m.name, cfg.distance
+                    )));
                 }
                 clean[j] = [u as f32, w as f32, 1.0];
             }
-            let h = clean.iter().map(|p| p[1]).fold(f32::MIN, f32::max) - clean.iter().map(|p| p[1]).fold(f32::MAX, f32::min);
+            let h = clean.iter().map(|p| p[1]).fold(f32::MIN, f32::max)
+                - clean.iter().map(|p| p[1]).fold(f32::MAX, f32::min);
             let sigma = eps_view[v] * h as f64;
             let mut noisy = clean;
             for p in noisy.iter_mut() {
@@ -261,7 +284,11 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
                 p[2] = rng.random_range(cfg.confidence.0..=cfg.confidence.1) as f32;
             }
             let (lo, hi) = cfg.kp_drop;
-            let n_drop = if hi > 0 { rng.random_range(lo.min(hi)..=hi).min(J) } else { 0 };
+            let n_drop = if hi > 0 {
+                rng.random_range(lo.min(hi)..=hi).min(J)
+            } else {
+                0
+            };
             for _ in 0..n_drop {
                 let j = rng.random_range(0..J);
                 noisy[j] = [0.0; 3];
@@ -272,7 +299,14 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
         px.push(frames);
         px_clean.push(clean_frames);
     }
-    Ok(RiggedClip { cameras, norm, metres, px, px_clean, eps_view })
+    Ok(RiggedClip {
+        cameras,
+        norm,
+        metres,
+        px,
+        px_clean,
+        eps_view,
+    })
 }
 
 /// Window starts for a clip of `n` frames: every `stride` frames while a whole
@@ -285,12 +319,20 @@ pub fn window_starts(n: usize, window: usize, stride: usize) -> Vec<usize> {
 }
 
 /// Cut one window, applying view dropout and flicker with `rng`.
-pub fn make_window(cfg: &RigConfig, rc: &RiggedClip, clip: usize, start: usize, rng: &mut ChaCha8Rng) -> Window {
+pub fn make_window(
+    cfg: &RigConfig,
+    rc: &RiggedClip,
+    clip: usize,
+    start: usize,
+    rng: &mut ChaCha8Rng,
+) -> Window {
     let (v_n, t_n) = (cfg.views, cfg.window);
     let n = rc.norm.len();
     let mut mask = vec![0.0f32; v_n * t_n];
     let mut frame_weight = vec![0.0f32; t_n];
-    let mut keep: Vec<bool> = (0..v_n).map(|_| !rng.random_bool(cfg.view_drop.clamp(0.0, 1.0))).collect();
+    let mut keep: Vec<bool> = (0..v_n)
+        .map(|_| !rng.random_bool(cfg.view_drop.clamp(0.0, 1.0)))
+        .collect();
     if !keep.iter().any(|&k| k) {
         let v = rng.random_range(0..v_n);
         keep[v] = true;
@@ -327,7 +369,17 @@ pub fn make_window(cfg: &RigConfig, rc: &RiggedClip, clip: usize, start: usize, 
         }
     }
     let cameras = rc.cameras.iter().flat_map(|c| c.to_array()).collect();
-    Window { x2d, x2d_px, mask, frame_weight, target, target_m, cameras, clip, start }
+    Window {
+        x2d,
+        x2d_px,
+        mask,
+        frame_weight,
+        target,
+        target_m,
+        cameras,
+        clip,
+        start,
+    }
 }
 
 /// Every window of a clip, deterministic in (`cfg.seed`, `clip`).
@@ -335,7 +387,11 @@ pub fn make_window(cfg: &RigConfig, rc: &RiggedClip, clip: usize, start: usize, 
 /// # Errors
 /// As [`rig_clip`].
 pub fn clip_windows(cfg: &RigConfig, m: &Motion3d, clip: usize) -> Result<Vec<Window>> {
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (clip as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(cfg.seed ^ (clip as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let rc = rig_clip(cfg, m, &mut rng)?;
-    Ok(window_starts(m.joints.len(), cfg.window, cfg.stride).into_iter().map(|s| make_window(cfg, &rc, clip, s, &mut rng)).collect())
+    Ok(window_starts(m.joints.len(), cfg.window, cfg.stride)
+        .into_iter()
+        .map(|s| make_window(cfg, &rc, clip, s, &mut rng))
+        .collect())
 }

@@ -15,8 +15,23 @@ pub const J: usize = 17;
 
 /// H36M-17 joint names, in order.
 pub const H36M_NAMES: [&str; J] = [
-    "pelvis", "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee", "left_ankle", "spine", "thorax", "nose", "head", "left_shoulder", "left_elbow",
-    "left_wrist", "right_shoulder", "right_elbow", "right_wrist",
+    "pelvis",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "spine",
+    "thorax",
+    "nose",
+    "head",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
 ];
 
 /// Joint indices.
@@ -41,7 +56,24 @@ pub mod h36m {
 }
 
 /// (parent, child) bones of the H36M-17 tree.
-pub const BONES: [(usize, usize); 16] = [(0, 1), (1, 2), (2, 3), (0, 4), (4, 5), (5, 6), (0, 7), (7, 8), (8, 9), (9, 10), (8, 11), (11, 12), (12, 13), (8, 14), (14, 15), (15, 16)];
+pub const BONES: [(usize, usize); 16] = [
+    (0, 1),
+    (1, 2),
+    (2, 3),
+    (0, 4),
+    (4, 5),
+    (5, 6),
+    (0, 7),
+    (7, 8),
+    (8, 9),
+    (9, 10),
+    (8, 11),
+    (11, 12),
+    (12, 13),
+    (8, 14),
+    (14, 15),
+    (15, 16),
+];
 
 /// (left, right) joint pairs, for mirroring.
 pub const LEFT_RIGHT: [(usize, usize); 6] = [(4, 1), (5, 2), (6, 3), (11, 14), (12, 15), (13, 16)];
@@ -73,7 +105,13 @@ enum Src {
 
 impl Format2d {
     /// Every format.
-    pub const ALL: [Format2d; 5] = [Format2d::Coco17, Format2d::Halpe26, Format2d::Body25, Format2d::Body25B, Format2d::BlazePose33];
+    pub const ALL: [Format2d; 5] = [
+        Format2d::Coco17,
+        Format2d::Halpe26,
+        Format2d::Body25,
+        Format2d::Body25B,
+        Format2d::BlazePose33,
+    ];
 
     /// Keypoints per person.
     pub fn num_keypoints(self) -> usize {
@@ -96,7 +134,11 @@ impl Format2d {
             "body25" => Format2d::Body25,
             "body25b" => Format2d::Body25B,
             "blazepose" | "blazepose33" | "mediapipe" => Format2d::BlazePose33,
-            _ => return Err(Error::Invalid(format!("unknown keypoint format {s:?} (coco17, halpe26, body25, body25b, blazepose33)"))),
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "unknown keypoint format {s:?} (coco17, halpe26, body25, body25b, blazepose33)"
+                )))
+            }
         })
     }
 
@@ -107,15 +149,105 @@ impl Format2d {
         use Src::*;
         match self {
             // 0 nose 1 leye 2 reye 3 lear 4 rear 5 lsho 6 rsho 7 lelb 8 relb 9 lwri 10 rwri 11 lhip 12 rhip 13 lknee 14 rknee 15 lank 16 rank
-            Format2d::Coco17 => [Mid(11, 12), One(12), One(14), One(16), One(11), One(13), One(15), Spine, Mid(5, 6), One(0), Mid(1, 2), One(5), One(7), One(9), One(6), One(8), One(10)],
+            Format2d::Coco17 => [
+                Mid(11, 12),
+                One(12),
+                One(14),
+                One(16),
+                One(11),
+                One(13),
+                One(15),
+                Spine,
+                Mid(5, 6),
+                One(0),
+                Mid(1, 2),
+                One(5),
+                One(7),
+                One(9),
+                One(6),
+                One(8),
+                One(10),
+            ],
             // COCO-17 + 17 head, 18 neck, 19 hip, 20..25 feet
-            Format2d::Halpe26 => [One(19), One(12), One(14), One(16), One(11), One(13), One(15), Spine, One(18), One(0), One(17), One(5), One(7), One(9), One(6), One(8), One(10)],
+            Format2d::Halpe26 => [
+                One(19),
+                One(12),
+                One(14),
+                One(16),
+                One(11),
+                One(13),
+                One(15),
+                Spine,
+                One(18),
+                One(0),
+                One(17),
+                One(5),
+                One(7),
+                One(9),
+                One(6),
+                One(8),
+                One(10),
+            ],
             // 0 nose 1 neck 2 rsho 3 relb 4 rwri 5 lsho 6 lelb 7 lwri 8 midhip 9 rhip 10 rknee 11 rank 12 lhip 13 lknee 14 lank 15 reye 16 leye 17 rear 18 lear ...
-            Format2d::Body25 => [One(8), One(9), One(10), One(11), One(12), One(13), One(14), Spine, One(1), One(0), Mid(15, 16), One(5), One(6), One(7), One(2), One(3), One(4)],
+            Format2d::Body25 => [
+                One(8),
+                One(9),
+                One(10),
+                One(11),
+                One(12),
+                One(13),
+                One(14),
+                Spine,
+                One(1),
+                One(0),
+                Mid(15, 16),
+                One(5),
+                One(6),
+                One(7),
+                One(2),
+                One(3),
+                One(4),
+            ],
             // COCO-17 + 17 neck, 18 head top, 19..24 feet
-            Format2d::Body25B => [Mid(11, 12), One(12), One(14), One(16), One(11), One(13), One(15), Spine, One(17), One(0), One(18), One(5), One(7), One(9), One(6), One(8), One(10)],
+            Format2d::Body25B => [
+                Mid(11, 12),
+                One(12),
+                One(14),
+                One(16),
+                One(11),
+                One(13),
+                One(15),
+                Spine,
+                One(17),
+                One(0),
+                One(18),
+                One(5),
+                One(7),
+                One(9),
+                One(6),
+                One(8),
+                One(10),
+            ],
             // 0 nose 2 leye 5 reye 11 lsho 12 rsho 13 lelb 14 relb 15 lwri 16 rwri 23 lhip 24 rhip 25 lknee 26 rknee 27 lank 28 rank
-            Format2d::BlazePose33 => [Mid(23, 24), One(24), One(26), One(28), One(23), One(25), One(27), Spine, Mid(11, 12), One(0), Mid(2, 5), One(11), One(13), One(15), One(12), One(14), One(16)],
+            Format2d::BlazePose33 => [
+                Mid(23, 24),
+                One(24),
+                One(26),
+                One(28),
+                One(23),
+                One(25),
+                One(27),
+                Spine,
+                Mid(11, 12),
+                One(0),
+                Mid(2, 5),
+                One(11),
+                One(13),
+                One(15),
+                One(12),
+                One(14),
+                One(16),
+            ],
         }
     }
 
@@ -125,9 +257,19 @@ impl Format2d {
     /// When the keypoint count does not match the format.
     pub fn to_h36m(self, kp: &[[f32; 3]]) -> Result<[[f32; 3]; J]> {
         if kp.len() != self.num_keypoints() {
-            return Err(Error::Invalid(format!("{self:?} has {} keypoints, got {}", self.num_keypoints(), kp.len())));
+            return Err(Error::Invalid(format!(
+                "{self:?} has {} keypoints, got {}",
+                self.num_keypoints(),
+                kp.len()
+            )));
         }
-        let clean = |p: [f32; 3]| if p[2] > 0.0 && p[0].is_finite() && p[1].is_finite() && p[2].is_finite() { p } else { [0.0, 0.0, 0.0] };
+        let clean = |p: [f32; 3]| {
+            if p[2] > 0.0 && p[0].is_finite() && p[1].is_finite() && p[2].is_finite() {
+                p
+            } else {
+                [0.0, 0.0, 0.0]
+            }
+        };
         let mid = |a: [f32; 3], b: [f32; 3]| {
             let c = a[2].min(b[2]);
             if c > 0.0 {

@@ -14,15 +14,32 @@ use std::path::{Path, PathBuf};
 /// A table of what was found: per clip and per source folder.
 pub fn summary(clips: &[Motion3d]) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "{:<28} {:>7} {:>7} {:>8}  {:<34} notes", "clip", "frames", "fps", "seconds", "source");
+    let _ = writeln!(
+        s,
+        "{:<28} {:>7} {:>7} {:>8}  {:<34} notes",
+        "clip", "frames", "fps", "seconds", "source"
+    );
     let mut by_dir: std::collections::BTreeMap<String, (usize, usize, f64)> = Default::default();
     for c in clips {
         let secs = c.joints.len() as f64 / c.fps;
-        let _ = writeln!(s, "{:<28} {:>7} {:>7.2} {:>8.1}  {:<34} {}", c.name, c.joints.len(), c.fps, secs, c.source, c.notes.join("; "));
+        let _ = writeln!(
+            s,
+            "{:<28} {:>7} {:>7.2} {:>8.1}  {:<34} {}",
+            c.name,
+            c.joints.len(),
+            c.fps,
+            secs,
+            c.source,
+            c.notes.join("; ")
+        );
         if !c.unmapped.is_empty() {
             let _ = writeln!(s, "{:<28} unmapped joints: {}", "", c.unmapped.join(", "));
         }
-        let dir = c.path.parent().map(|p| p.display().to_string()).unwrap_or_default();
+        let dir = c
+            .path
+            .parent()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
         let e = by_dir.entry(dir).or_default();
         e.0 += 1;
         e.1 += c.joints.len();
@@ -33,7 +50,12 @@ pub fn summary(clips: &[Motion3d]) -> String {
         let _ = writeln!(s, "  {d}: {n} clips, {f} frames, {:.1} min", sec / 60.0);
     }
     let total: f64 = clips.iter().map(|c| c.joints.len() as f64 / c.fps).sum();
-    let _ = writeln!(s, "total: {} clips, {:.1} min; joints mapped to H36M-17 (metres, Z up)", clips.len(), total / 60.0);
+    let _ = writeln!(
+        s,
+        "total: {} clips, {:.1} min; joints mapped to H36M-17 (metres, Z up)",
+        clips.len(),
+        total / 60.0
+    );
     s
 }
 
@@ -41,10 +63,23 @@ pub fn summary(clips: &[Motion3d]) -> String {
 ///
 /// # Errors
 /// When a clip cannot be read or the dataset cannot be written.
-pub fn synth(paths: &[PathBuf], load: &LoadOptions, rig: &RigConfig, split: &SplitConfig, out: &Path) -> Result<dataset::Manifest> {
+pub fn synth(
+    paths: &[PathBuf],
+    load: &LoadOptions,
+    rig: &RigConfig,
+    split: &SplitConfig,
+    out: &Path,
+) -> Result<dataset::Manifest> {
     let clips = motion::load_paths(paths, load)?;
     if clips.is_empty() {
-        return Err(Error::Invalid(format!("no motion files (.bvh, .amc) found under {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))));
+        return Err(Error::Invalid(format!(
+            "no motion files (.bvh, .amc) found under {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
     }
     let mut p = Progress::new("synth", clips.len());
     dataset::write(out, &clips, rig, split, &mut |d, _| p.set(d))
@@ -53,7 +88,13 @@ pub fn synth(paths: &[PathBuf], load: &LoadOptions, rig: &RigConfig, split: &Spl
 fn kp_at(w: &Window, window: usize, v: usize, t: usize, px: bool) -> [[f32; 3]; J] {
     let src = if px { &w.x2d_px } else { &w.x2d };
     let base = (v * window + t) * J * 3;
-    std::array::from_fn(|j| [src[base + 3 * j], src[base + 3 * j + 1], src[base + 3 * j + 2]])
+    std::array::from_fn(|j| {
+        [
+            src[base + 3 * j],
+            src[base + 3 * j + 1],
+            src[base + 3 * j + 2],
+        ]
+    })
 }
 
 /// Draw sample `index` of `split`: each view's 2D input at frame `frame`
@@ -61,9 +102,22 @@ fn kp_at(w: &Window, window: usize, v: usize, t: usize, px: bool) -> [[f32; 3]; 
 ///
 /// # Errors
 /// When the index is out of range or the picture cannot be written.
-pub fn render_sample(ds: &Dataset, split: Split, index: usize, frame: Option<usize>, out: &Path) -> Result<()> {
+pub fn render_sample(
+    ds: &Dataset,
+    split: Split,
+    index: usize,
+    frame: Option<usize>,
+    out: &Path,
+) -> Result<()> {
     let ws = ds.load(split)?;
-    let w = ws.get(index).ok_or_else(|| Error::Invalid(format!("{}: the {} split has {} samples; --index {index} is out of range", ds.dir.display(), split.name(), ws.len())))?;
+    let w = ws.get(index).ok_or_else(|| {
+        Error::Invalid(format!(
+            "{}: the {} split has {} samples; --index {index} is out of range",
+            ds.dir.display(),
+            split.name(),
+            ws.len()
+        ))
+    })?;
     let cfg = &ds.manifest.rig;
     let (v_n, t_n) = (cfg.views, cfg.window);
     let t = frame.unwrap_or(t_n / 2).min(t_n - 1);
@@ -73,23 +127,76 @@ pub fn render_sample(ds: &Dataset, split: Split, index: usize, frame: Option<usi
         let valid = w.mask[v * t_n + t] > 0.0;
         let kp = kp_at(w, t_n, v, t, true);
         let (iw, ih) = (w.cameras[v * 18 + 16], w.cameras[v * 18 + 17]);
-        let title = if valid { format!("VIEW {v}") } else { format!("VIEW {v} MASKED") };
+        let title = if valid {
+            format!("VIEW {v}")
+        } else {
+            format!("VIEW {v} MASKED")
+        };
         // Fit the image frame's aspect into the square panel.
         let m = iw.max(ih);
-        let bounds = [(iw - m) * 0.5, (ih - m) * 0.5, (iw + m) * 0.5, (ih + m) * 0.5];
+        let bounds = [
+            (iw - m) * 0.5,
+            (ih - m) * 0.5,
+            (iw + m) * 0.5,
+            (ih + m) * 0.5,
+        ];
         let mut p = viz::panel_2d(&kp, size, bounds, &title);
         // Frame outline of the image.
         let s = 0.86 * size as f32 / m;
-        let (ox, oy) = (size as f32 * 0.5 - s * iw * 0.5, size as f32 * 0.5 - s * ih * 0.5);
-        for (a, b) in [((0.0, 0.0), (iw, 0.0)), ((iw, 0.0), (iw, ih)), ((iw, ih), (0.0, ih)), ((0.0, ih), (0.0, 0.0))] {
-            p.line(ox + s * a.0, oy + s * a.1, ox + s * b.0, oy + s * b.1, 1.0, viz::GREY);
+        let (ox, oy) = (
+            size as f32 * 0.5 - s * iw * 0.5,
+            size as f32 * 0.5 - s * ih * 0.5,
+        );
+        for (a, b) in [
+            ((0.0, 0.0), (iw, 0.0)),
+            ((iw, 0.0), (iw, ih)),
+            ((iw, ih), (0.0, ih)),
+            ((0.0, ih), (0.0, 0.0)),
+        ] {
+            p.line(
+                ox + s * a.0,
+                oy + s * a.1,
+                ox + s * b.0,
+                oy + s * b.1,
+                1.0,
+                viz::GREY,
+            );
         }
         canvas.paste(&p, v * size, 0);
     }
-    let p3: [[f32; 3]; J] = std::array::from_fn(|j| [w.target[(t * J + j) * 3], w.target[(t * J + j) * 3 + 1], w.target[(t * J + j) * 3 + 2]]);
-    canvas.paste(&viz::panel_3d(&p3, size, 0.0, 0.7, "3D FRONT"), v_n * size, 0);
-    canvas.paste(&viz::panel_3d(&p3, size, 90.0, 0.7, "3D SIDE"), (v_n + 1) * size, 0);
-    let clip = ds.manifest.clips.get(w.clip).map(|c| c.name.clone()).unwrap_or_default();
-    canvas.text(6, size + 8, &format!("{} #{index} CLIP {clip} START {} FRAME {t}", split.name(), w.start), 2, viz::BLACK);
+    let p3: [[f32; 3]; J] = std::array::from_fn(|j| {
+        [
+            w.target[(t * J + j) * 3],
+            w.target[(t * J + j) * 3 + 1],
+            w.target[(t * J + j) * 3 + 2],
+        ]
+    });
+    canvas.paste(
+        &viz::panel_3d(&p3, size, 0.0, 0.7, "3D FRONT"),
+        v_n * size,
+        0,
+    );
+    canvas.paste(
+        &viz::panel_3d(&p3, size, 90.0, 0.7, "3D SIDE"),
+        (v_n + 1) * size,
+        0,
+    );
+    let clip = ds
+        .manifest
+        .clips
+        .get(w.clip)
+        .map(|c| c.name.clone())
+        .unwrap_or_default();
+    canvas.text(
+        6,
+        size + 8,
+        &format!(
+            "{} #{index} CLIP {clip} START {} FRAME {t}",
+            split.name(),
+            w.start
+        ),
+        2,
+        viz::BLACK,
+    );
     canvas.save_png(out)
 }

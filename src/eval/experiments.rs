@@ -36,10 +36,29 @@ struct Grid<'a> {
 }
 
 impl Grid<'_> {
-    fn eval(&self, weights: Option<&Path>, mpl: Option<&Path>, baselines: &[&str], cond: Condition) -> Result<Vec<Row>> {
-        let baselines: Vec<String> = baselines.iter().filter(|b| !b.starts_with("mpl") || mpl.is_some()).map(|s| s.to_string()).collect();
-        let condition = Condition { max_windows: Some(self.max_windows), ..cond };
-        let req = EvalRequest { weights: weights.map(Path::to_path_buf), mpl_weights: mpl.map(Path::to_path_buf), baselines, condition, split: Split::Test };
+    fn eval(
+        &self,
+        weights: Option<&Path>,
+        mpl: Option<&Path>,
+        baselines: &[&str],
+        cond: Condition,
+    ) -> Result<Vec<Row>> {
+        let baselines: Vec<String> = baselines
+            .iter()
+            .filter(|b| !b.starts_with("mpl") || mpl.is_some())
+            .map(|s| s.to_string())
+            .collect();
+        let condition = Condition {
+            max_windows: Some(self.max_windows),
+            ..cond
+        };
+        let req = EvalRequest {
+            weights: weights.map(Path::to_path_buf),
+            mpl_weights: mpl.map(Path::to_path_buf),
+            baselines,
+            condition,
+            split: Split::Test,
+        };
         run::evaluate(self.ds, &req, self.dev)
     }
 }
@@ -49,13 +68,33 @@ impl Grid<'_> {
 /// # Errors
 /// On unreadable config, data or models.
 pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
-    let text = std::fs::read_to_string(config).map_err(|err| Error::Io { path: config.to_path_buf(), err })?;
-    let cfg: ExperimentConfig = serde_json::from_str(&text).map_err(|e| Error::Parse { path: config.to_path_buf(), position: format!("line {}", e.line()), msg: e.to_string() })?;
+    let text = std::fs::read_to_string(config).map_err(|err| Error::Io {
+        path: config.to_path_buf(),
+        err,
+    })?;
+    let cfg: ExperimentConfig = serde_json::from_str(&text).map_err(|e| Error::Parse {
+        path: config.to_path_buf(),
+        position: format!("line {}", e.line()),
+        msg: e.to_string(),
+    })?;
     let base = config.parent().unwrap_or(Path::new("."));
-    let abs = |p: &Path| if p.is_absolute() { p.to_path_buf() } else { base.join(p) };
+    let abs = |p: &Path| {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            base.join(p)
+        }
+    };
     let ds = Dataset::open(&abs(&cfg.data))?;
-    let grid = Grid { ds: &ds, dev, max_windows: cfg.max_windows.unwrap_or(160) };
-    std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
+    let grid = Grid {
+        ds: &ds,
+        dev,
+        max_windows: cfg.max_windows.unwrap_or(160),
+    };
+    std::fs::create_dir_all(out).map_err(|err| Error::Io {
+        path: out.to_path_buf(),
+        err,
+    })?;
     let sta = cfg.sta_tfm.as_deref().map(abs);
     let mpl = cfg.mpl.as_deref().map(abs);
     let mut md = String::new();
@@ -76,20 +115,44 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     let mut cams = Vec::new();
     for drop in [Drop::Ordered, Drop::Random] {
         for v in [4usize, 3, 2] {
-            let c = Condition { views: v, drop, ..Default::default() };
-            cams.push((format!("{v} cams, {drop:?}"), grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
+            let c = Condition {
+                views: v,
+                drop,
+                ..Default::default()
+            };
+            cams.push((
+                format!("{v} cams, {drop:?}"),
+                grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?,
+            ));
             eprintln!("cameras: {v} {drop:?} done");
         }
     }
-    let cam_rows = section("Number of cameras (ordered and random dropout)", cams, &mut md);
+    let cam_rows = section(
+        "Number of cameras (ordered and random dropout)",
+        cams,
+        &mut md,
+    );
     let mut noise = Vec::new();
     for n in [0.0, 0.01, 0.03, 0.05] {
-        let c = Condition { noise: Some(n), kp_drop: Some((0, 0)), ..Default::default() };
-        noise.push((format!("noise {}%", n * 100.0), grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
+        let c = Condition {
+            noise: Some(n),
+            kp_drop: Some((0, 0)),
+            ..Default::default()
+        };
+        noise.push((
+            format!("noise {}%", n * 100.0),
+            grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?,
+        ));
     }
     for (a, b) in [(0usize, 1usize), (0, 3), (0, 5)] {
-        let c = Condition { kp_drop: Some((a, b)), ..Default::default() };
-        noise.push((format!("kp drop {a}-{b}"), grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?));
+        let c = Condition {
+            kp_drop: Some((a, b)),
+            ..Default::default()
+        };
+        noise.push((
+            format!("kp drop {a}-{b}"),
+            grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?,
+        ));
     }
     eprintln!("noise done");
     let noise_rows = section("2D noise and keypoint dropout", noise, &mut md);
@@ -98,7 +161,12 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         let mut r = grid.eval(Some(&w), None, &[], Condition::default())?;
         r[0].model = "sta-tfm, MPJPE only (lambda 0)".into();
         loss.push(("default".to_string(), r));
-        if let Some(s) = cfg.sta_tfm_composite.as_deref().map(abs).or_else(|| sta.clone()) {
+        if let Some(s) = cfg
+            .sta_tfm_composite
+            .as_deref()
+            .map(abs)
+            .or_else(|| sta.clone())
+        {
             let mut r = grid.eval(Some(&s), None, &[], Condition::default())?;
             r[0].model = "sta-tfm, MPJPE + MPJVE (lambda 1)".into();
             loss.push(("default".to_string(), r));
@@ -107,34 +175,101 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     }
     let mut win = Vec::new();
     for (t, w) in &cfg.windows {
-        let t: usize = t.parse().map_err(|_| Error::Invalid(format!("{}: window key {t:?} is not a number", config.display())))?;
-        win.push((format!("window {t}"), grid.eval(Some(&abs(w)), None, &[], Condition { window: Some(t), ..Default::default() })?));
+        let t: usize = t.parse().map_err(|_| {
+            Error::Invalid(format!(
+                "{}: window key {t:?} is not a number",
+                config.display()
+            ))
+        })?;
+        win.push((
+            format!("window {t}"),
+            grid.eval(
+                Some(&abs(w)),
+                None,
+                &[],
+                Condition {
+                    window: Some(t),
+                    ..Default::default()
+                },
+            )?,
+        ));
     }
     if !win.is_empty() {
         section("Window length", win, &mut md);
     }
-    let main = grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "mpl-sg", "triangulation"], Condition::default())?;
-    section("STA-TFM vs MPL vs MPL+SG vs triangulation (4 cameras, the dataset's noise)", vec![("default".into(), main)], &mut md);
+    let main = grid.eval(
+        sta.as_deref(),
+        mpl.as_deref(),
+        &["mpl", "mpl-sg", "triangulation"],
+        Condition::default(),
+    )?;
+    section(
+        "STA-TFM vs MPL vs MPL+SG vs triangulation (4 cameras, the dataset's noise)",
+        vec![("default".into(), main)],
+        &mut md,
+    );
     if let Some(d) = cfg.dstformer.as_deref().map(abs) {
-        let mut rows = vec![("1 cam".to_string(), grid.eval(Some(&d), None, &[], Condition::default())?)];
+        let mut rows = vec![(
+            "1 cam".to_string(),
+            grid.eval(Some(&d), None, &[], Condition::default())?,
+        )];
         for v in [4usize, 3, 2] {
-            rows.push((format!("{v} cams"), grid.eval(sta.as_deref(), None, &[], Condition { views: v, ..Default::default() })?));
+            rows.push((
+                format!("{v} cams"),
+                grid.eval(
+                    sta.as_deref(),
+                    None,
+                    &[],
+                    Condition {
+                        views: v,
+                        ..Default::default()
+                    },
+                )?,
+            ));
         }
         section("Multi-view vs single view", rows, &mut md);
     }
     // Plots.
     let series_of = |rows: &[Row], model: &str, n: usize| -> Vec<(f64, f64)> {
-        rows.iter().filter(|r| r.model.starts_with(model)).take(n).enumerate().map(|(i, r)| (i as f64, r.summary.p_mpjpe.mean)).collect()
+        rows.iter()
+            .filter(|r| r.model.starts_with(model))
+            .take(n)
+            .enumerate()
+            .map(|(i, r)| (i as f64, r.summary.p_mpjpe.mean))
+            .collect()
     };
-    let colours = [("sta-tfm", crate::viz::BLUE), ("mpl", crate::viz::ORANGE), ("triangulation", crate::viz::GREEN)];
+    let colours = [
+        ("sta-tfm", crate::viz::BLUE),
+        ("mpl", crate::viz::ORANGE),
+        ("triangulation", crate::viz::GREEN),
+    ];
     let plot = |rows: &[Row], n: usize, title: &str, file: &str| -> Result<()> {
-        let s: Vec<(&str, [u8; 3], Vec<(f64, f64)>)> = colours.iter().map(|(m, c)| (*m, *c, series_of(rows, m, n))).filter(|s| !s.2.is_empty()).collect();
+        let s: Vec<(&str, [u8; 3], Vec<(f64, f64)>)> = colours
+            .iter()
+            .map(|(m, c)| (*m, *c, series_of(rows, m, n)))
+            .filter(|s| !s.2.is_empty())
+            .collect();
         crate::viz::line_plot(&s, 900, 450, title, false).save_png(&out.join(file))
     };
-    plot(&cam_rows, 6, "P-MPJPE (MM) VS CONDITION: 4 3 2 CAMS ORDERED, THEN RANDOM", "cameras.png")?;
-    plot(&noise_rows, 7, "P-MPJPE (MM): NOISE 0 1 3 5 PCT, THEN KP DROP 0-1 0-3 0-5", "noise.png")?;
+    plot(
+        &cam_rows,
+        6,
+        "P-MPJPE (MM) VS CONDITION: 4 3 2 CAMS ORDERED, THEN RANDOM",
+        "cameras.png",
+    )?;
+    plot(
+        &noise_rows,
+        7,
+        "P-MPJPE (MM): NOISE 0 1 3 5 PCT, THEN KP DROP 0-1 0-3 0-5",
+        "noise.png",
+    )?;
     md.insert_str(0, &format!("# Experiments\n\nDataset: {} (test split, non-overlapping windows). Plots: cameras.png, noise.png.\n", ds.dir.display()));
     crate::nn::weights::write_atomic(&out.join("RESULTS.md"), md.as_bytes())?;
-    crate::nn::weights::write_atomic(&out.join("results.json"), serde_json::to_string_pretty(&all).unwrap_or_default().as_bytes())?;
+    crate::nn::weights::write_atomic(
+        &out.join("results.json"),
+        serde_json::to_string_pretty(&all)
+            .unwrap_or_default()
+            .as_bytes(),
+    )?;
     Ok(md)
 }

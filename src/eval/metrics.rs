@@ -27,11 +27,17 @@ pub struct Stat {
 impl Stat {
     fn of(v: &[f64]) -> Stat {
         if v.is_empty() {
-            return Stat { mean: f64::NAN, std: f64::NAN };
+            return Stat {
+                mean: f64::NAN,
+                std: f64::NAN,
+            };
         }
         let m = v.iter().sum::<f64>() / v.len() as f64;
         let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64;
-        Stat { mean: m, std: var.sqrt() }
+        Stat {
+            mean: m,
+            std: var.sqrt(),
+        }
     }
 }
 
@@ -70,7 +76,15 @@ pub struct Accumulator {
 }
 
 fn pts(x: &[f32], t: usize) -> Vec<DVec3> {
-    (0..J).map(|j| DVec3::new(x[(t * J + j) * 3] as f64, x[(t * J + j) * 3 + 1] as f64, x[(t * J + j) * 3 + 2] as f64)).collect()
+    (0..J)
+        .map(|j| {
+            DVec3::new(
+                x[(t * J + j) * 3] as f64,
+                x[(t * J + j) * 3 + 1] as f64,
+                x[(t * J + j) * 3 + 2] as f64,
+            )
+        })
+        .collect()
 }
 
 /// The least-squares scale alignment of root-centred `p` onto root-centred `g`.
@@ -84,12 +98,21 @@ pub fn scale_align(p: &[DVec3], g: &[DVec3]) -> Vec<DVec3> {
 }
 
 fn mean_err(a: &[DVec3], b: &[DVec3]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (*x - *y).length()).sum::<f64>() / a.len() as f64
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (*x - *y).length())
+        .sum::<f64>()
+        / a.len() as f64
 }
 
 fn pck(a: &[DVec3], g: &[DVec3]) -> f64 {
     let thr = 0.2 * (g[h36m::THORAX] - g[h36m::PELVIS]).length();
-    100.0 * a.iter().zip(g).filter(|(x, y)| (**x - **y).length() <= thr).count() as f64 / a.len() as f64
+    100.0
+        * a.iter()
+            .zip(g)
+            .filter(|(x, y)| (**x - **y).length() <= thr)
+            .count() as f64
+        / a.len() as f64
 }
 
 impl Accumulator {
@@ -117,7 +140,9 @@ impl Accumulator {
                 acc.ap[k] += (pe < kk) as usize;
             }
             if let Some((sa0, pa0, g0)) = &prev {
-                let vel = |a: &[DVec3], a0: &[DVec3]| -> Vec<DVec3> { a.iter().zip(a0).map(|(x, y)| *x - *y).collect() };
+                let vel = |a: &[DVec3], a0: &[DVec3]| -> Vec<DVec3> {
+                    a.iter().zip(a0).map(|(x, y)| *x - *y).collect()
+                };
                 let vg = vel(&g, g0);
                 acc.vel += 1000.0 * mean_err(&vel(&sa, sa0), &vg);
                 acc.p_vel += 1000.0 * mean_err(&vel(&pa, pa0), &vg);
@@ -130,10 +155,13 @@ impl Accumulator {
     /// Mean and std over clips.
     pub fn summary(&self) -> Summary {
         let clips: Vec<&ClipAcc> = self.clips.values().filter(|c| c.frames > 0).collect();
-        let per = |f: &dyn Fn(&ClipAcc) -> f64| Stat::of(&clips.iter().map(|c| f(c)).collect::<Vec<_>>());
+        let per =
+            |f: &dyn Fn(&ClipAcc) -> f64| Stat::of(&clips.iter().map(|c| f(c)).collect::<Vec<_>>());
         let velc: Vec<&ClipAcc> = clips.iter().copied().filter(|c| c.vel_n > 0).collect();
-        let pv = |f: &dyn Fn(&ClipAcc) -> f64| Stat::of(&velc.iter().map(|c| f(c)).collect::<Vec<_>>());
-        let ap: [Stat; 4] = std::array::from_fn(|k| per(&|c| 100.0 * c.ap[k] as f64 / c.frames as f64));
+        let pv =
+            |f: &dyn Fn(&ClipAcc) -> f64| Stat::of(&velc.iter().map(|c| f(c)).collect::<Vec<_>>());
+        let ap: [Stat; 4] =
+            std::array::from_fn(|k| per(&|c| 100.0 * c.ap[k] as f64 / c.frames as f64));
         Summary {
             mpjpe: per(&|c| c.mpjpe / c.frames as f64),
             p_mpjpe: per(&|c| c.p_mpjpe / c.frames as f64),
@@ -141,7 +169,13 @@ impl Accumulator {
             p_pck: per(&|c| c.p_pck / c.frames as f64),
             mpjve: pv(&|c| c.vel / c.vel_n as f64),
             p_mpjve: pv(&|c| c.p_vel / c.vel_n as f64),
-            map: per(&|c| AP_K.iter().enumerate().map(|(k, _)| 100.0 * c.ap[k] as f64 / c.frames as f64).sum::<f64>() / AP_K.len() as f64),
+            map: per(&|c| {
+                AP_K.iter()
+                    .enumerate()
+                    .map(|(k, _)| 100.0 * c.ap[k] as f64 / c.frames as f64)
+                    .sum::<f64>()
+                    / AP_K.len() as f64
+            }),
             ap,
             sequences: clips.len(),
             frames: clips.iter().map(|c| c.frames).sum(),

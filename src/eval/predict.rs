@@ -12,7 +12,11 @@ use crate::train::batch;
 
 /// The device a model's parameters live on.
 pub fn device_of(m: &LoadedModel) -> Device {
-    m.store.iter().next().map(|(_, p)| p.value.device()).unwrap_or(Device::Cpu)
+    m.store
+        .iter()
+        .next()
+        .map(|(_, p)| p.value.device())
+        .unwrap_or(Device::Cpu)
 }
 
 /// Predictions [T, J, 3] for each window (STA-TFM, MPL: world; the target frame).
@@ -20,7 +24,14 @@ pub fn device_of(m: &LoadedModel) -> Device {
 ///
 /// # Errors
 /// On model errors.
-pub fn predict(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, batch_size: usize, mono_view: usize) -> Result<Vec<Vec<f32>>> {
+pub fn predict(
+    m: &LoadedModel,
+    ws: &[&Window],
+    views: usize,
+    frames: usize,
+    batch_size: usize,
+    mono_view: usize,
+) -> Result<Vec<Vec<f32>>> {
     let dev = device_of(m);
     let mut out = Vec::with_capacity(ws.len());
     for chunk in ws.chunks(batch_size.max(1)) {
@@ -39,8 +50,17 @@ pub fn predict(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, bat
             }
             AnyModel::Dstformer(d) => {
                 let n = chunk.len();
-                let xs: Vec<f32> = chunk.iter().flat_map(|w| w.x2d[mono_view * frames * J * 3..(mono_view + 1) * frames * J * 3].iter().copied()).collect();
-                let x = f.tape.leaf(Tensor::from_vec(&dev, &[n, frames, J, 3], xs)?, false);
+                let xs: Vec<f32> = chunk
+                    .iter()
+                    .flat_map(|w| {
+                        w.x2d[mono_view * frames * J * 3..(mono_view + 1) * frames * J * 3]
+                            .iter()
+                            .copied()
+                    })
+                    .collect();
+                let x = f
+                    .tape
+                    .leaf(Tensor::from_vec(&dev, &[n, frames, J, 3], xs)?, false);
                 d.forward(&mut f, x)?.out
             }
         };

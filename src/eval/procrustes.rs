@@ -36,7 +36,11 @@ pub fn similarity(pred: &[DVec3], gt: &[DVec3]) -> (f64, DMat3, DVec3) {
     ];
     let q = crate::linalg::extreme_eigenvector(nm, true);
     let rot = DMat3::from_quat(DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize());
-    let num: f64 = pred.iter().zip(gt).map(|(p, g)| (*g - gc).dot(rot * (*p - pc))).sum();
+    let num: f64 = pred
+        .iter()
+        .zip(gt)
+        .map(|(p, g)| (*g - gc).dot(rot * (*p - pc)))
+        .sum();
     let scale = if norm > 0.0 { num / norm } else { 1.0 };
     (scale, rot, gc - scale * (rot * pc))
 }

@@ -42,7 +42,15 @@ pub struct Condition {
 
 impl Default for Condition {
     fn default() -> Self {
-        Condition { views: 4, drop: Drop::Ordered, noise: None, kp_drop: None, window: None, max_windows: None, seed: 1234 }
+        Condition {
+            views: 4,
+            drop: Drop::Ordered,
+            noise: None,
+            kp_drop: None,
+            window: None,
+            max_windows: None,
+            seed: 1234,
+        }
     }
 }
 
@@ -66,7 +74,10 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
         ..base.clone()
     };
     if cond.views == 0 || cond.views > cfg.views {
-        return Err(Error::Invalid(format!("--views {}: the rig has {} cameras", cond.views, cfg.views)));
+        return Err(Error::Invalid(format!(
+            "--views {}: the rig has {} cameras",
+            cond.views, cfg.views
+        )));
     }
     let mut out = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(cond.seed);
@@ -91,10 +102,14 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
             for v in 0..cfg.views {
                 if !keep.contains(&v) {
                     let t_n = cfg.window;
-                    w.mask[v * t_n..(v + 1) * t_n].iter_mut().for_each(|x| *x = 0.0);
+                    w.mask[v * t_n..(v + 1) * t_n]
+                        .iter_mut()
+                        .for_each(|x| *x = 0.0);
                     let b = v * t_n * J * 3;
                     w.x2d[b..b + t_n * J * 3].iter_mut().for_each(|x| *x = 0.0);
-                    w.x2d_px[b..b + t_n * J * 3].iter_mut().for_each(|x| *x = 0.0);
+                    w.x2d_px[b..b + t_n * J * 3]
+                        .iter_mut()
+                        .for_each(|x| *x = 0.0);
                 }
             }
             out.push(w);
@@ -145,12 +160,17 @@ pub fn score_model(monocular: bool, ws: &[&Window], preds: &[Vec<f32>], frames: 
 
 /// Triangulation of every window.
 pub fn triangulate_all(ws: &[&Window], views: usize, frames: usize) -> Vec<Vec<f32>> {
-    ws.iter().map(|w| triangulation::triangulate_window(w, views, frames)).collect()
+    ws.iter()
+        .map(|w| triangulation::triangulate_window(w, views, frames))
+        .collect()
 }
 
 /// Savitzky-Golay filtering of predictions over each window's frames.
 pub fn filter_all(preds: &[Vec<f32>], frames: usize, window: usize, order: usize) -> Vec<Vec<f32>> {
-    preds.iter().map(|p| savgol::smooth(p, frames, J * 3, window, order)).collect()
+    preds
+        .iter()
+        .map(|p| savgol::smooth(p, frames, J * 3, window, order))
+        .collect()
 }
 
 /// Choose the Savitzky-Golay window (odd, 5..=31) and order (2 or 3) with the lowest
@@ -158,7 +178,12 @@ pub fn filter_all(preds: &[Vec<f32>], frames: usize, window: usize, order: usize
 ///
 /// # Errors
 /// On model errors.
-pub fn choose_savgol(mpl: &LoadedModel, val: &[&Window], views: usize, frames: usize) -> Result<(usize, usize, f64)> {
+pub fn choose_savgol(
+    mpl: &LoadedModel,
+    val: &[&Window],
+    views: usize,
+    frames: usize,
+) -> Result<(usize, usize, f64)> {
     let preds = predict::predict(mpl, val, views, frames, 16, 0)?;
     let mut best = (0, 0, f64::INFINITY);
     for order in [2usize, 3] {
@@ -166,7 +191,9 @@ pub fn choose_savgol(mpl: &LoadedModel, val: &[&Window], views: usize, frames: u
             if w > frames {
                 continue;
             }
-            let s = score(val, &filter_all(&preds, frames, w, order)).p_mpjpe.mean;
+            let s = score(val, &filter_all(&preds, frames, w, order))
+                .p_mpjpe
+                .mean;
             if s < best.2 {
                 best = (w, order, s);
             }
@@ -213,7 +240,11 @@ pub struct EvalRequest {
 ///
 /// # Errors
 /// On unknown baselines, missing MPL weights, or model/data errors.
-pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device) -> Result<Vec<Row>> {
+pub fn evaluate(
+    ds: &Dataset,
+    req: &EvalRequest,
+    device: &crate::tensor::Device,
+) -> Result<Vec<Row>> {
     evaluate_with(ds, req, device, None)
 }
 
@@ -224,10 +255,17 @@ pub fn evaluate(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device)
 ///
 /// # Errors
 /// As [`evaluate`], or when the picture cannot be written.
-pub fn evaluate_with(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::Device, render: Option<&Path>) -> Result<Vec<Row>> {
+pub fn evaluate_with(
+    ds: &Dataset,
+    req: &EvalRequest,
+    device: &crate::tensor::Device,
+    render: Option<&Path>,
+) -> Result<Vec<Row>> {
     for b in &req.baselines {
         if !["triangulation", "mpl", "mpl-sg"].contains(&b.as_str()) {
-            return Err(Error::Invalid(format!("unknown baseline {b:?} (triangulation, mpl, mpl-sg)")));
+            return Err(Error::Invalid(format!(
+                "unknown baseline {b:?} (triangulation, mpl, mpl-sg)"
+            )));
         }
     }
     let (cfg, ws) = windows(ds, req.split, &req.condition)?;
@@ -244,7 +282,15 @@ pub fn evaluate_with(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::De
         };
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
         let summary = score_model(m.arch() == "dstformer", &refs, &preds, frames);
-        rows.push(Row { model: name.clone(), views: if m.arch() == "dstformer" { 1 } else { req.condition.views }, summary });
+        rows.push(Row {
+            model: name.clone(),
+            views: if m.arch() == "dstformer" {
+                1
+            } else {
+                req.condition.views
+            },
+            summary,
+        });
         if render.is_some() {
             shown.push((name, preds));
         }
@@ -254,18 +300,30 @@ pub fn evaluate_with(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::De
         let p = req.mpl_weights.as_ref().ok_or_else(|| Error::Invalid("the mpl baselines need --mpl-weights FILE (train one with `sta-tfm train --arch mpl`)".into()))?;
         let m = LoadedModel::load(p, device)?;
         if m.arch() != "mpl" {
-            return Err(Error::Invalid(format!("{}: --mpl-weights holds a {} model", p.display(), m.arch())));
+            return Err(Error::Invalid(format!(
+                "{}: --mpl-weights holds a {} model",
+                p.display(),
+                m.arch()
+            )));
         }
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
         if wants("mpl") {
-            rows.push(Row { model: "mpl".into(), views: req.condition.views, summary: score(&refs, &preds) });
+            rows.push(Row {
+                model: "mpl".into(),
+                views: req.condition.views,
+                summary: score(&refs, &preds),
+            });
         }
         if wants("mpl-sg") {
             let val = ds.load(Split::Val)?;
             let vr: Vec<&Window> = val.iter().take(200).collect();
             let (w, order, _) = choose_savgol(&m, &vr, views, frames)?;
             let smoothed = filter_all(&preds, frames, w, order);
-            rows.push(Row { model: format!("mpl-sg (window {w}, order {order})"), views: req.condition.views, summary: score(&refs, &smoothed) });
+            rows.push(Row {
+                model: format!("mpl-sg (window {w}, order {order})"),
+                views: req.condition.views,
+                summary: score(&refs, &smoothed),
+            });
             if render.is_some() {
                 shown.push(("mpl-sg".into(), smoothed));
             }
@@ -276,7 +334,11 @@ pub fn evaluate_with(ds: &Dataset, req: &EvalRequest, device: &crate::tensor::De
     }
     if wants("triangulation") {
         let tri = triangulate_all(&refs, views, frames);
-        rows.push(Row { model: "triangulation".into(), views: req.condition.views, summary: score(&refs, &tri) });
+        rows.push(Row {
+            model: "triangulation".into(),
+            views: req.condition.views,
+            summary: score(&refs, &tri),
+        });
         if render.is_some() {
             shown.push(("triangulation".into(), tri));
         }
@@ -295,38 +357,91 @@ fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>
     use crate::viz::{self, Canvas};
     use glam::DVec3;
     if ws.is_empty() {
-        return Err(Error::Invalid(format!("--render {}: no test windows to draw", out.display())));
+        return Err(Error::Invalid(format!(
+            "--render {}: no test windows to draw",
+            out.display()
+        )));
     }
     const PANEL: usize = 200;
-    let picks: Vec<usize> = (0..RENDER_SAMPLES.min(ws.len())).map(|k| k * ws.len() / RENDER_SAMPLES.min(ws.len())).collect();
-    let pose = |v: &[f32], t: usize| -> [[f32; 3]; J] { std::array::from_fn(|j| [v[(t * J + j) * 3], v[(t * J + j) * 3 + 1], v[(t * J + j) * 3 + 2]]) };
+    let picks: Vec<usize> = (0..RENDER_SAMPLES.min(ws.len()))
+        .map(|k| k * ws.len() / RENDER_SAMPLES.min(ws.len()))
+        .collect();
+    let pose = |v: &[f32], t: usize| -> [[f32; 3]; J] {
+        std::array::from_fn(|j| {
+            [
+                v[(t * J + j) * 3],
+                v[(t * J + j) * 3 + 1],
+                v[(t * J + j) * 3 + 2],
+            ]
+        })
+    };
     let cols = 1 + shown.len();
     let mut c = Canvas::new(PANEL * cols, 30 + 2 * PANEL * picks.len(), viz::WHITE);
-    c.text(6, 8, "GROUND TRUTH, THEN EACH METHOD ALIGNED TO IT (GREY)", if cols > 3 { 2 } else { 1 }, viz::BLACK);
+    c.text(
+        6,
+        8,
+        "GROUND TRUTH, THEN EACH METHOD ALIGNED TO IT (GREY)",
+        if cols > 3 { 2 } else { 1 },
+        viz::BLACK,
+    );
     for (r, &wi) in picks.iter().enumerate() {
         let w = ws[wi];
         // The first frame (a window always starts on real data; padding is at the end).
         let t = 0;
         // Metres, so the aligned error reads in mm as P-MPJPE scores it.
         let gt = pose(&w.target_m, t);
-        let gt_v: Vec<DVec3> = gt.iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect();
+        let gt_v: Vec<DVec3> = gt
+            .iter()
+            .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+            .collect();
         // Face the viewer: the hips' left-right line runs across the front panel.
         let hip = gt_v[h36m::L_HIP] - gt_v[h36m::R_HIP];
         let az = (hip.y.atan2(hip.x) as f32).to_degrees();
-        let extent = gt.iter().flat_map(|q| q.iter().map(|c| c.abs())).fold(0.3f32, f32::max) * 1.1;
+        let extent = gt
+            .iter()
+            .flat_map(|q| q.iter().map(|c| c.abs()))
+            .fold(0.3f32, f32::max)
+            * 1.1;
         let y0 = 30 + 2 * PANEL * r;
-        c.paste(&viz::panel_3d_over(&gt, None, PANEL, az, extent, &format!("CLIP {} FRONT", w.clip)), 0, y0);
-        c.paste(&viz::panel_3d_over(&gt, None, PANEL, az + 90.0, extent, "SIDE"), 0, y0 + PANEL);
+        c.paste(
+            &viz::panel_3d_over(
+                &gt,
+                None,
+                PANEL,
+                az,
+                extent,
+                &format!("CLIP {} FRONT", w.clip),
+            ),
+            0,
+            y0,
+        );
+        c.paste(
+            &viz::panel_3d_over(&gt, None, PANEL, az + 90.0, extent, "SIDE"),
+            0,
+            y0 + PANEL,
+        );
         for (k, (name, preds)) in shown.iter().enumerate() {
             let p = pose(&preds[wi], t);
-            let pv: Vec<DVec3> = p.iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect();
+            let pv: Vec<DVec3> = p
+                .iter()
+                .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+                .collect();
             let al = crate::eval::procrustes::align(&pv, &gt_v);
-            let a: [[f32; 3]; J] = std::array::from_fn(|j| [al[j].x as f32, al[j].y as f32, al[j].z as f32]);
+            let a: [[f32; 3]; J] =
+                std::array::from_fn(|j| [al[j].x as f32, al[j].y as f32, al[j].z as f32]);
             let mm = 1000.0 * (0..J).map(|j| (al[j] - gt_v[j]).length()).sum::<f64>() / J as f64;
             let label = format!("{} {mm:.0}MM", name.to_uppercase());
             let x = PANEL * (k + 1);
-            c.paste(&viz::panel_3d_over(&a, Some(&gt), PANEL, az, extent, &label), x, y0);
-            c.paste(&viz::panel_3d_over(&a, Some(&gt), PANEL, az + 90.0, extent, ""), x, y0 + PANEL);
+            c.paste(
+                &viz::panel_3d_over(&a, Some(&gt), PANEL, az, extent, &label),
+                x,
+                y0,
+            );
+            c.paste(
+                &viz::panel_3d_over(&a, Some(&gt), PANEL, az + 90.0, extent, ""),
+                x,
+                y0 + PANEL,
+            );
         }
     }
     c.save_png(out)
@@ -344,7 +459,9 @@ pub fn default_weights() -> Option<PathBuf> {
         return Some(PathBuf::from(p));
     }
     let name = "sta-tfm-small.safetensors";
-    let mut cands = vec![std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("weights").join(name)];
+    let mut cands = vec![std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("weights")
+        .join(name)];
     if let Ok(exe) = std::env::current_exe() {
         for up in exe.ancestors().skip(1).take(4) {
             cands.push(up.join("weights").join(name));

@@ -29,9 +29,13 @@ pub fn weights(window: usize, order: usize, pos: usize) -> Vec<f64> {
 
 fn invert(mut a: Vec<Vec<f64>>) -> Vec<Vec<f64>> {
     let n = a.len();
-    let mut inv: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| (i == j) as u8 as f64).collect()).collect();
+    let mut inv: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|j| (i == j) as u8 as f64).collect())
+        .collect();
     for c in 0..n {
-        let p = (c..n).max_by(|&i, &j| a[i][c].abs().partial_cmp(&a[j][c].abs()).unwrap()).unwrap();
+        let p = (c..n)
+            .max_by(|&i, &j| a[i][c].abs().partial_cmp(&a[j][c].abs()).unwrap())
+            .unwrap();
         a.swap(c, p);
         inv.swap(c, p);
         let d = a[c][c];
@@ -70,7 +74,9 @@ pub fn smooth(x: &[f32], frames: usize, width: usize, window: usize, order: usiz
         let pos = t - start;
         let wt = cache.entry(pos).or_insert_with(|| weights(w, order, pos));
         for c in 0..width {
-            out[t * width + c] = (0..w).map(|k| wt[k] * x[(start + k) * width + c] as f64).sum::<f64>() as f32;
+            out[t * width + c] = (0..w)
+                .map(|k| wt[k] * x[(start + k) * width + c] as f64)
+                .sum::<f64>() as f32;
         }
     }
     out

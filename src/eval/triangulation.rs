@@ -10,7 +10,9 @@ use crate::data::skeleton::J;
 /// two views keeps its last triangulated position in the window (the root,
 /// 0, before any), so the output is always defined.
 pub fn triangulate_window(w: &Window, views: usize, frames: usize) -> Vec<f32> {
-    let cams: Vec<Camera> = (0..views).map(|v| Camera::from_array(&w.cameras[v * 18..(v + 1) * 18])).collect();
+    let cams: Vec<Camera> = (0..views)
+        .map(|v| Camera::from_array(&w.cameras[v * 18..(v + 1) * 18]))
+        .collect();
     let mut out = vec![0.0f32; frames * J * 3];
     let mut last = [[0.0f32; 3]; J];
     for t in 0..frames {
@@ -19,7 +21,12 @@ pub fn triangulate_window(w: &Window, views: usize, frames: usize) -> Vec<f32> {
                 .filter(|&v| w.mask[v * frames + t] > 0.0)
                 .map(|v| {
                     let b = ((v * frames + t) * J + j) * 3;
-                    (cams[v], w.x2d_px[b] as f64, w.x2d_px[b + 1] as f64, w.x2d_px[b + 2] as f64)
+                    (
+                        cams[v],
+                        w.x2d_px[b] as f64,
+                        w.x2d_px[b + 1] as f64,
+                        w.x2d_px[b + 2] as f64,
+                    )
                 })
                 .collect();
             if let Some(x) = triangulate(&obs) {

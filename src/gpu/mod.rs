@@ -123,7 +123,11 @@ pub struct Binding<'a> {
 impl<'a> Binding<'a> {
     /// The whole buffer.
     pub fn all(buf: &'a GpuBuffer) -> Self {
-        Binding { buf, offset: 0, len: buf.len }
+        Binding {
+            buf,
+            offset: 0,
+            len: buf.len,
+        }
     }
     /// `len` elements starting at `offset`.
     pub fn range(buf: &'a GpuBuffer, offset: usize, len: usize) -> Self {
@@ -168,7 +172,8 @@ impl Gpu {
         })?;
         let info = adapter.get_info();
         let limits = adapter.limits();
-        let features = adapter.features() & (wgpu::Features::SHADER_F16 | wgpu::Features::TIMESTAMP_QUERY);
+        let features =
+            adapter.features() & (wgpu::Features::SHADER_F16 | wgpu::Features::TIMESTAMP_QUERY);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("sta-tfm"),
             required_features: features,
@@ -197,7 +202,12 @@ impl Gpu {
             features,
             pipelines: Mutex::default(),
             pool: Arc::default(),
-            pending: Mutex::new(Pending { encoder: None, dispatches: 0, arenas: Vec::new(), arena_cursor: 0 }),
+            pending: Mutex::new(Pending {
+                encoder: None,
+                dispatches: 0,
+                arenas: Vec::new(),
+                arena_cursor: 0,
+            }),
             first_error,
             stats: Mutex::default(),
             max_binding: Mutex::new(max_binding),
@@ -212,8 +222,16 @@ impl Gpu {
             self.info.name,
             self.info.device_type,
             self.info.backend,
-            if self.info.driver.is_empty() { "" } else { ", " },
-            if self.info.driver_info.is_empty() { self.info.driver.clone() } else { format!("{} {}", self.info.driver, self.info.driver_info) }
+            if self.info.driver.is_empty() {
+                ""
+            } else {
+                ", "
+            },
+            if self.info.driver_info.is_empty() {
+                self.info.driver.clone()
+            } else {
+                format!("{} {}", self.info.driver, self.info.driver_info)
+            }
         )
     }
 
@@ -231,13 +249,15 @@ impl Gpu {
         if on && !self.has_f16() {
             return Err(crate::error::Error::Gpu(format!("{}: mixed precision needs the SHADER_F16 feature, which this adapter lacks; use f32", self.info.name)));
         }
-        self.mixed_precision.store(on, std::sync::atomic::Ordering::Relaxed);
+        self.mixed_precision
+            .store(on, std::sync::atomic::Ordering::Relaxed);
         Ok(())
     }
 
     /// True while mixed precision is on.
     pub fn mixed_precision(&self) -> bool {
-        self.mixed_precision.load(std::sync::atomic::Ordering::Relaxed)
+        self.mixed_precision
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// True when `SHADER_F16` was enabled on this device.
@@ -258,7 +278,10 @@ impl Gpu {
     /// Lower the binding-size cap (never above the adapter's), so tests can
     /// exercise the code that splits large tensors over several dispatches.
     pub fn set_max_binding_bytes(&self, bytes: u64) {
-        let hw = self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size);
+        let hw = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size);
         *self.max_binding.lock().unwrap() = bytes.min(hw).max(1024);
     }
 
@@ -291,11 +314,18 @@ impl Gpu {
             self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
                 size: bytes,
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             })
         });
-        GpuBuffer { buffer: Some(buffer), alloc_bytes: bytes, len, pool: self.pool.clone() }
+        GpuBuffer {
+            buffer: Some(buffer),
+            alloc_bytes: bytes,
+            len,
+            pool: self.pool.clone(),
+        }
     }
 
     /// A buffer of `len` zeros (cleared in the pending encoder).
@@ -314,7 +344,11 @@ impl Gpu {
             bytes.resize(b.alloc_bytes as usize, 0);
             let staging = wgpu::util::DeviceExt::create_buffer_init(
                 &self.device,
-                &wgpu::util::BufferInitDescriptor { label: None, contents: &bytes, usage: wgpu::BufferUsages::COPY_SRC },
+                &wgpu::util::BufferInitDescriptor {
+                    label: None,
+                    contents: &bytes,
+                    usage: wgpu::BufferUsages::COPY_SRC,
+                },
             );
             self.with_encoder(|e| e.copy_buffer_to_buffer(&staging, 0, b.raw(), 0, b.alloc_bytes));
         }
@@ -323,20 +357,34 @@ impl Gpu {
 
     /// Copy `src[src_off..src_off+len]` into `dst[dst_off..]` (f32 elements,
     /// offsets and length multiples of 1; wgpu needs 4-byte alignment only).
-    pub fn copy(&self, src: &GpuBuffer, src_off: usize, dst: &GpuBuffer, dst_off: usize, len: usize) {
+    pub fn copy(
+        &self,
+        src: &GpuBuffer,
+        src_off: usize,
+        dst: &GpuBuffer,
+        dst_off: usize,
+        len: usize,
+    ) {
         if len == 0 {
             return;
         }
         self.with_encoder(|e| {
-            e.copy_buffer_to_buffer(src.raw(), (src_off * 4) as u64, dst.raw(), (dst_off * 4) as u64, (len * 4) as u64)
+            e.copy_buffer_to_buffer(
+                src.raw(),
+                (src_off * 4) as u64,
+                dst.raw(),
+                (dst_off * 4) as u64,
+                (len * 4) as u64,
+            )
         });
     }
 
     fn with_encoder<R>(&self, f: impl FnOnce(&mut wgpu::CommandEncoder) -> R) -> R {
         let mut p = self.pending.lock().unwrap();
-        let enc = p
-            .encoder
-            .get_or_insert_with(|| self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None }));
+        let enc = p.encoder.get_or_insert_with(|| {
+            self.device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+        });
         f(enc)
     }
 
@@ -344,18 +392,23 @@ impl Gpu {
         if let Some(p) = self.pipelines.lock().unwrap().get(&kernel) {
             return p.clone();
         }
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(kernel.file()),
-            source: wgpu::ShaderSource::Wgsl(kernel.source().into()),
-        });
-        let p = Arc::new(self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(kernel.file()),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        }));
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(kernel.file()),
+                source: wgpu::ShaderSource::Wgsl(kernel.source().into()),
+            });
+        let p = Arc::new(
+            self.device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(kernel.file()),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some("main"),
+                    compilation_options: Default::default(),
+                    cache: None,
+                }),
+        );
         self.pipelines.lock().unwrap().insert(kernel, p.clone());
         p
     }
@@ -365,13 +418,23 @@ impl Gpu {
     /// as the uniform at slot n. `groups` is the total number of workgroups,
     /// folded here into x/y so no dimension passes 65535; shaders rebuild the
     /// linear index as `wid.x + wid.y * nwg.x` and bounds-check it.
-    pub fn dispatch<P: bytemuck::Pod>(&self, kernel: Kernel, bindings: &[Binding], params: &P, groups: u32) {
+    pub fn dispatch<P: bytemuck::Pod>(
+        &self,
+        kernel: Kernel,
+        bindings: &[Binding],
+        params: &P,
+        groups: u32,
+    ) {
         if groups == 0 {
             return;
         }
         let pipeline = self.pipeline(kernel);
         let bytes = bytemuck::bytes_of(params);
-        assert!(bytes.len() as u64 <= UNIFORM_SLOT, "{}: params exceed one uniform slot", kernel.file());
+        assert!(
+            bytes.len() as u64 <= UNIFORM_SLOT,
+            "{}: params exceed one uniform slot",
+            kernel.file()
+        );
         let mut p = self.pending.lock().unwrap();
         // Uniform slot.
         let slot = p.arena_cursor;
@@ -396,15 +459,28 @@ impl Gpu {
             .iter()
             .enumerate()
             .map(|(i, b)| {
-                let len = if b.len == 0 { b.buf.len - b.offset } else { b.len };
-                debug_assert!(b.offset + len <= b.buf.len, "{}: binding {i} out of range", kernel.file());
+                let len = if b.len == 0 {
+                    b.buf.len - b.offset
+                } else {
+                    b.len
+                };
+                debug_assert!(
+                    b.offset + len <= b.buf.len,
+                    "{}: binding {i} out of range",
+                    kernel.file()
+                );
                 let size = ((len.max(1) * 4) as u64).div_ceil(4) * 4;
                 wgpu::BindGroupEntry {
                     binding: i as u32,
                     resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer: b.buf.raw(),
                         offset: (b.offset * 4) as u64,
-                        size: Some(std::num::NonZeroU64::new(size.min(b.buf.alloc_bytes - (b.offset * 4) as u64)).unwrap()),
+                        size: Some(
+                            std::num::NonZeroU64::new(
+                                size.min(b.buf.alloc_bytes - (b.offset * 4) as u64),
+                            )
+                            .unwrap(),
+                        ),
                     }),
                 }
             })
@@ -417,13 +493,21 @@ impl Gpu {
                 size: Some(std::num::NonZeroU64::new(UNIFORM_SLOT).unwrap()),
             }),
         });
-        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &layout,
+            entries: &entries,
+        });
         let (gx, gy) = fold_groups(groups);
-        let enc = p
-            .encoder
-            .get_or_insert_with(|| self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None }));
+        let enc = p.encoder.get_or_insert_with(|| {
+            self.device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+        });
         {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
             pass.set_pipeline(&pipeline);
             pass.set_bind_group(0, &bg, &[]);
             pass.dispatch_workgroups(gx, gy, 1);
@@ -455,7 +539,10 @@ impl Gpu {
     /// When the device reported a validation or out-of-memory error.
     pub fn sync(&self) -> Result<()> {
         self.flush();
-        if let Err(e) = self.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: None }) {
+        if let Err(e) = self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: None,
+        }) {
             self.check_error()?;
             return Err(Error::Gpu(format!("waiting for the device: {e}")));
         }
@@ -486,7 +573,9 @@ impl Gpu {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        self.with_encoder(|e| e.copy_buffer_to_buffer(buf.raw(), (offset * 4) as u64, &staging, 0, bytes));
+        self.with_encoder(|e| {
+            e.copy_buffer_to_buffer(buf.raw(), (offset * 4) as u64, &staging, 0, bytes)
+        });
         let idx = {
             let mut p = self.pending.lock().unwrap();
             self.submit_locked(&mut p)
@@ -496,7 +585,10 @@ impl Gpu {
         staging.map_async(wgpu::MapMode::Read, .., move |r| {
             let _ = tx.send(r);
         });
-        if let Err(e) = self.device.poll(wgpu::PollType::Wait { submission_index: idx, timeout: None }) {
+        if let Err(e) = self.device.poll(wgpu::PollType::Wait {
+            submission_index: idx,
+            timeout: None,
+        }) {
             self.check_error()?;
             return Err(Error::Gpu(format!("waiting for readback: {e}")));
         }
@@ -504,7 +596,9 @@ impl Gpu {
             .map_err(|_| Error::Gpu("readback callback never ran".into()))?
             .map_err(|e| Error::Gpu(format!("mapping readback buffer: {e}")))?;
         self.check_error()?;
-        let view = staging.get_mapped_range(..).map_err(|e| Error::Gpu(format!("{e:?}")))?;
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|e| Error::Gpu(format!("{e:?}")))?;
         let out: Vec<f32> = bytemuck::cast_slice(&view[..len * 4]).to_vec();
         drop(view);
         staging.unmap();

@@ -30,20 +30,38 @@ pub enum Kernel {
 
 macro_rules! shader {
     ($f:literal) => {
-        ($f, include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $f)))
+        (
+            $f,
+            include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $f)),
+        )
     };
 }
 
 /// (kernel, file name, WGSL source) for every kernel.
 pub const SHADERS: &[(Kernel, (&str, &str))] = &[
     (Kernel::Adamw, shader!("adamw.wgsl")),
-    (Kernel::AttentionBackwardDot, shader!("attention_backward_dot.wgsl")),
-    (Kernel::AttentionBackwardKv, shader!("attention_backward_kv.wgsl")),
-    (Kernel::AttentionBackwardQ, shader!("attention_backward_q.wgsl")),
+    (
+        Kernel::AttentionBackwardDot,
+        shader!("attention_backward_dot.wgsl"),
+    ),
+    (
+        Kernel::AttentionBackwardKv,
+        shader!("attention_backward_kv.wgsl"),
+    ),
+    (
+        Kernel::AttentionBackwardQ,
+        shader!("attention_backward_q.wgsl"),
+    ),
     (Kernel::AttentionForward, shader!("attention_forward.wgsl")),
     (Kernel::Binary, shader!("binary.wgsl")),
-    (Kernel::LayernormBackward, shader!("layernorm_backward.wgsl")),
-    (Kernel::LayernormBackwardAffine, shader!("layernorm_backward_affine.wgsl")),
+    (
+        Kernel::LayernormBackward,
+        shader!("layernorm_backward.wgsl"),
+    ),
+    (
+        Kernel::LayernormBackwardAffine,
+        shader!("layernorm_backward_affine.wgsl"),
+    ),
     (Kernel::LayernormForward, shader!("layernorm_forward.wgsl")),
     (Kernel::Matmul, shader!("matmul.wgsl")),
     (Kernel::MatmulF16, shader!("matmul_f16.wgsl")),
@@ -63,10 +81,18 @@ pub const SHADERS: &[(Kernel, (&str, &str))] = &[
 impl Kernel {
     /// The `.wgsl` file name.
     pub fn file(self) -> &'static str {
-        SHADERS.iter().find(|(k, _)| *k == self).map(|(_, (f, _))| *f).expect("kernel missing from SHADERS")
+        SHADERS
+            .iter()
+            .find(|(k, _)| *k == self)
+            .map(|(_, (f, _))| *f)
+            .expect("kernel missing from SHADERS")
     }
     /// The WGSL source.
     pub fn source(self) -> &'static str {
-        SHADERS.iter().find(|(k, _)| *k == self).map(|(_, (_, s))| *s).expect("kernel missing from SHADERS")
+        SHADERS
+            .iter()
+            .find(|(k, _)| *k == self)
+            .map(|(_, (_, s))| *s)
+            .expect("kernel missing from SHADERS")
     }
 }

@@ -37,7 +37,11 @@ fn v(p: &[[f32; 3]; J], j: usize) -> Vec3 {
 }
 
 fn angle(a: Vec3, b: Vec3) -> f32 {
-    a.normalize_or_zero().dot(b.normalize_or_zero()).clamp(-1.0, 1.0).acos().to_degrees()
+    a.normalize_or_zero()
+        .dot(b.normalize_or_zero())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 fn flexion(p: &[[f32; 3]; J], a: usize, b: usize, c: usize) -> f32 {
@@ -50,7 +54,7 @@ pub fn angles(p: &[[f32; 3]; J]) -> [f32; 13] {
     let lat0 = v(p, h36m::L_HIP) - v(p, h36m::R_HIP);
     let lateral = (lat0 - up * lat0.dot(up)).normalize_or_zero(); // towards the left
     let forward = lateral.cross(up); // left x up = forward for a right-handed frame
-    // Signed angle of a segment from the trunk's down axis within the plane (down, axis).
+                                     // Signed angle of a segment from the trunk's down axis within the plane (down, axis).
     let planar = |seg: Vec3, axis: Vec3| -> f32 {
         let down = -up;
         let (a, b) = (seg.dot(down), seg.dot(axis));

@@ -36,10 +36,17 @@ fn element<'a>(block: &'a str, name: &str) -> Option<&'a str> {
 /// # Errors
 /// When the file cannot be read or a camera lacks a needed attribute.
 pub fn read_qca(path: &Path) -> Result<Vec<Camera>> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     let mut cams = Vec::new();
     for (k, block) in text.split("<camera ").skip(1).enumerate() {
-        let perr = |what: &str| Error::Parse { path: path.to_path_buf(), position: format!("camera {}", k + 1), msg: format!("missing or malformed {what}") };
+        let perr = |what: &str| Error::Parse {
+            path: path.to_path_buf(),
+            position: format!("camera {}", k + 1),
+            msg: format!("missing or malformed {what}"),
+        };
         let tr = element(block, "transform").ok_or_else(|| perr("<transform>"))?;
         let intr = element(block, "intrinsic").ok_or_else(|| perr("<intrinsic>"))?;
         let g = |t: &str, n: &str| attr(t, n).ok_or_else(|| perr(n));
@@ -53,11 +60,25 @@ pub fn read_qca(path: &Path) -> Result<Vec<Camera>> {
         let r = d * m;
         let t = d * (-(m * c));
         let fov = element(block, "fov_video");
-        let size = fov.and_then(|f| Some((attr(f, "right")? + 1.0, attr(f, "bottom")? + 1.0))).unwrap_or((0.0, 0.0));
-        cams.push(Camera { fx: g(intr, "focalLengthU")? / 64.0, fy: g(intr, "focalLengthV")? / 64.0, cx: g(intr, "centerPointU")? / 64.0, cy: g(intr, "centerPointV")? / 64.0, r, t, size });
+        let size = fov
+            .and_then(|f| Some((attr(f, "right")? + 1.0, attr(f, "bottom")? + 1.0)))
+            .unwrap_or((0.0, 0.0));
+        cams.push(Camera {
+            fx: g(intr, "focalLengthU")? / 64.0,
+            fy: g(intr, "focalLengthV")? / 64.0,
+            cx: g(intr, "centerPointU")? / 64.0,
+            cy: g(intr, "centerPointV")? / 64.0,
+            r,
+            t,
+            size,
+        });
     }
     if cams.is_empty() {
-        return Err(Error::Parse { path: path.to_path_buf(), position: "top level".into(), msg: "no <camera> elements (is this a Qualisys .qca.txt calibration?)".into() });
+        return Err(Error::Parse {
+            path: path.to_path_buf(),
+            position: "top level".into(),
+            msg: "no <camera> elements (is this a Qualisys .qca.txt calibration?)".into(),
+        });
     }
     Ok(cams)
 }
@@ -94,7 +115,10 @@ fn bone_cv(poses: &[Vec<DVec3>]) -> Vec<(String, f64)> {
             let l: Vec<f64> = poses.iter().map(|p| (p[a] - p[b]).length()).collect();
             let m = l.iter().sum::<f64>() / l.len() as f64;
             let s = (l.iter().map(|x| (x - m).powi(2)).sum::<f64>() / l.len() as f64).sqrt();
-            (format!("{}-{}", H36M_NAMES[a], H36M_NAMES[b]), 100.0 * s / m.max(1e-12))
+            (
+                format!("{}-{}", H36M_NAMES[a], H36M_NAMES[b]),
+                100.0 * s / m.max(1e-12),
+            )
         })
         .collect()
 }
@@ -112,7 +136,12 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
             let obs: Vec<(Camera, f64, f64, f64)> = views
                 .iter()
                 .zip(cams)
-                .filter_map(|(seq, cam)| seq.get(t).copied().flatten().map(|kp| (*cam, kp[j][0] as f64, kp[j][1] as f64, kp[j][2] as f64)))
+                .filter_map(|(seq, cam)| {
+                    seq.get(t)
+                        .copied()
+                        .flatten()
+                        .map(|kp| (*cam, kp[j][0] as f64, kp[j][1] as f64, kp[j][2] as f64))
+                })
                 .collect();
             match triangulate(&obs) {
                 Some(x) => {
@@ -135,13 +164,26 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
             used.push(t);
         }
     }
-    let sta_used: Vec<Vec<DVec3>> = used.iter().map(|&t| sta[t].iter().map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64)).collect()).collect();
+    let sta_used: Vec<Vec<DVec3>> = used
+        .iter()
+        .map(|&t| {
+            sta[t]
+                .iter()
+                .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+                .collect()
+        })
+        .collect();
     let diffs: Vec<f64> = sta_used
         .iter()
         .zip(&tri)
         .map(|(p, g)| {
             let a = procrustes::align(p, g);
-            1000.0 * a.iter().zip(g).map(|(x, y)| (*x - *y).length()).sum::<f64>() / J as f64
+            1000.0
+                * a.iter()
+                    .zip(g)
+                    .map(|(x, y)| (*x - *y).length())
+                    .sum::<f64>()
+                / J as f64
         })
         .collect();
     let heights: Vec<f64> = tri.iter().map(|p| p[10].z - p[3].z.min(p[6].z)).collect();
@@ -163,12 +205,26 @@ pub fn report(c: &Comparison) -> String {
     let _ = writeln!(s, "frames compared: {}", c.frames);
     let _ = writeln!(s, "STA-TFM vs calibrated triangulation, Procrustes-aligned: mean {:.1} mm, median {:.1} mm per joint", c.aligned_diff_mm_mean, c.aligned_diff_mm_median);
     let _ = writeln!(s, "triangulation reprojection error: median {:.1} px, 90th percentile {:.1} px (lens distortion ignored)", c.reprojection_px_median, c.reprojection_px_p90);
-    let _ = writeln!(s, "triangulated height (head minus lowest ankle): {:.2} m", c.triangulated_height_m);
-    let _ = writeln!(s, "bone length coefficient of variation over the clip (%):\n  {:<30} {:>13} {:>8}", "bone", "triangulation", "sta-tfm");
+    let _ = writeln!(
+        s,
+        "triangulated height (head minus lowest ankle): {:.2} m",
+        c.triangulated_height_m
+    );
+    let _ = writeln!(
+        s,
+        "bone length coefficient of variation over the clip (%):\n  {:<30} {:>13} {:>8}",
+        "bone", "triangulation", "sta-tfm"
+    );
     for ((b, a), (_, p)) in c.bone_cv_triangulation.iter().zip(&c.bone_cv_sta_tfm) {
         let _ = writeln!(s, "  {b:<30} {a:>13.1} {p:>8.1}");
     }
     let mean = |v: &[(String, f64)]| v.iter().map(|x| x.1).sum::<f64>() / v.len().max(1) as f64;
-    let _ = writeln!(s, "  {:<30} {:>13.1} {:>8.1}", "mean", mean(&c.bone_cv_triangulation), mean(&c.bone_cv_sta_tfm));
+    let _ = writeln!(
+        s,
+        "  {:<30} {:>13.1} {:>8.1}",
+        "mean",
+        mean(&c.bone_cv_triangulation),
+        mean(&c.bone_cv_sta_tfm)
+    );
     s
 }

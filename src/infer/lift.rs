@@ -11,10 +11,10 @@ use crate::autograd::Tape;
 use crate::data::rig::normalise_2d;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
+use crate::infer::readers::{FrameSource, SliceSource};
 use crate::model::{AnyModel, LoadedModel};
 use crate::nn::Fwd;
 use crate::tensor::{Device, Tensor};
-use crate::infer::readers::{FrameSource, SliceSource};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -53,7 +53,10 @@ impl Model {
     /// # Errors
     /// When the file is unreadable or not an STA-TFM.
     pub fn load(path: &Path, device: &Device) -> Result<Model> {
-        Self::wrap(LoadedModel::load(path, device)?, &path.display().to_string())
+        Self::wrap(
+            LoadedModel::load(path, device)?,
+            &path.display().to_string(),
+        )
     }
 
     /// Load from bytes (e.g. `include_bytes!`).
@@ -61,26 +64,45 @@ impl Model {
     /// # Errors
     /// As [`Model::load`].
     pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Model> {
-        Self::wrap(LoadedModel::from_bytes(bytes, "<bytes>", device)?, "<bytes>")
+        Self::wrap(
+            LoadedModel::from_bytes(bytes, "<bytes>", device)?,
+            "<bytes>",
+        )
     }
 
     fn wrap(m: LoadedModel, name: &str) -> Result<Model> {
         let (views, window) = match &m.model {
             AnyModel::StaTfm(s) => (s.cfg.views, s.cfg.frames),
-            _ => return Err(Error::Invalid(format!("{name}: a {} model; lifting needs an sta-tfm model", m.arch()))),
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "{name}: a {} model; lifting needs an sta-tfm model",
+                    m.arch()
+                )))
+            }
         };
-        Ok(Model { inner: m, views, window })
+        Ok(Model {
+            inner: m,
+            views,
+            window,
+        })
     }
 
     /// Model input for one window starting at `start` (frames past the end are padding).
     /// `frame(v, t)` gives view v's frame t (None where missing or past the end).
-    fn window_input(&self, frame: &dyn Fn(usize, usize) -> Frame2d, n_views: usize, start: usize) -> (Vec<f32>, Vec<f32>) {
+    fn window_input(
+        &self,
+        frame: &dyn Fn(usize, usize) -> Frame2d,
+        n_views: usize,
+        start: usize,
+    ) -> (Vec<f32>, Vec<f32>) {
         let (v_n, t_n) = (self.views, self.window);
         let mut x = vec![0.0f32; v_n * t_n * J * 3];
         let mut mask = vec![0.0f32; v_n * t_n];
         for v in 0..n_views {
             for t in 0..t_n {
-                let Some(kp) = frame(v, start + t) else { continue };
+                let Some(kp) = frame(v, start + t) else {
+                    continue;
+                };
                 if kp.iter().filter(|k| k[2] > 0.0).count() < MIN_VISIBLE {
                     continue;
                 }
@@ -97,8 +119,15 @@ impl Model {
     }
 
     /// Run windows starting at `starts` (batched); returns [n][T*J*3].
-    fn run(&self, frame: &dyn Fn(usize, usize) -> Frame2d, n_views: usize, starts: &[usize]) -> Result<Vec<Vec<f32>>> {
-        let AnyModel::StaTfm(s) = &self.inner.model else { unreachable!() };
+    fn run(
+        &self,
+        frame: &dyn Fn(usize, usize) -> Frame2d,
+        n_views: usize,
+        starts: &[usize],
+    ) -> Result<Vec<Vec<f32>>> {
+        let AnyModel::StaTfm(s) = &self.inner.model else {
+            unreachable!()
+        };
         let dev = crate::eval::predict::device_of(&self.inner);
         let (mut xs, mut ms) = (Vec::new(), Vec::new());
         for &st in starts {
@@ -108,9 +137,17 @@ impl Model {
         }
         let mut tape = Tape::new();
         let mut f = Fwd::new(&mut tape, &self.inner.store);
-        let x = f.tape.leaf(Tensor::from_vec(&dev, &[starts.len(), self.views, self.window, J, 3], xs)?, false);
+        let x = f.tape.leaf(
+            Tensor::from_vec(&dev, &[starts.len(), self.views, self.window, J, 3], xs)?,
+            false,
+        );
         let y = s.forward(&mut f, x, &ms)?;
-        Ok(f.tape.value(y).to_vec()?.chunks(self.window * J * 3).map(|c| c.to_vec()).collect())
+        Ok(f.tape
+            .value(y)
+            .to_vec()?
+            .chunks(self.window * J * 3)
+            .map(|c| c.to_vec())
+            .collect())
     }
 
     /// Lift a whole sequence: `views[v][t]` per camera, in their order around the subject.
@@ -118,7 +155,11 @@ impl Model {
     ///
     /// # Errors
     /// With no views, more views than the model has slots, or no frames.
-    pub fn lift(&self, views: &[Vec<Frame2d>], progress: &mut dyn FnMut(usize, usize)) -> Result<Lifted> {
+    pub fn lift(
+        &self,
+        views: &[Vec<Frame2d>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Lifted> {
         let (mut poses, mut confidence, mut valid_views) = (Vec::new(), Vec::new(), Vec::new());
         let plan = self.lift_each(views, progress, &mut |f| {
             poses.push(f.pose);
@@ -126,7 +167,14 @@ impl Model {
             valid_views.push(f.views);
             Ok(())
         })?;
-        Ok(Lifted { poses, confidence, valid_views, window: plan.window, stride: plan.stride, warnings: plan.warnings })
+        Ok(Lifted {
+            poses,
+            confidence,
+            valid_views,
+            window: plan.window,
+            stride: plan.stride,
+            warnings: plan.warnings,
+        })
     }
 
     /// How a sequence will be lifted, and what is wrong with it, before any model work.
@@ -136,7 +184,15 @@ impl Model {
     pub fn plan(&self, views: &[Vec<Frame2d>]) -> Result<LiftPlan> {
         let counts: Vec<usize> = views.iter().map(Vec::len).collect();
         let mut plan = self.plan_counts(&counts)?;
-        let poor = (0..plan.frames).filter(|&t| frame_stats(views.iter().map(|s| s.get(t).copied().flatten()), self.views).1 < 2).count();
+        let poor = (0..plan.frames)
+            .filter(|&t| {
+                frame_stats(
+                    views.iter().map(|s| s.get(t).copied().flatten()),
+                    self.views,
+                )
+                .1 < 2
+            })
+            .count();
         plan.warnings = warnings(poor, &counts);
         Ok(plan)
     }
@@ -147,10 +203,16 @@ impl Model {
     /// With no views, more views than the model has slots, or no frames.
     pub fn plan_counts(&self, counts: &[usize]) -> Result<LiftPlan> {
         if counts.is_empty() {
-            return Err(Error::Invalid("no views given; STA-TFM lifts 2 to 4 calibration-free camera views".into()));
+            return Err(Error::Invalid(
+                "no views given; STA-TFM lifts 2 to 4 calibration-free camera views".into(),
+            ));
         }
         if counts.len() > self.views {
-            return Err(Error::Invalid(format!("{} views given; this model has {} view slots", counts.len(), self.views)));
+            return Err(Error::Invalid(format!(
+                "{} views given; this model has {} view slots",
+                counts.len(),
+                self.views
+            )));
         }
         let n = counts.iter().copied().max().unwrap_or(0);
         if n == 0 {
@@ -158,20 +220,36 @@ impl Model {
         }
         let t_n = self.window;
         let stride = (t_n / 2).max(1);
-        let mut starts: Vec<usize> = if n <= t_n { vec![0] } else { (0..=n - t_n).step_by(stride).collect() };
+        let mut starts: Vec<usize> = if n <= t_n {
+            vec![0]
+        } else {
+            (0..=n - t_n).step_by(stride).collect()
+        };
         if n > t_n && *starts.last().unwrap() != n - t_n {
             starts.push(n - t_n);
         }
-        Ok(LiftPlan { frames: n, window: t_n, stride, starts, warnings: vec![] })
+        Ok(LiftPlan {
+            frames: n,
+            window: t_n,
+            stride,
+            starts,
+            warnings: vec![],
+        })
     }
 
     /// Lift in-memory views, handing each frame to `emit` in order (see [`Model::lift_sources`]).
     ///
     /// # Errors
     /// As [`Model::lift_sources`].
-    pub fn lift_each(&self, views: &[Vec<Frame2d>], progress: &mut dyn FnMut(usize, usize), emit: &mut dyn FnMut(PoseFrame) -> Result<()>) -> Result<LiftPlan> {
+    pub fn lift_each(
+        &self,
+        views: &[Vec<Frame2d>],
+        progress: &mut dyn FnMut(usize, usize),
+        emit: &mut dyn FnMut(PoseFrame) -> Result<()>,
+    ) -> Result<LiftPlan> {
         let mut srcs: Vec<SliceSource> = views.iter().map(|v| SliceSource::new(v)).collect();
-        let mut refs: Vec<&mut dyn FrameSource> = srcs.iter_mut().map(|s| s as &mut dyn FrameSource).collect();
+        let mut refs: Vec<&mut dyn FrameSource> =
+            srcs.iter_mut().map(|s| s as &mut dyn FrameSource).collect();
         self.lift_sources(&mut refs, progress, &mut |_, _| {}, emit)
     }
 
@@ -211,7 +289,13 @@ impl Model {
                 on_input(t, &fr);
                 input.push_back(fr);
             }
-            let frame = |v: usize, t: usize| if t >= in_base { input.get(t - in_base).and_then(|f| f[v]) } else { None };
+            let frame = |v: usize, t: usize| {
+                if t >= in_base {
+                    input.get(t - in_base).and_then(|f| f[v])
+                } else {
+                    None
+                }
+            };
             let outs = self.run(&frame, n_views, chunk)?;
             for (&st, out) in chunk.iter().zip(outs) {
                 for t in 0..t_n.min(n - st) {
@@ -238,7 +322,12 @@ impl Model {
                 in_base += 1;
                 let (confidence, valid) = frame_stats(fr.iter().copied(), self.views);
                 poor += (valid < 2) as usize;
-                emit(PoseFrame { index: base, pose: p.map(|q| q.map(|c| c / w.max(1e-12))), confidence, views: valid })?;
+                emit(PoseFrame {
+                    index: base,
+                    pose: p.map(|q| q.map(|c| c / w.max(1e-12))),
+                    confidence,
+                    views: valid,
+                })?;
                 base += 1;
             }
             progress(((k + 1) * batch).min(plan.starts.len()), plan.starts.len());
@@ -289,7 +378,10 @@ pub struct LiftPlan {
 fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> (f32, usize) {
     let (mut conf, mut valid) = (0.0f32, 0usize);
     for kp in frames.flatten() {
-        let (s, k) = kp.iter().filter(|k| k[2] > 0.0).fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
+        let (s, k) = kp
+            .iter()
+            .filter(|k| k[2] > 0.0)
+            .fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
         if k >= MIN_VISIBLE {
             valid += 1;
             conf += s / k as f32 / slots as f32;
@@ -313,7 +405,13 @@ pub struct Streaming<'a> {
 impl<'a> Streaming<'a> {
     /// A stream over `views` cameras.
     pub fn new(model: &'a Model, views: usize, stride: usize) -> Streaming<'a> {
-        Streaming { model, buf: vec![Vec::new(); views], seen: 0, returned: 0, stride: stride.clamp(1, model.window) }
+        Streaming {
+            model,
+            buf: vec![Vec::new(); views],
+            seen: 0,
+            returned: 0,
+            stride: stride.clamp(1, model.window),
+        }
     }
 
     /// Add one frame; returns (frame index, pose) for each frame that became final.
@@ -322,7 +420,11 @@ impl<'a> Streaming<'a> {
     /// When the frame has the wrong number of views or the model fails.
     pub fn push(&mut self, frame: &[Frame2d]) -> Result<Vec<(usize, [[f32; 3]; J])>> {
         if frame.len() != self.buf.len() {
-            return Err(Error::Invalid(format!("a frame with {} views; the stream has {}", frame.len(), self.buf.len())));
+            return Err(Error::Invalid(format!(
+                "a frame with {} views; the stream has {}",
+                frame.len(),
+                self.buf.len()
+            )));
         }
         for (b, f) in self.buf.iter_mut().zip(frame) {
             b.push(*f);
@@ -354,14 +456,26 @@ impl<'a> Streaming<'a> {
     /// Run the buffered window and return frames returned..seen.
     fn run_tail(&mut self) -> Result<Vec<(usize, [[f32; 3]; J])>> {
         let buf = &self.buf;
-        let out = self.model.run(&|v, t| buf[v].get(t).copied().flatten(), buf.len(), &[0])?.remove(0);
+        let out = self
+            .model
+            .run(&|v, t| buf[v].get(t).copied().flatten(), buf.len(), &[0])?
+            .remove(0);
         let first = self.seen - buf[0].len();
         let from = self.returned.max(first);
         self.returned = self.seen;
         Ok((from..self.seen)
             .map(|f| {
                 let t = f - first;
-                (f, std::array::from_fn(|j| [out[(t * J + j) * 3], out[(t * J + j) * 3 + 1], out[(t * J + j) * 3 + 2]]))
+                (
+                    f,
+                    std::array::from_fn(|j| {
+                        [
+                            out[(t * J + j) * 3],
+                            out[(t * J + j) * 3 + 1],
+                            out[(t * J + j) * 3 + 2],
+                        ]
+                    }),
+                )
             })
             .collect())
     }

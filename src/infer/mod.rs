@@ -38,7 +38,9 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let out_fmt = output::OutFormat::choose(req.out_format.as_deref(), &req.out)?;
     if let Some(h) = req.height {
         if !(0.5..=2.6).contains(&h) {
-            return Err(Error::Invalid(format!("--height {h}: expected a subject height in metres (0.5 to 2.6)")));
+            return Err(Error::Invalid(format!(
+                "--height {h}: expected a subject height in metres (0.5 to 2.6)"
+            )));
         }
     }
     let weights = match &req.weights {
@@ -52,7 +54,14 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let mut streams = Vec::new();
     for (i, v) in req.views.iter().enumerate() {
         let s = readers::open_view(v, fmt)?;
-        let _ = writeln!(report, "view {}: {} ({}), {} frames", i + 1, v.display(), s.format, readers::FrameSource::frames(&s));
+        let _ = writeln!(
+            report,
+            "view {}: {} ({}), {} frames",
+            i + 1,
+            v.display(),
+            s.format,
+            readers::FrameSource::frames(&s)
+        );
         for n in &s.notes {
             let _ = writeln!(report, "  {n}");
         }
@@ -70,17 +79,36 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     };
     // Poses stream to the output as windows finish; only the frames the
     // picture shows are kept, with their 2D.
-    let mut writer = output::PoseWriter::create(&req.out, out_fmt, plan.frames, plan.window, plan.stride, req.fps, scaling, req.angles)?;
+    let mut writer = output::PoseWriter::create(
+        &req.out,
+        out_fmt,
+        plan.frames,
+        plan.window,
+        plan.stride,
+        req.fps,
+        scaling,
+        req.angles,
+    )?;
     let mut bounds = render::ViewBounds::new(streams.len());
     let mut inputs: std::collections::BTreeMap<usize, Vec<lift::Frame2d>> = Default::default();
     let mut kept = Vec::new();
     let mut with_person = vec![0usize; streams.len()];
     let mut prog: Option<crate::progress::Progress> = None;
-    let is_shown = |t: usize| shown.as_ref().is_some_and(|(picks, _)| picks.binary_search(&t).is_ok());
-    let mut refs: Vec<&mut dyn readers::FrameSource> = streams.iter_mut().map(|s| s as &mut dyn readers::FrameSource).collect();
+    let is_shown = |t: usize| {
+        shown
+            .as_ref()
+            .is_some_and(|(picks, _)| picks.binary_search(&t).is_ok())
+    };
+    let mut refs: Vec<&mut dyn readers::FrameSource> = streams
+        .iter_mut()
+        .map(|s| s as &mut dyn readers::FrameSource)
+        .collect();
     let done = model.lift_sources(
         &mut refs,
-        &mut |d, t| prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t)).set(d),
+        &mut |d, t| {
+            prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t))
+                .set(d)
+        },
         &mut |t, frame| {
             for (c, f) in with_person.iter_mut().zip(frame) {
                 *c += f.is_some() as usize;
@@ -102,7 +130,13 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let scale = writer.finish()?;
     drop(refs);
     for (i, s) in streams.iter().enumerate() {
-        let _ = writeln!(report, "view {}: a person in {} of {} frames", i + 1, with_person[i], counts[i]);
+        let _ = writeln!(
+            report,
+            "view {}: a person in {} of {} frames",
+            i + 1,
+            with_person[i],
+            counts[i]
+        );
         if s.multi_person_frames() > 0 {
             let _ = writeln!(report, "  {} frames had several people; the main subject was followed (largest, most confident, then nearest)", s.multi_person_frames());
         }
@@ -144,10 +178,19 @@ pub fn demo_data() -> Option<PathBuf> {
 /// # Errors
 /// As [`run`], or when the bundled data is missing.
 pub fn demo(out: &Path, device: &Device) -> Result<String> {
-    let data = demo_data().ok_or_else(|| Error::Invalid("the bundled sample (examples/data/pose2sim) is not beside the sources".into()))?;
-    std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
+    let data = demo_data().ok_or_else(|| {
+        Error::Invalid(
+            "the bundled sample (examples/data/pose2sim) is not beside the sources".into(),
+        )
+    })?;
+    std::fs::create_dir_all(out).map_err(|err| Error::Io {
+        path: out.to_path_buf(),
+        err,
+    })?;
     let req = InferRequest {
-        views: (1..=4).map(|i| data.join(format!("cam0{i}_json"))).collect(),
+        views: (1..=4)
+            .map(|i| data.join(format!("cam0{i}_json")))
+            .collect(),
         format: "auto".into(),
         weights: None,
         out: out.join("poses.json"),
@@ -166,15 +209,30 @@ pub fn demo(out: &Path, device: &Device) -> Result<String> {
 ///
 /// # Errors
 /// On unreadable input or a missing model.
-pub fn compare_triangulation(views: &[PathBuf], calib: &Path, weights: Option<&Path>, device: &Device) -> Result<(compare::Comparison, String)> {
+pub fn compare_triangulation(
+    views: &[PathBuf],
+    calib: &Path,
+    weights: Option<&Path>,
+    device: &Device,
+) -> Result<(compare::Comparison, String)> {
     let cams = compare::read_qca(calib)?;
     if cams.len() != views.len() {
-        return Err(Error::Invalid(format!("{} has {} cameras but {} views were given", calib.display(), cams.len(), views.len())));
+        return Err(Error::Invalid(format!(
+            "{} has {} cameras but {} views were given",
+            calib.display(),
+            cams.len(),
+            views.len()
+        )));
     }
-    let seqs: Vec<Vec<lift::Frame2d>> = views.iter().map(|v| readers::read_view(v, readers::FileFormat::Auto).map(|s| s.frames)).collect::<Result<_>>()?;
+    let seqs: Vec<Vec<lift::Frame2d>> = views
+        .iter()
+        .map(|v| readers::read_view(v, readers::FileFormat::Auto).map(|s| s.frames))
+        .collect::<Result<_>>()?;
     let w = match weights {
         Some(w) => w.to_path_buf(),
-        None => crate::eval::run::default_weights().ok_or_else(|| Error::Invalid("no --weights given and no shipped model found".into()))?,
+        None => crate::eval::run::default_weights().ok_or_else(|| {
+            Error::Invalid("no --weights given and no shipped model found".into())
+        })?,
     };
     let model = Model::load(&w, device)?;
     let lifted = model.lift(&seqs, &mut |_, _| {})?;

@@ -28,7 +28,14 @@ impl OutFormat {
     /// # Errors
     /// When neither names a known format.
     pub fn choose(explicit: Option<&str>, path: &Path) -> Result<OutFormat> {
-        let e = explicit.map(str::to_lowercase).or_else(|| path.extension().and_then(|x| x.to_str()).map(str::to_lowercase)).unwrap_or_default();
+        let e = explicit
+            .map(str::to_lowercase)
+            .or_else(|| {
+                path.extension()
+                    .and_then(|x| x.to_str())
+                    .map(str::to_lowercase)
+            })
+            .unwrap_or_default();
         Ok(match e.as_str() {
             "json" => OutFormat::Json,
             "csv" => OutFormat::Csv,
@@ -42,14 +49,25 @@ impl OutFormat {
 /// Standing-height proxy of a pose: ankle-knee-hip (mean of both legs) plus pelvis-spine-thorax-nose-head.
 pub fn height_proxy(p: &[[f32; 3]; J]) -> f32 {
     let d = |a: usize, b: usize| ((0..3).map(|c| (p[a][c] - p[b][c]).powi(2)).sum::<f32>()).sqrt();
-    let leg = 0.5 * (d(h36m::L_ANKLE, h36m::L_KNEE) + d(h36m::L_KNEE, h36m::L_HIP) + d(h36m::R_ANKLE, h36m::R_KNEE) + d(h36m::R_KNEE, h36m::R_HIP));
+    let leg = 0.5
+        * (d(h36m::L_ANKLE, h36m::L_KNEE)
+            + d(h36m::L_KNEE, h36m::L_HIP)
+            + d(h36m::R_ANKLE, h36m::R_KNEE)
+            + d(h36m::R_KNEE, h36m::R_HIP));
     // The hips sit beside the pelvis, not below it, so the hip-pelvis bones add no height.
-    leg + d(h36m::PELVIS, h36m::SPINE) + d(h36m::SPINE, h36m::THORAX) + d(h36m::THORAX, h36m::NOSE) + d(h36m::NOSE, h36m::HEAD)
+    leg + d(h36m::PELVIS, h36m::SPINE)
+        + d(h36m::SPINE, h36m::THORAX)
+        + d(h36m::THORAX, h36m::NOSE)
+        + d(h36m::NOSE, h36m::HEAD)
 }
 
 /// Scale factor that makes the median height proxy equal `height_m`.
 pub fn height_scale(poses: &[[[f32; 3]; J]], height_m: f32) -> f32 {
-    let mut h: Vec<f32> = poses.iter().map(height_proxy).filter(|v| v.is_finite() && *v > 0.0).collect();
+    let mut h: Vec<f32> = poses
+        .iter()
+        .map(height_proxy)
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
     if h.is_empty() {
         return 1.0;
     }
@@ -95,7 +113,16 @@ impl PoseWriter {
     /// # Errors
     /// When the file cannot be created.
     #[allow(clippy::too_many_arguments)]
-    pub fn create(path: &Path, fmt: OutFormat, frames: usize, window: usize, stride: usize, fps: f64, scaling: Scaling, with_angles: bool) -> Result<PoseWriter> {
+    pub fn create(
+        path: &Path,
+        fmt: OutFormat,
+        frames: usize,
+        window: usize,
+        stride: usize,
+        fps: f64,
+        scaling: Scaling,
+        with_angles: bool,
+    ) -> Result<PoseWriter> {
         let mut file = weights::AtomicFile::create(path)?;
         let units = match scaling {
             Scaling::Height(_) => "m",
@@ -107,7 +134,11 @@ impl PoseWriter {
             OutFormat::Json => {
                 let _ = write!(h, "{{\"format\":\"sta-tfm poses\",\"joints\":{},\"fps\":{fps},\"units\":\"{units}\",\"up\":\"z\",\"window\":{window},\"stride\":{stride},", serde_json::to_string(&H36M_NAMES).unwrap());
                 if with_angles {
-                    let _ = write!(h, "\"angle_names\":{},", serde_json::to_string(&angles::NAMES).unwrap());
+                    let _ = write!(
+                        h,
+                        "\"angle_names\":{},",
+                        serde_json::to_string(&angles::NAMES).unwrap()
+                    );
                 }
                 h.push_str("\"frames\":[");
             }
@@ -133,7 +164,8 @@ impl PoseWriter {
                     "joints3d": {"dtype": "F32", "shape": [frames, J, 3], "data_offsets": [0, pose_bytes]},
                     "confidence": {"dtype": "F32", "shape": [frames], "data_offsets": [pose_bytes, pose_bytes + frames * 4]},
                 });
-                let mut js = serde_json::to_string(&header).map_err(|e| Error::Invalid(e.to_string()))?;
+                let mut js =
+                    serde_json::to_string(&header).map_err(|e| Error::Invalid(e.to_string()))?;
                 while (8 + js.len()) % 8 != 0 {
                     js.push(' ');
                 }
@@ -141,7 +173,10 @@ impl PoseWriter {
                 file.write_all(js.as_bytes())?;
             }
             OutFormat::Trc => {
-                let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("poses.trc");
+                let name = path
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .unwrap_or("poses.trc");
                 let n = frames;
                 let _ = write!(h, "PathFileType\t4\t(X/Y/Z)\t{name}\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n{fps}\t{fps}\t{n}\t{J}\t{units}\t{fps}\t1\t{n}\nFrame#\tTime");
                 for nm in H36M_NAMES {
@@ -159,7 +194,19 @@ impl PoseWriter {
             Scaling::Fixed(s) => Some(s),
             Scaling::Height(_) => None,
         };
-        Ok(PoseWriter { file, fmt, frames, fps, with_angles, scaling, scale, pending: Vec::new(), written: 0, confidence: Vec::new(), line: String::new() })
+        Ok(PoseWriter {
+            file,
+            fmt,
+            frames,
+            fps,
+            with_angles,
+            scaling,
+            scale,
+            pending: Vec::new(),
+            written: 0,
+            confidence: Vec::new(),
+            line: String::new(),
+        })
     }
 
     /// The scale in use (decided after [`HEIGHT_FRAMES`] frames with `--height`).
@@ -174,7 +221,10 @@ impl PoseWriter {
     pub fn push(&mut self, f: crate::infer::lift::PoseFrame) -> Result<()> {
         let next = self.written + self.pending.len();
         if f.index != next || next >= self.frames {
-            return Err(Error::Invalid(format!("pose writer: frame {} given where frame {next} of {} was expected", f.index, self.frames)));
+            return Err(Error::Invalid(format!(
+                "pose writer: frame {} given where frame {next} of {} was expected",
+                f.index, self.frames
+            )));
         }
         match self.scale {
             Some(s) => self.write_frame(&f, s),
@@ -189,7 +239,9 @@ impl PoseWriter {
     }
 
     fn decide_scale(&mut self) -> Result<()> {
-        let Scaling::Height(h) = self.scaling else { return Ok(()) };
+        let Scaling::Height(h) = self.scaling else {
+            return Ok(());
+        };
         let poses: Vec<[[f32; 3]; J]> = self.pending.iter().map(|f| f.pose).collect();
         let s = height_scale(&poses, h);
         self.scale = Some(s);
@@ -206,14 +258,34 @@ impl PoseWriter {
         s.clear();
         match self.fmt {
             OutFormat::Json => {
-                let _ = write!(s, "{}{{\"frame\":{t},\"confidence\":{:.4},\"views\":{},\"pose\":[", if t > 0 { "," } else { "" }, f.confidence, f.views);
+                let _ = write!(
+                    s,
+                    "{}{{\"frame\":{t},\"confidence\":{:.4},\"views\":{},\"pose\":[",
+                    if t > 0 { "," } else { "" },
+                    f.confidence,
+                    f.views
+                );
                 for (j, q) in p.iter().enumerate() {
-                    let _ = write!(s, "{}[{:.5},{:.5},{:.5}]", if j > 0 { "," } else { "" }, q[0], q[1], q[2]);
+                    let _ = write!(
+                        s,
+                        "{}[{:.5},{:.5},{:.5}]",
+                        if j > 0 { "," } else { "" },
+                        q[0],
+                        q[1],
+                        q[2]
+                    );
                 }
                 s.push(']');
                 if self.with_angles {
                     let a = angles::angles(&p);
-                    let _ = write!(s, ",\"angles\":[{}]", a.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(","));
+                    let _ = write!(
+                        s,
+                        ",\"angles\":[{}]",
+                        a.iter()
+                            .map(|x| format!("{x:.2}"))
+                            .collect::<Vec<_>>()
+                            .join(",")
+                    );
                 }
                 s.push_str("}\n");
             }
@@ -260,7 +332,10 @@ impl PoseWriter {
             self.decide_scale()?;
         }
         if self.written != self.frames {
-            return Err(Error::Invalid(format!("pose writer: {} of {} frames were written", self.written, self.frames)));
+            return Err(Error::Invalid(format!(
+                "pose writer: {} of {} frames were written",
+                self.written, self.frames
+            )));
         }
         match self.fmt {
             OutFormat::Json => self.file.write_all(b"]}\n")?,
@@ -281,10 +356,31 @@ impl PoseWriter {
 ///
 /// # Errors
 /// On write failures.
-pub fn write(path: &Path, fmt: OutFormat, l: &Lifted, scaling: Scaling, fps: f64, with_angles: bool) -> Result<f32> {
-    let mut w = PoseWriter::create(path, fmt, l.poses.len(), l.window, l.stride, fps, scaling, with_angles)?;
+pub fn write(
+    path: &Path,
+    fmt: OutFormat,
+    l: &Lifted,
+    scaling: Scaling,
+    fps: f64,
+    with_angles: bool,
+) -> Result<f32> {
+    let mut w = PoseWriter::create(
+        path,
+        fmt,
+        l.poses.len(),
+        l.window,
+        l.stride,
+        fps,
+        scaling,
+        with_angles,
+    )?;
     for (t, p) in l.poses.iter().enumerate() {
-        w.push(crate::infer::lift::PoseFrame { index: t, pose: *p, confidence: l.confidence[t], views: l.valid_views[t] })?;
+        w.push(crate::infer::lift::PoseFrame {
+            index: t,
+            pose: *p,
+            confidence: l.confidence[t],
+            views: l.valid_views[t],
+        })?;
     }
     w.finish()
 }

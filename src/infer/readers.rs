@@ -53,33 +53,69 @@ impl FileFormat {
             "coco-json" | "coco" => FileFormat::CocoJson,
             "mediapipe" => FileFormat::MediaPipe,
             "csv" => FileFormat::Csv,
-            o => return Err(Error::Invalid(format!("--format {o}: auto, openpose, mmpose, coco-json, mediapipe or csv"))),
+            o => {
+                return Err(Error::Invalid(format!(
+                    "--format {o}: auto, openpose, mmpose, coco-json, mediapipe or csv"
+                )))
+            }
         })
     }
 }
 
 fn perr(path: &Path, position: impl Into<String>, msg: impl Into<String>) -> Error {
-    Error::Parse { path: path.to_path_buf(), position: position.into(), msg: msg.into() }
+    Error::Parse {
+        path: path.to_path_buf(),
+        position: position.into(),
+        msg: msg.into(),
+    }
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     if text.trim().is_empty() {
         return Err(perr(path, "line 1", "empty file; expected JSON"));
     }
-    serde_json::from_str(&text).map_err(|e| perr(path, format!("line {}, column {}", e.line(), e.column()), format!("malformed JSON: {e}")))
+    serde_json::from_str(&text).map_err(|e| {
+        perr(
+            path,
+            format!("line {}, column {}", e.line(), e.column()),
+            format!("malformed JSON: {e}"),
+        )
+    })
 }
 
 fn triples(path: &Path, pos: &str, v: &serde_json::Value) -> Result<Person> {
-    let a = v.as_array().ok_or_else(|| perr(path, pos, "expected an array of numbers"))?;
+    let a = v
+        .as_array()
+        .ok_or_else(|| perr(path, pos, "expected an array of numbers"))?;
     if a.len() % 3 != 0 {
-        return Err(perr(path, pos, format!("{} numbers is not a whole number of (x, y, confidence) triples", a.len())));
+        return Err(perr(
+            path,
+            pos,
+            format!(
+                "{} numbers is not a whole number of (x, y, confidence) triples",
+                a.len()
+            ),
+        ));
     }
-    let nums: Vec<f32> = a.iter().map(|x| x.as_f64().map(|f| f as f32).unwrap_or(f32::NAN)).collect();
-    Ok(nums.chunks(3).map(|c| {
-        let bad = !c.iter().all(|v| v.is_finite());
-        if bad { [0.0, 0.0, 0.0] } else { [c[0], c[1], c[2]] }
-    }).collect())
+    let nums: Vec<f32> = a
+        .iter()
+        .map(|x| x.as_f64().map(|f| f as f32).unwrap_or(f32::NAN))
+        .collect();
+    Ok(nums
+        .chunks(3)
+        .map(|c| {
+            let bad = !c.iter().all(|v| v.is_finite());
+            if bad {
+                [0.0, 0.0, 0.0]
+            } else {
+                [c[0], c[1], c[2]]
+            }
+        })
+        .collect())
 }
 
 /// Bounding box (min x, min y, max x, max y) and mean confidence of the visible points.
@@ -111,15 +147,22 @@ pub struct Tracker {
 impl Tracker {
     /// The main subject among one frame's people.
     pub fn pick(&mut self, people: Vec<Person>) -> Option<Person> {
-        let cands: Vec<(Person, [f32; 4], f32)> = people.into_iter().filter_map(|p| bbox(&p).map(|(b, c)| (p, b, c))).collect();
+        let cands: Vec<(Person, [f32; 4], f32)> = people
+            .into_iter()
+            .filter_map(|p| bbox(&p).map(|(b, c)| (p, b, c)))
+            .collect();
         if cands.len() > 1 {
             self.multi += 1;
         }
         let score = |b: &[f32; 4], c: f32| (b[2] - b[0]).max(1.0) * (b[3] - b[1]).max(1.0) * c;
         let pick = match self.prev {
-            None => cands.into_iter().max_by(|a, b| score(&a.1, a.2).total_cmp(&score(&b.1, b.2))),
+            None => cands
+                .into_iter()
+                .max_by(|a, b| score(&a.1, a.2).total_cmp(&score(&b.1, b.2))),
             Some(pc) => cands.into_iter().min_by(|a, b| {
-                let d = |x: &[f32; 4]| ((x[0] + x[2]) * 0.5 - pc[0]).powi(2) + ((x[1] + x[3]) * 0.5 - pc[1]).powi(2);
+                let d = |x: &[f32; 4]| {
+                    ((x[0] + x[2]) * 0.5 - pc[0]).powi(2) + ((x[1] + x[3]) * 0.5 - pc[1]).powi(2)
+                };
                 d(&a.1).total_cmp(&d(&b.1))
             }),
         };
@@ -147,7 +190,9 @@ pub fn guess_body25_variant(people: &[&Person]) -> Format2d {
             continue;
         }
         let mid = [(p[2][0] + p[5][0]) * 0.5, (p[2][1] + p[5][1]) * 0.5];
-        let span = ((p[2][0] - p[5][0]).powi(2) + (p[2][1] - p[5][1]).powi(2)).sqrt().max(1.0);
+        let span = ((p[2][0] - p[5][0]).powi(2) + (p[2][1] - p[5][1]).powi(2))
+            .sqrt()
+            .max(1.0);
         let d = ((p[1][0] - mid[0]).powi(2) + (p[1][1] - mid[1]).powi(2)).sqrt() / span;
         neck_like += (d < 0.25) as u8 as f32;
         n += 1;
@@ -159,13 +204,20 @@ pub fn guess_body25_variant(people: &[&Person]) -> Format2d {
     }
 }
 
-fn map_frames(path: &Path, fmt: Format2d, frames: Vec<Option<Person>>) -> Result<Vec<Option<[[f32; 3]; J]>>> {
+fn map_frames(
+    path: &Path,
+    fmt: Format2d,
+    frames: Vec<Option<Person>>,
+) -> Result<Vec<Option<[[f32; 3]; J]>>> {
     frames
         .into_iter()
         .enumerate()
         .map(|(i, p)| match p {
             None => Ok(None),
-            Some(p) => fmt.to_h36m(&p).map(Some).map_err(|e| perr(path, format!("frame {i}"), e.to_string())),
+            Some(p) => fmt
+                .to_h36m(&p)
+                .map(Some)
+                .map_err(|e| perr(path, format!("frame {i}"), e.to_string())),
         })
         .collect()
 }
@@ -173,16 +225,28 @@ fn map_frames(path: &Path, fmt: Format2d, frames: Vec<Option<Person>>) -> Result
 /// The people of one OpenPose frame file.
 fn openpose_people(f: &Path) -> Result<Vec<Person>> {
     let v = read_json(f)?;
-    let people = v.get("people").and_then(|p| p.as_array()).ok_or_else(|| perr(f, "top level", "no `people` array (is this OpenPose output?)"))?;
+    let people = v.get("people").and_then(|p| p.as_array()).ok_or_else(|| {
+        perr(
+            f,
+            "top level",
+            "no `people` array (is this OpenPose output?)",
+        )
+    })?;
     let mut ps = Vec::new();
     for (k, p) in people.iter().enumerate() {
-        let kp = p.get("pose_keypoints_2d").ok_or_else(|| perr(f, format!("people[{k}]"), "no `pose_keypoints_2d`"))?;
+        let kp = p
+            .get("pose_keypoints_2d")
+            .ok_or_else(|| perr(f, format!("people[{k}]"), "no `pose_keypoints_2d`"))?;
         let t = triples(f, &format!("people[{k}].pose_keypoints_2d"), kp)?;
         if t.is_empty() {
             continue;
         }
         if t.len() != 25 {
-            return Err(perr(f, format!("people[{k}].pose_keypoints_2d"), format!("{} keypoints; BODY_25 and BODY_25B have 25", t.len())));
+            return Err(perr(
+                f,
+                format!("people[{k}].pose_keypoints_2d"),
+                format!("{} keypoints; BODY_25 and BODY_25B have 25", t.len()),
+            ));
         }
         ps.push(t);
     }
@@ -194,18 +258,38 @@ pub const OPENPOSE_SCAN_FILES: usize = 200;
 
 fn open_openpose(dir: &Path) -> Result<ViewStream> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|err| Error::Io { path: dir.to_path_buf(), err })?
+        .map_err(|err| Error::Io {
+            path: dir.to_path_buf(),
+            err,
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("json")))
+        .filter(|p| {
+            p.extension()
+                .is_some_and(|x| x.eq_ignore_ascii_case("json"))
+        })
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(Error::Invalid(format!("{}: no .json files (an OpenPose output folder holds one per frame)", dir.display())));
+        return Err(Error::Invalid(format!(
+            "{}: no .json files (an OpenPose output folder holds one per frame)",
+            dir.display()
+        )));
     }
-    let scan: Vec<Vec<Person>> = files.iter().take(OPENPOSE_SCAN_FILES).map(|f| openpose_people(f)).collect::<Result<_>>()?;
+    let scan: Vec<Vec<Person>> = files
+        .iter()
+        .take(OPENPOSE_SCAN_FILES)
+        .map(|f| openpose_people(f))
+        .collect::<Result<_>>()?;
     let fmt = guess_body25_variant(&scan.iter().flatten().collect::<Vec<_>>());
-    let scanned = if files.len() > OPENPOSE_SCAN_FILES { format!(" in the first {OPENPOSE_SCAN_FILES}") } else { String::new() };
-    let notes = vec![format!("OpenPose {fmt:?} (detected from the keypoint layout{scanned}), {} frame files", files.len())];
+    let scanned = if files.len() > OPENPOSE_SCAN_FILES {
+        format!(" in the first {OPENPOSE_SCAN_FILES}")
+    } else {
+        String::new()
+    };
+    let notes = vec![format!(
+        "OpenPose {fmt:?} (detected from the keypoint layout{scanned}), {} frame files",
+        files.len()
+    )];
     Ok(ViewStream {
         source: dir.to_path_buf(),
         format: format!("openpose {fmt:?}"),
@@ -213,7 +297,11 @@ fn open_openpose(dir: &Path) -> Result<ViewStream> {
         n: files.len(),
         pos: 0,
         parsed_multi: 0,
-        inner: Inner::OpenPose { files, fmt, tracker: Tracker::default() },
+        inner: Inner::OpenPose {
+            files,
+            fmt,
+            tracker: Tracker::default(),
+        },
     })
 }
 
@@ -227,13 +315,26 @@ pub fn read_openpose(dir: &Path) -> Result<ViewSeq> {
 
 fn csv_columns() -> Vec<String> {
     use crate::data::skeleton::H36M_NAMES;
-    std::iter::once("frame".to_string()).chain(H36M_NAMES.iter().flat_map(|n| ["x", "y", "c"].map(|a| format!("{n}_{a}")))).collect()
+    std::iter::once("frame".to_string())
+        .chain(
+            H36M_NAMES
+                .iter()
+                .flat_map(|n| ["x", "y", "c"].map(|a| format!("{n}_{a}"))),
+        )
+        .collect()
 }
 
 fn csv_header(path: &Path, line_no: usize, header: &str, want: &[String]) -> Result<()> {
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     if cols != want.iter().map(String::as_str).collect::<Vec<_>>() {
-        return Err(perr(path, format!("line {}", line_no + 1), format!("header must be {},... (52 columns, H36M order)", want[..4].join(","))));
+        return Err(perr(
+            path,
+            format!("line {}", line_no + 1),
+            format!(
+                "header must be {},... (52 columns, H36M order)",
+                want[..4].join(",")
+            ),
+        ));
     }
     Ok(())
 }
@@ -242,17 +343,37 @@ fn csv_header(path: &Path, line_no: usize, header: &str, want: &[String]) -> Res
 fn csv_row(path: &Path, i: usize, l: &str, want: &[String]) -> Result<(usize, [[f32; 3]; J])> {
     let v: Vec<&str> = l.split(',').map(str::trim).collect();
     if v.len() != 52 {
-        return Err(perr(path, format!("line {}", i + 1), format!("{} columns; expected 52", v.len())));
+        return Err(perr(
+            path,
+            format!("line {}", i + 1),
+            format!("{} columns; expected 52", v.len()),
+        ));
     }
-    let f: usize = v[0].parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("frame `{}` is not a whole number", v[0])))?;
+    let f: usize = v[0].parse().map_err(|_| {
+        perr(
+            path,
+            format!("line {}", i + 1),
+            format!("frame `{}` is not a whole number", v[0]),
+        )
+    })?;
     if f > 10_000_000 {
-        return Err(perr(path, format!("line {}", i + 1), format!("frame {f} is implausibly large")));
+        return Err(perr(
+            path,
+            format!("line {}", i + 1),
+            format!("frame {f} is implausibly large"),
+        ));
     }
     let mut kp = [[0.0f32; 3]; J];
     for j in 0..J {
         for c in 0..3 {
             let s = v[1 + 3 * j + c];
-            let x: f32 = s.parse().map_err(|_| perr(path, format!("line {}", i + 1), format!("`{s}` in column {} is not a number", want[1 + 3 * j + c])))?;
+            let x: f32 = s.parse().map_err(|_| {
+                perr(
+                    path,
+                    format!("line {}", i + 1),
+                    format!("`{s}` in column {} is not a number", want[1 + 3 * j + c]),
+                )
+            })?;
             kp[j][c] = if x.is_finite() { x } else { 0.0 };
         }
         if kp[j][2] <= 0.0 || !kp[j][0].is_finite() {
@@ -266,14 +387,20 @@ type CsvLines = std::iter::Enumerate<std::io::Lines<std::io::BufReader<std::fs::
 
 fn csv_lines(path: &Path) -> Result<CsvLines> {
     use std::io::BufRead;
-    let f = std::fs::File::open(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let f = std::fs::File::open(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     Ok(std::io::BufReader::new(f).lines().enumerate())
 }
 
 /// The next non-blank line, with its 0-based number.
 fn next_line(path: &Path, lines: &mut CsvLines) -> Result<Option<(usize, String)>> {
     for (i, l) in lines.by_ref() {
-        let l = l.map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+        let l = l.map_err(|err| Error::Io {
+            path: path.to_path_buf(),
+            err,
+        })?;
         if !l.trim().is_empty() {
             return Ok(Some((i, l)));
         }
@@ -286,7 +413,13 @@ fn open_csv(path: &Path) -> Result<ViewStream> {
     // A first pass checks the header and that frames ascend, and finds the
     // frame count, in constant memory; rows then stream in the second pass.
     let mut lines = csv_lines(path)?;
-    let (hl, header) = next_line(path, &mut lines)?.ok_or_else(|| perr(path, "line 1", "empty file; expected a header frame,pelvis_x,pelvis_y,pelvis_c,..."))?;
+    let (hl, header) = next_line(path, &mut lines)?.ok_or_else(|| {
+        perr(
+            path,
+            "line 1",
+            "empty file; expected a header frame,pelvis_x,pelvis_y,pelvis_c,...",
+        )
+    })?;
     csv_header(path, hl, &header, &want)?;
     let (mut last, mut ascending) = (None::<usize>, true);
     while let Some((i, l)) = next_line(path, &mut lines)? {
@@ -295,7 +428,15 @@ fn open_csv(path: &Path) -> Result<ViewStream> {
         last = Some(last.map_or(f, |p| p.max(f)));
     }
     let n = last.map_or(0, |f| f + 1);
-    let base = ViewStream { source: path.to_path_buf(), format: "csv (h36m)".into(), notes: vec![], n, pos: 0, parsed_multi: 0, inner: Inner::Memory(Vec::new()) };
+    let base = ViewStream {
+        source: path.to_path_buf(),
+        format: "csv (h36m)".into(),
+        notes: vec![],
+        n,
+        pos: 0,
+        parsed_multi: 0,
+        inner: Inner::Memory(Vec::new()),
+    };
     if !ascending {
         // Rows out of order: place them by frame number in memory (a later duplicate wins).
         let mut frames: Vec<Frame2d> = vec![None; n];
@@ -305,11 +446,24 @@ fn open_csv(path: &Path) -> Result<ViewStream> {
             let (f, kp) = csv_row(path, i, &l, &want)?;
             frames[f] = Some(kp);
         }
-        return Ok(ViewStream { notes: vec!["rows are not in ascending frame order, so this view was read whole".into()], inner: Inner::Memory(frames), ..base });
+        return Ok(ViewStream {
+            notes: vec![
+                "rows are not in ascending frame order, so this view was read whole".into(),
+            ],
+            inner: Inner::Memory(frames),
+            ..base
+        });
     }
     let mut lines = csv_lines(path)?;
     next_line(path, &mut lines)?;
-    Ok(ViewStream { inner: Inner::Csv { lines, want, row: None }, ..base })
+    Ok(ViewStream {
+        inner: Inner::Csv {
+            lines,
+            want,
+            row: None,
+        },
+        ..base
+    })
 }
 
 /// Read a CSV: `frame, <17 H36M joints> x y confidence` (52 columns, header
@@ -337,29 +491,58 @@ fn finish_json(path: &Path, label: &str, frames: Vec<Vec<Person>>) -> Result<Vie
     let (fmt, keep) = format_for_count(path, n)?;
     for (i, f) in frames.iter().enumerate() {
         if let Some(p) = f.iter().find(|p| p.len() != n) {
-            return Err(perr(path, format!("frame {i}"), format!("a person with {} keypoints; earlier ones have {n}", p.len())));
+            return Err(perr(
+                path,
+                format!("frame {i}"),
+                format!("a person with {} keypoints; earlier ones have {n}", p.len()),
+            ));
         }
     }
-    let frames: Vec<Vec<Person>> = frames.into_iter().map(|f| f.into_iter().map(|p| p[..keep].to_vec()).collect()).collect();
+    let frames: Vec<Vec<Person>> = frames
+        .into_iter()
+        .map(|f| f.into_iter().map(|p| p[..keep].to_vec()).collect())
+        .collect();
     let (tracked, multi) = track_main_person(frames);
     let mut notes = vec![format!("{label}, {fmt:?} layout ({n} keypoints)")];
     if multi > 0 {
         notes.push(format!("{multi} frames had several people; the main subject was followed (largest, most confident, then nearest)"));
     }
-    Ok(ViewSeq { source: path.to_path_buf(), format: format!("{label} {fmt:?}"), frames: map_frames(path, fmt, tracked)?, multi_person_frames: multi, notes })
+    Ok(ViewSeq {
+        source: path.to_path_buf(),
+        format: format!("{label} {fmt:?}"),
+        frames: map_frames(path, fmt, tracked)?,
+        multi_person_frames: multi,
+        notes,
+    })
 }
 
 /// One MMPose frame object: (frame_id, or its position `i` without one; people).
 fn mmpose_frame(path: &Path, i: usize, f: &serde_json::Value) -> Result<(usize, Vec<Person>)> {
-    let id = f.get("frame_id").and_then(|x| x.as_u64()).map_or(i, |x| x as usize);
-    let inst = f.get("instances").and_then(|x| x.as_array()).ok_or_else(|| perr(path, format!("frame {i}"), "no `instances` list"))?;
+    let id = f
+        .get("frame_id")
+        .and_then(|x| x.as_u64())
+        .map_or(i, |x| x as usize);
+    let inst = f
+        .get("instances")
+        .and_then(|x| x.as_array())
+        .ok_or_else(|| perr(path, format!("frame {i}"), "no `instances` list"))?;
     let mut ps = Vec::new();
     for (k, p) in inst.iter().enumerate() {
         let pos = format!("frame {i}, instance {k}");
-        let kp = p.get("keypoints").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoints`"))?;
-        let sc = p.get("keypoint_scores").and_then(|x| x.as_array()).ok_or_else(|| perr(path, &pos, "no `keypoint_scores`"))?;
+        let kp = p
+            .get("keypoints")
+            .and_then(|x| x.as_array())
+            .ok_or_else(|| perr(path, &pos, "no `keypoints`"))?;
+        let sc = p
+            .get("keypoint_scores")
+            .and_then(|x| x.as_array())
+            .ok_or_else(|| perr(path, &pos, "no `keypoint_scores`"))?;
         if kp.len() != sc.len() {
-            return Err(perr(path, &pos, format!("{} keypoints but {} scores", kp.len(), sc.len())));
+            return Err(perr(
+                path,
+                &pos,
+                format!("{} keypoints but {} scores", kp.len(), sc.len()),
+            ));
         }
         let person: Person = kp
             .iter()
@@ -368,7 +551,11 @@ fn mmpose_frame(path: &Path, i: usize, f: &serde_json::Value) -> Result<(usize, 
                 let x = xy.get(0).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
                 let y = xy.get(1).and_then(|a| a.as_f64()).unwrap_or(f64::NAN) as f32;
                 let c = s.as_f64().unwrap_or(0.0) as f32;
-                if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
+                if x.is_finite() && y.is_finite() && c.is_finite() {
+                    [x, y, c]
+                } else {
+                    [0.0; 3]
+                }
             })
             .collect();
         ps.push(person);
@@ -378,23 +565,44 @@ fn mmpose_frame(path: &Path, i: usize, f: &serde_json::Value) -> Result<(usize, 
 
 /// One COCO detection: (image_id, person).
 fn coco_detection(path: &Path, i: usize, d: &serde_json::Value) -> Result<(i64, Person)> {
-    let id = d.get("image_id").and_then(|x| x.as_i64()).ok_or_else(|| perr(path, format!("detection {i}"), "no integer `image_id`"))?;
-    let kp = d.get("keypoints").ok_or_else(|| perr(path, format!("detection {i}"), "no `keypoints`"))?;
+    let id = d
+        .get("image_id")
+        .and_then(|x| x.as_i64())
+        .ok_or_else(|| perr(path, format!("detection {i}"), "no integer `image_id`"))?;
+    let kp = d
+        .get("keypoints")
+        .ok_or_else(|| perr(path, format!("detection {i}"), "no `keypoints`"))?;
     Ok((id, triples(path, &format!("detection {i}.keypoints"), kp)?))
 }
 
 /// One MediaPipe frame (null: nobody), pixel scale (sw, sh).
-fn mediapipe_frame(path: &Path, i: usize, f: &serde_json::Value, sw: f32, sh: f32) -> Result<Vec<Person>> {
+fn mediapipe_frame(
+    path: &Path,
+    i: usize,
+    f: &serde_json::Value,
+    sw: f32,
+    sh: f32,
+) -> Result<Vec<Person>> {
     if f.is_null() {
         return Ok(vec![]);
     }
-    let lm = f.get("landmarks").unwrap_or(f).as_array().ok_or_else(|| perr(path, format!("frame {i}"), "expected a list of 33 landmarks"))?;
+    let lm = f.get("landmarks").unwrap_or(f).as_array().ok_or_else(|| {
+        perr(
+            path,
+            format!("frame {i}"),
+            "expected a list of 33 landmarks",
+        )
+    })?;
     let p: Person = lm
         .iter()
         .map(|l| {
             let g = |k: &str| l.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN) as f32;
             let (x, y, c) = (g("x") * sw, g("y") * sh, g("visibility"));
-            if x.is_finite() && y.is_finite() && c.is_finite() { [x, y, c] } else { [0.0; 3] }
+            if x.is_finite() && y.is_finite() && c.is_finite() {
+                [x, y, c]
+            } else {
+                [0.0; 3]
+            }
         })
         .collect();
     Ok(vec![p])
@@ -407,7 +615,17 @@ fn mediapipe_frame(path: &Path, i: usize, f: &serde_json::Value, sw: f32, sh: f3
 /// On malformed content.
 pub fn read_mmpose(path: &Path) -> Result<ViewSeq> {
     let v = read_json(path)?;
-    let list = v.get("instance_info").unwrap_or(&v).as_array().ok_or_else(|| perr(path, "top level", "expected a list of frames (or an object with `instance_info`)"))?;
+    let list = v
+        .get("instance_info")
+        .unwrap_or(&v)
+        .as_array()
+        .ok_or_else(|| {
+            perr(
+                path,
+                "top level",
+                "expected a list of frames (or an object with `instance_info`)",
+            )
+        })?;
     let mut frames: Vec<(usize, Vec<Person>)> = Vec::new();
     for (i, f) in list.iter().enumerate() {
         frames.push(mmpose_frame(path, i, f)?);
@@ -418,7 +636,11 @@ pub fn read_mmpose(path: &Path) -> Result<ViewSeq> {
     for (id, ps) in frames {
         let slot = id - first;
         if slot > 10_000_000 {
-            return Err(perr(path, format!("frame_id {id}"), "implausibly large frame number"));
+            return Err(perr(
+                path,
+                format!("frame_id {id}"),
+                "implausibly large frame number",
+            ));
         }
         if dense.len() <= slot {
             dense.resize(slot + 1, Vec::new());
@@ -435,7 +657,9 @@ pub fn read_mmpose(path: &Path) -> Result<ViewSeq> {
 /// On malformed content.
 pub fn read_coco(path: &Path) -> Result<ViewSeq> {
     let v = read_json(path)?;
-    let list = v.as_array().ok_or_else(|| perr(path, "top level", "expected a list of detections"))?;
+    let list = v
+        .as_array()
+        .ok_or_else(|| perr(path, "top level", "expected a list of detections"))?;
     let mut by_image: std::collections::BTreeMap<i64, Vec<Person>> = Default::default();
     for (i, d) in list.iter().enumerate() {
         let (id, p) = coco_detection(path, i, d)?;
@@ -452,8 +676,14 @@ pub fn read_coco(path: &Path) -> Result<ViewSeq> {
 /// On malformed content.
 pub fn read_mediapipe(path: &Path) -> Result<ViewSeq> {
     let v = read_json(path)?;
-    let (w, h) = (v.get("image_width").and_then(|x| x.as_f64()), v.get("image_height").and_then(|x| x.as_f64()));
-    let frames = v.get("frames").and_then(|x| x.as_array()).ok_or_else(|| perr(path, "top level", "no `frames` list"))?;
+    let (w, h) = (
+        v.get("image_width").and_then(|x| x.as_f64()),
+        v.get("image_height").and_then(|x| x.as_f64()),
+    );
+    let frames = v
+        .get("frames")
+        .and_then(|x| x.as_array())
+        .ok_or_else(|| perr(path, "top level", "no `frames` list"))?;
     let (sw, sh) = (w.unwrap_or(1000.0) as f32, h.unwrap_or(1000.0) as f32);
     let mut out: Vec<Vec<Person>> = Vec::new();
     for (i, f) in frames.iter().enumerate() {
@@ -461,7 +691,10 @@ pub fn read_mediapipe(path: &Path) -> Result<ViewSeq> {
     }
     let mut s = finish_json(path, "mediapipe", out)?;
     if w.is_none() || h.is_none() {
-        s.notes.push("no image_width/image_height: square images assumed (aspect ratio matters for lifting)".into());
+        s.notes.push(
+            "no image_width/image_height: square images assumed (aspect ratio matters for lifting)"
+                .into(),
+        );
     }
     Ok(s)
 }
@@ -519,17 +752,39 @@ pub struct ViewStream {
 #[derive(Debug)]
 enum Inner {
     Memory(Vec<Frame2d>),
-    OpenPose { files: Vec<PathBuf>, fmt: Format2d, tracker: Tracker },
-    Csv { lines: CsvLines, want: Vec<String>, row: Option<(usize, [[f32; 3]; J])> },
+    OpenPose {
+        files: Vec<PathBuf>,
+        fmt: Format2d,
+        tracker: Tracker,
+    },
+    Csv {
+        lines: CsvLines,
+        want: Vec<String>,
+        row: Option<(usize, [[f32; 3]; J])>,
+    },
     /// A single-document JSON file parsed incrementally on a reader thread
     /// that sends (frame index, people) in frame order through a bounded channel.
-    Json { rx: std::sync::mpsc::Receiver<Result<(usize, Vec<Person>)>>, pending: Option<(usize, Vec<Person>)>, fmt: Format2d, keep: usize, tracker: Tracker },
+    Json {
+        rx: std::sync::mpsc::Receiver<Result<(usize, Vec<Person>)>>,
+        pending: Option<(usize, Vec<Person>)>,
+        fmt: Format2d,
+        keep: usize,
+        tracker: Tracker,
+    },
 }
 
 impl ViewStream {
     /// A view parsed whole (its notes already count the multi-person frames).
     fn from_seq(s: ViewSeq) -> ViewStream {
-        ViewStream { source: s.source, format: s.format, notes: s.notes, n: s.frames.len(), pos: 0, parsed_multi: s.multi_person_frames, inner: Inner::Memory(s.frames) }
+        ViewStream {
+            source: s.source,
+            format: s.format,
+            notes: s.notes,
+            n: s.frames.len(),
+            pos: 0,
+            parsed_multi: s.multi_person_frames,
+            inner: Inner::Memory(s.frames),
+        }
     }
 
     /// Frames so far where several people were seen (the main one was followed).
@@ -554,7 +809,13 @@ impl ViewStream {
         if multi > 0 && matches!(self.inner, Inner::OpenPose { .. } | Inner::Json { .. }) {
             notes.push(multi_note(multi));
         }
-        Ok(ViewSeq { source: self.source, format: self.format, frames, multi_person_frames: multi, notes })
+        Ok(ViewSeq {
+            source: self.source,
+            format: self.format,
+            frames,
+            multi_person_frames: multi,
+            notes,
+        })
     }
 }
 
@@ -575,14 +836,27 @@ impl FrameSource for ViewStream {
         let path = self.source.clone();
         Ok(Some(match &mut self.inner {
             Inner::Memory(frames) => frames.get_mut(t).and_then(Option::take),
-            Inner::OpenPose { files, fmt, tracker } => {
+            Inner::OpenPose {
+                files,
+                fmt,
+                tracker,
+            } => {
                 let f = &files[t];
                 match tracker.pick(openpose_people(f)?) {
                     None => None,
-                    Some(p) => Some(fmt.to_h36m(&p).map_err(|e| perr(f, "people", e.to_string()))?),
+                    Some(p) => Some(
+                        fmt.to_h36m(&p)
+                            .map_err(|e| perr(f, "people", e.to_string()))?,
+                    ),
                 }
             }
-            Inner::Json { rx, pending, fmt, keep, tracker } => {
+            Inner::Json {
+                rx,
+                pending,
+                fmt,
+                keep,
+                tracker,
+            } => {
                 if pending.is_none() {
                     // A closed channel means the reader finished: no more frames.
                     if let Ok(msg) = rx.recv() {
@@ -598,7 +872,11 @@ impl FrameSource for ViewStream {
                         });
                         match tracker.pick(people.collect()) {
                             None => None,
-                            Some(p) => Some(fmt.to_h36m(&p).map_err(|e| perr(&path, format!("frame {t}"), e.to_string()))?),
+                            Some(p) => {
+                                Some(fmt.to_h36m(&p).map_err(|e| {
+                                    perr(&path, format!("frame {t}"), e.to_string())
+                                })?)
+                            }
                         }
                     }
                     _ => None,
@@ -633,10 +911,19 @@ pub fn open_view(path: &Path, format: FileFormat) -> Result<ViewStream> {
         FileFormat::Auto => {
             if path.is_dir() {
                 FileFormat::OpenPose
-            } else if path.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")) {
+            } else if path
+                .extension()
+                .is_some_and(|x| x.eq_ignore_ascii_case("csv"))
+            {
                 FileFormat::Csv
             } else if !path.exists() {
-                return Err(Error::Io { path: path.to_path_buf(), err: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder") });
+                return Err(Error::Io {
+                    path: path.to_path_buf(),
+                    err: std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        "no such file or folder",
+                    ),
+                });
             } else {
                 detect_json(path)?
             }
@@ -691,7 +978,11 @@ impl JsonKind {
 /// top-level key `key` when the top is an object, parsing the file as it is
 /// read: one element is in memory at a time. Returns the object's other
 /// top-level entries (MediaPipe's image size), and whether the list was found.
-fn json_elements(path: &Path, key: &str, f: &mut dyn FnMut(usize, serde_json::Value) -> Result<()>) -> Result<(serde_json::Map<String, serde_json::Value>, bool)> {
+fn json_elements(
+    path: &Path,
+    key: &str,
+    f: &mut dyn FnMut(usize, serde_json::Value) -> Result<()>,
+) -> Result<(serde_json::Map<String, serde_json::Value>, bool)> {
     use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
     struct Elements<'a> {
         f: &'a mut dyn FnMut(usize, serde_json::Value) -> Result<()>,
@@ -734,13 +1025,20 @@ fn json_elements(path: &Path, key: &str, f: &mut dyn FnMut(usize, serde_json::Va
         }
         fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> std::result::Result<(), A::Error> {
             *self.found = true;
-            Elements { f: self.f, stop: self.stop }.visit_seq(seq)
+            Elements {
+                f: self.f,
+                stop: self.stop,
+            }
+            .visit_seq(seq)
         }
         fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<(), A::Error> {
             while let Some(k) = map.next_key::<String>()? {
                 if !self.key.is_empty() && k == self.key && !*self.found {
                     *self.found = true;
-                    map.next_value_seed(Elements { f: &mut *self.f, stop: &mut *self.stop })?;
+                    map.next_value_seed(Elements {
+                        f: &mut *self.f,
+                        stop: &mut *self.stop,
+                    })?;
                 } else {
                     let v: serde_json::Value = map.next_value()?;
                     self.others.insert(k, v);
@@ -749,17 +1047,35 @@ fn json_elements(path: &Path, key: &str, f: &mut dyn FnMut(usize, serde_json::Va
             Ok(())
         }
     }
-    let file = std::fs::File::open(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let file = std::fs::File::open(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
     if file.metadata().map(|m| m.len() == 0).unwrap_or(false) {
         return Err(perr(path, "line 1", "empty file; expected JSON"));
     }
-    let mut de = serde_json::Deserializer::from_reader(std::io::BufReader::with_capacity(1 << 16, file));
+    let mut de =
+        serde_json::Deserializer::from_reader(std::io::BufReader::with_capacity(1 << 16, file));
     let (mut stop, mut others, mut found) = (None, serde_json::Map::new(), false);
-    let r = de.deserialize_any(Top { key, f, stop: &mut stop, others: &mut others, found: &mut found }).and_then(|_| de.end());
+    let r = de
+        .deserialize_any(Top {
+            key,
+            f,
+            stop: &mut stop,
+            others: &mut others,
+            found: &mut found,
+        })
+        .and_then(|_| de.end());
     if let Some(e) = stop {
         return Err(e);
     }
-    r.map_err(|e| perr(path, format!("line {}, column {}", e.line(), e.column()), format!("malformed JSON: {e}")))?;
+    r.map_err(|e| {
+        perr(
+            path,
+            format!("line {}, column {}", e.line(), e.column()),
+            format!("malformed JSON: {e}"),
+        )
+    })?;
     Ok((others, found))
 }
 
@@ -779,16 +1095,35 @@ struct JsonWalk {
 
 impl JsonWalk {
     fn new(kind: JsonKind, scale: (f32, f32)) -> JsonWalk {
-        JsonWalk { kind, first_id: None, coco: None, next: 0, last_id: None, ascending: true, scale, keypoints: None }
+        JsonWalk {
+            kind,
+            first_id: None,
+            coco: None,
+            next: 0,
+            last_id: None,
+            ascending: true,
+            scale,
+            keypoints: None,
+        }
     }
 
     /// Take element `i`; `out` receives finished (dense index, people).
-    fn element(&mut self, path: &Path, i: usize, v: &serde_json::Value, out: &mut dyn FnMut(usize, Vec<Person>) -> Result<()>) -> Result<()> {
+    fn element(
+        &mut self,
+        path: &Path,
+        i: usize,
+        v: &serde_json::Value,
+        out: &mut dyn FnMut(usize, Vec<Person>) -> Result<()>,
+    ) -> Result<()> {
         let check = |ps: &[Person], kp: &mut Option<usize>, pos: String| -> Result<()> {
             for p in ps {
                 let n = *kp.get_or_insert(p.len());
                 if p.len() != n {
-                    return Err(perr(path, &pos, format!("a person with {} keypoints; earlier ones have {n}", p.len())));
+                    return Err(perr(
+                        path,
+                        &pos,
+                        format!("a person with {} keypoints; earlier ones have {n}", p.len()),
+                    ));
                 }
             }
             Ok(())
@@ -805,14 +1140,22 @@ impl JsonWalk {
                 self.last_id = Some(id as i64);
                 let slot = id - first;
                 if slot > 10_000_000 {
-                    return Err(perr(path, format!("frame_id {id}"), "implausibly large frame number"));
+                    return Err(perr(
+                        path,
+                        format!("frame_id {id}"),
+                        "implausibly large frame number",
+                    ));
                 }
                 self.next = slot + 1;
                 out(slot, ps)
             }
             JsonKind::Coco => {
                 let (id, p) = coco_detection(path, i, v)?;
-                check(std::slice::from_ref(&p), &mut self.keypoints, format!("detection {i}"))?;
+                check(
+                    std::slice::from_ref(&p),
+                    &mut self.keypoints,
+                    format!("detection {i}"),
+                )?;
                 match &mut self.coco {
                     Some((cur, ps)) if *cur == id => {
                         ps.push(p);
@@ -859,7 +1202,9 @@ impl JsonWalk {
 /// Files not in frame order are read whole instead (noted).
 fn open_json(path: &Path, kind: JsonKind) -> Result<ViewStream> {
     let mut walk = JsonWalk::new(kind, (1.0, 1.0));
-    let (others, found) = json_elements(path, kind.key(), &mut |i, v| walk.element(path, i, &v, &mut |_, _| Ok(())))?;
+    let (others, found) = json_elements(path, kind.key(), &mut |i, v| {
+        walk.element(path, i, &v, &mut |_, _| Ok(()))
+    })?;
     walk.finish(&mut |_, _| Ok(()))?;
     if !found {
         let want = match kind {
@@ -883,24 +1228,55 @@ fn open_json(path: &Path, kind: JsonKind) -> Result<ViewStream> {
     }
     let n_kp = walk.keypoints.unwrap_or(17);
     let (fmt, keep) = format_for_count(path, n_kp)?;
-    let (w, h) = (others.get("image_width").and_then(|x| x.as_f64()), others.get("image_height").and_then(|x| x.as_f64()));
+    let (w, h) = (
+        others.get("image_width").and_then(|x| x.as_f64()),
+        others.get("image_height").and_then(|x| x.as_f64()),
+    );
     let scale = (w.unwrap_or(1000.0) as f32, h.unwrap_or(1000.0) as f32);
     let frames = walk.next;
-    let mut notes = vec![format!("{}, {fmt:?} layout ({n_kp} keypoints), read as a stream", kind.label())];
+    let mut notes = vec![format!(
+        "{}, {fmt:?} layout ({n_kp} keypoints), read as a stream",
+        kind.label()
+    )];
     if kind == JsonKind::MediaPipe && (w.is_none() || h.is_none()) {
-        notes.push("no image_width/image_height: square images assumed (aspect ratio matters for lifting)".into());
+        notes.push(
+            "no image_width/image_height: square images assumed (aspect ratio matters for lifting)"
+                .into(),
+        );
     }
     let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(usize, Vec<Person>)>>(256);
     let p = path.to_path_buf();
     std::thread::spawn(move || {
         let mut walk = JsonWalk::new(kind, scale);
-        let send = |tx: &std::sync::mpsc::SyncSender<Result<(usize, Vec<Person>)>>, i: usize, ps: Vec<Person>| tx.send(Ok((i, ps))).map_err(|_| Error::Invalid("reader stopped".into()));
-        let r = json_elements(&p, kind.key(), &mut |i, v| walk.element(&p, i, &v, &mut |k, ps| send(&tx, k, ps))).and_then(|_| walk.finish(&mut |k, ps| send(&tx, k, ps)));
+        let send = |tx: &std::sync::mpsc::SyncSender<Result<(usize, Vec<Person>)>>,
+                    i: usize,
+                    ps: Vec<Person>| {
+            tx.send(Ok((i, ps)))
+                .map_err(|_| Error::Invalid("reader stopped".into()))
+        };
+        let r = json_elements(&p, kind.key(), &mut |i, v| {
+            walk.element(&p, i, &v, &mut |k, ps| send(&tx, k, ps))
+        })
+        .and_then(|_| walk.finish(&mut |k, ps| send(&tx, k, ps)));
         if let Err(e) = r {
             let _ = tx.send(Err(e));
         }
     });
-    Ok(ViewStream { source: path.to_path_buf(), format: format!("{} {fmt:?}", kind.label()), notes, n: frames, pos: 0, parsed_multi: 0, inner: Inner::Json { rx, pending: None, fmt, keep, tracker: Tracker::default() } })
+    Ok(ViewStream {
+        source: path.to_path_buf(),
+        format: format!("{} {fmt:?}", kind.label()),
+        notes,
+        n: frames,
+        pos: 0,
+        parsed_multi: 0,
+        inner: Inner::Json {
+            rx,
+            pending: None,
+            fmt,
+            keep,
+            tracker: Tracker::default(),
+        },
+    })
 }
 
 /// Tell the JSON formats apart by the first of their keys in the file's first
@@ -908,14 +1284,35 @@ fn open_json(path: &Path, kind: JsonKind) -> Result<ViewStream> {
 fn detect_json(path: &Path) -> Result<FileFormat> {
     use std::io::Read;
     let mut head = Vec::new();
-    let f = std::fs::File::open(path).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
-    f.take(1 << 20).read_to_end(&mut head).map_err(|err| Error::Io { path: path.to_path_buf(), err })?;
+    let f = std::fs::File::open(path).map_err(|err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    })?;
+    f.take(1 << 20)
+        .read_to_end(&mut head)
+        .map_err(|err| Error::Io {
+            path: path.to_path_buf(),
+            err,
+        })?;
     let text = String::from_utf8_lossy(&head);
-    let keys = [("\"instance_info\"", Some(FileFormat::MmPose)), ("\"instances\"", Some(FileFormat::MmPose)), ("\"image_id\"", Some(FileFormat::CocoJson)), ("\"frames\"", Some(FileFormat::MediaPipe)), ("\"people\"", None)];
-    if let Some((_, k)) = keys.iter().filter_map(|(k, f)| text.find(k).map(|at| (at, f))).min_by_key(|(at, _)| *at) {
+    let keys = [
+        ("\"instance_info\"", Some(FileFormat::MmPose)),
+        ("\"instances\"", Some(FileFormat::MmPose)),
+        ("\"image_id\"", Some(FileFormat::CocoJson)),
+        ("\"frames\"", Some(FileFormat::MediaPipe)),
+        ("\"people\"", None),
+    ];
+    if let Some((_, k)) = keys
+        .iter()
+        .filter_map(|(k, f)| text.find(k).map(|at| (at, f)))
+        .min_by_key(|(at, _)| *at)
+    {
         return match k {
             Some(f) => Ok(*f),
-            None => Err(Error::Invalid(format!("{}: an OpenPose frame file; pass the folder of frame files as --view", path.display()))),
+            None => Err(Error::Invalid(format!(
+                "{}: an OpenPose frame file; pass the folder of frame files as --view",
+                path.display()
+            ))),
         };
     }
     detect_json_parsed(path)
@@ -924,11 +1321,19 @@ fn detect_json(path: &Path) -> Result<FileFormat> {
 /// Tell the JSON formats apart by their keys, parsing the file.
 fn detect_json_parsed(path: &Path) -> Result<FileFormat> {
     let v = read_json(path)?;
-    let first = v.get("instance_info").unwrap_or(&v).as_array().and_then(|a| a.first()).cloned();
+    let first = v
+        .get("instance_info")
+        .unwrap_or(&v)
+        .as_array()
+        .and_then(|a| a.first())
+        .cloned();
     Ok(if v.get("frames").is_some() {
         FileFormat::MediaPipe
     } else if v.get("people").is_some() {
-        return Err(Error::Invalid(format!("{}: an OpenPose frame file; pass the folder of frame files as --view", path.display())));
+        return Err(Error::Invalid(format!(
+            "{}: an OpenPose frame file; pass the folder of frame files as --view",
+            path.display()
+        )));
     } else if first.as_ref().is_some_and(|f| f.get("instances").is_some()) {
         FileFormat::MmPose
     } else if first.as_ref().is_some_and(|f| f.get("image_id").is_some()) {

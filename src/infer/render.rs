@@ -20,9 +20,23 @@ fn frame_canvas(input: &[Frame2d], bounds: &[[f32; 4]], f: &PoseFrame, extent: f
         let p = viz::panel_2d(&kp, PANEL, bounds[v], &format!("CAM {}", v + 1));
         c.paste(&p, v * PANEL, 0);
     }
-    c.paste(&viz::panel_3d(&f.pose, PANEL, 0.0, extent, "3D FRONT"), v_n * PANEL, 0);
-    c.paste(&viz::panel_3d(&f.pose, PANEL, 90.0, extent, "3D SIDE"), (v_n + 1) * PANEL, 0);
-    c.text(6, PANEL + 6, &format!("FRAME {t}  VIEWS {}  CONF {:.2}", f.views, f.confidence), 2, viz::BLACK);
+    c.paste(
+        &viz::panel_3d(&f.pose, PANEL, 0.0, extent, "3D FRONT"),
+        v_n * PANEL,
+        0,
+    );
+    c.paste(
+        &viz::panel_3d(&f.pose, PANEL, 90.0, extent, "3D SIDE"),
+        (v_n + 1) * PANEL,
+        0,
+    );
+    c.text(
+        6,
+        PANEL + 6,
+        &format!("FRAME {t}  VIEWS {}  CONF {:.2}", f.views, f.confidence),
+        2,
+        viz::BLACK,
+    );
     c
 }
 
@@ -38,13 +52,27 @@ impl ViewBounds {
     pub fn add(&mut self, frame: &[Frame2d]) {
         for (b, kp) in self.0.iter_mut().zip(frame) {
             for k in kp.iter().flatten().filter(|k| k[2] > 0.0) {
-                *b = [b[0].min(k[0]), b[1].min(k[1]), b[2].max(k[0]), b[3].max(k[1])];
+                *b = [
+                    b[0].min(k[0]),
+                    b[1].min(k[1]),
+                    b[2].max(k[0]),
+                    b[3].max(k[1]),
+                ];
             }
         }
     }
     /// (min x, min y, max x, max y) per view; the unit square for a view that never had data.
     pub fn get(&self) -> Vec<[f32; 4]> {
-        self.0.iter().map(|b| if b[0] > b[2] { [0.0, 0.0, 1.0, 1.0] } else { *b }).collect()
+        self.0
+            .iter()
+            .map(|b| {
+                if b[0] > b[2] {
+                    [0.0, 0.0, 1.0, 1.0]
+                } else {
+                    *b
+                }
+            })
+            .collect()
     }
 }
 
@@ -55,18 +83,27 @@ impl ViewBounds {
 /// # Errors
 /// For an extension other than .gif or .png.
 pub fn frames_shown(out: &Path, n: usize, max_frames: usize) -> Result<(Vec<usize>, usize)> {
-    let ext = out.extension().and_then(|x| x.to_str()).unwrap_or("").to_lowercase();
+    let ext = out
+        .extension()
+        .and_then(|x| x.to_str())
+        .unwrap_or("")
+        .to_lowercase();
     match ext.as_str() {
         "gif" => {
             let step = n.div_ceil(max_frames.max(1)).max(1);
             Ok(((0..n).step_by(step).collect(), step))
         }
         "png" => {
-            let mut picks: Vec<usize> = (0..8.min(n)).map(|k| if n <= 8 { k } else { k * (n - 1) / 7 }).collect();
+            let mut picks: Vec<usize> = (0..8.min(n))
+                .map(|k| if n <= 8 { k } else { k * (n - 1) / 7 })
+                .collect();
             picks.dedup();
             Ok((picks, 1))
         }
-        o => Err(Error::Invalid(format!("--render {}: the extension must be .gif or .png, not {o:?}", out.display()))),
+        o => Err(Error::Invalid(format!(
+            "--render {}: the extension must be .gif or .png, not {o:?}",
+            out.display()
+        ))),
     }
 }
 
@@ -75,20 +112,40 @@ pub fn frames_shown(out: &Path, n: usize, max_frames: usize) -> Result<(Vec<usiz
 ///
 /// # Errors
 /// For other extensions, no frames, or when encoding or writing fails.
-pub fn render_frames(out: &Path, bounds: &ViewBounds, shown: &[(PoseFrame, Vec<Frame2d>)], fps: f64, step: usize) -> Result<()> {
+pub fn render_frames(
+    out: &Path,
+    bounds: &ViewBounds,
+    shown: &[(PoseFrame, Vec<Frame2d>)],
+    fps: f64,
+    step: usize,
+) -> Result<()> {
     if shown.is_empty() {
-        return Err(Error::Invalid(format!("--render {}: no frames to draw", out.display())));
+        return Err(Error::Invalid(format!(
+            "--render {}: no frames to draw",
+            out.display()
+        )));
     }
     let bounds = bounds.get();
-    let extent = shown.iter().flat_map(|(f, _)| f.pose.iter().flat_map(|q| q.iter().map(|c| c.abs()))).fold(0.1f32, f32::max).min(2.0) * 1.1;
-    let ext = out.extension().and_then(|x| x.to_str()).unwrap_or("").to_lowercase();
+    let extent = shown
+        .iter()
+        .flat_map(|(f, _)| f.pose.iter().flat_map(|q| q.iter().map(|c| c.abs())))
+        .fold(0.1f32, f32::max)
+        .min(2.0)
+        * 1.1;
+    let ext = out
+        .extension()
+        .and_then(|x| x.to_str())
+        .unwrap_or("")
+        .to_lowercase();
     match ext.as_str() {
         "gif" => {
             let first = frame_canvas(&shown[0].1, &bounds, &shown[0].0, extent);
             let mut bytes = Vec::new();
             {
-                let mut enc = gif::Encoder::new(&mut bytes, first.w as u16, first.h as u16, &[]).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
-                enc.set_repeat(gif::Repeat::Infinite).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
+                let mut enc = gif::Encoder::new(&mut bytes, first.w as u16, first.h as u16, &[])
+                    .map_err(|e| Error::Invalid(format!("gif: {e}")))?;
+                enc.set_repeat(gif::Repeat::Infinite)
+                    .map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                 let delay = ((100.0 * step as f64 / fps).round() as u16).max(2);
                 let mut p = Progress::new("render", shown.len());
                 for (k, (f, input)) in shown.iter().enumerate() {
@@ -96,14 +153,18 @@ pub fn render_frames(out: &Path, bounds: &ViewBounds, shown: &[(PoseFrame, Vec<F
                     let rgb: Vec<u8> = c.px.iter().flatten().copied().collect();
                     let mut g = gif::Frame::from_rgb_speed(c.w as u16, c.h as u16, &rgb, 20);
                     g.delay = delay;
-                    enc.write_frame(&g).map_err(|e| Error::Invalid(format!("gif: {e}")))?;
+                    enc.write_frame(&g)
+                        .map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                     p.set(k + 1);
                 }
             }
             crate::nn::weights::write_atomic(out, &bytes)
         }
         "png" => {
-            let tiles: Vec<Canvas> = shown.iter().map(|(f, input)| frame_canvas(input, &bounds, f, extent)).collect();
+            let tiles: Vec<Canvas> = shown
+                .iter()
+                .map(|(f, input)| frame_canvas(input, &bounds, f, extent))
+                .collect();
             let (w, h) = (tiles[0].w, tiles[0].h);
             let mut strip = Canvas::new(w, h * tiles.len(), viz::WHITE);
             for (k, t) in tiles.iter().enumerate() {
@@ -111,7 +172,10 @@ pub fn render_frames(out: &Path, bounds: &ViewBounds, shown: &[(PoseFrame, Vec<F
             }
             strip.save_png(out)
         }
-        o => Err(Error::Invalid(format!("--render {}: the extension must be .gif or .png, not {o:?}", out.display()))),
+        o => Err(Error::Invalid(format!(
+            "--render {}: the extension must be .gif or .png, not {o:?}",
+            out.display()
+        ))),
     }
 }
 
@@ -119,14 +183,34 @@ pub fn render_frames(out: &Path, bounds: &ViewBounds, shown: &[(PoseFrame, Vec<F
 ///
 /// # Errors
 /// As [`render_frames`].
-pub fn render(out: &Path, views: &[Vec<Frame2d>], l: &Lifted, fps: f64, max_frames: usize) -> Result<()> {
+pub fn render(
+    out: &Path,
+    views: &[Vec<Frame2d>],
+    l: &Lifted,
+    fps: f64,
+    max_frames: usize,
+) -> Result<()> {
     let (picks, step) = frames_shown(out, l.poses.len(), max_frames)?;
     let mut bounds = ViewBounds::new(views.len());
     let n = views.iter().map(Vec::len).max().unwrap_or(0);
-    let input = |t: usize| -> Vec<Frame2d> { views.iter().map(|s| s.get(t).copied().flatten()).collect() };
+    let input =
+        |t: usize| -> Vec<Frame2d> { views.iter().map(|s| s.get(t).copied().flatten()).collect() };
     for t in 0..n {
         bounds.add(&input(t));
     }
-    let shown: Vec<(PoseFrame, Vec<Frame2d>)> = picks.iter().map(|&t| (PoseFrame { index: t, pose: l.poses[t], confidence: l.confidence[t], views: l.valid_views[t] }, input(t))).collect();
+    let shown: Vec<(PoseFrame, Vec<Frame2d>)> = picks
+        .iter()
+        .map(|&t| {
+            (
+                PoseFrame {
+                    index: t,
+                    pose: l.poses[t],
+                    confidence: l.confidence[t],
+                    views: l.valid_views[t],
+                },
+                input(t),
+            )
+        })
+        .collect();
     render_frames(out, &bounds, &shown, fps, step)
 }

@@ -45,7 +45,11 @@ pub struct DstformerConfig {
 impl DstformerConfig {
     /// MotionBERT: dim_feat 512, mlp_ratio 2, depth 5, 8 heads, dim_rep 512 (42,466,317 parameters).
     pub fn mb() -> Self {
-        DstformerConfig { dim_feat: 512, mlp_ratio: 2.0, ..Self::mb_lite() }
+        DstformerConfig {
+            dim_feat: 512,
+            mlp_ratio: 2.0,
+            ..Self::mb_lite()
+        }
     }
     /// MotionBERT-Lite: dim_feat 256, mlp_ratio 4 (16,001,549 parameters).
     pub fn mb_lite() -> Self {
@@ -66,11 +70,27 @@ impl DstformerConfig {
     }
     /// A backbone small enough to train on a 2-core CPU.
     pub fn small() -> Self {
-        DstformerConfig { dim_feat: 64, dim_rep: 128, depth: 2, num_heads: 4, mlp_ratio: 2.0, maxlen: 243, ..Self::mb_lite() }
+        DstformerConfig {
+            dim_feat: 64,
+            dim_rep: 128,
+            depth: 2,
+            num_heads: 4,
+            mlp_ratio: 2.0,
+            maxlen: 243,
+            ..Self::mb_lite()
+        }
     }
     /// For tests.
     pub fn tiny() -> Self {
-        DstformerConfig { dim_feat: 16, dim_rep: 24, depth: 1, num_heads: 2, mlp_ratio: 2.0, maxlen: 243, ..Self::mb_lite() }
+        DstformerConfig {
+            dim_feat: 16,
+            dim_rep: 24,
+            depth: 1,
+            num_heads: 2,
+            mlp_ratio: 2.0,
+            maxlen: 243,
+            ..Self::mb_lite()
+        }
     }
     /// A preset by name: mb, mb-lite, small, tiny.
     ///
@@ -82,7 +102,9 @@ impl DstformerConfig {
             "mb-lite" => Ok(Self::mb_lite()),
             "small" => Ok(Self::small()),
             "tiny" => Ok(Self::tiny()),
-            _ => Err(Error::Invalid(format!("unknown dstformer preset {name:?} (mb, mb-lite, small, tiny)"))),
+            _ => Err(Error::Invalid(format!(
+                "unknown dstformer preset {name:?} (mb, mb-lite, small, tiny)"
+            ))),
         }
     }
     /// MLP hidden width, int(dim * mlp_ratio) as in MotionBERT.
@@ -106,7 +128,10 @@ impl DstformerConfig {
             ("maxlen", self.maxlen.to_string()),
             ("qkv_bias", self.qkv_bias.to_string()),
             ("ln_eps", self.ln_eps.to_string()),
-            ("temporal_embedding", self.temporal_embedding.as_str().to_string()),
+            (
+                "temporal_embedding",
+                self.temporal_embedding.as_str().to_string(),
+            ),
         ] {
             m.insert(k.to_string(), v);
         }
@@ -124,18 +149,28 @@ impl DstformerConfig {
         fn num<T: std::str::FromStr>(k: &str, v: Option<&String>, default: T) -> Result<T> {
             match v {
                 None => Ok(default),
-                Some(s) => s.trim().parse().map_err(|_| Error::Invalid(format!("weights metadata: {k} = {s:?} is not a number"))),
+                Some(s) => s.trim().parse().map_err(|_| {
+                    Error::Invalid(format!("weights metadata: {k} = {s:?} is not a number"))
+                }),
             }
         }
         let temporal_embedding = match get("temporal_embedding").map(|s| s.as_str()) {
             None | Some("slice") => TemporalEmbedding::Slice,
             Some("interpolate") => TemporalEmbedding::Interpolate,
-            Some(o) => return Err(Error::Invalid(format!("weights metadata: temporal_embedding = {o:?} (slice or interpolate)"))),
+            Some(o) => {
+                return Err(Error::Invalid(format!(
+                    "weights metadata: temporal_embedding = {o:?} (slice or interpolate)"
+                )))
+            }
         };
         let qkv_bias = match get("qkv_bias").map(|s| s.as_str()) {
             None | Some("true") | Some("True") => true,
             Some("false") | Some("False") => false,
-            Some(o) => return Err(Error::Invalid(format!("weights metadata: qkv_bias = {o:?}"))),
+            Some(o) => {
+                return Err(Error::Invalid(format!(
+                    "weights metadata: qkv_bias = {o:?}"
+                )))
+            }
         };
         Ok(DstformerConfig {
             dim_in: num("dim_in", get("dim_in"), d.dim_in)?,
@@ -157,7 +192,10 @@ impl DstformerConfig {
 fn parse_num<T: std::str::FromStr>(m: &HashMap<String, String>, k: &str, default: T) -> Result<T> {
     match m.get(k) {
         None => Ok(default),
-        Some(s) => s.trim().parse().map_err(|_| Error::Invalid(format!("weights metadata: {k} = {s:?} is not a number"))),
+        Some(s) => s
+            .trim()
+            .parse()
+            .map_err(|_| Error::Invalid(format!("weights metadata: {k} = {s:?} is not a number"))),
     }
 }
 
@@ -166,7 +204,9 @@ fn parse_bool(m: &HashMap<String, String>, k: &str, default: bool) -> Result<boo
         None => Ok(default),
         Some("true") | Some("True") | Some("1") => Ok(true),
         Some("false") | Some("False") | Some("0") => Ok(false),
-        Some(o) => Err(Error::Invalid(format!("weights metadata: {k} = {o:?} is not a boolean"))),
+        Some(o) => Err(Error::Invalid(format!(
+            "weights metadata: {k} = {o:?} is not a boolean"
+        ))),
     }
 }
 
@@ -196,7 +236,10 @@ impl StaTfmConfig {
     /// 51,604,373 parameters, 35,602,824 trainable (the paper reports about 51M / 35M).
     pub fn paper() -> Self {
         StaTfmConfig {
-            backbone: DstformerConfig { temporal_embedding: TemporalEmbedding::Interpolate, ..DstformerConfig::mb_lite() },
+            backbone: DstformerConfig {
+                temporal_embedding: TemporalEmbedding::Interpolate,
+                ..DstformerConfig::mb_lite()
+            },
             views: 4,
             bottleneck: 64,
             fusion_depth: 4,
@@ -210,7 +253,10 @@ impl StaTfmConfig {
     /// Sized to train on a 2-core CPU: the `small` backbone, C_b = 16, 2 fusion blocks.
     pub fn small() -> Self {
         StaTfmConfig {
-            backbone: DstformerConfig { temporal_embedding: TemporalEmbedding::Interpolate, ..DstformerConfig::small() },
+            backbone: DstformerConfig {
+                temporal_embedding: TemporalEmbedding::Interpolate,
+                ..DstformerConfig::small()
+            },
             bottleneck: 16,
             fusion_depth: 2,
             fusion_heads: 4,
@@ -220,7 +266,15 @@ impl StaTfmConfig {
     }
     /// For tests.
     pub fn tiny() -> Self {
-        StaTfmConfig { backbone: DstformerConfig::tiny(), bottleneck: 4, fusion_depth: 1, fusion_heads: 2, fusion_mlp_ratio: 2.0, frames: 9, ..Self::paper() }
+        StaTfmConfig {
+            backbone: DstformerConfig::tiny(),
+            bottleneck: 4,
+            fusion_depth: 1,
+            fusion_heads: 2,
+            fusion_mlp_ratio: 2.0,
+            frames: 9,
+            ..Self::paper()
+        }
     }
     /// A preset by name: paper, small, tiny.
     ///
@@ -231,7 +285,9 @@ impl StaTfmConfig {
             "paper" => Ok(Self::paper()),
             "small" => Ok(Self::small()),
             "tiny" => Ok(Self::tiny()),
-            _ => Err(Error::Invalid(format!("unknown sta-tfm preset {name:?} (paper, small, tiny)"))),
+            _ => Err(Error::Invalid(format!(
+                "unknown sta-tfm preset {name:?} (paper, small, tiny)"
+            ))),
         }
     }
     /// Fusion token width J * C_b.
@@ -240,7 +296,13 @@ impl StaTfmConfig {
     }
     /// Metadata: `arch`, the fusion fields, and the backbone's fields under `backbone.`.
     pub fn to_metadata(&self) -> HashMap<String, String> {
-        let mut m: HashMap<String, String> = self.backbone.to_metadata().into_iter().filter(|(k, _)| k != "arch").map(|(k, v)| (format!("backbone.{k}"), v)).collect();
+        let mut m: HashMap<String, String> = self
+            .backbone
+            .to_metadata()
+            .into_iter()
+            .filter(|(k, _)| k != "arch")
+            .map(|(k, v)| (format!("backbone.{k}"), v))
+            .collect();
         m.insert("arch".into(), "sta-tfm".into());
         for (k, v) in [
             ("views", self.views.to_string()),
@@ -299,15 +361,33 @@ pub struct MplConfig {
 impl MplConfig {
     /// OpenMPL's defaults: width 32, depth 12, 8 heads, MLP ratio 2, 4 views.
     pub fn openmpl() -> Self {
-        MplConfig { views: 4, num_joints: 17, dim: 32, depth: 12, heads: 8, mlp_ratio: 2.0, per_view_spatial: true, repeat_last_block: true, ln_eps: 1e-6 }
+        MplConfig {
+            views: 4,
+            num_joints: 17,
+            dim: 32,
+            depth: 12,
+            heads: 8,
+            mlp_ratio: 2.0,
+            per_view_spatial: true,
+            repeat_last_block: true,
+            ln_eps: 1e-6,
+        }
     }
     /// Sized for CPU training: 4 blocks instead of 12 (one spatial transformer per view kept).
     pub fn small() -> Self {
-        MplConfig { depth: 4, ..Self::openmpl() }
+        MplConfig {
+            depth: 4,
+            ..Self::openmpl()
+        }
     }
     /// For tests.
     pub fn tiny() -> Self {
-        MplConfig { dim: 8, depth: 1, heads: 2, ..Self::openmpl() }
+        MplConfig {
+            dim: 8,
+            depth: 1,
+            heads: 2,
+            ..Self::openmpl()
+        }
     }
     /// A preset by name: openmpl (alias default), tiny.
     ///
@@ -318,7 +398,9 @@ impl MplConfig {
             "openmpl" | "default" => Ok(Self::openmpl()),
             "small" => Ok(Self::small()),
             "tiny" => Ok(Self::tiny()),
-            _ => Err(Error::Invalid(format!("unknown mpl preset {name:?} (openmpl, small, tiny)"))),
+            _ => Err(Error::Invalid(format!(
+                "unknown mpl preset {name:?} (openmpl, small, tiny)"
+            ))),
         }
     }
     /// Metadata entries.

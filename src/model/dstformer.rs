@@ -11,7 +11,7 @@
 use crate::autograd::Var;
 use crate::error::{Error, Result};
 use crate::model::config::{DstformerConfig, TemporalEmbedding};
-use crate::nn::layers::{join, AttnAxis, Attention, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
+use crate::nn::layers::{join, Attention, AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
 use crate::nn::params::ParamId;
 use crate::tensor::Tensor;
 
@@ -123,25 +123,57 @@ impl Dstformer {
         let c = cfg.dim_feat;
         let p = |n: &str| join(prefix, n);
         let joints_embed = Linear::new(b, &p("joints_embed"), cfg.dim_in, c, true)?;
-        let pos_embed = b.param(&p("pos_embed"), &[1, cfg.num_joints, c], Init::TruncNormal(0.02))?;
-        let temp_embed = b.param(&p("temp_embed"), &[1, cfg.maxlen, 1, c], Init::TruncNormal(0.02))?;
+        let pos_embed = b.param(
+            &p("pos_embed"),
+            &[1, cfg.num_joints, c],
+            Init::TruncNormal(0.02),
+        )?;
+        let temp_embed = b.param(
+            &p("temp_embed"),
+            &[1, cfg.maxlen, 1, c],
+            Init::TruncNormal(0.02),
+        )?;
         let mut blocks_st = Vec::new();
         let mut blocks_ts = Vec::new();
         let mut ts_attn = Vec::new();
         for i in 0..cfg.depth {
-            blocks_st.push(Block::new(b, &p(&format!("blocks_st.{i}")), cfg, BlockOrder::SpatialFirst)?);
-            blocks_ts.push(Block::new(b, &p(&format!("blocks_ts.{i}")), cfg, BlockOrder::TemporalFirst)?);
+            blocks_st.push(Block::new(
+                b,
+                &p(&format!("blocks_st.{i}")),
+                cfg,
+                BlockOrder::SpatialFirst,
+            )?);
+            blocks_ts.push(Block::new(
+                b,
+                &p(&format!("blocks_ts.{i}")),
+                cfg,
+                BlockOrder::TemporalFirst,
+            )?);
         }
         for i in 0..cfg.depth {
             // MotionBERT fills ts_attn weights with 0 and biases with 0.5 (equal mixing at start).
             let w = b.param(&p(&format!("ts_attn.{i}.weight")), &[2, 2 * c], Init::Zeros)?;
             let bias = b.param(&p(&format!("ts_attn.{i}.bias")), &[2], Init::Constant(0.5))?;
-            ts_attn.push(Linear { weight: w, bias: Some(bias) });
+            ts_attn.push(Linear {
+                weight: w,
+                bias: Some(bias),
+            });
         }
         let norm = LayerNorm::new(b, &p("norm"), c, cfg.ln_eps)?;
         let pre_logits = Linear::new(b, &p("pre_logits.fc"), c, cfg.dim_rep, true)?;
         let head = Linear::new(b, &p("head"), cfg.dim_rep, cfg.dim_out, true)?;
-        Ok(Dstformer { cfg: cfg.clone(), joints_embed, pos_embed, temp_embed, blocks_st, blocks_ts, ts_attn, norm, pre_logits, head })
+        Ok(Dstformer {
+            cfg: cfg.clone(),
+            joints_embed,
+            pos_embed,
+            temp_embed,
+            blocks_st,
+            blocks_ts,
+            ts_attn,
+            norm,
+            pre_logits,
+            head,
+        })
     }
 
     /// Run on x: [B, T, J, dim_in].
@@ -162,11 +194,20 @@ impl Dstformer {
         let cfg = &self.cfg;
         let s = f.tape.value(x).shape().to_vec();
         if s.len() != 4 || s[2] != cfg.num_joints || s[3] != cfg.dim_in {
-            return Err(Error::shape("dstformer", format!("input must be [B, T, {}, {}], got {s:?}", cfg.num_joints, cfg.dim_in)));
+            return Err(Error::shape(
+                "dstformer",
+                format!(
+                    "input must be [B, T, {}, {}], got {s:?}",
+                    cfg.num_joints, cfg.dim_in
+                ),
+            ));
         }
         let t = s[1];
         if t > cfg.maxlen || t == 0 {
-            return Err(Error::shape("dstformer", format!("T = {t} frames; this model takes 1..={}", cfg.maxlen)));
+            return Err(Error::shape(
+                "dstformer",
+                format!("T = {t} frames; this model takes 1..={}", cfg.maxlen),
+            ));
         }
         let mut h = self.joints_embed.forward(f, x)?; // [B, T, J, C]
         let pos = f.p(self.pos_embed);

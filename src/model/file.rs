@@ -38,10 +38,19 @@ impl LoadedModel {
         let mut store = ParamStore::new();
         let mut b = Builder::new(&mut store, device, seed);
         let model = match arch {
-            "dstformer" => AnyModel::Dstformer(Dstformer::new(&mut b, "", &DstformerConfig::preset(preset)?)?),
+            "dstformer" => AnyModel::Dstformer(Dstformer::new(
+                &mut b,
+                "",
+                &DstformerConfig::preset(preset)?,
+            )?),
             "sta-tfm" => AnyModel::StaTfm(StaTfm::new(&mut b, &StaTfmConfig::preset(preset)?)?),
             "mpl" => AnyModel::Mpl(Mpl::new(&mut b, &MplConfig::preset(preset)?)?),
-            _ => return Err(Error::Invalid(format!("unknown arch {arch:?} (one of {})", ARCHS.join(", ")))),
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "unknown arch {arch:?} (one of {})",
+                    ARCHS.join(", ")
+                )))
+            }
         };
         Ok(LoadedModel { model, store })
     }
@@ -70,7 +79,11 @@ impl LoadedModel {
         let arch = file.metadata.get("arch").map(String::as_str).unwrap_or("");
         let mut store = ParamStore::new();
         let mut b = Builder::for_loading(&mut store, device);
-        let meta_err = |e: Error| Error::Parse { path: path.to_path_buf(), position: "metadata".into(), msg: e.to_string() };
+        let meta_err = |e: Error| Error::Parse {
+            path: path.to_path_buf(),
+            position: "metadata".into(),
+            msg: e.to_string(),
+        };
         let model = match arch {
             "dstformer" => AnyModel::Dstformer(Dstformer::new(&mut b, "", &DstformerConfig::from_metadata(&file.metadata, "").map_err(meta_err)?)?),
             "sta-tfm" => AnyModel::StaTfm(StaTfm::new(&mut b, &StaTfmConfig::from_metadata(&file.metadata).map_err(meta_err)?)?),
@@ -122,7 +135,10 @@ impl LoadedModel {
     /// When a readback or the write fails.
     pub fn save(&self, path: &Path, extra: &HashMap<String, String>) -> Result<()> {
         let tensors = self.store.export()?;
-        let refs: Vec<(String, Vec<usize>, &[f32])> = tensors.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+        let refs: Vec<(String, Vec<usize>, &[f32])> = tensors
+            .iter()
+            .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+            .collect();
         let mut meta = self.metadata();
         meta.extend(extra.iter().map(|(k, v)| (k.clone(), v.clone())));
         weights::write(path, &refs, &meta)

@@ -28,7 +28,11 @@ impl MaskedViewMean {
     /// # Errors
     /// When a name is taken.
     pub fn new(b: &mut Builder, prefix: &str, views: usize) -> Result<Self> {
-        Ok(MaskedViewMean { weight: b.param(&join(prefix, "weight"), &[views], Init::Zeros)?, bias: b.param(&join(prefix, "bias"), &[1], Init::Zeros)?, views })
+        Ok(MaskedViewMean {
+            weight: b.param(&join(prefix, "weight"), &[views], Init::Zeros)?,
+            bias: b.param(&join(prefix, "bias"), &[1], Init::Zeros)?,
+            views,
+        })
     }
 
     /// x: [R, V, D], mask: [R, V] (1 valid) -> [R, D].
@@ -38,7 +42,14 @@ impl MaskedViewMean {
     pub fn forward(&self, f: &mut Fwd, x: Var, mask: &Tensor) -> Result<Var> {
         let s = f.tape.value(x).shape().to_vec();
         if s.len() != 3 || s[1] != self.views || mask.shape() != [s[0], s[1]] {
-            return Err(Error::shape("view mean", format!("x {s:?} and mask {:?} must be [R, {v}, D] and [R, {v}]", mask.shape(), v = self.views)));
+            return Err(Error::shape(
+                "view mean",
+                format!(
+                    "x {s:?} and mask {:?} must be [R, {v}, D] and [R, {v}]",
+                    mask.shape(),
+                    v = self.views
+                ),
+            ));
         }
         let (r, d) = (s[0], s[2]);
         let theta = f.p(self.weight);
@@ -46,7 +57,9 @@ impl MaskedViewMean {
         let m = f.tape.leaf(mask.clone(), false);
         let em = f.tape.mul(m, e)?; // [R, V]
         let den = f.tape.sum_to(em, &[r, 1])?;
-        let tiny = f.tape.leaf(Tensor::full(&mask.device(), &[1], 1e-12), false);
+        let tiny = f
+            .tape
+            .leaf(Tensor::full(&mask.device(), &[1], 1e-12), false);
         let den = f.tape.add(den, tiny)?; // a frame with no valid view gets weights 0, not NaN
         let a = f.tape.div(em, den)?;
         let a = f.tape.reshape(a, &[r, 1, self.views])?;

@@ -44,20 +44,45 @@ impl Mpl {
         let (c, j, v) = (cfg.dim, cfg.num_joints, cfg.views);
         let d = c * j;
         if c % cfg.heads != 0 || d % cfg.heads != 0 {
-            return Err(Error::Invalid(format!("mpl: widths {c} and {d} must be divisible by {} heads", cfg.heads)));
+            return Err(Error::Invalid(format!(
+                "mpl: widths {c} and {d} must be divisible by {} heads",
+                cfg.heads
+            )));
         }
         let hidden = |w: usize| (w as f64 * cfg.mlp_ratio) as usize;
         let n_spatial = if cfg.per_view_spatial { v } else { 1 };
-        let name = |base: &str, i: usize| if cfg.per_view_spatial { format!("{base}.{i}") } else { base.to_string() };
+        let name = |base: &str, i: usize| {
+            if cfg.per_view_spatial {
+                format!("{base}.{i}")
+            } else {
+                base.to_string()
+            }
+        };
         let mut patch_embed = Vec::new();
         let mut spatial_pos = Vec::new();
         let mut spatial_blocks = Vec::new();
         for i in 0..n_spatial {
-            patch_embed.push(Linear::new(b, &name("Spatial_patch_to_embedding", i), 3, c, true)?);
+            patch_embed.push(Linear::new(
+                b,
+                &name("Spatial_patch_to_embedding", i),
+                3,
+                c,
+                true,
+            )?);
             spatial_pos.push(b.param(&name("Spatial_pos_embed", i), &[1, j, c], Init::Zeros)?);
             spatial_blocks.push(
                 (0..cfg.depth)
-                    .map(|k| TransformerBlock::new(b, &format!("{}.{k}", name("Spatial_blocks", i)), c, cfg.heads, hidden(c), cfg.ln_eps, AttnAxis::Joint))
+                    .map(|k| {
+                        TransformerBlock::new(
+                            b,
+                            &format!("{}.{k}", name("Spatial_blocks", i)),
+                            c,
+                            cfg.heads,
+                            hidden(c),
+                            cfg.ln_eps,
+                            AttnAxis::Joint,
+                        )
+                    })
                     .collect::<Result<Vec<_>>>()?,
             );
         }
@@ -68,10 +93,26 @@ impl Mpl {
             spatial_blocks,
             spatial_norm: LayerNorm::new(b, "Spatial_norm", c, cfg.ln_eps)?,
             pos_3d_embed: b.param("pos_3d_embed", &[1, j, c], Init::Zeros)?,
-            blocks: (0..cfg.depth).map(|k| TransformerBlock::new(b, &format!("blocks.{k}"), d, cfg.heads, hidden(d), cfg.ln_eps, AttnAxis::View)).collect::<Result<Vec<_>>>()?,
+            blocks: (0..cfg.depth)
+                .map(|k| {
+                    TransformerBlock::new(
+                        b,
+                        &format!("blocks.{k}"),
+                        d,
+                        cfg.heads,
+                        hidden(d),
+                        cfg.ln_eps,
+                        AttnAxis::View,
+                    )
+                })
+                .collect::<Result<Vec<_>>>()?,
             view_norm: LayerNorm::new(b, "View_norm", d, cfg.ln_eps)?,
             // PyTorch's Conv1d default init is uniform(+-1/sqrt(V)); the plain mean is a neutral start.
-            weighted_mean_w: b.param("weighted_mean.weight", &[1, v, 1], Init::Constant(1.0 / v as f32))?,
+            weighted_mean_w: b.param(
+                "weighted_mean.weight",
+                &[1, v, 1],
+                Init::Constant(1.0 / v as f32),
+            )?,
             weighted_mean_b: b.param("weighted_mean.bias", &[1], Init::Zeros)?,
             // The head's LayerNorm is nn.LayerNorm with PyTorch's default eps.
             head_norm: LayerNorm::new(b, "head.0", d, 1e-5)?,
@@ -97,17 +138,27 @@ impl Mpl {
         let s = f.tape.value(x).shape().to_vec();
         let (v, j, c) = (self.cfg.views, self.cfg.num_joints, self.cfg.dim);
         if s.len() != 4 || s[1] != v || s[2] != j || s[3] != 3 {
-            return Err(Error::shape("mpl", format!("input must be [B, {v}, {j}, 3], got {s:?}")));
+            return Err(Error::shape(
+                "mpl",
+                format!("input must be [B, {v}, {j}, 3], got {s:?}"),
+            ));
         }
         let b = s[0];
         let dev = f.tape.value(x).device();
         let x = match view_mask {
             None => x,
             Some(m) if m.len() == b * v => {
-                let mt = f.tape.leaf(Tensor::from_vec(&dev, &[b, v, 1, 1], m.to_vec())?, false);
+                let mt = f
+                    .tape
+                    .leaf(Tensor::from_vec(&dev, &[b, v, 1, 1], m.to_vec())?, false);
                 f.tape.mul(x, mt)?
             }
-            Some(m) => return Err(Error::shape("mpl", format!("view mask needs B*V = {} values, got {}", b * v, m.len()))),
+            Some(m) => {
+                return Err(Error::shape(
+                    "mpl",
+                    format!("view mask needs B*V = {} values, got {}", b * v, m.len()),
+                ))
+            }
         };
         let mut tokens = Vec::with_capacity(v);
         for vi in 0..v {

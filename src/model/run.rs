@@ -14,24 +14,42 @@ pub fn describe(m: &LoadedModel, with_tensors: bool) -> String {
     let (total, trainable) = m.store.counts();
     let mut s = String::new();
     let _ = writeln!(s, "arch: {}", m.arch());
-    let mut meta: Vec<_> = m.metadata().into_iter().filter(|(k, _)| k != "arch").collect();
+    let mut meta: Vec<_> = m
+        .metadata()
+        .into_iter()
+        .filter(|(k, _)| k != "arch")
+        .collect();
     meta.sort();
     let _ = writeln!(s, "config:");
     for (k, v) in meta {
         let _ = writeln!(s, "  {k}: {v}");
     }
-    let _ = writeln!(s, "parameters: {total} total, {trainable} trainable, {} frozen ({} tensors)", total - trainable, m.store.len());
+    let _ = writeln!(
+        s,
+        "parameters: {total} total, {trainable} trainable, {} frozen ({} tensors)",
+        total - trainable,
+        m.store.len()
+    );
     if with_tensors {
         let _ = writeln!(s, "tensors:");
         for (_, p) in m.store.iter() {
-            let _ = writeln!(s, "  {:<56} {:?}{}", p.name, p.value.shape(), if p.requires_grad { "" } else { "  (frozen)" });
+            let _ = writeln!(
+                s,
+                "  {:<56} {:?}{}",
+                p.name,
+                p.value.shape(),
+                if p.requires_grad { "" } else { "  (frozen)" }
+            );
         }
     }
     s
 }
 
 fn input(file: &TensorFile, name: &str, dev: &Device) -> Result<Option<Tensor>> {
-    file.tensors.get(name).map(|t| Tensor::from_vec(dev, &t.shape, t.data.clone())).transpose()
+    file.tensors
+        .get(name)
+        .map(|t| Tensor::from_vec(dev, &t.shape, t.data.clone()))
+        .transpose()
 }
 
 /// Run the model on the tensor `input` of `inputs` (dstformer: [B,T,17,3];
@@ -41,12 +59,29 @@ fn input(file: &TensorFile, name: &str, dev: &Device) -> Result<Option<Tensor>> 
 ///
 /// # Errors
 /// When `input` is missing or has the wrong shape.
-pub fn forward(m: &LoadedModel, inputs: &TensorFile, source: &std::path::Path) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
-    let dev = m.store.iter().next().map(|(_, p)| p.value.device()).unwrap_or(Device::Cpu);
+pub fn forward(
+    m: &LoadedModel,
+    inputs: &TensorFile,
+    source: &std::path::Path,
+) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+    let dev = m
+        .store
+        .iter()
+        .next()
+        .map(|(_, p)| p.value.device())
+        .unwrap_or(Device::Cpu);
     let x = input(inputs, "input", &dev)?.ok_or_else(|| Error::Parse {
         path: source.to_path_buf(),
         position: "tensors".into(),
-        msg: format!("no tensor named `input`; found [{}]", inputs.tensors.keys().cloned().collect::<Vec<_>>().join(", ")),
+        msg: format!(
+            "no tensor named `input`; found [{}]",
+            inputs
+                .tensors
+                .keys()
+                .cloned()
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
     })?;
     let mask = inputs.tensors.get("mask").map(|t| t.data.clone());
     let mut tape = Tape::new();
@@ -59,11 +94,23 @@ pub fn forward(m: &LoadedModel, inputs: &TensorFile, source: &std::path::Path) -
             vec![("rep", o.rep), ("out", o.out)]
         }
         AnyModel::StaTfm(s) => {
-            let n = if shape.len() == 5 { shape[0] * shape[1] * shape[2] } else { 0 };
+            let n = if shape.len() == 5 {
+                shape[0] * shape[1] * shape[2]
+            } else {
+                0
+            };
             let mask = mask.unwrap_or_else(|| vec![1.0; n]);
             vec![("pose3d", s.forward(&mut f, xv, &mask)?)]
         }
         AnyModel::Mpl(p) => vec![("pose3d", p.forward(&mut f, xv, mask.as_deref())?)],
     };
-    outs.into_iter().map(|(n, v)| Ok((n.to_string(), f.tape.value(v).shape().to_vec(), f.tape.value(v).to_vec()?))).collect()
+    outs.into_iter()
+        .map(|(n, v)| {
+            Ok((
+                n.to_string(),
+                f.tape.value(v).shape().to_vec(),
+                f.tape.value(v).to_vec()?,
+            ))
+        })
+        .collect()
 }

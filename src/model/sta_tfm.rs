@@ -45,19 +45,44 @@ impl StaTfm {
     pub fn new(b: &mut Builder, cfg: &StaTfmConfig) -> Result<StaTfm> {
         let d = cfg.token_dim();
         if cfg.fusion_heads == 0 || d % cfg.fusion_heads != 0 {
-            return Err(Error::Invalid(format!("sta-tfm: token width {d} (17 x {}) is not divisible by {} heads", cfg.bottleneck, cfg.fusion_heads)));
+            return Err(Error::Invalid(format!(
+                "sta-tfm: token width {d} (17 x {}) is not divisible by {} heads",
+                cfg.bottleneck, cfg.fusion_heads
+            )));
         }
         let backbone = Dstformer::new(b, BACKBONE, &cfg.backbone)?;
         let bottleneck = Linear::new(b, "bottleneck", cfg.backbone.dim_rep, cfg.bottleneck, true)?;
         let view_embed = b.param("view_embed", &[cfg.views, d], Init::TruncNormal(0.02))?;
         let hidden = (d as f64 * cfg.fusion_mlp_ratio) as usize;
         let blocks = (0..cfg.fusion_depth)
-            .map(|i| TransformerBlock::new(b, &format!("fusion.{i}"), d, cfg.fusion_heads, hidden, cfg.ln_eps, AttnAxis::View))
+            .map(|i| {
+                TransformerBlock::new(
+                    b,
+                    &format!("fusion.{i}"),
+                    d,
+                    cfg.fusion_heads,
+                    hidden,
+                    cfg.ln_eps,
+                    AttnAxis::View,
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
         let norm = LayerNorm::new(b, "norm", d, cfg.ln_eps)?;
         let weighted_mean = MaskedViewMean::new(b, "weighted_mean", cfg.views)?;
-        let head = Mlp { fc1: Linear::new(b, "head.fc1", cfg.bottleneck, cfg.bottleneck, true)?, fc2: Linear::new(b, "head.fc2", cfg.bottleneck, 3, true)? };
-        let m = StaTfm { cfg: cfg.clone(), backbone, bottleneck, view_embed, blocks, norm, weighted_mean, head };
+        let head = Mlp {
+            fc1: Linear::new(b, "head.fc1", cfg.bottleneck, cfg.bottleneck, true)?,
+            fc2: Linear::new(b, "head.fc2", cfg.bottleneck, 3, true)?,
+        };
+        let m = StaTfm {
+            cfg: cfg.clone(),
+            backbone,
+            bottleneck,
+            view_embed,
+            blocks,
+            norm,
+            weighted_mean,
+            head,
+        };
         m.apply_freezing(b.store);
         Ok(m)
     }
@@ -76,11 +101,24 @@ impl StaTfm {
         let s = f.tape.value(x).shape().to_vec();
         let j = self.cfg.backbone.num_joints;
         if s.len() != 5 || s[1] != self.cfg.views || s[3] != j || s[4] != 3 {
-            return Err(Error::shape("sta-tfm", format!("input must be [B, {}, T, {j}, 3], got {s:?}", self.cfg.views)));
+            return Err(Error::shape(
+                "sta-tfm",
+                format!(
+                    "input must be [B, {}, T, {j}, 3], got {s:?}",
+                    self.cfg.views
+                ),
+            ));
         }
         let (b, v, t) = (s[0], s[1], s[2]);
         if mask.len() != b * v * t {
-            return Err(Error::shape("sta-tfm", format!("mask needs B*V*T = {} values, got {}", b * v * t, mask.len())));
+            return Err(Error::shape(
+                "sta-tfm",
+                format!(
+                    "mask needs B*V*T = {} values, got {}",
+                    b * v * t,
+                    mask.len()
+                ),
+            ));
         }
         // 1. backbone per view.
         let xv = f.tape.reshape(x, &[b * v, t, j, 3])?;
@@ -96,20 +134,34 @@ impl StaTfm {
     /// On shape mismatch.
     pub fn forward_from_rep(&self, f: &mut Fwd, rep: Var, mask: &[f32], b: usize) -> Result<Var> {
         let s = f.tape.value(rep).shape().to_vec();
-        let (j, v, r) = (self.cfg.backbone.num_joints, self.cfg.views, self.cfg.backbone.dim_rep);
+        let (j, v, r) = (
+            self.cfg.backbone.num_joints,
+            self.cfg.views,
+            self.cfg.backbone.dim_rep,
+        );
         if s.len() != 4 || b == 0 || s[0] != b * v || s[2] != j || s[3] != r {
-            return Err(Error::shape("sta-tfm", format!("representation must be [B*{v}, T, {j}, {r}] with B = {b}, got {s:?}")));
+            return Err(Error::shape(
+                "sta-tfm",
+                format!("representation must be [B*{v}, T, {j}, {r}] with B = {b}, got {s:?}"),
+            ));
         }
         let t = s[1];
         if mask.len() != b * v * t {
-            return Err(Error::shape("sta-tfm", format!("mask needs B*V*T = {} values, got {}", b * v * t, mask.len())));
+            return Err(Error::shape(
+                "sta-tfm",
+                format!(
+                    "mask needs B*V*T = {} values, got {}",
+                    b * v * t,
+                    mask.len()
+                ),
+            ));
         }
         let dev = f.tape.value(rep).device();
         let cb = self.cfg.bottleneck;
         let d = j * cb;
         // 2. bottleneck.
         let z = self.bottleneck.forward(f, rep)?; // [B*V, T, J, C_b]
-        // 3. tokens [B, T, V, J*C_b] + view embedding.
+                                                  // 3. tokens [B, T, V, J*C_b] + view embedding.
         let z = f.tape.reshape(z, &[b, v, t, d])?;
         let z = f.tape.permute(z, &[0, 2, 1, 3])?;
         let ve = f.p(self.view_embed);
@@ -125,7 +177,7 @@ impl StaTfm {
         let h = f.tape.reshape(h, &[b * t, v, d])?;
         let mask_rv = Tensor::from_vec(&dev, &[b * t, v], mask_btv)?;
         let h = self.weighted_mean.forward(f, h, &mask_rv)?; // [B*T, D]
-        // 6. head.
+                                                             // 6. head.
         let h = f.tape.reshape(h, &[b, t, j, cb])?;
         self.head.forward(f, h)
     }

@@ -33,11 +33,21 @@ pub struct Builder<'a> {
 impl<'a> Builder<'a> {
     /// A builder drawing initial values from `seed`.
     pub fn new(store: &'a mut ParamStore, device: &Device, seed: u64) -> Self {
-        Builder { store, device: device.clone(), rng: ChaCha8Rng::seed_from_u64(seed), random: true }
+        Builder {
+            store,
+            device: device.clone(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            random: true,
+        }
     }
     /// A builder that zero-fills (for models whose weights are loaded right after).
     pub fn for_loading(store: &'a mut ParamStore, device: &Device) -> Self {
-        Builder { store, device: device.clone(), rng: ChaCha8Rng::seed_from_u64(0), random: false }
+        Builder {
+            store,
+            device: device.clone(),
+            rng: ChaCha8Rng::seed_from_u64(0),
+            random: false,
+        }
     }
 
     /// Add parameter `name` of `shape`.
@@ -53,7 +63,9 @@ impl<'a> Builder<'a> {
                 Init::Zeros => vec![0.0; n],
                 Init::Ones => vec![1.0; n],
                 Init::Constant(c) => vec![c; n],
-                Init::TruncNormal(std) => (0..n).map(|_| trunc_normal(&mut self.rng, std)).collect(),
+                Init::TruncNormal(std) => {
+                    (0..n).map(|_| trunc_normal(&mut self.rng, std)).collect()
+                }
             }
         };
         let t = Tensor::from_vec(&self.device, shape, data)?;
@@ -116,9 +128,23 @@ impl Linear {
     ///
     /// # Errors
     /// When a name is taken.
-    pub fn new(b: &mut Builder, prefix: &str, d_in: usize, d_out: usize, bias: bool) -> Result<Linear> {
-        let weight = b.param(&join(prefix, "weight"), &[d_out, d_in], Init::TruncNormal(0.02))?;
-        let bias = if bias { Some(b.param(&join(prefix, "bias"), &[d_out], Init::Zeros)?) } else { None };
+    pub fn new(
+        b: &mut Builder,
+        prefix: &str,
+        d_in: usize,
+        d_out: usize,
+        bias: bool,
+    ) -> Result<Linear> {
+        let weight = b.param(
+            &join(prefix, "weight"),
+            &[d_out, d_in],
+            Init::TruncNormal(0.02),
+        )?;
+        let bias = if bias {
+            Some(b.param(&join(prefix, "bias"), &[d_out], Init::Zeros)?)
+        } else {
+            None
+        };
         Ok(Linear { weight, bias })
     }
     /// x: [.., in] -> [.., out].
@@ -145,7 +171,11 @@ impl LayerNorm {
     /// # Errors
     /// When a name is taken.
     pub fn new(b: &mut Builder, prefix: &str, dim: usize, eps: f32) -> Result<LayerNorm> {
-        Ok(LayerNorm { weight: b.param(&join(prefix, "weight"), &[dim], Init::Ones)?, bias: b.param(&join(prefix, "bias"), &[dim], Init::Zeros)?, eps })
+        Ok(LayerNorm {
+            weight: b.param(&join(prefix, "weight"), &[dim], Init::Ones)?,
+            bias: b.param(&join(prefix, "bias"), &[dim], Init::Zeros)?,
+            eps,
+        })
     }
     /// x: [.., C] -> [.., C].
     ///
@@ -170,7 +200,10 @@ impl Mlp {
     /// # Errors
     /// When a name is taken.
     pub fn new(b: &mut Builder, prefix: &str, dim: usize, hidden: usize) -> Result<Mlp> {
-        Ok(Mlp { fc1: Linear::new(b, &join(prefix, "fc1"), dim, hidden, true)?, fc2: Linear::new(b, &join(prefix, "fc2"), hidden, dim, true)? })
+        Ok(Mlp {
+            fc1: Linear::new(b, &join(prefix, "fc1"), dim, hidden, true)?,
+            fc2: Linear::new(b, &join(prefix, "fc2"), hidden, dim, true)?,
+        })
     }
     /// x: [.., C] -> [.., C].
     ///
@@ -219,8 +252,20 @@ impl Attention {
     ///
     /// # Errors
     /// When a name is taken.
-    pub fn new(b: &mut Builder, prefix: &str, dim: usize, heads: usize, qkv_bias: bool, axis: AttnAxis) -> Result<Attention> {
-        Ok(Attention { qkv: Linear::new(b, &join(prefix, "qkv"), dim, 3 * dim, qkv_bias)?, proj: Linear::new(b, &join(prefix, "proj"), dim, dim, true)?, heads, axis })
+    pub fn new(
+        b: &mut Builder,
+        prefix: &str,
+        dim: usize,
+        heads: usize,
+        qkv_bias: bool,
+        axis: AttnAxis,
+    ) -> Result<Attention> {
+        Ok(Attention {
+            qkv: Linear::new(b, &join(prefix, "qkv"), dim, 3 * dim, qkv_bias)?,
+            proj: Linear::new(b, &join(prefix, "proj"), dim, dim, true)?,
+            heads,
+            axis,
+        })
     }
     /// x: [d0, d1, d2, C] -> same; `mask` (one value per token, 1 valid) masks keys.
     ///
@@ -231,7 +276,11 @@ impl Attention {
         let c = shape[3];
         let (outer, len, inner) = self.axis.grid(&shape);
         let qkv = self.qkv.forward(f, x)?;
-        let o = f.tape.attention(qkv, mask, Geometry::fused(outer, len, inner, self.heads, c)?)?;
+        let o = f.tape.attention(
+            qkv,
+            mask,
+            Geometry::fused(outer, len, inner, self.heads, c)?,
+        )?;
         self.proj.forward(f, o)
     }
 }
@@ -251,7 +300,15 @@ impl TransformerBlock {
     ///
     /// # Errors
     /// When a name is taken.
-    pub fn new(b: &mut Builder, prefix: &str, dim: usize, heads: usize, mlp_hidden: usize, eps: f32, axis: AttnAxis) -> Result<Self> {
+    pub fn new(
+        b: &mut Builder,
+        prefix: &str,
+        dim: usize,
+        heads: usize,
+        mlp_hidden: usize,
+        eps: f32,
+        axis: AttnAxis,
+    ) -> Result<Self> {
         Ok(TransformerBlock {
             norm1: LayerNorm::new(b, &join(prefix, "norm1"), dim, eps)?,
             attn: Attention::new(b, &join(prefix, "attn"), dim, heads, true, axis)?,

@@ -4,5 +4,7 @@ pub mod layers;
 pub mod params;
 pub mod weights;
 
-pub use layers::{AttnAxis, Attention, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock};
+pub use layers::{
+    Attention, AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock,
+};
 pub use params::{ParamId, ParamStore};

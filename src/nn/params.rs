@@ -41,7 +41,11 @@ impl ParamStore {
             return Err(Error::Invalid(format!("parameter {name} defined twice")));
         }
         let id = ParamId(self.params.len());
-        self.params.push(Param { name: name.to_string(), value, requires_grad });
+        self.params.push(Param {
+            name: name.to_string(),
+            value,
+            requires_grad,
+        });
         self.by_name.insert(name.to_string(), id);
         Ok(id)
     }
@@ -88,13 +92,21 @@ impl ParamStore {
     /// Total and trainable scalar counts.
     pub fn counts(&self) -> (usize, usize) {
         let total = self.params.iter().map(|p| p.value.numel()).sum();
-        let trainable = self.params.iter().filter(|p| p.requires_grad).map(|p| p.value.numel()).sum();
+        let trainable = self
+            .params
+            .iter()
+            .filter(|p| p.requires_grad)
+            .map(|p| p.value.numel())
+            .sum();
         (total, trainable)
     }
 
     /// Put every parameter on the tape as a leaf; returns their vars by id.
     pub fn bind(&self, tape: &mut Tape) -> Vec<Var> {
-        self.params.iter().map(|p| tape.leaf(p.value.clone(), p.requires_grad)).collect()
+        self.params
+            .iter()
+            .map(|p| tape.leaf(p.value.clone(), p.requires_grad))
+            .collect()
     }
 }
 
@@ -105,31 +117,61 @@ impl ParamStore {
     ///
     /// # Errors
     /// When any name or shape does not match.
-    pub fn load(&mut self, file: &crate::nn::weights::TensorFile, source: &std::path::Path) -> Result<()> {
+    pub fn load(
+        &mut self,
+        file: &crate::nn::weights::TensorFile,
+        source: &std::path::Path,
+    ) -> Result<()> {
         let strip = |n: &str| n.strip_prefix("module.").unwrap_or(n).to_string();
-        let given: HashMap<String, &crate::nn::weights::RawTensor> = file.tensors.iter().map(|(n, t)| (strip(n), t)).collect();
+        let given: HashMap<String, &crate::nn::weights::RawTensor> =
+            file.tensors.iter().map(|(n, t)| (strip(n), t)).collect();
         let (mut missing, mut shapes) = (Vec::new(), Vec::new());
         for p in &self.params {
             match given.get(&p.name) {
                 None => missing.push(format!("{} {:?}", p.name, p.value.shape())),
-                Some(t) if t.shape != p.value.shape() => shapes.push(format!("{}: expected {:?}, found {:?}", p.name, p.value.shape(), t.shape)),
+                Some(t) if t.shape != p.value.shape() => shapes.push(format!(
+                    "{}: expected {:?}, found {:?}",
+                    p.name,
+                    p.value.shape(),
+                    t.shape
+                )),
                 Some(_) => {}
             }
         }
-        let mut unexpected: Vec<String> = given.iter().filter(|(n, _)| !self.by_name.contains_key(*n)).map(|(n, t)| format!("{n} {:?}", t.shape)).collect();
+        let mut unexpected: Vec<String> = given
+            .iter()
+            .filter(|(n, _)| !self.by_name.contains_key(*n))
+            .map(|(n, t)| format!("{n} {:?}", t.shape))
+            .collect();
         unexpected.sort();
         if !(missing.is_empty() && shapes.is_empty() && unexpected.is_empty()) {
             let mut msg = Vec::new();
             if !missing.is_empty() {
-                msg.push(format!("{} missing tensor(s): {}", missing.len(), missing.join(", ")));
+                msg.push(format!(
+                    "{} missing tensor(s): {}",
+                    missing.len(),
+                    missing.join(", ")
+                ));
             }
             if !unexpected.is_empty() {
-                msg.push(format!("{} unexpected tensor(s): {}", unexpected.len(), unexpected.join(", ")));
+                msg.push(format!(
+                    "{} unexpected tensor(s): {}",
+                    unexpected.len(),
+                    unexpected.join(", ")
+                ));
             }
             if !shapes.is_empty() {
-                msg.push(format!("{} tensor(s) with the wrong shape: {}", shapes.len(), shapes.join("; ")));
+                msg.push(format!(
+                    "{} tensor(s) with the wrong shape: {}",
+                    shapes.len(),
+                    shapes.join("; ")
+                ));
             }
-            return Err(Error::Parse { path: source.to_path_buf(), position: "tensors".into(), msg: msg.join(". ") });
+            return Err(Error::Parse {
+                path: source.to_path_buf(),
+                position: "tensors".into(),
+                msg: msg.join(". "),
+            });
         }
         for p in &mut self.params {
             let t = given[&p.name];
@@ -143,6 +185,9 @@ impl ParamStore {
     /// # Errors
     /// When a GPU readback fails.
     pub fn export(&self) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
-        self.params.iter().map(|p| Ok((p.name.clone(), p.value.shape().to_vec(), p.value.to_vec()?))).collect()
+        self.params
+            .iter()
+            .map(|p| Ok((p.name.clone(), p.value.shape().to_vec(), p.value.to_vec()?)))
+            .collect()
     }
 }

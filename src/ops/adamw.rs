@@ -21,7 +21,14 @@ pub struct AdamWConfig {
 
 impl Default for AdamWConfig {
     fn default() -> Self {
-        AdamWConfig { lr: 1e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.01, max_grad_norm: Some(1.0) }
+        AdamWConfig {
+            lr: 1e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.01,
+            max_grad_norm: Some(1.0),
+        }
     }
 }
 
@@ -47,7 +54,15 @@ struct Params {
 ///
 /// # Errors
 /// On shape mismatch or step 0.
-pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, grad_sq_norm: &Tensor, step: u64, cfg: &AdamWConfig) -> Result<()> {
+pub fn step(
+    param: &mut Tensor,
+    grad: &Tensor,
+    m: &mut Tensor,
+    v: &mut Tensor,
+    grad_sq_norm: &Tensor,
+    step: u64,
+    cfg: &AdamWConfig,
+) -> Result<()> {
     step_scaled(param, grad, m, v, grad_sq_norm, step, cfg, None)
 }
 
@@ -59,9 +74,27 @@ pub fn step(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, g
 /// # Errors
 /// As [`step`].
 #[allow(clippy::too_many_arguments)]
-pub fn step_scaled(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Tensor, grad_sq_norm: &Tensor, step: u64, cfg: &AdamWConfig, unscale: Option<f32>) -> Result<()> {
+pub fn step_scaled(
+    param: &mut Tensor,
+    grad: &Tensor,
+    m: &mut Tensor,
+    v: &mut Tensor,
+    grad_sq_norm: &Tensor,
+    step: u64,
+    cfg: &AdamWConfig,
+    unscale: Option<f32>,
+) -> Result<()> {
     if grad.shape() != param.shape() || m.shape() != param.shape() || v.shape() != param.shape() {
-        return Err(Error::shape("adamw", format!("param {:?}, grad {:?}, m {:?}, v {:?} differ", param.shape(), grad.shape(), m.shape(), v.shape())));
+        return Err(Error::shape(
+            "adamw",
+            format!(
+                "param {:?}, grad {:?}, m {:?}, v {:?} differ",
+                param.shape(),
+                grad.shape(),
+                m.shape(),
+                v.shape()
+            ),
+        ));
     }
     if step == 0 {
         return Err(Error::Invalid("adamw: steps count from 1".into()));
@@ -74,7 +107,17 @@ pub fn step_scaled(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Te
             if unscale.is_some() && !gsq.is_finite() {
                 return Ok(());
             }
-            cpu::step_unscaled(param.cpu_mut(), grad.cpu(), m.cpu_mut(), v.cpu_mut(), gsq, bc1, bc2, cfg, unscale.unwrap_or(1.0));
+            cpu::step_unscaled(
+                param.cpu_mut(),
+                grad.cpu(),
+                m.cpu_mut(),
+                v.cpu_mut(),
+                gsq,
+                bc1,
+                bc2,
+                cfg,
+                unscale.unwrap_or(1.0),
+            );
             Ok(())
         }
         Some(gpu) => {
@@ -95,7 +138,13 @@ pub fn step_scaled(param: &mut Tensor, grad: &Tensor, m: &mut Tensor, v: &mut Te
             };
             gpu.dispatch(
                 Kernel::Adamw,
-                &[Binding::all(grad.buf()), Binding::all(grad_sq_norm.buf()), Binding::all(param.buf()), Binding::all(m.buf()), Binding::all(v.buf())],
+                &[
+                    Binding::all(grad.buf()),
+                    Binding::all(grad_sq_norm.buf()),
+                    Binding::all(param.buf()),
+                    Binding::all(m.buf()),
+                    Binding::all(v.buf()),
+                ],
                 &p,
                 groups_for(n, 256),
             );
@@ -111,24 +160,51 @@ pub mod cpu {
     /// Clip factor min(1, max_norm / (||g|| + 1e-6)), as torch.nn.utils.clip_grad_norm_.
     pub fn clip_factor<R: Real>(grad_sq_norm: R, max_norm: Option<f32>) -> R {
         match max_norm {
-            Some(mn) => (R::from_f64(mn as f64) / (grad_sq_norm.sqrt() + R::from_f64(1e-6))).min(R::ONE),
+            Some(mn) => {
+                (R::from_f64(mn as f64) / (grad_sq_norm.sqrt() + R::from_f64(1e-6))).min(R::ONE)
+            }
             None => R::ONE,
         }
     }
 
     /// Twin of adamw.wgsl.
     #[allow(clippy::too_many_arguments)]
-    pub fn step<R: Real>(p: &mut [R], g: &[R], m: &mut [R], v: &mut [R], grad_sq_norm: R, bc1: f64, bc2: f64, cfg: &AdamWConfig) {
+    pub fn step<R: Real>(
+        p: &mut [R],
+        g: &[R],
+        m: &mut [R],
+        v: &mut [R],
+        grad_sq_norm: R,
+        bc1: f64,
+        bc2: f64,
+        cfg: &AdamWConfig,
+    ) {
         step_unscaled(p, g, m, v, grad_sq_norm, bc1, bc2, cfg, 1.0)
     }
 
     /// Twin of adamw.wgsl with gradients multiplied by `inv_scale` (1: plain AdamW).
     #[allow(clippy::too_many_arguments)]
-    pub fn step_unscaled<R: Real>(p: &mut [R], g: &[R], m: &mut [R], v: &mut [R], grad_sq_norm: R, bc1: f64, bc2: f64, cfg: &AdamWConfig, inv_scale: f32) {
+    pub fn step_unscaled<R: Real>(
+        p: &mut [R],
+        g: &[R],
+        m: &mut [R],
+        v: &mut [R],
+        grad_sq_norm: R,
+        bc1: f64,
+        bc2: f64,
+        cfg: &AdamWConfig,
+        inv_scale: f32,
+    ) {
         let s = R::from_f64(inv_scale as f64);
         let c = clip_factor(grad_sq_norm * s * s, cfg.max_grad_norm);
         let f = |x: f32| R::from_f64(x as f64);
-        let (lr, b1, b2, eps, wd) = (f(cfg.lr), f(cfg.beta1), f(cfg.beta2), f(cfg.eps), f(cfg.weight_decay));
+        let (lr, b1, b2, eps, wd) = (
+            f(cfg.lr),
+            f(cfg.beta1),
+            f(cfg.beta2),
+            f(cfg.eps),
+            f(cfg.weight_decay),
+        );
         let (bc1, sbc2) = (R::from_f64(bc1), R::from_f64(bc2).sqrt());
         for i in 0..p.len() {
             let gi = c * s * g[i];

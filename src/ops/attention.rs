@@ -40,9 +40,18 @@ impl Geometry {
     ///
     /// # Errors
     /// When `channels` is not a multiple of `heads`.
-    pub fn fused(outer: usize, len: usize, inner: usize, heads: usize, channels: usize) -> Result<Geometry> {
+    pub fn fused(
+        outer: usize,
+        len: usize,
+        inner: usize,
+        heads: usize,
+        channels: usize,
+    ) -> Result<Geometry> {
         if heads == 0 || channels % heads != 0 {
-            return Err(Error::shape("attention", format!("{channels} channels do not split into {heads} heads")));
+            return Err(Error::shape(
+                "attention",
+                format!("{channels} channels do not split into {heads} heads"),
+            ));
         }
         let hd = channels / heads;
         Ok(Geometry {
@@ -113,14 +122,27 @@ struct DotParams {
 fn check(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<()> {
     let rows = g.rows();
     if qkv.numel() != rows * g.qkv_stride || qkv.last_dim() != g.qkv_stride {
-        return Err(Error::shape("attention", format!("qkv {:?} does not hold {rows} rows of {}", qkv.shape(), g.qkv_stride)));
+        return Err(Error::shape(
+            "attention",
+            format!(
+                "qkv {:?} does not hold {rows} rows of {}",
+                qkv.shape(),
+                g.qkv_stride
+            ),
+        ));
     }
     if g.q_off.max(g.k_off).max(g.v_off) + g.channels() > g.qkv_stride {
-        return Err(Error::shape("attention", format!("{g:?}: q/k/v columns run past the row")));
+        return Err(Error::shape(
+            "attention",
+            format!("{g:?}: q/k/v columns run past the row"),
+        ));
     }
     if let Some(m) = mask {
         if m.numel() != rows {
-            return Err(Error::shape("attention", format!("mask {:?} needs one value per token ({rows})", m.shape())));
+            return Err(Error::shape(
+                "attention",
+                format!("mask {:?} needs one value per token ({rows})", m.shape()),
+            ));
         }
     }
     Ok(())
@@ -144,19 +166,32 @@ pub fn forward(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<(Ten
     match common_gpu("attention", &ts) {
         None => {
             let (o, lse) = cpu::forward(qkv.cpu(), mask.map(|m| m.cpu()), g);
-            Ok((Tensor::from_cpu(&out_shape(qkv, g), o), Tensor::from_cpu(&[rows, g.heads], lse)))
+            Ok((
+                Tensor::from_cpu(&out_shape(qkv, g), o),
+                Tensor::from_cpu(&[rows, g.heads], lse),
+            ))
         }
         Some(gpu) => {
             let o = gpu.alloc(rows * g.channels());
             let lse = gpu.alloc(rows * g.heads);
-            let mask_b = mask.map(|m| Binding::all(m.buf())).unwrap_or(Binding::range(qkv.buf(), 0, 1));
+            let mask_b = mask
+                .map(|m| Binding::all(m.buf()))
+                .unwrap_or(Binding::range(qkv.buf(), 0, 1));
             gpu.dispatch(
                 Kernel::AttentionForward,
-                &[Binding::all(qkv.buf()), mask_b, Binding::all(&o), Binding::all(&lse)],
+                &[
+                    Binding::all(qkv.buf()),
+                    mask_b,
+                    Binding::all(&o),
+                    Binding::all(&lse),
+                ],
                 &g.params(mask.is_some()),
                 groups_for(rows * g.heads, 64),
             );
-            Ok((Tensor::from_gpu(&gpu, &out_shape(qkv, g), o), Tensor::from_gpu(&gpu, &[rows, g.heads], lse)))
+            Ok((
+                Tensor::from_gpu(&gpu, &out_shape(qkv, g), o),
+                Tensor::from_gpu(&gpu, &[rows, g.heads], lse),
+            ))
         }
     }
 }
@@ -165,32 +200,81 @@ pub fn forward(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<(Ten
 ///
 /// # Errors
 /// On shape mismatch.
-pub fn backward(d_o: &Tensor, qkv: &Tensor, mask: Option<&Tensor>, o: &Tensor, lse: &Tensor, g: &Geometry) -> Result<Tensor> {
+pub fn backward(
+    d_o: &Tensor,
+    qkv: &Tensor,
+    mask: Option<&Tensor>,
+    o: &Tensor,
+    lse: &Tensor,
+    g: &Geometry,
+) -> Result<Tensor> {
     check(qkv, mask, g)?;
     let rows = g.rows();
     let mut ts = vec![d_o, qkv, o, lse];
     ts.extend(mask);
     match common_gpu("attention", &ts) {
-        None => Ok(Tensor::from_cpu(qkv.shape(), cpu::backward(d_o.cpu(), qkv.cpu(), mask.map(|m| m.cpu()), lse.cpu(), o.cpu(), g))),
+        None => Ok(Tensor::from_cpu(
+            qkv.shape(),
+            cpu::backward(
+                d_o.cpu(),
+                qkv.cpu(),
+                mask.map(|m| m.cpu()),
+                lse.cpu(),
+                o.cpu(),
+                g,
+            ),
+        )),
         Some(gpu) => {
             let delta = gpu.alloc(rows * g.heads);
             gpu.dispatch(
                 Kernel::AttentionBackwardDot,
-                &[Binding::all(o.buf()), Binding::all(d_o.buf()), Binding::all(&delta)],
-                &DotParams { rows: rows as u32, heads: g.heads as u32, hd: g.head_dim as u32, _p: 0 },
+                &[
+                    Binding::all(o.buf()),
+                    Binding::all(d_o.buf()),
+                    Binding::all(&delta),
+                ],
+                &DotParams {
+                    rows: rows as u32,
+                    heads: g.heads as u32,
+                    hd: g.head_dim as u32,
+                    _p: 0,
+                },
                 groups_for(rows * g.heads, 64),
             );
             // Columns of dqkv outside q/k/v (none in the fused layout) must read as zero.
-            let dqkv = if g.q_off == 0 && g.k_off == g.channels() && g.v_off == 2 * g.channels() && g.qkv_stride == 3 * g.channels() {
+            let dqkv = if g.q_off == 0
+                && g.k_off == g.channels()
+                && g.v_off == 2 * g.channels()
+                && g.qkv_stride == 3 * g.channels()
+            {
                 gpu.alloc(qkv.numel())
             } else {
                 gpu.zeros(qkv.numel())
             };
-            let mask_b = mask.map(|m| Binding::all(m.buf())).unwrap_or(Binding::range(qkv.buf(), 0, 1));
-            let bind = [Binding::all(qkv.buf()), mask_b, Binding::all(d_o.buf()), Binding::all(lse.buf()), Binding::all(&delta), Binding::all(&dqkv)];
+            let mask_b = mask
+                .map(|m| Binding::all(m.buf()))
+                .unwrap_or(Binding::range(qkv.buf(), 0, 1));
+            let bind = [
+                Binding::all(qkv.buf()),
+                mask_b,
+                Binding::all(d_o.buf()),
+                Binding::all(lse.buf()),
+                Binding::all(&delta),
+                Binding::all(&dqkv),
+            ];
             let p = g.params(mask.is_some());
-            gpu.dispatch(Kernel::AttentionBackwardQ, &bind, &p, groups_for(rows * g.heads, 64));
-            gpu.dispatch(Kernel::AttentionBackwardKv, &bind, &p, groups_for(rows * g.heads, 64));
+            gpu.dispatch(
+                Kernel::AttentionBackwardQ,
+                &bind,
+                &p,
+                groups_for(rows * g.heads, 64),
+            );
+            gpu.dispatch(
+                Kernel::AttentionBackwardKv,
+                &bind,
+                &p,
+                groups_for(rows * g.heads, 64),
+            );
             Ok(Tensor::from_gpu(&gpu, qkv.shape(), dqkv))
         }
     }
@@ -221,14 +305,24 @@ pub mod cpu {
         let group = g.len * g.inner;
         let mut o = vec![R::ZERO; rows * c];
         let mut lse = vec![R::ZERO; rows * g.heads];
-        o.par_chunks_mut(group * c).zip(lse.par_chunks_mut(group * g.heads)).enumerate().for_each(|(oi, (o, lse))| {
-            forward_group(qkv, mask, g, oi * group, o, lse);
-        });
+        o.par_chunks_mut(group * c)
+            .zip(lse.par_chunks_mut(group * g.heads))
+            .enumerate()
+            .for_each(|(oi, (o, lse))| {
+                forward_group(qkv, mask, g, oi * group, o, lse);
+            });
         (o, lse)
     }
 
     /// One token group starting at row `r0`; `o`, `lse` are that group's slices.
-    fn forward_group<R: Real>(qkv: &[R], mask: Option<&[R]>, g: &Geometry, r0: usize, o: &mut [R], lse: &mut [R]) {
+    fn forward_group<R: Real>(
+        qkv: &[R],
+        mask: Option<&[R]>,
+        g: &Geometry,
+        r0: usize,
+        o: &mut [R],
+        lse: &mut [R],
+    ) {
         let (hd, c) = (g.head_dim, g.channels());
         let scale = R::from_f64(g.scale as f64);
         let mut s = vec![R::ZERO; g.len];
@@ -273,16 +367,34 @@ pub mod cpu {
 
     /// Twin of attention_backward_{dot,q,kv}.wgsl: dqkv [rows, qkv_stride].
     /// Parallel over token groups, whose dqkv rows are disjoint.
-    pub fn backward<R: Real>(d_o: &[R], qkv: &[R], mask: Option<&[R]>, lse: &[R], o: &[R], g: &Geometry) -> Vec<R> {
+    pub fn backward<R: Real>(
+        d_o: &[R],
+        qkv: &[R],
+        mask: Option<&[R]>,
+        lse: &[R],
+        o: &[R],
+        g: &Geometry,
+    ) -> Vec<R> {
         use rayon::prelude::*;
         let group = g.len * g.inner;
         let mut dqkv = vec![R::ZERO; qkv.len()];
-        dqkv.par_chunks_mut(group * g.qkv_stride).enumerate().for_each(|(oi, d)| backward_group(d_o, qkv, mask, lse, o, g, oi * group, d));
+        dqkv.par_chunks_mut(group * g.qkv_stride)
+            .enumerate()
+            .for_each(|(oi, d)| backward_group(d_o, qkv, mask, lse, o, g, oi * group, d));
         dqkv
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn backward_group<R: Real>(d_o: &[R], qkv: &[R], mask: Option<&[R]>, lse: &[R], o: &[R], g: &Geometry, r0: usize, dqkv: &mut [R]) {
+    fn backward_group<R: Real>(
+        d_o: &[R],
+        qkv: &[R],
+        mask: Option<&[R]>,
+        lse: &[R],
+        o: &[R],
+        g: &Geometry,
+        r0: usize,
+        dqkv: &mut [R],
+    ) {
         let (hd, c) = (g.head_dim, g.channels());
         let scale = R::from_f64(g.scale as f64);
         let base = r0 * g.qkv_stride; // dqkv holds this group's rows only

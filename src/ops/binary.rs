@@ -78,7 +78,10 @@ pub fn plan(a: &[usize], b: &[usize]) -> Result<Plan> {
         }
     }
     if groups.len() > 4 {
-        return Err(Error::shape("broadcast", format!("{b:?} over {a:?} alternates broadcast and kept dims more than 4 times")));
+        return Err(Error::shape(
+            "broadcast",
+            format!("{b:?} over {a:?} alternates broadcast and kept dims more than 4 times"),
+        ));
     }
     let mut d = [1usize; 4];
     let mut kept = [false; 4];
@@ -113,7 +116,10 @@ pub fn forward(a: &Tensor, b: &Tensor, op: BinaryOp) -> Result<Tensor> {
 pub fn forward_scaled(a: &Tensor, b: &Tensor, op: BinaryOp, sa: f32, sb: f32) -> Result<Tensor> {
     let pl = plan(a.shape(), b.shape())?;
     match common_gpu("binary", &[a, b]) {
-        None => Ok(Tensor::from_cpu(a.shape(), cpu::binary(a.cpu(), b.cpu(), &pl, op, sa, sb))),
+        None => Ok(Tensor::from_cpu(
+            a.shape(),
+            cpu::binary(a.cpu(), b.cpu(), &pl, op, sa, sb),
+        )),
         Some(gpu) => {
             let n = a.numel();
             let y = gpu.alloc(n);
@@ -125,7 +131,16 @@ pub fn forward_scaled(a: &Tensor, b: &Tensor, op: BinaryOp, sa: f32, sb: f32) ->
                 a_scale: sa,
                 b_scale: sb,
             };
-            gpu.dispatch(Kernel::Binary, &[Binding::all(a.buf()), Binding::all(b.buf()), Binding::all(&y)], &params, groups_for(n, 256));
+            gpu.dispatch(
+                Kernel::Binary,
+                &[
+                    Binding::all(a.buf()),
+                    Binding::all(b.buf()),
+                    Binding::all(&y),
+                ],
+                &params,
+                groups_for(n, 256),
+            );
             Ok(Tensor::from_gpu(&gpu, a.shape(), y))
         }
     }
@@ -135,7 +150,13 @@ pub fn forward_scaled(a: &Tensor, b: &Tensor, op: BinaryOp, sa: f32, sb: f32) ->
 ///
 /// # Errors
 /// Propagates shape errors.
-pub fn backward(dy: &Tensor, a: &Tensor, b: &Tensor, op: BinaryOp, need: [bool; 2]) -> Result<[Option<Tensor>; 2]> {
+pub fn backward(
+    dy: &Tensor,
+    a: &Tensor,
+    b: &Tensor,
+    op: BinaryOp,
+    need: [bool; 2],
+) -> Result<[Option<Tensor>; 2]> {
     let da = if !need[0] {
         None
     } else {
@@ -155,7 +176,10 @@ pub fn backward(dy: &Tensor, a: &Tensor, b: &Tensor, op: BinaryOp, need: [bool; 
             // d(a/b)/db = -a / b^2 = -(a/b) / b
             BinaryOp::Div => {
                 let q = forward(&forward(dy, a, BinaryOp::Mul)?, b, BinaryOp::Div)?;
-                scale(&reduce_broadcast(&forward(&q, b, BinaryOp::Div)?, b.shape())?, -1.0)?
+                scale(
+                    &reduce_broadcast(&forward(&q, b, BinaryOp::Div)?, b.shape())?,
+                    -1.0,
+                )?
             }
         })
     };
@@ -201,8 +225,18 @@ pub fn reduce_broadcast(x: &Tensor, shape: &[usize]) -> Result<Tensor> {
         None => Ok(Tensor::from_cpu(shape, cpu::reduce_broadcast(x.cpu(), &pl))),
         Some(gpu) => {
             let y = gpu.alloc(n_out);
-            let params = ReduceParams { d: pl.d.map(|v| v as u32), e: pl.e().map(|v| v as u32), n_out: n_out as u32, _p: [0; 3] };
-            gpu.dispatch(Kernel::ReduceBroadcast, &[Binding::all(x.buf()), Binding::all(&y)], &params, groups_for(n_out, 64));
+            let params = ReduceParams {
+                d: pl.d.map(|v| v as u32),
+                e: pl.e().map(|v| v as u32),
+                n_out: n_out as u32,
+                _p: [0; 3],
+            };
+            gpu.dispatch(
+                Kernel::ReduceBroadcast,
+                &[Binding::all(x.buf()), Binding::all(&y)],
+                &params,
+                groups_for(n_out, 64),
+            );
             Ok(Tensor::from_gpu(&gpu, shape, y))
         }
     }

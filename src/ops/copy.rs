@@ -45,13 +45,26 @@ struct Params {
 fn run_gpu(gpu: &Arc<Gpu>, src: &GpuBuffer, dst: &GpuBuffer, c: &Copy) {
     let n: usize = c.dims.iter().product();
     let pad = MAX_DIMS - c.dims.len();
-    let mut p = Params { d: [1; 8], ss: [0; 8], ds: [0; 8], n: n as u32, src_off: c.src_off as u32, dst_off: c.dst_off as u32, _p: 0 };
+    let mut p = Params {
+        d: [1; 8],
+        ss: [0; 8],
+        ds: [0; 8],
+        n: n as u32,
+        src_off: c.src_off as u32,
+        dst_off: c.dst_off as u32,
+        _p: 0,
+    };
     for k in 0..c.dims.len() {
         p.d[pad + k] = c.dims[k] as u32;
         p.ss[pad + k] = c.src_strides[k] as u32;
         p.ds[pad + k] = c.dst_strides[k] as u32;
     }
-    gpu.dispatch(Kernel::StridedCopy, &[Binding::all(src), Binding::all(dst)], &p, groups_for(n, 256));
+    gpu.dispatch(
+        Kernel::StridedCopy,
+        &[Binding::all(src), Binding::all(dst)],
+        &p,
+        groups_for(n, 256),
+    );
 }
 
 /// Apply copies from `x` into a new tensor of `out_shape` (zero-filled first when `zero`).
@@ -83,12 +96,29 @@ fn apply(xs: &[(&Tensor, Copy)], out_shape: &[usize], zero: bool) -> Result<Tens
 pub fn permute(x: &Tensor, perm: &[usize]) -> Result<Tensor> {
     let r = x.shape().len();
     let mut seen = vec![false; r];
-    if perm.len() != r || r > MAX_DIMS || perm.iter().any(|&p| p >= r || std::mem::replace(&mut seen[p], true)) {
-        return Err(Error::shape("permute", format!("{perm:?} is not a permutation of the axes of {:?}", x.shape())));
+    if perm.len() != r
+        || r > MAX_DIMS
+        || perm
+            .iter()
+            .any(|&p| p >= r || std::mem::replace(&mut seen[p], true))
+    {
+        return Err(Error::shape(
+            "permute",
+            format!(
+                "{perm:?} is not a permutation of the axes of {:?}",
+                x.shape()
+            ),
+        ));
     }
     let xs = contiguous_strides(x.shape());
     let out: Vec<usize> = perm.iter().map(|&p| x.shape()[p]).collect();
-    let c = Copy { dims: out.clone(), src_strides: perm.iter().map(|&p| xs[p]).collect(), dst_strides: contiguous_strides(&out), src_off: 0, dst_off: 0 };
+    let c = Copy {
+        dims: out.clone(),
+        src_strides: perm.iter().map(|&p| xs[p]).collect(),
+        dst_strides: contiguous_strides(&out),
+        src_off: 0,
+        dst_off: 0,
+    };
     apply(&[(x, c)], &out, false)
 }
 
@@ -106,16 +136,30 @@ pub fn inverse_perm(perm: &[usize]) -> Vec<usize> {
 /// # Errors
 /// On mismatched shapes.
 pub fn concat(xs: &[&Tensor], axis: usize) -> Result<Tensor> {
-    let first = xs.first().ok_or_else(|| Error::shape("concat", "no tensors"))?.shape().to_vec();
+    let first = xs
+        .first()
+        .ok_or_else(|| Error::shape("concat", "no tensors"))?
+        .shape()
+        .to_vec();
     if axis >= first.len() || first.len() > MAX_DIMS {
-        return Err(Error::shape("concat", format!("axis {axis} out of range for {first:?}")));
+        return Err(Error::shape(
+            "concat",
+            format!("axis {axis} out of range for {first:?}"),
+        ));
     }
     let mut out = first.clone();
     out[axis] = 0;
     for t in xs {
         let s = t.shape();
-        if s.len() != first.len() || s.iter().enumerate().any(|(k, &d)| k != axis && d != first[k]) {
-            return Err(Error::shape("concat", format!("{s:?} does not match {first:?} off axis {axis}")));
+        if s.len() != first.len()
+            || s.iter()
+                .enumerate()
+                .any(|(k, &d)| k != axis && d != first[k])
+        {
+            return Err(Error::shape(
+                "concat",
+                format!("{s:?} does not match {first:?} off axis {axis}"),
+            ));
         }
         out[axis] += s[axis];
     }
@@ -123,7 +167,13 @@ pub fn concat(xs: &[&Tensor], axis: usize) -> Result<Tensor> {
     let mut at = 0;
     let mut copies = Vec::new();
     for t in xs {
-        let c = Copy { dims: t.shape().to_vec(), src_strides: contiguous_strides(t.shape()), dst_strides: ds.clone(), src_off: 0, dst_off: at * ds[axis] };
+        let c = Copy {
+            dims: t.shape().to_vec(),
+            src_strides: contiguous_strides(t.shape()),
+            dst_strides: ds.clone(),
+            src_off: 0,
+            dst_off: at * ds[axis],
+        };
         at += t.shape()[axis];
         copies.push((*t, c));
     }
@@ -137,12 +187,21 @@ pub fn concat(xs: &[&Tensor], axis: usize) -> Result<Tensor> {
 pub fn slice(x: &Tensor, axis: usize, start: usize, len: usize) -> Result<Tensor> {
     let s = x.shape();
     if axis >= s.len() || start + len > s[axis] || s.len() > MAX_DIMS {
-        return Err(Error::shape("slice", format!("{start}..{} along axis {axis} of {s:?}", start + len)));
+        return Err(Error::shape(
+            "slice",
+            format!("{start}..{} along axis {axis} of {s:?}", start + len),
+        ));
     }
     let mut out = s.to_vec();
     out[axis] = len;
     let xs = contiguous_strides(s);
-    let c = Copy { dims: out.clone(), src_strides: xs.clone(), dst_strides: contiguous_strides(&out), src_off: start * xs[axis], dst_off: 0 };
+    let c = Copy {
+        dims: out.clone(),
+        src_strides: xs.clone(),
+        dst_strides: contiguous_strides(&out),
+        src_off: start * xs[axis],
+        dst_off: 0,
+    };
     apply(&[(x, c)], &out, false)
 }
 
@@ -153,10 +212,19 @@ pub fn slice(x: &Tensor, axis: usize, start: usize, len: usize) -> Result<Tensor
 pub fn unslice(dy: &Tensor, full: &[usize], axis: usize, start: usize) -> Result<Tensor> {
     let s = dy.shape();
     if s.len() != full.len() || axis >= s.len() || start + s[axis] > full[axis] {
-        return Err(Error::shape("unslice", format!("{s:?} at {start} along axis {axis} of {full:?}")));
+        return Err(Error::shape(
+            "unslice",
+            format!("{s:?} at {start} along axis {axis} of {full:?}"),
+        ));
     }
     let fs = contiguous_strides(full);
-    let c = Copy { dims: s.to_vec(), src_strides: contiguous_strides(s), dst_strides: fs.clone(), src_off: 0, dst_off: start * fs[axis] };
+    let c = Copy {
+        dims: s.to_vec(),
+        src_strides: contiguous_strides(s),
+        dst_strides: fs.clone(),
+        src_off: 0,
+        dst_off: start * fs[axis],
+    };
     apply(&[(dy, c)], full, true)
 }
 

@@ -27,7 +27,15 @@ pub struct Saved {
 fn dims(x: &Tensor, gamma: &Tensor, beta: &Tensor) -> Result<(usize, usize)> {
     let c = x.last_dim();
     if gamma.shape() != [c] || beta.shape() != [c] || c == 0 {
-        return Err(Error::shape("layernorm", format!("x {:?} needs gamma and beta [{c}], got {:?} and {:?}", x.shape(), gamma.shape(), beta.shape())));
+        return Err(Error::shape(
+            "layernorm",
+            format!(
+                "x {:?} needs gamma and beta [{c}], got {:?} and {:?}",
+                x.shape(),
+                gamma.shape(),
+                beta.shape()
+            ),
+        ));
     }
     Ok((x.numel() / c, c))
 }
@@ -41,19 +49,40 @@ pub fn forward(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<(T
     match common_gpu("layernorm", &[x, gamma, beta]) {
         None => {
             let (y, mean, rstd) = cpu::forward(x.cpu(), gamma.cpu(), beta.cpu(), c, eps as f64);
-            Ok((Tensor::from_cpu(x.shape(), y), Saved { mean: Tensor::from_cpu(&[rows], mean), rstd: Tensor::from_cpu(&[rows], rstd) }))
+            Ok((
+                Tensor::from_cpu(x.shape(), y),
+                Saved {
+                    mean: Tensor::from_cpu(&[rows], mean),
+                    rstd: Tensor::from_cpu(&[rows], rstd),
+                },
+            ))
         }
         Some(gpu) => {
             let (y, mean, rstd) = (gpu.alloc(rows * c), gpu.alloc(rows), gpu.alloc(rows));
             gpu.dispatch(
                 Kernel::LayernormForward,
-                &[Binding::all(x.buf()), Binding::all(gamma.buf()), Binding::all(beta.buf()), Binding::all(&y), Binding::all(&mean), Binding::all(&rstd)],
-                &Params { rows: rows as u32, c: c as u32, eps, _p: 0 },
+                &[
+                    Binding::all(x.buf()),
+                    Binding::all(gamma.buf()),
+                    Binding::all(beta.buf()),
+                    Binding::all(&y),
+                    Binding::all(&mean),
+                    Binding::all(&rstd),
+                ],
+                &Params {
+                    rows: rows as u32,
+                    c: c as u32,
+                    eps,
+                    _p: 0,
+                },
                 groups_for(rows, 64),
             );
             Ok((
                 Tensor::from_gpu(&gpu, x.shape(), y),
-                Saved { mean: Tensor::from_gpu(&gpu, &[rows], mean), rstd: Tensor::from_gpu(&gpu, &[rows], rstd) },
+                Saved {
+                    mean: Tensor::from_gpu(&gpu, &[rows], mean),
+                    rstd: Tensor::from_gpu(&gpu, &[rows], rstd),
+                },
             ))
         }
     }
@@ -63,23 +92,49 @@ pub fn forward(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<(T
 ///
 /// # Errors
 /// On shape mismatch.
-pub fn backward(dy: &Tensor, x: &Tensor, gamma: &Tensor, saved: &Saved, need_dx: bool, need_affine: bool) -> Result<(Option<Tensor>, Option<(Tensor, Tensor)>)> {
+pub fn backward(
+    dy: &Tensor,
+    x: &Tensor,
+    gamma: &Tensor,
+    saved: &Saved,
+    need_dx: bool,
+    need_affine: bool,
+) -> Result<(Option<Tensor>, Option<(Tensor, Tensor)>)> {
     let (rows, c) = dims(x, gamma, gamma)?;
     match common_gpu("layernorm", &[dy, x, gamma, &saved.mean, &saved.rstd]) {
         None => {
-            let (dx, dg, db) = cpu::backward(dy.cpu(), x.cpu(), gamma.cpu(), saved.mean.cpu(), saved.rstd.cpu(), c);
+            let (dx, dg, db) = cpu::backward(
+                dy.cpu(),
+                x.cpu(),
+                gamma.cpu(),
+                saved.mean.cpu(),
+                saved.rstd.cpu(),
+                c,
+            );
             Ok((
                 need_dx.then(|| Tensor::from_cpu(x.shape(), dx)),
                 need_affine.then(|| (Tensor::from_cpu(&[c], dg), Tensor::from_cpu(&[c], db))),
             ))
         }
         Some(gpu) => {
-            let p = Params { rows: rows as u32, c: c as u32, eps: 0.0, _p: 0 };
+            let p = Params {
+                rows: rows as u32,
+                c: c as u32,
+                eps: 0.0,
+                _p: 0,
+            };
             let dx = need_dx.then(|| {
                 let dx = gpu.alloc(rows * c);
                 gpu.dispatch(
                     Kernel::LayernormBackward,
-                    &[Binding::all(x.buf()), Binding::all(gamma.buf()), Binding::all(saved.mean.buf()), Binding::all(saved.rstd.buf()), Binding::all(dy.buf()), Binding::all(&dx)],
+                    &[
+                        Binding::all(x.buf()),
+                        Binding::all(gamma.buf()),
+                        Binding::all(saved.mean.buf()),
+                        Binding::all(saved.rstd.buf()),
+                        Binding::all(dy.buf()),
+                        Binding::all(&dx),
+                    ],
                     &p,
                     groups_for(rows, 64),
                 );
@@ -89,11 +144,21 @@ pub fn backward(dy: &Tensor, x: &Tensor, gamma: &Tensor, saved: &Saved, need_dx:
                 let (dg, db) = (gpu.alloc(c), gpu.alloc(c));
                 gpu.dispatch(
                     Kernel::LayernormBackwardAffine,
-                    &[Binding::all(x.buf()), Binding::all(saved.mean.buf()), Binding::all(saved.rstd.buf()), Binding::all(dy.buf()), Binding::all(&dg), Binding::all(&db)],
+                    &[
+                        Binding::all(x.buf()),
+                        Binding::all(saved.mean.buf()),
+                        Binding::all(saved.rstd.buf()),
+                        Binding::all(dy.buf()),
+                        Binding::all(&dg),
+                        Binding::all(&db),
+                    ],
                     &p,
                     groups_for(c, 64),
                 );
-                (Tensor::from_gpu(&gpu, &[c], dg), Tensor::from_gpu(&gpu, &[c], db))
+                (
+                    Tensor::from_gpu(&gpu, &[c], dg),
+                    Tensor::from_gpu(&gpu, &[c], db),
+                )
             });
             Ok((dx, affine))
         }
@@ -105,9 +170,19 @@ pub mod cpu {
     use super::*;
 
     /// Twin of layernorm_forward.wgsl: (y, mean, rstd).
-    pub fn forward<R: Real>(x: &[R], gamma: &[R], beta: &[R], c: usize, eps: f64) -> (Vec<R>, Vec<R>, Vec<R>) {
+    pub fn forward<R: Real>(
+        x: &[R],
+        gamma: &[R],
+        beta: &[R],
+        c: usize,
+        eps: f64,
+    ) -> (Vec<R>, Vec<R>, Vec<R>) {
         let rows = x.len() / c;
-        let (mut y, mut mean, mut rstd) = (vec![R::ZERO; x.len()], vec![R::ZERO; rows], vec![R::ZERO; rows]);
+        let (mut y, mut mean, mut rstd) = (
+            vec![R::ZERO; x.len()],
+            vec![R::ZERO; rows],
+            vec![R::ZERO; rows],
+        );
         let inv_c = R::from_f64(1.0 / c as f64);
         for r in 0..rows {
             let xr = &x[r * c..(r + 1) * c];
@@ -124,7 +199,14 @@ pub mod cpu {
     }
 
     /// Twin of layernorm_backward.wgsl and layernorm_backward_affine.wgsl: (dx, dgamma, dbeta).
-    pub fn backward<R: Real>(dy: &[R], x: &[R], gamma: &[R], mean: &[R], rstd: &[R], c: usize) -> (Vec<R>, Vec<R>, Vec<R>) {
+    pub fn backward<R: Real>(
+        dy: &[R],
+        x: &[R],
+        gamma: &[R],
+        mean: &[R],
+        rstd: &[R],
+        c: usize,
+    ) -> (Vec<R>, Vec<R>, Vec<R>) {
         let rows = x.len() / c;
         let (mut dx, mut dg, mut db) = (vec![R::ZERO; x.len()], vec![R::ZERO; c], vec![R::ZERO; c]);
         let inv_c = R::from_f64(1.0 / c as f64);

@@ -40,15 +40,37 @@ struct VeParams {
 fn dims(op: &'static str, pred: &Tensor, target: &Tensor) -> Result<(usize, usize, usize)> {
     let s = pred.shape();
     if s.len() != 4 || s[3] != 3 || target.shape() != s {
-        return Err(Error::shape(op, format!("pred and target must both be [B, T, J, 3]; got {:?} and {:?}", s, target.shape())));
+        return Err(Error::shape(
+            op,
+            format!(
+                "pred and target must both be [B, T, J, 3]; got {:?} and {:?}",
+                s,
+                target.shape()
+            ),
+        ));
     }
     Ok((s[0], s[1], s[2]))
 }
 
-fn weights_tensor(op: &'static str, pred: &Tensor, weights: Option<&[f32]>, b: usize, t: usize) -> Result<(Vec<f32>, Tensor)> {
+fn weights_tensor(
+    op: &'static str,
+    pred: &Tensor,
+    weights: Option<&[f32]>,
+    b: usize,
+    t: usize,
+) -> Result<(Vec<f32>, Tensor)> {
     let w = match weights {
         Some(w) if w.len() == b * t => w.to_vec(),
-        Some(w) => return Err(Error::shape(op, format!("frame weights need {b}x{t} = {} values, got {}", b * t, w.len()))),
+        Some(w) => {
+            return Err(Error::shape(
+                op,
+                format!(
+                    "frame weights need {b}x{t} = {} values, got {}",
+                    b * t,
+                    w.len()
+                ),
+            ))
+        }
         None => vec![1.0; b * t],
     };
     let wt = Tensor::from_vec(&pred.device(), &[b, t], w.clone())?;
@@ -63,17 +85,37 @@ pub fn mpjpe(pred: &Tensor, target: &Tensor, weights: Option<&[f32]>) -> Result<
     let (b, t, j) = dims("mpjpe", pred, target)?;
     let (w, wt) = weights_tensor("mpjpe", pred, weights, b, t)?;
     let wsum: f64 = w.iter().map(|&v| v as f64).sum();
-    let inv_norm = if wsum > 0.0 { (1.0 / (j as f64 * wsum)) as f32 } else { 0.0 };
-    let saved = Saved { weights: wt, inv_norm };
+    let inv_norm = if wsum > 0.0 {
+        (1.0 / (j as f64 * wsum)) as f32
+    } else {
+        0.0
+    };
+    let saved = Saved {
+        weights: wt,
+        inv_norm,
+    };
     let loss = match common_gpu("mpjpe", &[pred, target]) {
-        None => Tensor::from_cpu(&[1], vec![cpu::mpjpe(pred.cpu(), target.cpu(), &w, j) * inv_norm]),
+        None => Tensor::from_cpu(
+            &[1],
+            vec![cpu::mpjpe(pred.cpu(), target.cpu(), &w, j) * inv_norm],
+        ),
         Some(gpu) => {
             let n = b * t * j;
             let dist = gpu.alloc(n);
             gpu.dispatch(
                 Kernel::MpjpeForward,
-                &[Binding::all(pred.buf()), Binding::all(target.buf()), Binding::all(saved.weights.buf()), Binding::all(&dist)],
-                &PeParams { frames: (b * t) as u32, joints: j as u32, inv_norm, _p: 0 },
+                &[
+                    Binding::all(pred.buf()),
+                    Binding::all(target.buf()),
+                    Binding::all(saved.weights.buf()),
+                    Binding::all(&dist),
+                ],
+                &PeParams {
+                    frames: (b * t) as u32,
+                    joints: j as u32,
+                    inv_norm,
+                    _p: 0,
+                },
                 groups_for(n, 256),
             );
             let s = reduce::sum(&Tensor::from_gpu(&gpu, &[n], dist))?;
@@ -90,13 +132,34 @@ pub fn mpjpe(pred: &Tensor, target: &Tensor, weights: Option<&[f32]>) -> Result<
 pub fn mpjpe_backward(g: &Tensor, pred: &Tensor, target: &Tensor, saved: &Saved) -> Result<Tensor> {
     let (b, t, j) = dims("mpjpe", pred, target)?;
     match common_gpu("mpjpe", &[g, pred, target, &saved.weights]) {
-        None => Ok(Tensor::from_cpu(pred.shape(), cpu::mpjpe_backward(g.cpu()[0], pred.cpu(), target.cpu(), saved.weights.cpu(), j, saved.inv_norm))),
+        None => Ok(Tensor::from_cpu(
+            pred.shape(),
+            cpu::mpjpe_backward(
+                g.cpu()[0],
+                pred.cpu(),
+                target.cpu(),
+                saved.weights.cpu(),
+                j,
+                saved.inv_norm,
+            ),
+        )),
         Some(gpu) => {
             let d = gpu.alloc(pred.numel());
             gpu.dispatch(
                 Kernel::MpjpeBackward,
-                &[Binding::all(pred.buf()), Binding::all(target.buf()), Binding::all(saved.weights.buf()), Binding::all(g.buf()), Binding::all(&d)],
-                &PeParams { frames: (b * t) as u32, joints: j as u32, inv_norm: saved.inv_norm, _p: 0 },
+                &[
+                    Binding::all(pred.buf()),
+                    Binding::all(target.buf()),
+                    Binding::all(saved.weights.buf()),
+                    Binding::all(g.buf()),
+                    Binding::all(&d),
+                ],
+                &PeParams {
+                    frames: (b * t) as u32,
+                    joints: j as u32,
+                    inv_norm: saved.inv_norm,
+                    _p: 0,
+                },
                 groups_for(b * t * j, 256),
             );
             Ok(Tensor::from_gpu(&gpu, pred.shape(), d))
@@ -111,21 +174,47 @@ pub fn mpjpe_backward(g: &Tensor, pred: &Tensor, target: &Tensor, saved: &Saved)
 pub fn mpjve(pred: &Tensor, target: &Tensor, weights: Option<&[f32]>) -> Result<(Tensor, Saved)> {
     let (b, t, j) = dims("mpjve", pred, target)?;
     if t < 2 {
-        return Err(Error::shape("mpjve", format!("velocities need at least 2 frames, got T = {t}")));
+        return Err(Error::shape(
+            "mpjve",
+            format!("velocities need at least 2 frames, got T = {t}"),
+        ));
     }
     let (w, wt) = weights_tensor("mpjve", pred, weights, b, t)?;
-    let pair_sum: f64 = (0..b).flat_map(|bb| (0..t - 1).map(move |tt| (bb, tt))).map(|(bb, tt)| w[bb * t + tt] as f64 * w[bb * t + tt + 1] as f64).sum();
-    let inv_norm = if pair_sum > 0.0 { (1.0 / (j as f64 * pair_sum)) as f32 } else { 0.0 };
-    let saved = Saved { weights: wt, inv_norm };
+    let pair_sum: f64 = (0..b)
+        .flat_map(|bb| (0..t - 1).map(move |tt| (bb, tt)))
+        .map(|(bb, tt)| w[bb * t + tt] as f64 * w[bb * t + tt + 1] as f64)
+        .sum();
+    let inv_norm = if pair_sum > 0.0 {
+        (1.0 / (j as f64 * pair_sum)) as f32
+    } else {
+        0.0
+    };
+    let saved = Saved {
+        weights: wt,
+        inv_norm,
+    };
     let loss = match common_gpu("mpjve", &[pred, target]) {
-        None => Tensor::from_cpu(&[1], vec![cpu::mpjve(pred.cpu(), target.cpu(), &w, b, t, j) * inv_norm]),
+        None => Tensor::from_cpu(
+            &[1],
+            vec![cpu::mpjve(pred.cpu(), target.cpu(), &w, b, t, j) * inv_norm],
+        ),
         Some(gpu) => {
             let n = b * (t - 1) * j;
             let dist = gpu.alloc(n);
             gpu.dispatch(
                 Kernel::MpjveForward,
-                &[Binding::all(pred.buf()), Binding::all(target.buf()), Binding::all(saved.weights.buf()), Binding::all(&dist)],
-                &VeParams { batch: b as u32, frames: t as u32, joints: j as u32, inv_norm },
+                &[
+                    Binding::all(pred.buf()),
+                    Binding::all(target.buf()),
+                    Binding::all(saved.weights.buf()),
+                    Binding::all(&dist),
+                ],
+                &VeParams {
+                    batch: b as u32,
+                    frames: t as u32,
+                    joints: j as u32,
+                    inv_norm,
+                },
                 groups_for(n, 256),
             );
             let s = reduce::sum(&Tensor::from_gpu(&gpu, &[n], dist))?;
@@ -142,13 +231,36 @@ pub fn mpjve(pred: &Tensor, target: &Tensor, weights: Option<&[f32]>) -> Result<
 pub fn mpjve_backward(g: &Tensor, pred: &Tensor, target: &Tensor, saved: &Saved) -> Result<Tensor> {
     let (b, t, j) = dims("mpjve", pred, target)?;
     match common_gpu("mpjve", &[g, pred, target, &saved.weights]) {
-        None => Ok(Tensor::from_cpu(pred.shape(), cpu::mpjve_backward(g.cpu()[0], pred.cpu(), target.cpu(), saved.weights.cpu(), b, t, j, saved.inv_norm))),
+        None => Ok(Tensor::from_cpu(
+            pred.shape(),
+            cpu::mpjve_backward(
+                g.cpu()[0],
+                pred.cpu(),
+                target.cpu(),
+                saved.weights.cpu(),
+                b,
+                t,
+                j,
+                saved.inv_norm,
+            ),
+        )),
         Some(gpu) => {
             let d = gpu.alloc(pred.numel());
             gpu.dispatch(
                 Kernel::MpjveBackward,
-                &[Binding::all(pred.buf()), Binding::all(target.buf()), Binding::all(saved.weights.buf()), Binding::all(g.buf()), Binding::all(&d)],
-                &VeParams { batch: b as u32, frames: t as u32, joints: j as u32, inv_norm: saved.inv_norm },
+                &[
+                    Binding::all(pred.buf()),
+                    Binding::all(target.buf()),
+                    Binding::all(saved.weights.buf()),
+                    Binding::all(g.buf()),
+                    Binding::all(&d),
+                ],
+                &VeParams {
+                    batch: b as u32,
+                    frames: t as u32,
+                    joints: j as u32,
+                    inv_norm: saved.inv_norm,
+                },
                 groups_for(b * t * j, 256),
             );
             Ok(Tensor::from_gpu(&gpu, pred.shape(), d))
@@ -168,7 +280,11 @@ pub mod cpu {
     pub fn mpjpe<R: Real>(pred: &[R], target: &[R], w: &[f32], joints: usize) -> R {
         let dist: Vec<R> = (0..pred.len() / 3)
             .map(|i| {
-                let e = [pred[3 * i] - target[3 * i], pred[3 * i + 1] - target[3 * i + 1], pred[3 * i + 2] - target[3 * i + 2]];
+                let e = [
+                    pred[3 * i] - target[3 * i],
+                    pred[3 * i + 1] - target[3 * i + 1],
+                    pred[3 * i + 2] - target[3 * i + 2],
+                ];
                 R::from_f64(w[i / joints] as f64) * norm3(e)
             })
             .collect();
@@ -176,10 +292,21 @@ pub mod cpu {
     }
 
     /// Twin of mpjpe_backward.wgsl.
-    pub fn mpjpe_backward<R: Real>(g: R, pred: &[R], target: &[R], w: &[R], joints: usize, inv_norm: f32) -> Vec<R> {
+    pub fn mpjpe_backward<R: Real>(
+        g: R,
+        pred: &[R],
+        target: &[R],
+        w: &[R],
+        joints: usize,
+        inv_norm: f32,
+    ) -> Vec<R> {
         let mut d = vec![R::ZERO; pred.len()];
         for i in 0..pred.len() / 3 {
-            let e = [pred[3 * i] - target[3 * i], pred[3 * i + 1] - target[3 * i + 1], pred[3 * i + 2] - target[3 * i + 2]];
+            let e = [
+                pred[3 * i] - target[3 * i],
+                pred[3 * i + 1] - target[3 * i + 1],
+                pred[3 * i + 2] - target[3 * i + 2],
+            ];
             let n = norm3(e);
             if n > R::ZERO {
                 let s = g * R::from_f64(inv_norm as f64) * w[i / joints] / n;
@@ -191,7 +318,15 @@ pub mod cpu {
         d
     }
 
-    fn vel_err<R: Real>(pred: &[R], target: &[R], t_len: usize, j_len: usize, b: usize, t: usize, j: usize) -> [R; 3] {
+    fn vel_err<R: Real>(
+        pred: &[R],
+        target: &[R],
+        t_len: usize,
+        j_len: usize,
+        b: usize,
+        t: usize,
+        j: usize,
+    ) -> [R; 3] {
         let a0 = ((b * t_len + t) * j_len + j) * 3;
         let a1 = a0 + j_len * 3;
         let mut e = [R::ZERO; 3];
@@ -202,7 +337,14 @@ pub mod cpu {
     }
 
     /// Twin of mpjve_forward.wgsl + reduce (not yet normalised).
-    pub fn mpjve<R: Real>(pred: &[R], target: &[R], w: &[f32], b_len: usize, t_len: usize, j_len: usize) -> R {
+    pub fn mpjve<R: Real>(
+        pred: &[R],
+        target: &[R],
+        w: &[f32],
+        b_len: usize,
+        t_len: usize,
+        j_len: usize,
+    ) -> R {
         let mut dist = Vec::with_capacity(b_len * (t_len - 1) * j_len);
         for b in 0..b_len {
             for t in 0..t_len - 1 {
@@ -217,7 +359,16 @@ pub mod cpu {
 
     /// Twin of mpjve_backward.wgsl.
     #[allow(clippy::too_many_arguments)]
-    pub fn mpjve_backward<R: Real>(g: R, pred: &[R], target: &[R], w: &[R], b_len: usize, t_len: usize, j_len: usize, inv_norm: f32) -> Vec<R> {
+    pub fn mpjve_backward<R: Real>(
+        g: R,
+        pred: &[R],
+        target: &[R],
+        w: &[R],
+        b_len: usize,
+        t_len: usize,
+        j_len: usize,
+        inv_norm: f32,
+    ) -> Vec<R> {
         let mut d = vec![R::ZERO; pred.len()];
         for b in 0..b_len {
             for t in 0..t_len - 1 {
@@ -227,7 +378,9 @@ pub mod cpu {
                     if n <= R::ZERO {
                         continue;
                     }
-                    let s = g * R::from_f64(inv_norm as f64) * w[b * t_len + t] * w[b * t_len + t + 1] / n;
+                    let s =
+                        g * R::from_f64(inv_norm as f64) * w[b * t_len + t] * w[b * t_len + t + 1]
+                            / n;
                     let a0 = ((b * t_len + t) * j_len + j) * 3;
                     let a1 = a0 + j_len * 3;
                     for c in 0..3 {

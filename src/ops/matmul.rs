@@ -43,7 +43,12 @@ impl Geometry {
 ///
 /// # Errors
 /// On rank or inner-dimension mismatch.
-pub fn geometry(a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> Result<(Geometry, Vec<usize>)> {
+pub fn geometry(
+    a: &[usize],
+    b: &[usize],
+    trans_a: bool,
+    trans_b: bool,
+) -> Result<(Geometry, Vec<usize>)> {
     let err = |msg: String| Error::shape("matmul", msg);
     if a.len() < 2 || b.len() < 2 {
         return Err(err(format!("operands need rank >= 2: {a:?} x {b:?}")));
@@ -71,16 +76,44 @@ pub fn geometry(a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> Resul
     let mut out: Vec<usize> = lead.to_vec();
     out.extend([m, n]);
     if !b_batched && !trans_a {
-        return Ok((Geometry { batch: 1, m: m * batch, n, k: ka, trans_a, trans_b, b_batched }, out));
+        return Ok((
+            Geometry {
+                batch: 1,
+                m: m * batch,
+                n,
+                k: ka,
+                trans_a,
+                trans_b,
+                b_batched,
+            },
+            out,
+        ));
     }
-    Ok((Geometry { batch, m, n, k: ka, trans_a, trans_b, b_batched }, out))
+    Ok((
+        Geometry {
+            batch,
+            m,
+            n,
+            k: ka,
+            trans_a,
+            trans_b,
+            b_batched,
+        },
+        out,
+    ))
 }
 
 /// `op(a) @ op(b) (+ bias)`; on a GPU in mixed precision, with f16 products.
 ///
 /// # Errors
 /// On shape mismatch (see [`geometry`]) or a bias that is not [N].
-pub fn forward(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool) -> Result<Tensor> {
+pub fn forward(
+    a: &Tensor,
+    b: &Tensor,
+    bias: Option<&Tensor>,
+    trans_a: bool,
+    trans_b: bool,
+) -> Result<Tensor> {
     forward_as(a, b, bias, trans_a, trans_b, false)
 }
 
@@ -90,16 +123,32 @@ pub fn forward(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, tra
 ///
 /// # Errors
 /// On shape mismatch, or a GPU without f16.
-pub fn forward_f16(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool) -> Result<Tensor> {
+pub fn forward_f16(
+    a: &Tensor,
+    b: &Tensor,
+    bias: Option<&Tensor>,
+    trans_a: bool,
+    trans_b: bool,
+) -> Result<Tensor> {
     forward_as(a, b, bias, trans_a, trans_b, true)
 }
 
 /// The matmul with f16 arithmetic when `f16` is set, else the device's setting.
-fn forward_as(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, trans_b: bool, f16: bool) -> Result<Tensor> {
+fn forward_as(
+    a: &Tensor,
+    b: &Tensor,
+    bias: Option<&Tensor>,
+    trans_a: bool,
+    trans_b: bool,
+    f16: bool,
+) -> Result<Tensor> {
     let (g, out_shape) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
     if let Some(bias) = bias {
         if bias.shape() != [g.n] {
-            return Err(Error::shape("matmul", format!("bias must be [{}], got {:?}", g.n, bias.shape())));
+            return Err(Error::shape(
+                "matmul",
+                format!("bias must be [{}], got {:?}", g.n, bias.shape()),
+            ));
         }
     }
     let mut ts = vec![a, b];
@@ -116,10 +165,22 @@ fn forward_as(a: &Tensor, b: &Tensor, bias: Option<&Tensor>, trans_a: bool, tran
         }
         Some(gpu) => {
             if f16 && !gpu.has_f16() {
-                return Err(Error::Gpu(format!("{}: no SHADER_F16, so no f16 matmul", gpu.describe())));
+                return Err(Error::Gpu(format!(
+                    "{}: no SHADER_F16, so no f16 matmul",
+                    gpu.describe()
+                )));
             }
             let c = gpu.alloc(g.batch * g.m * g.n);
-            launch_as(&gpu, &g, a.buf(), b.buf(), bias.map(|t| t.buf()), &c, false, f16 || gpu.mixed_precision())?;
+            launch_as(
+                &gpu,
+                &g,
+                a.buf(),
+                b.buf(),
+                bias.map(|t| t.buf()),
+                &c,
+                false,
+                f16 || gpu.mixed_precision(),
+            )?;
             Ok(Tensor::from_gpu(&gpu, &out_shape, c))
         }
     }
@@ -140,29 +201,54 @@ pub fn backward(
 ) -> Result<[Option<Tensor>; 3]> {
     let (g, _) = geometry(a.shape(), b.shape(), trans_a, trans_b)?;
     // View dc with the same batching as the forward resolved.
-    let lead: Vec<usize> = if g.batch == 1 { vec![] } else { a.shape()[..a.shape().len() - 2].to_vec() };
-    let with_lead = |r: usize, c: usize| -> Vec<usize> { lead.iter().copied().chain([r, c]).collect() };
+    let lead: Vec<usize> = if g.batch == 1 {
+        vec![]
+    } else {
+        a.shape()[..a.shape().len() - 2].to_vec()
+    };
+    let with_lead =
+        |r: usize, c: usize| -> Vec<usize> { lead.iter().copied().chain([r, c]).collect() };
     let dc3 = dc.reshape(&with_lead(g.m, g.n))?;
-    let a3 = a.reshape(&if trans_a { with_lead(g.k, g.m) } else { with_lead(g.m, g.k) })?;
+    let a3 = a.reshape(&if trans_a {
+        with_lead(g.k, g.m)
+    } else {
+        with_lead(g.m, g.k)
+    })?;
     let da = if need[0] {
-        let d = if !trans_a { forward(&dc3, b, None, false, !trans_b)? } else { forward_any(b, &dc3, trans_b, true, &g)? };
+        let d = if !trans_a {
+            forward(&dc3, b, None, false, !trans_b)?
+        } else {
+            forward_any(b, &dc3, trans_b, true, &g)?
+        };
         Some(d.reshape(a.shape())?)
     } else {
         None
     };
     let db = if need[1] {
         let d = if g.b_batched || g.batch == 1 {
-            if !trans_b { forward(&a3, &dc3, None, !trans_a, false)? } else { forward(&dc3, &a3, None, true, trans_a)? }
+            if !trans_b {
+                forward(&a3, &dc3, None, !trans_a, false)?
+            } else {
+                forward(&dc3, &a3, None, true, trans_a)?
+            }
         } else {
             // b shared over a batched, transposed a: per-batch products summed over the batch.
-            let per = if !trans_b { forward(&a3, &dc3, None, !trans_a, false)? } else { forward(&dc3, &a3, None, true, trans_a)? };
+            let per = if !trans_b {
+                forward(&a3, &dc3, None, !trans_a, false)?
+            } else {
+                forward(&dc3, &a3, None, true, trans_a)?
+            };
             binary::reduce_broadcast(&per, b.shape())?
         };
         Some(d.reshape(b.shape())?)
     } else {
         None
     };
-    let dbias = if need[2] && has_bias { Some(binary::reduce_broadcast(dc, &[g.n])?) } else { None };
+    let dbias = if need[2] && has_bias {
+        Some(binary::reduce_broadcast(dc, &[g.n])?)
+    } else {
+        None
+    };
     Ok([da, db, dbias])
 }
 
@@ -236,7 +322,17 @@ fn launch_as(
     accumulate: bool,
     f16: bool,
 ) -> Result<()> {
-    let part = Part { batch: g.batch, m: g.m, k: g.k, a_off: 0, b_off: 0, c_off: 0, accumulate, bias: true, f16 };
+    let part = Part {
+        batch: g.batch,
+        m: g.m,
+        k: g.k,
+        a_off: 0,
+        b_off: 0,
+        c_off: 0,
+        accumulate,
+        bias: true,
+        f16,
+    };
     launch_part(gpu, g, g.strides(), a, b, bias, c, part)
 }
 
@@ -267,7 +363,9 @@ fn launch_part(
 ) -> Result<()> {
     let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = s;
     let n = g.n;
-    let span = |bs: usize, r: usize, rs: usize, cc: usize, cs: usize| (p.batch - 1) * bs + (r - 1) * rs + (cc - 1) * cs + 1;
+    let span = |bs: usize, r: usize, rs: usize, cc: usize, cs: usize| {
+        (p.batch - 1) * bs + (r - 1) * rs + (cc - 1) * cs + 1
+    };
     let a_span = span(a_bs, p.m, a_rs, p.k, a_cs);
     let b_span = span(b_bs, p.k, b_rs, n, b_cs);
     let c_span = (p.batch - 1) * c_bs + p.m * n;
@@ -308,8 +406,17 @@ fn launch_part(
         };
         let tiles = p.batch * p.m.div_ceil(32) * n.div_ceil(32);
         gpu.dispatch(
-            if p.f16 { Kernel::MatmulF16 } else { Kernel::Matmul },
-            &[Binding::range(a, ab, al), Binding::range(b, bb, bl), bias_b, Binding::range(c, cb, cl)],
+            if p.f16 {
+                Kernel::MatmulF16
+            } else {
+                Kernel::Matmul
+            },
+            &[
+                Binding::range(a, ab, al),
+                Binding::range(b, bb, bl),
+                bias_b,
+                Binding::range(c, cb, cl),
+            ],
             &params,
             groups_for(tiles, 1),
         );
@@ -318,7 +425,13 @@ fn launch_part(
     if p.batch > 1 {
         let h = p.batch / 2;
         let first = Part { batch: h, ..p };
-        let second = Part { batch: p.batch - h, a_off: p.a_off + h * a_bs, b_off: p.b_off + h * b_bs, c_off: p.c_off + h * c_bs, ..p };
+        let second = Part {
+            batch: p.batch - h,
+            a_off: p.a_off + h * a_bs,
+            b_off: p.b_off + h * b_bs,
+            c_off: p.c_off + h * c_bs,
+            ..p
+        };
         launch_part(gpu, g, s, a, b, bias, c, first)?;
         return launch_part(gpu, g, s, a, b, bias, c, second);
     }
@@ -326,7 +439,12 @@ fn launch_part(
     if p.m > 1 && (c_span > max || (a_span > max && a_rows_contiguous)) {
         let h = p.m / 2;
         let first = Part { m: h, ..p };
-        let second = Part { m: p.m - h, a_off: p.a_off + h * a_rs, c_off: p.c_off + h * n, ..p };
+        let second = Part {
+            m: p.m - h,
+            a_off: p.a_off + h * a_rs,
+            c_off: p.c_off + h * n,
+            ..p
+        };
         launch_part(gpu, g, s, a, b, bias, c, first)?;
         return launch_part(gpu, g, s, a, b, bias, c, second);
     }
@@ -334,7 +452,14 @@ fn launch_part(
     if p.k > 1 && (k_contiguous || b_span > max && a_span <= max) {
         let h = p.k / 2;
         let first = Part { k: h, ..p };
-        let second = Part { k: p.k - h, a_off: p.a_off + h * a_cs, b_off: p.b_off + h * b_rs, accumulate: true, bias: false, ..p };
+        let second = Part {
+            k: p.k - h,
+            a_off: p.a_off + h * a_cs,
+            b_off: p.b_off + h * b_rs,
+            accumulate: true,
+            bias: false,
+            ..p
+        };
         launch_part(gpu, g, s, a, b, bias, c, first)?;
         return launch_part(gpu, g, s, a, b, bias, c, second);
     }
@@ -350,10 +475,21 @@ pub mod cpu {
 
     /// `c = op(a) @ op(b) + bias` (`+ c` when accumulate), over g.batch matrices.
     /// Uses the `gemm` crate (tuned, multithreaded) for f32 and f64.
-    pub fn matmul<R: Real>(g: &Geometry, a: &[R], b: &[R], bias: Option<&[R]>, c: &mut [R], accumulate: bool) {
+    pub fn matmul<R: Real>(
+        g: &Geometry,
+        a: &[R],
+        b: &[R],
+        bias: Option<&[R]>,
+        c: &mut [R],
+        accumulate: bool,
+    ) {
         let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
         let flops = g.batch * g.m * g.n * g.k;
-        let par = if flops >= 1 << 18 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+        let par = if flops >= 1 << 18 {
+            gemm::Parallelism::Rayon(0)
+        } else {
+            gemm::Parallelism::None
+        };
         for bt in 0..g.batch {
             let cp = &mut c[bt * c_bs..bt * c_bs + g.m * g.n];
             if g.k == 0 {
@@ -401,7 +537,14 @@ pub mod cpu {
     /// product rounded to f16 (the exact product of two f16 values fits in an
     /// f32, so rounding it once is the f16 multiply), accumulated in f32 in k
     /// order; bias and accumulation in f32.
-    pub fn matmul_f16(g: &Geometry, a: &[f32], b: &[f32], bias: Option<&[f32]>, c: &mut [f32], accumulate: bool) {
+    pub fn matmul_f16(
+        g: &Geometry,
+        a: &[f32],
+        b: &[f32],
+        bias: Option<&[f32]>,
+        c: &mut [f32],
+        accumulate: bool,
+    ) {
         use half::f16;
         let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
         let h = |x: f32| f16::from_f32(x).to_f32();
@@ -410,7 +553,8 @@ pub mod cpu {
                 for j in 0..g.n {
                     let mut s = 0.0f32;
                     for kk in 0..g.k {
-                        s += h(h(a[bt * a_bs + i * a_rs + kk * a_cs]) * h(b[bt * b_bs + kk * b_rs + j * b_cs]));
+                        s += h(h(a[bt * a_bs + i * a_rs + kk * a_cs])
+                            * h(b[bt * b_bs + kk * b_rs + j * b_cs]));
                     }
                     if let Some(bias) = bias {
                         s += bias[j];
@@ -431,7 +575,8 @@ pub mod cpu {
                 for j in 0..g.n {
                     let mut s = R::ZERO;
                     for kk in 0..g.k {
-                        s += a[bt * a_bs + i * a_rs + kk * a_cs] * b[bt * b_bs + kk * b_rs + j * b_cs];
+                        s += a[bt * a_bs + i * a_rs + kk * a_cs]
+                            * b[bt * b_bs + kk * b_rs + j * b_cs];
                     }
                     if let Some(bias) = bias {
                         s += bias[j];

@@ -22,7 +22,12 @@ fn check(logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<(usize, usize)> {
     if a.shape() != b.shape() || logits.numel() != 2 * rows || logits.last_dim() != 2 {
         return Err(Error::shape(
             "mix2",
-            format!("need logits [R, 2] and a, b [R, C]; got {:?}, {:?}, {:?}", logits.shape(), a.shape(), b.shape()),
+            format!(
+                "need logits [R, 2] and a, b [R, C]; got {:?}, {:?}, {:?}",
+                logits.shape(),
+                a.shape(),
+                b.shape()
+            ),
         ));
     }
     Ok((rows, c))
@@ -35,13 +40,25 @@ fn check(logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<(usize, usize)> {
 pub fn forward(logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     let (rows, c) = check(logits, a, b)?;
     match common_gpu("mix2", &[logits, a, b]) {
-        None => Ok(Tensor::from_cpu(a.shape(), cpu::forward(logits.cpu(), a.cpu(), b.cpu(), c))),
+        None => Ok(Tensor::from_cpu(
+            a.shape(),
+            cpu::forward(logits.cpu(), a.cpu(), b.cpu(), c),
+        )),
         Some(gpu) => {
             let y = gpu.alloc(rows * c);
             gpu.dispatch(
                 Kernel::Mix2Forward,
-                &[Binding::all(logits.buf()), Binding::all(a.buf()), Binding::all(b.buf()), Binding::all(&y)],
-                &Params { rows: rows as u32, c: c as u32, _p: [0; 2] },
+                &[
+                    Binding::all(logits.buf()),
+                    Binding::all(a.buf()),
+                    Binding::all(b.buf()),
+                    Binding::all(&y),
+                ],
+                &Params {
+                    rows: rows as u32,
+                    c: c as u32,
+                    _p: [0; 2],
+                },
                 groups_for(rows * c, 256),
             );
             Ok(Tensor::from_gpu(&gpu, a.shape(), y))
@@ -58,7 +75,11 @@ pub fn backward(dy: &Tensor, logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<
     match common_gpu("mix2", &[dy, logits, a, b]) {
         None => {
             let (dl, da, db) = cpu::backward(dy.cpu(), logits.cpu(), a.cpu(), b.cpu(), c);
-            Ok([Tensor::from_cpu(logits.shape(), dl), Tensor::from_cpu(a.shape(), da), Tensor::from_cpu(a.shape(), db)])
+            Ok([
+                Tensor::from_cpu(logits.shape(), dl),
+                Tensor::from_cpu(a.shape(), da),
+                Tensor::from_cpu(a.shape(), db),
+            ])
         }
         Some(gpu) => {
             let dl = gpu.alloc(rows * 2);
@@ -75,10 +96,18 @@ pub fn backward(dy: &Tensor, logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<
                     Binding::all(&da),
                     Binding::all(&db),
                 ],
-                &Params { rows: rows as u32, c: c as u32, _p: [0; 2] },
+                &Params {
+                    rows: rows as u32,
+                    c: c as u32,
+                    _p: [0; 2],
+                },
                 groups_for(rows, 64),
             );
-            Ok([Tensor::from_gpu(&gpu, logits.shape(), dl), Tensor::from_gpu(&gpu, a.shape(), da), Tensor::from_gpu(&gpu, a.shape(), db)])
+            Ok([
+                Tensor::from_gpu(&gpu, logits.shape(), dl),
+                Tensor::from_gpu(&gpu, a.shape(), da),
+                Tensor::from_gpu(&gpu, a.shape(), db),
+            ])
         }
     }
 }
@@ -106,9 +135,19 @@ pub mod cpu {
     }
 
     /// Twin of mix2_backward.wgsl: (dlogits, da, db).
-    pub fn backward<R: Real>(dy: &[R], logits: &[R], a: &[R], b: &[R], c: usize) -> (Vec<R>, Vec<R>, Vec<R>) {
+    pub fn backward<R: Real>(
+        dy: &[R],
+        logits: &[R],
+        a: &[R],
+        b: &[R],
+        c: usize,
+    ) -> (Vec<R>, Vec<R>, Vec<R>) {
         let rows = a.len() / c.max(1);
-        let (mut dl, mut da, mut db) = (vec![R::ZERO; 2 * rows], vec![R::ZERO; a.len()], vec![R::ZERO; a.len()]);
+        let (mut dl, mut da, mut db) = (
+            vec![R::ZERO; 2 * rows],
+            vec![R::ZERO; a.len()],
+            vec![R::ZERO; a.len()],
+        );
         for r in 0..rows {
             let (w0, w1) = weights(logits[2 * r], logits[2 * r + 1]);
             let (mut g0, mut g1) = (R::ZERO, R::ZERO);

@@ -48,7 +48,10 @@ pub fn sum_sq_many(xs: &[&Tensor]) -> Result<Tensor> {
         return Ok(Tensor::from_cpu(&[1], vec![0.0]));
     }
     match common_gpu("sum_sq_many", xs) {
-        None => Ok(Tensor::from_cpu(&[1], vec![xs.iter().map(|t| cpu::sum_sq(t.cpu())).sum()])),
+        None => Ok(Tensor::from_cpu(
+            &[1],
+            vec![xs.iter().map(|t| cpu::sum_sq(t.cpu())).sum()],
+        )),
         Some(gpu) => {
             let partials = gpu.alloc(xs.len());
             for (i, t) in xs.iter().enumerate() {
@@ -63,7 +66,14 @@ pub fn sum_sq_many(xs: &[&Tensor]) -> Result<Tensor> {
 
 fn reduce(x: &Tensor, square: bool) -> Result<Tensor> {
     match common_gpu("reduce", &[x]) {
-        None => Ok(Tensor::from_cpu(&[1], vec![if square { cpu::sum_sq(x.cpu()) } else { cpu::sum(x.cpu()) }])),
+        None => Ok(Tensor::from_cpu(
+            &[1],
+            vec![if square {
+                cpu::sum_sq(x.cpu())
+            } else {
+                cpu::sum(x.cpu())
+            }],
+        )),
         Some(gpu) => {
             let out = gpu.alloc(1);
             reduce_into(&gpu, x.buf(), x.numel(), square, &out, 0);
@@ -73,9 +83,26 @@ fn reduce(x: &Tensor, square: bool) -> Result<Tensor> {
 }
 
 /// Reduce the first `n` elements of `x` into `out[slot]` (square applies to the first pass only).
-fn reduce_into(gpu: &Arc<Gpu>, x: &GpuBuffer, n: usize, square: bool, out: &GpuBuffer, slot: usize) {
+fn reduce_into(
+    gpu: &Arc<Gpu>,
+    x: &GpuBuffer,
+    n: usize,
+    square: bool,
+    out: &GpuBuffer,
+    slot: usize,
+) {
     if n == 0 {
-        gpu.dispatch(Kernel::ReduceChunks, &[Binding::range(x, 0, 1), Binding::all(out)], &Params { n: 0, chunk: 1, square: 0, out_off: slot as u32 }, 1);
+        gpu.dispatch(
+            Kernel::ReduceChunks,
+            &[Binding::range(x, 0, 1), Binding::all(out)],
+            &Params {
+                n: 0,
+                chunk: 1,
+                square: 0,
+                out_off: slot as u32,
+            },
+            1,
+        );
         return;
     }
     let mut cur: Option<GpuBuffer> = None;
@@ -86,9 +113,19 @@ fn reduce_into(gpu: &Arc<Gpu>, x: &GpuBuffer, n: usize, square: bool, out: &GpuB
         let src = cur.as_ref().unwrap_or(x);
         let last = chunks == 1;
         let dst = if last { None } else { Some(gpu.alloc(chunks)) };
-        let p = Params { n: len as u32, chunk: CHUNK as u32, square: (square && first) as u32, out_off: if last { slot as u32 } else { 0 } };
+        let p = Params {
+            n: len as u32,
+            chunk: CHUNK as u32,
+            square: (square && first) as u32,
+            out_off: if last { slot as u32 } else { 0 },
+        };
         let dst_ref = dst.as_ref().unwrap_or(out);
-        gpu.dispatch(Kernel::ReduceChunks, &[Binding::range(src, 0, len), Binding::all(dst_ref)], &p, groups_for(chunks, 64));
+        gpu.dispatch(
+            Kernel::ReduceChunks,
+            &[Binding::range(src, 0, len), Binding::all(dst_ref)],
+            &p,
+            groups_for(chunks, 64),
+        );
         if last {
             return;
         }
@@ -103,9 +140,15 @@ pub mod cpu {
     use super::*;
 
     fn chunked<R: Real>(x: &[R], f: impl Fn(R) -> R) -> R {
-        let mut level: Vec<R> = x.chunks(CHUNK).map(|c| c.iter().map(|&v| f(v)).sum()).collect();
+        let mut level: Vec<R> = x
+            .chunks(CHUNK)
+            .map(|c| c.iter().map(|&v| f(v)).sum())
+            .collect();
         while level.len() > 1 {
-            level = level.chunks(CHUNK).map(|c| c.iter().copied().sum()).collect();
+            level = level
+                .chunks(CHUNK)
+                .map(|c| c.iter().copied().sum())
+                .collect();
         }
         level.first().copied().unwrap_or(R::ZERO)
     }

@@ -47,7 +47,17 @@ pub fn forward(x: &Tensor, op: UnaryOp) -> Result<Tensor> {
             let n = x.numel();
             let y = gpu.alloc(n);
             let (code, s) = op.code();
-            gpu.dispatch(Kernel::UnaryForward, &[Binding::all(x.buf()), Binding::all(&y)], &Params { n: n as u32, op: code, s, _p: 0 }, groups_for(n, 256));
+            gpu.dispatch(
+                Kernel::UnaryForward,
+                &[Binding::all(x.buf()), Binding::all(&y)],
+                &Params {
+                    n: n as u32,
+                    op: code,
+                    s,
+                    _p: 0,
+                },
+                groups_for(n, 256),
+            );
             Ok(Tensor::from_gpu(&gpu, x.shape(), y))
         }
     }
@@ -59,15 +69,27 @@ pub fn forward(x: &Tensor, op: UnaryOp) -> Result<Tensor> {
 /// As [`forward`].
 pub fn backward(dy: &Tensor, saved: &Tensor, op: UnaryOp) -> Result<Tensor> {
     match common_gpu("unary", &[dy, saved]) {
-        None => Ok(Tensor::from_cpu(dy.shape(), cpu::backward(dy.cpu(), saved.cpu(), op))),
+        None => Ok(Tensor::from_cpu(
+            dy.shape(),
+            cpu::backward(dy.cpu(), saved.cpu(), op),
+        )),
         Some(gpu) => {
             let n = dy.numel();
             let dx = gpu.alloc(n);
             let (code, s) = op.code();
             gpu.dispatch(
                 Kernel::UnaryBackward,
-                &[Binding::all(dy.buf()), Binding::all(saved.buf()), Binding::all(&dx)],
-                &Params { n: n as u32, op: code, s, _p: 0 },
+                &[
+                    Binding::all(dy.buf()),
+                    Binding::all(saved.buf()),
+                    Binding::all(&dx),
+                ],
+                &Params {
+                    n: n as u32,
+                    op: code,
+                    s,
+                    _p: 0,
+                },
                 groups_for(n, 256),
             );
             Ok(Tensor::from_gpu(&gpu, dy.shape(), dx))
@@ -86,7 +108,8 @@ pub mod cpu {
 
     /// d GELU / dx = Phi(x) + x phi(x).
     pub fn gelu_grad<R: Real>(x: R) -> R {
-        let cdf = R::from_f64(0.5) * (R::ONE + (x * R::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf());
+        let cdf =
+            R::from_f64(0.5) * (R::ONE + (x * R::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf());
         let pdf = R::from_f64(0.398_942_280_401_432_7) * (R::from_f64(-0.5) * x * x).exp();
         cdf + x * pdf
     }
@@ -104,8 +127,16 @@ pub mod cpu {
     /// Twin of unary_backward.wgsl.
     pub fn backward<R: Real>(dy: &[R], saved: &[R], op: UnaryOp) -> Vec<R> {
         match op {
-            UnaryOp::Gelu => dy.iter().zip(saved).map(|(&g, &x)| g * gelu_grad(x)).collect(),
-            UnaryOp::Tanh => dy.iter().zip(saved).map(|(&g, &y)| g * (R::ONE - y * y)).collect(),
+            UnaryOp::Gelu => dy
+                .iter()
+                .zip(saved)
+                .map(|(&g, &x)| g * gelu_grad(x))
+                .collect(),
+            UnaryOp::Tanh => dy
+                .iter()
+                .zip(saved)
+                .map(|(&g, &y)| g * (R::ONE - y * y))
+                .collect(),
             UnaryOp::Scale(s) => dy.iter().map(|&g| R::from_f64(s as f64) * g).collect(),
             UnaryOp::Exp => dy.iter().zip(saved).map(|(&g, &y)| g * y).collect(),
         }

@@ -30,7 +30,10 @@ pub fn sta_tfm(ws: &[&Window], views: usize, frames: usize) -> Batch {
         mask: ws.iter().flat_map(|w| w.mask.iter().copied()).collect(),
         target_shape: vec![b, frames, J, 3],
         target: ws.iter().flat_map(|w| w.target.iter().copied()).collect(),
-        weights: ws.iter().flat_map(|w| w.frame_weight.iter().copied()).collect(),
+        weights: ws
+            .iter()
+            .flat_map(|w| w.frame_weight.iter().copied())
+            .collect(),
     }
 }
 
@@ -66,7 +69,14 @@ pub fn dstformer(ws: &[&Window], views: usize, frames: usize) -> Batch {
             n += 1;
         }
     }
-    Batch { x_shape: vec![n, frames, J, 3], x, mask: vec![], target_shape: vec![n, frames, J, 3], target, weights }
+    Batch {
+        x_shape: vec![n, frames, J, 3],
+        x,
+        mask: vec![],
+        target_shape: vec![n, frames, J, 3],
+        target,
+        weights,
+    }
 }
 
 /// MPL, frame by frame: x [B*T, V, J, 3], mask [B*T, V], target [B*T, 1, J, 3].
@@ -89,6 +99,9 @@ pub fn mpl(ws: &[&Window], views: usize, frames: usize) -> Batch {
         mask,
         target_shape: vec![b * frames, 1, J, 3],
         target: ws.iter().flat_map(|w| w.target.iter().copied()).collect(),
-        weights: ws.iter().flat_map(|w| w.frame_weight.iter().copied()).collect(),
+        weights: ws
+            .iter()
+            .flat_map(|w| w.frame_weight.iter().copied())
+            .collect(),
     }
 }

@@ -22,7 +22,12 @@ pub struct AdamW {
 impl AdamW {
     /// Fresh state for `store`.
     pub fn new(cfg: AdamWConfig, store: &ParamStore) -> Self {
-        AdamW { cfg, step: 0, m: vec![None; store.len()], v: vec![None; store.len()] }
+        AdamW {
+            cfg,
+            step: 0,
+            m: vec![None; store.len()],
+            v: vec![None; store.len()],
+        }
     }
 
     /// One step for every trainable parameter whose var (by param id in
@@ -42,8 +47,18 @@ impl AdamW {
     ///
     /// # Errors
     /// Propagates kernel errors.
-    pub fn step_scaled(&mut self, store: &mut ParamStore, vars: &[Var], grads: &Grads, unscale: Option<f32>) -> Result<Tensor> {
-        let ids: Vec<usize> = (0..store.len()).filter(|&i| store.get(crate::nn::ParamId(i)).requires_grad && grads.get(vars[i]).is_some()).collect();
+    pub fn step_scaled(
+        &mut self,
+        store: &mut ParamStore,
+        vars: &[Var],
+        grads: &Grads,
+        unscale: Option<f32>,
+    ) -> Result<Tensor> {
+        let ids: Vec<usize> = (0..store.len())
+            .filter(|&i| {
+                store.get(crate::nn::ParamId(i)).requires_grad && grads.get(vars[i]).is_some()
+            })
+            .collect();
         let gs: Vec<&Tensor> = ids.iter().map(|&i| grads.get(vars[i]).unwrap()).collect();
         let gsq = reduce::sum_sq_many(&gs)?;
         self.step += 1;

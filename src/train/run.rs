@@ -137,7 +137,12 @@ impl MixedGuard {
         if p == Precision::F32 {
             return Ok(MixedGuard(None));
         }
-        let gpu = device.gpu().ok_or_else(|| Error::Invalid("mixed precision runs on a GPU with SHADER_F16; the CPU backend trains in f32".into()))?;
+        let gpu = device.gpu().ok_or_else(|| {
+            Error::Invalid(
+                "mixed precision runs on a GPU with SHADER_F16; the CPU backend trains in f32"
+                    .into(),
+            )
+        })?;
         gpu.set_mixed_precision(true)?;
         Ok(MixedGuard(Some(gpu.clone())))
     }
@@ -202,11 +207,21 @@ pub struct TrainResult {
     pub log: Vec<EpochLog>,
 }
 
-fn model_for(cfg: &TrainConfig, views: usize, frames: usize, device: &Device) -> Result<LoadedModel> {
+fn model_for(
+    cfg: &TrainConfig,
+    views: usize,
+    frames: usize,
+    device: &Device,
+) -> Result<LoadedModel> {
     if let Some(path) = &cfg.init {
         let mut m = LoadedModel::load(path, device)?;
         if m.arch() != cfg.arch {
-            return Err(Error::Invalid(format!("{}: --init holds a {} model; this run trains {}", path.display(), m.arch(), cfg.arch)));
+            return Err(Error::Invalid(format!(
+                "{}: --init holds a {} model; this run trains {}",
+                path.display(),
+                m.arch(),
+                cfg.arch
+            )));
         }
         let slots = match &mut m.model {
             AnyModel::StaTfm(s) => {
@@ -220,32 +235,54 @@ fn model_for(cfg: &TrainConfig, views: usize, frames: usize, device: &Device) ->
             AnyModel::Dstformer(_) => None,
         };
         if slots.is_some_and(|v| v != views) {
-            return Err(Error::Invalid(format!("{}: a model with {} view slots; the dataset has {views} views", path.display(), slots.unwrap())));
+            return Err(Error::Invalid(format!(
+                "{}: a model with {} view slots; the dataset has {views} views",
+                path.display(),
+                slots.unwrap()
+            )));
         }
         return Ok(m);
     }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
     if let AnyModel::StaTfm(s) = &mut m.model {
         if s.cfg.views != views {
-            return Err(Error::Invalid(format!("the dataset has {views} views; the sta-tfm preset {} has {}", cfg.preset, s.cfg.views)));
+            return Err(Error::Invalid(format!(
+                "the dataset has {views} views; the sta-tfm preset {} has {}",
+                cfg.preset, s.cfg.views
+            )));
         }
         s.cfg.frames = frames;
         if let Some(bb) = &cfg.backbone {
             // The backbone file fixes the backbone config; rebuild with it, then copy its weights in.
             let b = LoadedModel::load(bb, device)?;
             let AnyModel::Dstformer(d) = &b.model else {
-                return Err(Error::Invalid(format!("{}: --backbone must be a dstformer weights file, this is {}", bb.display(), b.arch())));
+                return Err(Error::Invalid(format!(
+                    "{}: --backbone must be a dstformer weights file, this is {}",
+                    bb.display(),
+                    b.arch()
+                )));
             };
             let mut scfg = s.cfg.clone();
             scfg.backbone = d.cfg.clone();
             scfg.freeze_backbone = !cfg.finetune_backbone;
             let mut store = crate::nn::ParamStore::new();
-            let model = crate::model::StaTfm::new(&mut crate::nn::Builder::new(&mut store, device, cfg.seed), &scfg)?;
+            let model = crate::model::StaTfm::new(
+                &mut crate::nn::Builder::new(&mut store, device, cfg.seed),
+                &scfg,
+            )?;
             for (_, p) in b.store.iter() {
-                let id = store.id(&format!("backbone.{}", p.name)).ok_or_else(|| Error::Invalid(format!("backbone tensor {} has no place in sta-tfm", p.name)))?;
+                let id = store.id(&format!("backbone.{}", p.name)).ok_or_else(|| {
+                    Error::Invalid(format!(
+                        "backbone tensor {} has no place in sta-tfm",
+                        p.name
+                    ))
+                })?;
                 store.get_mut(id).value = p.value.clone();
             }
-            m = LoadedModel { model: AnyModel::StaTfm(model), store };
+            m = LoadedModel {
+                model: AnyModel::StaTfm(model),
+                store,
+            };
         } else {
             s.cfg.freeze_backbone = !cfg.finetune_backbone;
             let s2 = s.clone();
@@ -254,7 +291,10 @@ fn model_for(cfg: &TrainConfig, views: usize, frames: usize, device: &Device) ->
     }
     if let AnyModel::Mpl(p) = &m.model {
         if p.cfg.views != views {
-            return Err(Error::Invalid(format!("the dataset has {views} views; the mpl preset {} has {}", cfg.preset, p.cfg.views)));
+            return Err(Error::Invalid(format!(
+                "the dataset has {views} views; the mpl preset {} has {}",
+                cfg.preset, p.cfg.views
+            )));
         }
     }
     if let AnyModel::Dstformer(d) = &mut m.model {
@@ -279,8 +319,18 @@ pub type RepCache = Vec<Vec<f32>>;
 ///
 /// # Errors
 /// On model errors.
-pub fn build_rep_cache(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize, batch_size: usize, budget_gib: f64, what: &str) -> Result<Option<RepCache>> {
-    let AnyModel::StaTfm(s) = &m.model else { return Ok(None) };
+pub fn build_rep_cache(
+    m: &LoadedModel,
+    ws: &[&Window],
+    views: usize,
+    frames: usize,
+    batch_size: usize,
+    budget_gib: f64,
+    what: &str,
+) -> Result<Option<RepCache>> {
+    let AnyModel::StaTfm(s) = &m.model else {
+        return Ok(None);
+    };
     if !s.cfg.freeze_backbone || budget_gib <= 0.0 || ws.is_empty() {
         return Ok(None);
     }
@@ -297,7 +347,10 @@ pub fn build_rep_cache(m: &LoadedModel, ws: &[&Window], views: usize, frames: us
         let b = batch::sta_tfm(chunk, views, frames);
         let mut tape = Tape::new();
         let mut f = Fwd::new(&mut tape, &m.store);
-        let x = f.tape.leaf(Tensor::from_vec(&dev, &[chunk.len() * views, frames, b.x_shape[3], 3], b.x)?, false);
+        let x = f.tape.leaf(
+            Tensor::from_vec(&dev, &[chunk.len() * views, frames, b.x_shape[3], 3], b.x)?,
+            false,
+        );
         let rep = s.backbone.representation(&mut f, x)?; // [B*V, T, J, R]
         out.extend(f.tape.value(rep).to_vec()?.chunks(per).map(|c| c.to_vec()));
         prog.set(out.len());
@@ -307,22 +360,41 @@ pub fn build_rep_cache(m: &LoadedModel, ws: &[&Window], views: usize, frames: us
 
 /// Forward + loss on one batch, from the cached representations `rep` of its
 /// windows when given; returns (tape, loss var, prediction var, param vars).
-fn forward_loss(m: &LoadedModel, b: &Batch, rep: Option<&[&Vec<f32>]>, lambda: f32, dev: &Device) -> Result<(Tape, crate::autograd::Var, crate::autograd::Var, Vec<crate::autograd::Var>)> {
+fn forward_loss(
+    m: &LoadedModel,
+    b: &Batch,
+    rep: Option<&[&Vec<f32>]>,
+    lambda: f32,
+    dev: &Device,
+) -> Result<(
+    Tape,
+    crate::autograd::Var,
+    crate::autograd::Var,
+    Vec<crate::autograd::Var>,
+)> {
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
     let y = match (&m.model, rep) {
         (AnyModel::StaTfm(s), Some(rep)) => {
             let (n, v, t) = (b.x_shape[0], b.x_shape[1], b.x_shape[2]);
             let data: Vec<f32> = rep.iter().flat_map(|r| r.iter().copied()).collect();
-            let r = f.tape.leaf(Tensor::from_vec(dev, &[n * v, t, b.x_shape[3], s.cfg.backbone.dim_rep], data)?, false);
+            let r = f.tape.leaf(
+                Tensor::from_vec(dev, &[n * v, t, b.x_shape[3], s.cfg.backbone.dim_rep], data)?,
+                false,
+            );
             s.forward_from_rep(&mut f, r, &b.mask, n)?
         }
         (model, _) => {
-            let x = f.tape.leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
+            let x = f
+                .tape
+                .leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
             forward_model(model, &mut f, x, b)?
         }
     };
-    let tg = f.tape.leaf(Tensor::from_vec(dev, &b.target_shape, b.target.clone())?, false);
+    let tg = f.tape.leaf(
+        Tensor::from_vec(dev, &b.target_shape, b.target.clone())?,
+        false,
+    );
     let mut loss = f.tape.mpjpe(y, tg, Some(&b.weights))?;
     if lambda > 0.0 && b.target_shape[1] >= 2 {
         let ve = f.tape.mpjve(y, tg, Some(&b.weights))?;
@@ -333,7 +405,12 @@ fn forward_loss(m: &LoadedModel, b: &Batch, rep: Option<&[&Vec<f32>]>, lambda: f
     Ok((tape, loss, y, vars))
 }
 
-fn forward_model(model: &AnyModel, f: &mut Fwd, x: crate::autograd::Var, b: &Batch) -> Result<crate::autograd::Var> {
+fn forward_model(
+    model: &AnyModel,
+    f: &mut Fwd,
+    x: crate::autograd::Var,
+    b: &Batch,
+) -> Result<crate::autograd::Var> {
     Ok(match model {
         AnyModel::StaTfm(s) => s.forward(f, x, &b.mask)?,
         AnyModel::Mpl(p) => {
@@ -348,22 +425,49 @@ fn forward_model(model: &AnyModel, f: &mut Fwd, x: crate::autograd::Var, b: &Bat
 ///
 /// # Errors
 /// On readback or write failures.
-pub fn save_checkpoint(path: &Path, m: &LoadedModel, opt: &AdamW, epoch: usize, cfg: &TrainConfig, scaler: &LossScaler) -> Result<()> {
+pub fn save_checkpoint(
+    path: &Path,
+    m: &LoadedModel,
+    opt: &AdamW,
+    epoch: usize,
+    cfg: &TrainConfig,
+    scaler: &LossScaler,
+) -> Result<()> {
     let mut tensors = m.store.export()?;
     for (id, p) in m.store.iter() {
         if let (Some(mm), Some(vv)) = (&opt.m[id.0], &opt.v[id.0]) {
-            tensors.push((format!("optim.m.{}", p.name), mm.shape().to_vec(), mm.to_vec()?));
-            tensors.push((format!("optim.v.{}", p.name), vv.shape().to_vec(), vv.to_vec()?));
+            tensors.push((
+                format!("optim.m.{}", p.name),
+                mm.shape().to_vec(),
+                mm.to_vec()?,
+            ));
+            tensors.push((
+                format!("optim.v.{}", p.name),
+                vv.shape().to_vec(),
+                vv.to_vec()?,
+            ));
         }
     }
-    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors.iter().map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice())).collect();
+    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors
+        .iter()
+        .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+        .collect();
     let mut meta = m.metadata();
     meta.insert("checkpoint".into(), "true".into());
     meta.insert("step".into(), opt.step.to_string());
     meta.insert("epoch".into(), epoch.to_string());
-    meta.insert("loss_scale".into(), format!("{} {} {}", scaler.scale, scaler.good_steps, scaler.skipped));
-    meta.insert("train_config".into(), serde_json::to_string(cfg).map_err(|e| Error::Invalid(e.to_string()))?);
-    meta.insert("adamw".into(), serde_json::to_string(&opt.cfg).map_err(|e| Error::Invalid(e.to_string()))?);
+    meta.insert(
+        "loss_scale".into(),
+        format!("{} {} {}", scaler.scale, scaler.good_steps, scaler.skipped),
+    );
+    meta.insert(
+        "train_config".into(),
+        serde_json::to_string(cfg).map_err(|e| Error::Invalid(e.to_string()))?,
+    );
+    meta.insert(
+        "adamw".into(),
+        serde_json::to_string(&opt.cfg).map_err(|e| Error::Invalid(e.to_string()))?,
+    );
     weights::write(path, &refs, &meta)
 }
 
@@ -371,21 +475,41 @@ pub fn save_checkpoint(path: &Path, m: &LoadedModel, opt: &AdamW, epoch: usize, 
 ///
 /// # Errors
 /// When the file is not a checkpoint or does not parse.
-pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, AdamW, usize, TrainConfig, LossScaler)> {
+pub fn load_checkpoint(
+    path: &Path,
+    device: &Device,
+) -> Result<(LoadedModel, AdamW, usize, TrainConfig, LossScaler)> {
     let file = weights::read(path)?;
-    let meta_err = |k: &str| Error::Parse { path: path.to_path_buf(), position: format!("metadata {k}"), msg: "missing or malformed (is this a training checkpoint?)".into() };
+    let meta_err = |k: &str| Error::Parse {
+        path: path.to_path_buf(),
+        position: format!("metadata {k}"),
+        msg: "missing or malformed (is this a training checkpoint?)".into(),
+    };
     let get = |k: &str| file.metadata.get(k).ok_or_else(|| meta_err(k));
     let step: u64 = get("step")?.parse().map_err(|_| meta_err("step"))?;
     let epoch: usize = get("epoch")?.parse().map_err(|_| meta_err("epoch"))?;
-    let cfg: TrainConfig = serde_json::from_str(get("train_config")?).map_err(|_| meta_err("train_config"))?;
+    let cfg: TrainConfig =
+        serde_json::from_str(get("train_config")?).map_err(|_| meta_err("train_config"))?;
     let acfg: AdamWConfig = serde_json::from_str(get("adamw")?).map_err(|_| meta_err("adamw"))?;
     // Checkpoints from before mixed precision have no loss scale: start from the config's.
     let scaler = match file.metadata.get("loss_scale") {
-        None => LossScaler { scale: cfg.loss_scale, good_steps: 0, skipped: 0 },
+        None => LossScaler {
+            scale: cfg.loss_scale,
+            good_steps: 0,
+            skipped: 0,
+        },
         Some(v) => {
             let f: Vec<&str> = v.split(' ').collect();
-            match (f.first().and_then(|x| x.parse().ok()), f.get(1).and_then(|x| x.parse().ok()), f.get(2).and_then(|x| x.parse().ok())) {
-                (Some(scale), Some(good_steps), Some(skipped)) if f.len() == 3 => LossScaler { scale, good_steps, skipped },
+            match (
+                f.first().and_then(|x| x.parse().ok()),
+                f.get(1).and_then(|x| x.parse().ok()),
+                f.get(2).and_then(|x| x.parse().ok()),
+            ) {
+                (Some(scale), Some(good_steps), Some(skipped)) if f.len() == 3 => LossScaler {
+                    scale,
+                    good_steps,
+                    skipped,
+                },
                 _ => return Err(meta_err("loss_scale")),
             }
         }
@@ -412,7 +536,15 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(LoadedModel, Ada
 ///
 /// # Errors
 /// On model errors.
-pub fn validate(m: &LoadedModel, ws: &[&Window], cache: Option<&RepCache>, views: usize, frames: usize, batch_size: usize, lambda: f32) -> Result<(f64, crate::eval::metrics::Summary)> {
+pub fn validate(
+    m: &LoadedModel,
+    ws: &[&Window],
+    cache: Option<&RepCache>,
+    views: usize,
+    frames: usize,
+    batch_size: usize,
+    lambda: f32,
+) -> Result<(f64, crate::eval::metrics::Summary)> {
     let dev = crate::eval::predict::device_of(m);
     let (mut loss_sum, mut n) = (0.0f64, 0usize);
     let mono = matches!(m.model, AnyModel::Dstformer(_));
@@ -424,12 +556,18 @@ pub fn validate(m: &LoadedModel, ws: &[&Window], cache: Option<&RepCache>, views
         if b.x_shape[0] == 0 {
             continue;
         }
-        let rep: Option<Vec<&Vec<f32>>> = cache.map(|c| c[k * batch_size.max(1)..][..chunk.len()].iter().collect());
+        let rep: Option<Vec<&Vec<f32>>> =
+            cache.map(|c| c[k * batch_size.max(1)..][..chunk.len()].iter().collect());
         let (tape, loss, y, _) = forward_loss(m, &b, rep.as_deref(), lambda, &dev)?;
         loss_sum += tape.value(loss).to_vec()?[0] as f64 * chunk.len() as f64;
         n += chunk.len();
         if !mono {
-            preds.extend(tape.value(y).to_vec()?.chunks(frames * crate::data::skeleton::J * 3).map(|c| c.to_vec()));
+            preds.extend(
+                tape.value(y)
+                    .to_vec()?
+                    .chunks(frames * crate::data::skeleton::J * 3)
+                    .map(|c| c.to_vec()),
+            );
         }
     }
     if mono {
@@ -443,15 +581,43 @@ pub fn validate(m: &LoadedModel, ws: &[&Window], cache: Option<&RepCache>, views
 ///
 /// # Errors
 /// On data, model or I/O errors, or a diverged loss.
-pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resume: Option<&Path>, stop_after: Option<usize>) -> Result<TrainResult> {
-    std::fs::create_dir_all(out).map_err(|err| Error::Io { path: out.to_path_buf(), err })?;
+pub fn train(
+    cfg: &TrainConfig,
+    ds: &Dataset,
+    out: &Path,
+    device: &Device,
+    resume: Option<&Path>,
+    stop_after: Option<usize>,
+) -> Result<TrainResult> {
+    std::fs::create_dir_all(out).map_err(|err| Error::Io {
+        path: out.to_path_buf(),
+        err,
+    })?;
     let (views, frames) = (ds.manifest.rig.views, ds.manifest.rig.window);
     let (mut model, mut opt, start_epoch, cfg, mut scaler) = match resume {
         Some(p) => load_checkpoint(p, device)?,
         None => {
             let m = model_for(cfg, views, frames, device)?;
-            let o = AdamW::new(AdamWConfig { lr: cfg.lr, weight_decay: cfg.weight_decay, max_grad_norm: cfg.clip, ..Default::default() }, &m.store);
-            (m, o, 0, cfg.clone(), LossScaler { scale: cfg.loss_scale, good_steps: 0, skipped: 0 })
+            let o = AdamW::new(
+                AdamWConfig {
+                    lr: cfg.lr,
+                    weight_decay: cfg.weight_decay,
+                    max_grad_norm: cfg.clip,
+                    ..Default::default()
+                },
+                &m.store,
+            );
+            (
+                m,
+                o,
+                0,
+                cfg.clone(),
+                LossScaler {
+                    scale: cfg.loss_scale,
+                    good_steps: 0,
+                    skipped: 0,
+                },
+            )
         }
     };
     let _mixed = MixedGuard::new(cfg.precision, device)?;
@@ -465,25 +631,63 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
         val_ws.truncate(n);
     }
     if train_ws.is_empty() {
-        return Err(Error::Invalid(format!("{}: no training windows", ds.dir.display())));
+        return Err(Error::Invalid(format!(
+            "{}: no training windows",
+            ds.dir.display()
+        )));
     }
     let steps_per_epoch = train_ws.len().div_ceil(cfg.batch) as u64;
-    let sched = Cosine { lr: cfg.lr, min_lr: cfg.min_lr, total_steps: steps_per_epoch * cfg.epochs as u64 };
+    let sched = Cosine {
+        lr: cfg.lr,
+        min_lr: cfg.min_lr,
+        total_steps: steps_per_epoch * cfg.epochs as u64,
+    };
     let (best, latest) = (out.join("best.safetensors"), out.join("latest.safetensors"));
     let log_path = out.join("log.jsonl");
-    let mut log: Vec<EpochLog> = read_log(&log_path).into_iter().filter(|l| l.epoch < start_epoch).collect();
-    let mut best_val = log.iter().map(|l| l.val_p_mpjpe_mm).fold(f64::INFINITY, f64::min);
+    let mut log: Vec<EpochLog> = read_log(&log_path)
+        .into_iter()
+        .filter(|l| l.epoch < start_epoch)
+        .collect();
+    let mut best_val = log
+        .iter()
+        .map(|l| l.val_p_mpjpe_mm)
+        .fold(f64::INFINITY, f64::min);
     let mut steps_csv = open_append(&out.join("steps.csv"), start_epoch == 0)?;
     let val_refs: Vec<&Window> = val_ws.iter().collect();
     let train_refs: Vec<&Window> = train_ws.iter().collect();
-    let train_cache = build_rep_cache(&model, &train_refs, views, frames, cfg.batch, cfg.cache_backbone_gib, "training windows")?;
-    let val_cache = if train_cache.is_some() { build_rep_cache(&model, &val_refs, views, frames, cfg.batch, cfg.cache_backbone_gib, "validation windows")? } else { None };
+    let train_cache = build_rep_cache(
+        &model,
+        &train_refs,
+        views,
+        frames,
+        cfg.batch,
+        cfg.cache_backbone_gib,
+        "training windows",
+    )?;
+    let val_cache = if train_cache.is_some() {
+        build_rep_cache(
+            &model,
+            &val_refs,
+            views,
+            frames,
+            cfg.batch,
+            cfg.cache_backbone_gib,
+            "validation windows",
+        )?
+    } else {
+        None
+    };
     let end_epoch = stop_after.map_or(cfg.epochs, |s| (start_epoch + s).min(cfg.epochs));
     for epoch in start_epoch..end_epoch {
         let t0 = std::time::Instant::now();
         let mut order: Vec<usize> = (0..train_ws.len()).collect();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64)));
-        let mut prog = Progress::new(&format!("epoch {}/{}", epoch + 1, cfg.epochs), steps_per_epoch as usize);
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64),
+        ));
+        let mut prog = Progress::new(
+            &format!("epoch {}/{}", epoch + 1, cfg.epochs),
+            steps_per_epoch as usize,
+        );
         let (mut loss_sum, mut seen) = (0.0f64, 0usize);
         for (k, idx) in order.chunks(cfg.batch).enumerate() {
             let ws: Vec<&Window> = idx.iter().map(|&i| &train_ws[i]).collect();
@@ -492,12 +696,17 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
                 continue;
             }
             opt.cfg.lr = sched.at(opt.step);
-            let rep: Option<Vec<&Vec<f32>>> = train_cache.as_ref().map(|c| idx.iter().map(|&i| &c[i]).collect());
-            let (tape, loss, _, vars) = forward_loss(&model, &b, rep.as_deref(), cfg.lambda, device)?;
+            let rep: Option<Vec<&Vec<f32>>> = train_cache
+                .as_ref()
+                .map(|c| idx.iter().map(|&i| &c[i]).collect());
+            let (tape, loss, _, vars) =
+                forward_loss(&model, &b, rep.as_deref(), cfg.lambda, device)?;
             let l = if mixed {
                 // Gradients of S * loss, so small ones survive f16; the optimizer divides by S.
-                let grads = tape.backward_with(&[(loss, Tensor::full(device, &[1], scaler.scale))])?;
-                let gsq = opt.step_scaled(&mut model.store, &vars, &grads, Some(1.0 / scaler.scale))?;
+                let grads =
+                    tape.backward_with(&[(loss, Tensor::full(device, &[1], scaler.scale))])?;
+                let gsq =
+                    opt.step_scaled(&mut model.store, &vars, &grads, Some(1.0 / scaler.scale))?;
                 let l = tape.value(loss).to_vec()?[0];
                 if !scaler.update(gsq.to_vec()?[0]) {
                     opt.step -= 1; // the kernels skipped this step
@@ -514,15 +723,35 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
             loss_sum += l as f64 * ws.len() as f64;
             seen += ws.len();
             let _ = writeln!(steps_csv, "{},{},{l},{}", opt.step, epoch + 1, opt.cfg.lr);
-            prog.info = format!("loss {:.4} ({:.1} windows/s)", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64());
+            prog.info = format!(
+                "loss {:.4} ({:.1} windows/s)",
+                loss_sum / seen as f64,
+                seen as f64 / t0.elapsed().as_secs_f64()
+            );
             if mixed {
-                let _ = write!(prog.info, ", loss scale {} ({} steps skipped)", scaler.scale, scaler.skipped);
+                let _ = write!(
+                    prog.info,
+                    ", loss scale {} ({} steps skipped)",
+                    scaler.scale, scaler.skipped
+                );
             }
             prog.set(k + 1);
         }
         let _ = steps_csv.flush();
         let train_secs = t0.elapsed().as_secs_f64();
-        let (val_loss, summary) = if val_refs.is_empty() { (f64::NAN, Default::default()) } else { validate(&model, &val_refs, val_cache.as_ref(), views, frames, cfg.batch, cfg.lambda)? };
+        let (val_loss, summary) = if val_refs.is_empty() {
+            (f64::NAN, Default::default())
+        } else {
+            validate(
+                &model,
+                &val_refs,
+                val_cache.as_ref(),
+                views,
+                frames,
+                cfg.batch,
+                cfg.lambda,
+            )?
+        };
         let entry = EpochLog {
             epoch,
             step: opt.step,
@@ -549,7 +778,10 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
             save_checkpoint(&best, &model, &opt, epoch + 1, &cfg, &scaler)?;
         }
         log.push(entry);
-        let lines: String = log.iter().map(|l| serde_json::to_string(l).unwrap() + "\n").collect();
+        let lines: String = log
+            .iter()
+            .map(|l| serde_json::to_string(l).unwrap() + "\n")
+            .collect();
         weights::write_atomic(&log_path, lines.as_bytes())?;
         let _ = plot_losses(out);
     }
@@ -557,18 +789,31 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, out: &Path, device: &Device, resum
 }
 
 fn open_append(path: &Path, fresh: bool) -> Result<std::fs::File> {
-    let io = |err| Error::Io { path: path.to_path_buf(), err };
+    let io = |err| Error::Io {
+        path: path.to_path_buf(),
+        err,
+    };
     if fresh {
         let mut f = std::fs::File::create(path).map_err(io)?;
         writeln!(f, "step,epoch,loss,lr").map_err(io)?;
         Ok(f)
     } else {
-        std::fs::OpenOptions::new().append(true).create(true).open(path).map_err(io)
+        std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(path)
+            .map_err(io)
     }
 }
 
 fn read_log(path: &Path) -> Vec<EpochLog> {
-    std::fs::read_to_string(path).map(|s| s.lines().filter_map(|l| serde_json::from_str(l).ok()).collect()).unwrap_or_default()
+    std::fs::read_to_string(path)
+        .map(|s| {
+            s.lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// Draw `loss_curve.png` from `steps.csv` and `log.jsonl` in `dir`.
@@ -577,17 +822,42 @@ fn read_log(path: &Path) -> Vec<EpochLog> {
 /// When the picture cannot be written.
 pub fn plot_losses(dir: &Path) -> Result<()> {
     let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap_or_default();
-    let pts: Vec<(f64, f64)> = steps.lines().skip(1).filter_map(|l| {
-        let v: Vec<&str> = l.split(',').collect();
-        Some((v.first()?.parse().ok()?, v.get(2)?.parse().ok()?))
-    }).collect();
+    let pts: Vec<(f64, f64)> = steps
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            Some((v.first()?.parse().ok()?, v.get(2)?.parse().ok()?))
+        })
+        .collect();
     // A running mean over 20 steps makes the trend readable.
-    let smooth: Vec<(f64, f64)> = pts.iter().enumerate().map(|(i, p)| {
-        let lo = i.saturating_sub(19);
-        (p.0, pts[lo..=i].iter().map(|q| q.1).sum::<f64>() / (i - lo + 1) as f64)
-    }).collect();
+    let smooth: Vec<(f64, f64)> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let lo = i.saturating_sub(19);
+            (
+                p.0,
+                pts[lo..=i].iter().map(|q| q.1).sum::<f64>() / (i - lo + 1) as f64,
+            )
+        })
+        .collect();
     let log = read_log(&dir.join("log.jsonl"));
-    let val: Vec<(f64, f64)> = log.iter().filter(|l| l.val_loss.is_finite()).map(|l| (l.step as f64, l.val_loss)).collect();
-    let series = vec![("train (mean of 20)", crate::viz::BLUE, smooth), ("validation", crate::viz::ORANGE, val)];
-    crate::viz::line_plot(&series, 900, 500, "LOSS (MPJPE + LAMBDA MPJVE) PER STEP", true).save_png(&dir.join("loss_curve.png"))
+    let val: Vec<(f64, f64)> = log
+        .iter()
+        .filter(|l| l.val_loss.is_finite())
+        .map(|l| (l.step as f64, l.val_loss))
+        .collect();
+    let series = vec![
+        ("train (mean of 20)", crate::viz::BLUE, smooth),
+        ("validation", crate::viz::ORANGE, val),
+    ];
+    crate::viz::line_plot(
+        &series,
+        900,
+        500,
+        "LOSS (MPJPE + LAMBDA MPJVE) PER STEP",
+        true,
+    )
+    .save_png(&dir.join("loss_curve.png"))
 }

@@ -16,6 +16,8 @@ impl Cosine {
             return self.lr;
         }
         let p = (step.min(self.total_steps - 1) as f64) / ((self.total_steps - 1) as f64);
-        (self.min_lr as f64 + 0.5 * (self.lr - self.min_lr) as f64 * (1.0 + (std::f64::consts::PI * p).cos())) as f32
+        (self.min_lr as f64
+            + 0.5 * (self.lr - self.min_lr) as f64 * (1.0 + (std::f64::consts::PI * p).cos()))
+            as f32
     }
 }

@@ -29,7 +29,9 @@ pub fn gpu() -> Option<Device> {
 pub fn rand_vec(seed: u64, n: usize, lo: f64, hi: f64) -> Vec<f64> {
     use rand::{Rng, SeedableRng};
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| r.random_range(lo..hi) as f32 as f64).collect()
+    (0..n)
+        .map(|_| r.random_range(lo..hi) as f32 as f64)
+        .collect()
 }
 
 pub fn f32s(v: &[f64]) -> Vec<f32> {
@@ -44,10 +46,19 @@ pub fn assert_close(what: &str, got: &[f64], want: &[f64], atol: f64, rtol: f64)
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let allowed = atol + rtol * w.abs();
         if !((g - w).abs() <= allowed) {
-            bad.push(format!("[{i}] got {g:.10e} want {w:.10e} diff {:.3e} > {allowed:.3e}", (g - w).abs()));
+            bad.push(format!(
+                "[{i}] got {g:.10e} want {w:.10e} diff {:.3e} > {allowed:.3e}",
+                (g - w).abs()
+            ));
         }
     }
-    assert!(bad.is_empty(), "{what}: {} of {} mismatch:\n  {}", bad.len(), got.len(), bad.iter().take(8).cloned().collect::<Vec<_>>().join("\n  "));
+    assert!(
+        bad.is_empty(),
+        "{what}: {} of {} mismatch:\n  {}",
+        bad.len(),
+        got.len(),
+        bad.iter().take(8).cloned().collect::<Vec<_>>().join("\n  ")
+    );
 }
 
 /// Serialises the GPU tests of one binary (lavapipe habit from wgpu's CI, and
