@@ -11,6 +11,7 @@ pub mod error;
 pub mod eval;
 pub mod gpu;
 pub mod infer;
+pub mod io;
 pub mod linalg;
 pub mod model;
 pub mod nn;

@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use sta_tfm::io::tensors;
 use sta_tfm::model::{run, LoadedModel};
-use sta_tfm::nn::weights;
 use sta_tfm::selftest::{self, CaseResult};
 use sta_tfm::Device;
 use std::collections::HashMap;
@@ -413,7 +413,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let dev = open_device(device.as_deref())?;
             let m = LoadedModel::load(&wpath, &dev)?;
-            let inputs = weights::read(&input)?;
+            let inputs = tensors::read(&input)?;
             let outs = run::forward(&m, &inputs, &input)?;
             let refs: Vec<(String, Vec<usize>, &[f32])> = outs
                 .iter()
@@ -423,7 +423,7 @@ fn run(cli: Cli) -> Result<()> {
                 ("arch".to_string(), m.arch().to_string()),
                 ("device".to_string(), dev.name()),
             ]);
-            weights::write(&output, &refs, &meta)?;
+            tensors::write(&output, &refs, &meta)?;
             for (n, s, _) in &outs {
                 println!("{n}: {s:?}");
             }

@@ -139,7 +139,7 @@ impl Canvas {
     /// # Errors
     /// When encoding or writing fails.
     pub fn save_png(&self, path: &Path) -> Result<()> {
-        crate::nn::weights::write_atomic(path, &self.png_bytes()?)
+        crate::io::write_atomic(path, &self.png_bytes()?)
     }
 }
 

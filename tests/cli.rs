@@ -72,8 +72,8 @@ fn forward_reproduces_the_motionbert_fixture() {
         .arg(&out));
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("rep: [2, 27, 17, 128]"));
-    let got = sta_tfm::nn::weights::read(&out).unwrap();
-    let want = sta_tfm::nn::weights::read(&fx("dstformer_small_io.safetensors")).unwrap();
+    let got = sta_tfm::io::tensors::read(&out).unwrap();
+    let want = sta_tfm::io::tensors::read(&fx("dstformer_small_io.safetensors")).unwrap();
     for k in ["rep", "out"] {
         let e = got.tensors[k]
             .data

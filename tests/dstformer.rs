@@ -5,8 +5,8 @@
 mod common;
 
 use sta_tfm::autograd::Tape;
+use sta_tfm::io::tensors;
 use sta_tfm::model::{Dstformer, DstformerConfig};
-use sta_tfm::nn::weights;
 use sta_tfm::nn::{Builder, Fwd, ParamStore};
 use sta_tfm::{Device, Tensor};
 use std::path::Path;
@@ -19,7 +19,7 @@ fn fixture(name: &str) -> std::path::PathBuf {
 
 fn load(dev: &Device) -> (Dstformer, ParamStore) {
     let path = fixture("dstformer_small_weights.safetensors");
-    let file = weights::read(&path).unwrap();
+    let file = tensors::read(&path).unwrap();
     let cfg = DstformerConfig::from_metadata(&file.metadata, "").unwrap();
     assert_eq!(
         (cfg.dim_feat, cfg.dim_rep, cfg.depth, cfg.num_heads),
@@ -48,7 +48,7 @@ fn devices() -> Vec<Device> {
 #[test]
 fn forward_matches_motionbert() {
     let _serial = common::serial();
-    let io = weights::read(&fixture("dstformer_small_io.safetensors")).unwrap();
+    let io = tensors::read(&fixture("dstformer_small_io.safetensors")).unwrap();
     for dev in devices() {
         let (model, store) = load(&dev);
         let input = &io.tensors["input"];
@@ -81,8 +81,8 @@ fn forward_matches_motionbert() {
 #[test]
 fn backward_matches_pytorch_autograd() {
     let _serial = common::serial();
-    let io = weights::read(&fixture("dstformer_small_io.safetensors")).unwrap();
-    let gr = weights::read(&fixture("dstformer_small_grads.safetensors")).unwrap();
+    let io = tensors::read(&fixture("dstformer_small_io.safetensors")).unwrap();
+    let gr = tensors::read(&fixture("dstformer_small_grads.safetensors")).unwrap();
     for dev in devices() {
         let (model, store) = load(&dev);
         let input = &io.tensors["input"];

@@ -285,8 +285,8 @@ fn resume_case(cfg: TrainConfig, tag: &str) {
         "the loss curve after resuming differs"
     );
     let (wa, wb) = (
-        sta_tfm::nn::weights::read(&a.join("latest.safetensors")).unwrap(),
-        sta_tfm::nn::weights::read(&b.join("latest.safetensors")).unwrap(),
+        sta_tfm::io::tensors::read(&a.join("latest.safetensors")).unwrap(),
+        sta_tfm::io::tensors::read(&b.join("latest.safetensors")).unwrap(),
     );
     for (k, t) in &wa.tensors {
         assert_eq!(t.data, wb.tensors[k].data, "{k} differs");
@@ -436,7 +436,7 @@ fn mixed_precision_training_learns_and_recovers_from_overflow() {
         "{} -> {after}",
         before.p_mpjpe.mean
     );
-    let ck = sta_tfm::nn::weights::read(&r.latest).unwrap();
+    let ck = sta_tfm::io::tensors::read(&r.latest).unwrap();
     let f: Vec<f64> = ck.metadata["loss_scale"]
         .split(' ')
         .map(|x| x.parse().unwrap())

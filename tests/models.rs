@@ -427,7 +427,7 @@ fn tempdir() -> std::path::PathBuf {
 
 #[test]
 fn loading_errors_say_what_is_wrong() {
-    use sta_tfm::nn::weights;
+    use sta_tfm::io::tensors;
     let dir = tempdir();
     let m = LoadedModel::init("mpl", "tiny", &Device::Cpu, 22).unwrap();
     let mut tensors = m.store.export().unwrap();
@@ -438,7 +438,7 @@ fn loading_errors_say_what_is_wrong() {
             .iter()
             .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
             .collect();
-        weights::write(&p, &refs, &meta).unwrap();
+        tensors::write(&p, &refs, &meta).unwrap();
         p
     };
     let load_err =
@@ -502,7 +502,7 @@ fn loading_errors_say_what_is_wrong() {
         .iter()
         .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
         .collect();
-    weights::write(&dir.join("noarch.safetensors"), &refs, &no_arch).unwrap();
+    tensors::write(&dir.join("noarch.safetensors"), &refs, &no_arch).unwrap();
     assert!(load_err(&dir.join("noarch.safetensors")).contains("arch"));
 }
 

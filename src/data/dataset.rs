@@ -14,7 +14,7 @@ use crate::data::motion::Motion3d;
 use crate::data::rig::{self, RigConfig, Window};
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
-use crate::nn::weights;
+use crate::io::tensors;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -194,7 +194,7 @@ pub fn write(
         windows,
     };
     let json = serde_json::to_string_pretty(&m).map_err(|e| Error::Invalid(e.to_string()))?;
-    weights::write_atomic(&out.join("dataset.json"), json.as_bytes())?;
+    crate::io::write_atomic(&out.join("dataset.json"), json.as_bytes())?;
     Ok(m)
 }
 
@@ -229,7 +229,7 @@ fn write_shard(path: &Path, ws: &[Window], cfg: &RigConfig) -> Result<()> {
         .map(|(a, b, c)| (a.clone(), b.clone(), c.as_slice()))
         .collect();
     let meta = HashMap::from([("format".to_string(), "sta-tfm-dataset-1".to_string())]);
-    weights::write(path, &refs, &meta)
+    tensors::write(path, &refs, &meta)
 }
 
 /// An opened dataset.
@@ -271,7 +271,7 @@ impl Dataset {
         let mut out = Vec::new();
         for name in self.manifest.shards.get(&split).into_iter().flatten() {
             let path = self.dir.join(name);
-            let f = weights::read(&path)?;
+            let f = tensors::read(&path)?;
             let get = |k: &str, per: usize| -> Result<&[f32]> {
                 let tns = f.tensors.get(k).ok_or_else(|| Error::Parse {
                     path: path.clone(),

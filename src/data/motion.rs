@@ -474,7 +474,7 @@ pub fn load_amc(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
 /// # Errors
 /// On a missing tensor or wrong shape.
 pub fn load_safetensors(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
-    let f = crate::nn::weights::read(path)?;
+    let f = crate::io::tensors::read(path)?;
     let t = f.tensors.get("joints3d").ok_or_else(|| Error::Parse {
         path: path.to_path_buf(),
         position: "tensors".into(),

@@ -264,8 +264,8 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         "noise.png",
     )?;
     md.insert_str(0, &format!("# Experiments\n\nDataset: {} (test split, non-overlapping windows). Plots: cameras.png, noise.png.\n", ds.dir.display()));
-    crate::nn::weights::write_atomic(&out.join("RESULTS.md"), md.as_bytes())?;
-    crate::nn::weights::write_atomic(
+    crate::io::write_atomic(&out.join("RESULTS.md"), md.as_bytes())?;
+    crate::io::write_atomic(
         &out.join("results.json"),
         serde_json::to_string_pretty(&all)
             .unwrap_or_default()

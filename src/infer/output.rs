@@ -9,7 +9,6 @@ use crate::data::skeleton::{h36m, H36M_NAMES, J};
 use crate::error::{Error, Result};
 use crate::infer::angles;
 use crate::infer::lift::Lifted;
-use crate::nn::weights;
 use std::fmt::Write;
 use std::path::Path;
 
@@ -93,7 +92,7 @@ pub enum Scaling {
 /// by [`PoseWriter::finish`]; a crash or an error leaves no partial output.
 #[derive(Debug)]
 pub struct PoseWriter {
-    file: weights::AtomicFile,
+    file: crate::io::AtomicFile,
     fmt: OutFormat,
     frames: usize,
     fps: f64,
@@ -123,7 +122,7 @@ impl PoseWriter {
         scaling: Scaling,
         with_angles: bool,
     ) -> Result<PoseWriter> {
-        let mut file = weights::AtomicFile::create(path)?;
+        let mut file = crate::io::AtomicFile::create(path)?;
         let units = match scaling {
             Scaling::Height(_) => "m",
             Scaling::Fixed(s) if s == 1.0 => "normalised",

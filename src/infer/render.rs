@@ -158,7 +158,7 @@ pub fn render_frames(
                     p.set(k + 1);
                 }
             }
-            crate::nn::weights::write_atomic(out, &bytes)
+            crate::io::write_atomic(out, &bytes)
         }
         "png" => {
             let tiles: Vec<Canvas> = shown

@@ -3,9 +3,9 @@
 //! the metadata), and saved the same way (atomically).
 
 use crate::error::{Error, Result};
+use crate::io::tensors::{self, TensorFile};
 use crate::model::config::{DstformerConfig, MplConfig, StaTfmConfig};
 use crate::model::{Dstformer, Mpl, StaTfm};
-use crate::nn::weights::{self, TensorFile};
 use crate::nn::{Builder, ParamStore};
 use crate::tensor::Device;
 use std::collections::HashMap;
@@ -61,7 +61,7 @@ impl LoadedModel {
     /// When the file cannot be read or parsed, its `arch` is unknown, or its
     /// tensors do not match the config (all mismatches are listed).
     pub fn load(path: &Path, device: &Device) -> Result<Self> {
-        let file = weights::read(path)?;
+        let file = tensors::read(path)?;
         Self::from_file(&file, path, device)
     }
 
@@ -71,7 +71,7 @@ impl LoadedModel {
     /// As [`LoadedModel::load`].
     pub fn from_bytes(bytes: &[u8], name: &str, device: &Device) -> Result<Self> {
         let path = Path::new(name);
-        let file = weights::parse(path, bytes)?;
+        let file = tensors::parse(path, bytes)?;
         Self::from_file(&file, path, device)
     }
 
@@ -141,6 +141,6 @@ impl LoadedModel {
             .collect();
         let mut meta = self.metadata();
         meta.extend(extra.iter().map(|(k, v)| (k.clone(), v.clone())));
-        weights::write(path, &refs, &meta)
+        tensors::write(path, &refs, &meta)
     }
 }

@@ -3,8 +3,8 @@
 
 use crate::autograd::Tape;
 use crate::error::{Error, Result};
+use crate::io::TensorFile;
 use crate::model::file::{AnyModel, LoadedModel};
-use crate::nn::weights::TensorFile;
 use crate::nn::Fwd;
 use crate::tensor::{Device, Tensor};
 use std::fmt::Write;

@@ -1,8 +1,7 @@
-//! Layers, the parameter store and weights files.
+//! Layers and the parameter store.
 
 pub mod layers;
 pub mod params;
-pub mod weights;
 
 pub use layers::{
     Attention, AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock,

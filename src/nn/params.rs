@@ -117,13 +117,9 @@ impl ParamStore {
     ///
     /// # Errors
     /// When any name or shape does not match.
-    pub fn load(
-        &mut self,
-        file: &crate::nn::weights::TensorFile,
-        source: &std::path::Path,
-    ) -> Result<()> {
+    pub fn load(&mut self, file: &crate::io::TensorFile, source: &std::path::Path) -> Result<()> {
         let strip = |n: &str| n.strip_prefix("module.").unwrap_or(n).to_string();
-        let given: HashMap<String, &crate::nn::weights::RawTensor> =
+        let given: HashMap<String, &crate::io::RawTensor> =
             file.tensors.iter().map(|(n, t)| (strip(n), t)).collect();
         let (mut missing, mut shapes) = (Vec::new(), Vec::new());
         for p in &self.params {

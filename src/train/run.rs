@@ -8,8 +8,8 @@ use crate::autograd::Tape;
 use crate::data::dataset::{Dataset, Split};
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
+use crate::io::tensors;
 use crate::model::{AnyModel, LoadedModel};
-use crate::nn::weights;
 use crate::nn::Fwd;
 use crate::ops::adamw::AdamWConfig;
 use crate::progress::Progress;
@@ -468,7 +468,7 @@ pub fn save_checkpoint(
         "adamw".into(),
         serde_json::to_string(&opt.cfg).map_err(|e| Error::Invalid(e.to_string()))?,
     );
-    weights::write(path, &refs, &meta)
+    tensors::write(path, &refs, &meta)
 }
 
 /// Load a checkpoint: (model, optimizer, epochs done, train config, loss scaler).
@@ -479,7 +479,7 @@ pub fn load_checkpoint(
     path: &Path,
     device: &Device,
 ) -> Result<(LoadedModel, AdamW, usize, TrainConfig, LossScaler)> {
-    let file = weights::read(path)?;
+    let file = tensors::read(path)?;
     let meta_err = |k: &str| Error::Parse {
         path: path.to_path_buf(),
         position: format!("metadata {k}"),
@@ -782,7 +782,7 @@ pub fn train(
             .iter()
             .map(|l| serde_json::to_string(l).unwrap() + "\n")
             .collect();
-        weights::write_atomic(&log_path, lines.as_bytes())?;
+        crate::io::write_atomic(&log_path, lines.as_bytes())?;
         let _ = plot_losses(out);
     }
     Ok(TrainResult { best, latest, log })
