@@ -35,11 +35,7 @@ impl Progress {
     /// Report `done` steps.
     pub fn set(&mut self, done: usize) {
         let now = Instant::now();
-        let decile = if self.total > 0 {
-            done * 10 / self.total
-        } else {
-            10
-        };
+        let decile = (done * 10).checked_div(self.total).unwrap_or(10);
         let finished = done >= self.total;
         if self.tty {
             if now.duration_since(self.last).as_millis() < 100 && !finished {
@@ -58,11 +54,9 @@ impl Progress {
             0.0
         };
         let width = 30;
-        let fill = if self.total > 0 {
-            (done * width / self.total).min(width)
-        } else {
-            width
-        };
+        let fill = (done * width)
+            .checked_div(self.total)
+            .map_or(width, |f| f.min(width));
         let bar: String = "#".repeat(fill) + &".".repeat(width - fill);
         let line = format!(
             "{} [{bar}] {done}/{} {rate:.1}/s, {el:.0}s elapsed, ~{left:.0}s left {}",

@@ -53,7 +53,9 @@ pub fn compare(got: &[f32], want: &[f64], tol: Tolerance) -> (f64, f64, bool, Ve
         let g = g as f64;
         let err = (g - w).abs();
         let allowed = tol.atol + tol.rtol * w.abs();
-        if !(err <= allowed) {
+        // NaN compares false, so a NaN error fails too.
+        let within = err <= allowed;
+        if !within {
             ok = false;
             if bad.len() < 5 {
                 bad.push(format!(
@@ -366,8 +368,11 @@ pub fn matmul_grads_ref(
     (da, db, dbias)
 }
 
+/// A binary case: the two operand shapes, the op, and its (atol, rtol).
+type BinaryCase = (&'static [usize], &'static [usize], BinaryOp, f32, f32);
+
 fn elementwise_cases(c: &mut Ctx) -> Result<()> {
-    let cases: [(&[usize], &[usize], BinaryOp, f32, f32); 7] = [
+    let cases: [BinaryCase; 7] = [
         (&[17, 65], &[65], BinaryOp::Add, 1.0, 1.0),
         (&[2, 3, 17, 5], &[3, 1, 5], BinaryOp::Mul, 1.0, 1.0),
         (&[3, 243], &[3, 243], BinaryOp::Sub, 1.0, 1.0),
@@ -640,9 +645,7 @@ fn attention_cases(c: &mut Ctx, name: &'static str) -> Result<()> {
                 .map(|r| {
                     let o = r / (len * inner);
                     // The first group is fully masked (its rows must come out zero); elsewhere ~30% masked.
-                    if o == 0 && r % inner == 0 {
-                        0.0
-                    } else if c.rng.random_bool(0.3) {
+                    if (o == 0 && r % inner == 0) || c.rng.random_bool(0.3) {
                         0.0
                     } else {
                         1.0

@@ -265,14 +265,11 @@ pub fn panel_3d_over(
     c
 }
 
+/// One line of a plot: its legend label, its RGB colour and its (x, y) points.
+pub type Series<'a> = (&'a str, [u8; 3], Vec<(f64, f64)>);
+
 /// A line plot of one or more series (x, y), with axis ticks labelled.
-pub fn line_plot(
-    series: &[(&str, [u8; 3], Vec<(f64, f64)>)],
-    w: usize,
-    h: usize,
-    title: &str,
-    log_y: bool,
-) -> Canvas {
+pub fn line_plot(series: &[Series], w: usize, h: usize, title: &str, log_y: bool) -> Canvas {
     let mut c = Canvas::new(w, h, WHITE);
     let (l, r, t, b) = (70usize, 20usize, 40usize, 40usize);
     let fy = |y: f64| if log_y { y.max(1e-12).log10() } else { y };

@@ -87,7 +87,7 @@ fn gelu_tanh_scale() {
         let dy = rand_vec(2, 200, -1.0, 1.0);
         let f = |i: &[Vec<f64>]| unary::cpu::forward(&i[0], op);
         let saved = if matches!(op, UnaryOp::Tanh | UnaryOp::Exp) {
-            f(&[x.clone()])
+            f(std::slice::from_ref(&x))
         } else {
             x.clone()
         };
@@ -344,7 +344,7 @@ fn permute_concat_slice_sum() {
         y
     };
     let an = v64(&copy::permute(&t(&out, &dy), &copy::inverse_perm(&perm)).unwrap());
-    check("permute", &[x.clone()], 0, &dy, &an, &f, false);
+    check("permute", std::slice::from_ref(&x), 0, &dy, &an, &f, false);
     // slice: the backward is unslice.
     // y = x[:, :, 1..3, :] in f64.
     let plan = copy::Copy {
@@ -361,7 +361,7 @@ fn permute_concat_slice_sum() {
     };
     let dy = rand_vec(24, 2 * 3 * 2 * 2, -1.0, 1.0);
     let an = v64(&copy::unslice(&t(&[2, 3, 2, 2], &dy), &shape, 2, 1).unwrap());
-    check("slice", &[x.clone()], 0, &dy, &an, &f, false);
+    check("slice", std::slice::from_ref(&x), 0, &dy, &an, &f, false);
     // sum: the backward broadcasts the upstream scalar.
     let s = reduce::sum(&xt).unwrap();
     assert!((s.to_vec().unwrap()[0] as f64 - x.iter().sum::<f64>()).abs() < 1e-5);

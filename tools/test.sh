@@ -2,7 +2,8 @@
 # The project's test command (README, .ci/run). Ensures a Vulkan driver is
 # present (installs Debian's lavapipe, mesa-vulkan-drivers, when running as
 # root and none is found), then runs the whole suite with the GPU required,
-# so GPU tests fail instead of skipping when the driver is missing.
+# so GPU tests fail instead of skipping when the driver is missing. Formatting
+# (cargo fmt --check) and lints (clippy, warnings as errors) are part of it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -28,5 +29,8 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "${XDG_RUNTIME_DIR}" ]; then
 fi
 export STA_TFM_REQUIRE_GPU=1
 
+# Formatting and lints first: they are cheap and fail fast.
+cargo fmt --check
+cargo clippy --all-targets -- -D warnings
 cargo build --release --all-targets
 cargo test --release

@@ -239,14 +239,12 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
                     }
                 }
             },
-            "hierarchy" => {
-                if toks[0] != "begin" && toks[0] != "end" {
-                    children.push((
-                        ln,
-                        toks[0].to_string(),
-                        toks[1..].iter().map(|s| s.to_string()).collect(),
-                    ));
-                }
+            "hierarchy" if toks[0] != "begin" && toks[0] != "end" => {
+                children.push((
+                    ln,
+                    toks[0].to_string(),
+                    toks[1..].iter().map(|s| s.to_string()).collect(),
+                ));
             }
             _ => {}
         }

@@ -244,7 +244,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         ("triangulation", crate::viz::GREEN),
     ];
     let plot = |rows: &[Row], n: usize, title: &str, file: &str| -> Result<()> {
-        let s: Vec<(&str, [u8; 3], Vec<(f64, f64)>)> = colours
+        let s: Vec<crate::viz::Series> = colours
             .iter()
             .map(|(m, c)| (*m, *c, series_of(rows, m, n)))
             .filter(|s| !s.2.is_empty())

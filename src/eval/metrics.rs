@@ -6,6 +6,7 @@
 //! - MPJVE / P-MPJVE: velocity error, V_t = X_{t+1} - X_t, of the scale-aligned / aligned sequence;
 //! - AP_K, K in {25, 50, 100, 150} mm: percent of frames whose P-MPJPE is below K
 //!   (a single subject: each prediction's closest ground truth is its own), and mAP their mean.
+//!
 //! Means and standard deviations are over sequences (clips), as in the paper's tables.
 //! Legend: T frames, J joints.
 

@@ -125,7 +125,7 @@ impl PoseWriter {
         let mut file = crate::io::AtomicFile::create(path)?;
         let units = match scaling {
             Scaling::Height(_) => "m",
-            Scaling::Fixed(s) if s == 1.0 => "normalised",
+            Scaling::Fixed(1.0) => "normalised",
             Scaling::Fixed(_) => "scaled",
         };
         let mut h = String::new();

@@ -749,6 +749,8 @@ pub struct ViewStream {
     inner: Inner,
 }
 
+// One value per open view; boxing the larger variants would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 enum Inner {
     Memory(Vec<Frame2d>),

@@ -5,6 +5,9 @@ use crate::error::{Error, Result};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
+/// A named tensor to be written: its name, its shape and its values.
+pub type NamedTensor = (String, Vec<usize>, Vec<f32>);
+
 /// One tensor read from a file.
 #[derive(Clone, Debug)]
 pub struct RawTensor {

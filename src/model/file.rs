@@ -12,6 +12,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 /// One of the models.
+// One value per loaded model; boxing the larger variants would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum AnyModel {
     Dstformer(Dstformer),

@@ -63,7 +63,7 @@ pub fn forward(
     m: &LoadedModel,
     inputs: &TensorFile,
     source: &std::path::Path,
-) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+) -> Result<Vec<crate::io::tensors::NamedTensor>> {
     let dev = m
         .store
         .iter()

@@ -10,6 +10,7 @@
 //!    views are masked keys, so they never contribute
 //! 5. LayerNorm, then the mask-aware weighted mean over views
 //! 6. [B, T, J, C_b] -> head (fc1, GELU, fc2) -> [B, T, J, 3]
+//!
 //! Legend: B batch, V views, T frames, J joints, R dim_rep, C_b bottleneck.
 
 use crate::autograd::Var;

@@ -180,7 +180,7 @@ impl ParamStore {
     ///
     /// # Errors
     /// When a GPU readback fails.
-    pub fn export(&self) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+    pub fn export(&self) -> Result<Vec<crate::io::tensors::NamedTensor>> {
         self.params
             .iter()
             .map(|p| Ok((p.name.clone(), p.value.shape().to_vec(), p.value.to_vec()?)))

@@ -6,6 +6,7 @@
 //! - time axis of x: [B, T, J, C]:  outer = B, len = T, inner = J (no permute needed);
 //! - view axis of tokens [B, T, V, D]: outer = B*T, len = V, inner = 1, with a
 //!   per-view validity mask.
+//!
 //! q, k and v are read from one fused `qkv` buffer [rows, 3C] (the output of the
 //! `qkv` Linear), and the backward writes dqkv in the same layout.
 //! Legend: H heads, hd head dim, C = H*hd.

@@ -88,6 +88,9 @@ pub fn forward(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<(T
     }
 }
 
+/// The gradients of a layernorm: dx, and the (dgamma, dbeta) pair.
+pub type Grads = (Option<Tensor>, Option<(Tensor, Tensor)>);
+
 /// (dx, dgamma, dbeta); dx only if `need_dx`, the affine pair only if `need_affine`.
 ///
 /// # Errors
@@ -99,7 +102,7 @@ pub fn backward(
     saved: &Saved,
     need_dx: bool,
     need_affine: bool,
-) -> Result<(Option<Tensor>, Option<(Tensor, Tensor)>)> {
+) -> Result<Grads> {
     let (rows, c) = dims(x, gamma, gamma)?;
     match common_gpu("layernorm", &[dy, x, gamma, &saved.mean, &saved.rstd]) {
         None => {

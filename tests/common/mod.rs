@@ -45,7 +45,9 @@ pub fn assert_close(what: &str, got: &[f64], want: &[f64], atol: f64, rtol: f64)
     let mut bad = Vec::new();
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let allowed = atol + rtol * w.abs();
-        if !((g - w).abs() <= allowed) {
+        // NaN compares false, so a NaN difference fails too.
+        let within = (g - w).abs() <= allowed;
+        if !within {
             bad.push(format!(
                 "[{i}] got {g:.10e} want {w:.10e} diff {:.3e} > {allowed:.3e}",
                 (g - w).abs()
