@@ -6,6 +6,7 @@
 //! C channels, H heads, hd head dim, N/M/K matrix sizes, R rows.
 
 pub mod autograd;
+pub mod calib;
 pub mod data;
 pub mod error;
 pub mod eval;

@@ -228,7 +228,7 @@ enum Cmd {
         /// Views (default: the bundled sample's four cameras).
         #[arg(long = "view")]
         views: Vec<PathBuf>,
-        /// Qualisys .qca.txt calibration (default: the bundled sample's).
+        /// Qualisys .qca.txt or Pose2Sim Calib.toml calibration (default: the bundled sample's).
         #[arg(long)]
         calib: Option<PathBuf>,
         #[arg(long)]

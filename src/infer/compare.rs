@@ -1,6 +1,6 @@
 //! A check against a calibrated method on real data: triangulate the same 2D
 //! keypoints with the real camera calibration (Qualisys QCA, as shipped with
-//! the Pose2Sim demo) and compare with STA-TFM's calibration-free lifting:
+//! the Pose2Sim demo, or Pose2Sim's Calib.toml) and compare with STA-TFM's calibration-free lifting:
 //! the Procrustes-aligned difference, bone-length consistency (coefficient of
 //! variation per bone over the clip) of both, and the triangulation's
 //! reprojection error.
@@ -36,10 +36,36 @@ fn element<'a>(block: &'a str, name: &str) -> Option<&'a str> {
 /// # Errors
 /// When the file cannot be read or a camera lacks a needed attribute.
 pub fn read_qca(path: &Path) -> Result<Vec<Camera>> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
+    parse_qca(&read_text(path)?, path)
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|err| Error::Io {
         path: path.to_path_buf(),
         err,
-    })?;
+    })
+}
+
+/// Read a camera calibration: a Qualisys `.qca.txt` (XML with `<camera>`
+/// elements) or a Pose2Sim `Calib.toml`, told apart by content.
+///
+/// # Errors
+/// When the file cannot be read or is neither format (the error says what
+/// the file looked like and what each reader expected).
+pub fn read_calibration(path: &Path) -> Result<Vec<Camera>> {
+    let text = read_text(path)?;
+    if text.trim_start().starts_with('<') || text.contains("<camera ") {
+        parse_qca(&text, path)
+    } else {
+        Ok(crate::calib::pose2sim::parse(&text, path)?.cams())
+    }
+}
+
+/// [`read_qca`] on text already read (`path` names the file in errors).
+///
+/// # Errors
+/// When a camera lacks a needed attribute or there is no camera.
+pub fn parse_qca(text: &str, path: &Path) -> Result<Vec<Camera>> {
     let mut cams = Vec::new();
     for (k, block) in text.split("<camera ").skip(1).enumerate() {
         let perr = |what: &str| Error::Parse {

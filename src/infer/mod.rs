@@ -215,7 +215,7 @@ pub fn compare_triangulation(
     weights: Option<&Path>,
     device: &Device,
 ) -> Result<(compare::Comparison, String)> {
-    let cams = compare::read_qca(calib)?;
+    let cams = compare::read_calibration(calib)?;
     if cams.len() != views.len() {
         return Err(Error::Invalid(format!(
             "{} has {} cameras but {} views were given",
