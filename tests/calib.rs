@@ -32,7 +32,10 @@ fn proj_diff(a: &Camera, b: &Camera) -> f64 {
 #[test]
 fn rotation_vectors_round_trip_at_all_angles() {
     // Angles from 1e-9 rad (where acos-based formulas lose half the digits) to just below pi.
-    for (k, a) in [1e-9, 1e-4, 0.3, 1.0, 2.0, 3.0, 3.14159].iter().enumerate() {
+    for (k, a) in [1e-9, 1e-4, 0.3, 1.0, 2.0, 3.0, std::f64::consts::PI - 1e-5]
+        .iter()
+        .enumerate()
+    {
         let axis = DVec3::new(0.3 + k as f64, -0.5, 0.8).normalize();
         let v = axis * *a;
         let r = geom::rotation_from_vector(v);
