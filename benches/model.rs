@@ -12,7 +12,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use sta_tfm::autograd::Tape;
 use sta_tfm::gpu::{DeviceRequest, Gpu};
-use sta_tfm::model::{AnyModel, LoadedModel};
+use sta_tfm::model::{LoadedModel, StaTfm};
 use sta_tfm::nn::Fwd;
 use sta_tfm::ops::adamw::AdamWConfig;
 use sta_tfm::train::AdamW;
@@ -42,9 +42,7 @@ fn input(dev: &Device, b: usize) -> Tensor {
 }
 
 fn forward(m: &LoadedModel, x: &Tensor, mask: &[f32]) -> Tensor {
-    let AnyModel::StaTfm(s) = &m.model else {
-        unreachable!()
-    };
+    let s = m.get::<StaTfm>().expect("an sta-tfm model");
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
     let xv = f.tape.leaf(x.clone(), false);
@@ -62,7 +60,7 @@ fn bench_forward(c: &mut Criterion) {
         let slow = dev.gpu().is_some_and(|g| g.is_cpu_adapter());
         for preset in ["tiny", "small", "paper"] {
             let mut m = LoadedModel::init("sta-tfm", preset, &dev, 0).unwrap();
-            if let AnyModel::StaTfm(s) = &mut m.model {
+            if let Some(s) = m.get_mut::<StaTfm>() {
                 s.cfg.frames = 36;
             }
             for b in [1usize, 16] {
@@ -101,6 +99,8 @@ fn bench_train_step(c: &mut Criterion) {
         let b = if slow { 1 } else { 16 };
         let mut m = LoadedModel::init("sta-tfm", "small", &dev, 0).unwrap();
         let mut opt = AdamW::new(AdamWConfig::default(), &m.store);
+        // The layers hold parameter ids only; a copy leaves the store free to borrow mutably.
+        let s = m.get::<StaTfm>().expect("an sta-tfm model").clone();
         let x = input(&dev, b);
         let target = Tensor::zeros(&dev, &[b, 36, 17, 3]);
         let mask = vec![1.0f32; b * 4 * 36];
@@ -112,9 +112,6 @@ fn bench_train_step(c: &mut Criterion) {
             ),
             |bch| {
                 bch.iter(|| {
-                    let AnyModel::StaTfm(s) = &m.model else {
-                        unreachable!()
-                    };
                     let mut tape = Tape::new();
                     let mut f = Fwd::new(&mut tape, &m.store);
                     let xv = f.tape.leaf(x.clone(), false);

@@ -13,7 +13,7 @@ fn main() -> anyhow::Result<()> {
     let weights = std::env::args()
         .nth(1)
         .map(PathBuf::from)
-        .or_else(sta_tfm::eval::run::default_weights)
+        .or_else(sta_tfm::model::default_weights)
         .ok_or_else(|| anyhow::anyhow!("pass a weights file (no shipped model found)"))?;
     let (device, _) = Device::default_compute_device();
     let model = Model::load(&weights, &device)?;

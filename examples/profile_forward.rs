@@ -3,7 +3,7 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use sta_tfm::autograd::Tape;
-use sta_tfm::model::{AnyModel, LoadedModel};
+use sta_tfm::model::{LoadedModel, StaTfm};
 use sta_tfm::nn::Fwd;
 use sta_tfm::{Device, Tensor};
 
@@ -13,9 +13,9 @@ fn main() -> anyhow::Result<()> {
     let b: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(16);
     let dev = Device::from_choice(args.get(3).map(String::as_str).unwrap_or("cpu"))?;
     let m = LoadedModel::init("sta-tfm", preset, &dev, 0)?;
-    let AnyModel::StaTfm(s) = &m.model else {
-        unreachable!()
-    };
+    let s = m
+        .get::<StaTfm>()
+        .ok_or_else(|| anyhow::anyhow!("not an sta-tfm model"))?;
     let n = b * 4 * 36 * 51;
     let x = Tensor::from_vec(
         &dev,

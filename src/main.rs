@@ -601,7 +601,7 @@ fn run(cli: Cli) -> Result<()> {
                 .collect();
             let weights = match (weights, baselines.is_empty()) {
                 (Some(w), _) => Some(w),
-                (None, true) => Some(ev::default_weights().context("no --weights given and no shipped model found (weights/sta-tfm-small.safetensors)")?),
+                (None, true) => Some(sta_tfm::model::registry::require_default_weights()?),
                 (None, false) => None,
             };
             let drop = match drop.as_str() {

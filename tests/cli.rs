@@ -168,7 +168,7 @@ fn bad_input_gets_a_message_not_a_panic() {
 
 #[test]
 fn demo_writes_poses_angles_and_a_gif() {
-    if sta_tfm::eval::run::default_weights().is_none() {
+    if sta_tfm::model::default_weights().is_none() {
         panic!("weights/sta-tfm-small.safetensors is missing: the demo has no model to run");
     }
     let d = tmp("demo");

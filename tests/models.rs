@@ -7,7 +7,7 @@ mod common;
 
 use common::{f32s, rand_vec};
 use sta_tfm::autograd::Tape;
-use sta_tfm::model::{AnyModel, LoadedModel, Mpl, StaTfm, StaTfmConfig};
+use sta_tfm::model::{LoadedModel, Mpl, StaTfm, StaTfmConfig};
 use sta_tfm::nn::Fwd;
 use sta_tfm::ops::adamw::AdamWConfig;
 use sta_tfm::train::AdamW;
@@ -21,17 +21,11 @@ fn devices() -> Vec<Device> {
 }
 
 fn sta(m: &LoadedModel) -> &StaTfm {
-    match &m.model {
-        AnyModel::StaTfm(s) => s,
-        _ => unreachable!(),
-    }
+    m.get::<StaTfm>().expect("an sta-tfm model")
 }
 
 fn mpl(m: &LoadedModel) -> &Mpl {
-    match &m.model {
-        AnyModel::Mpl(s) => s,
-        _ => unreachable!(),
-    }
+    m.get::<Mpl>().expect("an mpl model")
 }
 
 /// STA-TFM tiny forward: x [B=2, V=4, T=9, 17, 3].
@@ -513,4 +507,39 @@ fn presets_exist_and_are_consistent() {
         assert_eq!(c.token_dim() % c.fusion_heads, 0, "{p}");
     }
     assert!(StaTfmConfig::preset("huge").is_err());
+}
+
+#[test]
+fn every_registered_model_predicts_from_the_common_input() {
+    use sta_tfm::model::{Input, Kind, MODELS};
+    for reg in MODELS {
+        let m = LoadedModel::init(reg.arch, "tiny", &Device::Cpu, 3).unwrap();
+        assert_eq!(m.arch(), reg.arch);
+        assert!(reg.presets.contains(&"tiny"), "{}", reg.arch);
+        let (n, t) = (2, 9);
+        let v = m.kind().views().unwrap_or(3);
+        let input = Input {
+            n,
+            views: v,
+            frames: t,
+            x: f32s(&rand_vec(30, n * v * t * 51, -1.0, 1.0)),
+            mask: vec![1.0; n * v * t],
+        };
+        let mut tape = Tape::new();
+        let mut f = Fwd::new(&mut tape, &m.store);
+        let y = m.model.predict(&mut f, &input, &Device::Cpu).unwrap();
+        // Multi-view models give one pose sequence per window; a monocular one lifts each view.
+        let rows = match m.kind() {
+            Kind::Monocular => n * v,
+            Kind::MultiViewFrame { .. } | Kind::MultiViewWindow { .. } => n,
+        };
+        assert_eq!(f.tape.value(y).shape(), [rows, t, 17, 3], "{}", reg.arch);
+        assert!(f
+            .tape
+            .value(y)
+            .to_vec()
+            .unwrap()
+            .iter()
+            .all(|x| x.is_finite()));
+    }
 }

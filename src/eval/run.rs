@@ -10,7 +10,7 @@ use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::eval::metrics::{Accumulator, Summary};
 use crate::eval::{predict, savgol, triangulation};
-use crate::model::LoadedModel;
+use crate::model::{LoadedModel, ModelConfig, MplConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
@@ -143,7 +143,7 @@ pub fn score(ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
 }
 
 /// Score a model's predictions: multi-view models against the world ground truth; a
-/// monocular DSTformer (its view 0) against view 0's camera-frame ground truth, on the
+/// monocular model (its view 0) against view 0's camera-frame ground truth, on the
 /// frames where view 0 sees the subject.
 pub fn score_model(monocular: bool, ws: &[&Window], preds: &[Vec<f32>], frames: usize) -> Summary {
     if !monocular {
@@ -151,7 +151,7 @@ pub fn score_model(monocular: bool, ws: &[&Window], preds: &[Vec<f32>], frames: 
     }
     let mut acc = Accumulator::default();
     for (w, p) in ws.iter().zip(preds) {
-        let gt = crate::train::batch::to_camera_frame(&w.target_m, w, 0, frames);
+        let gt = crate::model::batch::to_camera_frame(&w.target_m, w, 0, frames);
         let fw: Vec<f32> = (0..frames).map(|t| w.frame_weight[t] * w.mask[t]).collect();
         acc.add(w.clip, p, &gt, &fw);
     }
@@ -276,19 +276,17 @@ pub fn evaluate_with(
     let mut shown: Vec<(String, Vec<Vec<f32>>)> = Vec::new();
     if let Some(p) = &req.weights {
         let m = LoadedModel::load(p, device)?;
-        let name = match m.arch() {
-            "dstformer" => "dstformer (1 view)".to_string(),
-            a => a.to_string(),
+        let mono = m.kind().is_monocular();
+        let name = if mono {
+            format!("{} (1 view)", m.arch())
+        } else {
+            m.arch().to_string()
         };
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
-        let summary = score_model(m.arch() == "dstformer", &refs, &preds, frames);
+        let summary = score_model(mono, &refs, &preds, frames);
         rows.push(Row {
             model: name.clone(),
-            views: if m.arch() == "dstformer" {
-                1
-            } else {
-                req.condition.views
-            },
+            views: if mono { 1 } else { req.condition.views },
             summary,
         });
         if render.is_some() {
@@ -299,7 +297,7 @@ pub fn evaluate_with(
     if wants("mpl") || wants("mpl-sg") {
         let p = req.mpl_weights.as_ref().ok_or_else(|| Error::Invalid("the mpl baselines need --mpl-weights FILE (train one with `sta-tfm train --arch mpl`)".into()))?;
         let m = LoadedModel::load(p, device)?;
-        if m.arch() != "mpl" {
+        if m.arch() != MplConfig::ARCH {
             return Err(Error::Invalid(format!(
                 "{}: --mpl-weights holds a {} model",
                 p.display(),
@@ -450,22 +448,4 @@ fn render_comparison(out: &Path, ws: &[&Window], shown: &[(String, Vec<Vec<f32>>
 /// The JSON form: {"rows": [{"model", "views", "mpjpe": {"mean", "std"}, ...}]}.
 pub fn to_json(rows: &[Row]) -> serde_json::Value {
     serde_json::json!({ "rows": rows })
-}
-
-/// The shipped default STA-TFM weights: `STA_TFM_WEIGHTS`, else
-/// `weights/sta-tfm-small.safetensors` beside the executable's project or in the source tree.
-pub fn default_weights() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("STA_TFM_WEIGHTS") {
-        return Some(PathBuf::from(p));
-    }
-    let name = "sta-tfm-small.safetensors";
-    let mut cands = vec![std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("weights")
-        .join(name)];
-    if let Ok(exe) = std::env::current_exe() {
-        for up in exe.ancestors().skip(1).take(4) {
-            cands.push(up.join("weights").join(name));
-        }
-    }
-    cands.into_iter().find(|p| p.exists())
 }

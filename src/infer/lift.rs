@@ -12,9 +12,9 @@ use crate::data::rig::normalise_2d;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::infer::readers::{FrameSource, SliceSource};
-use crate::model::{AnyModel, LoadedModel};
+use crate::model::{Input, Kind, LoadedModel};
 use crate::nn::Fwd;
-use crate::tensor::{Device, Tensor};
+use crate::tensor::Device;
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -70,15 +70,24 @@ impl Model {
         )
     }
 
+    /// The shipped model (see `model::default_weights`).
+    ///
+    /// # Errors
+    /// When there is none, or as [`Model::load`].
+    pub fn load_default(device: &Device) -> Result<Model> {
+        Self::load(&crate::model::registry::require_default_weights()?, device)
+    }
+
     fn wrap(m: LoadedModel, name: &str) -> Result<Model> {
-        let (views, window) = match &m.model {
-            AnyModel::StaTfm(s) => (s.cfg.views, s.cfg.frames),
-            _ => {
-                return Err(Error::Invalid(format!(
-                    "{name}: a {} model; lifting needs an sta-tfm model",
-                    m.arch()
-                )))
-            }
+        let Kind::MultiViewWindow {
+            views,
+            frames: window,
+        } = m.kind()
+        else {
+            return Err(Error::Invalid(format!(
+                "{name}: a {} model; lifting needs a multi-view sequence model such as sta-tfm",
+                m.arch()
+            )));
         };
         Ok(Model {
             inner: m,
@@ -125,23 +134,21 @@ impl Model {
         n_views: usize,
         starts: &[usize],
     ) -> Result<Vec<Vec<f32>>> {
-        let AnyModel::StaTfm(s) = &self.inner.model else {
-            unreachable!()
+        let dev = self.inner.device();
+        let mut input = Input {
+            n: starts.len(),
+            views: self.views,
+            frames: self.window,
+            ..Default::default()
         };
-        let dev = crate::eval::predict::device_of(&self.inner);
-        let (mut xs, mut ms) = (Vec::new(), Vec::new());
         for &st in starts {
             let (x, m) = self.window_input(frame, n_views, st);
-            xs.extend(x);
-            ms.extend(m);
+            input.x.extend(x);
+            input.mask.extend(m);
         }
         let mut tape = Tape::new();
         let mut f = Fwd::new(&mut tape, &self.inner.store);
-        let x = f.tape.leaf(
-            Tensor::from_vec(&dev, &[starts.len(), self.views, self.window, J, 3], xs)?,
-            false,
-        );
-        let y = s.forward(&mut f, x, &ms)?;
+        let y = self.inner.model.predict(&mut f, &input, &dev)?;
         Ok(f.tape
             .value(y)
             .to_vec()?

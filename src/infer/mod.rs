@@ -43,11 +43,10 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             )));
         }
     }
-    let weights = match &req.weights {
-        Some(w) => w.clone(),
-        None => crate::eval::run::default_weights().ok_or_else(|| Error::Invalid("no --weights given and no shipped model found (weights/sta-tfm-small.safetensors); train one with `sta-tfm train`".into()))?,
+    let model = match &req.weights {
+        Some(w) => Model::load(w, device)?,
+        None => Model::load_default(device)?,
     };
-    let model = Model::load(&weights, device)?;
     let mut report = String::new();
     // Views are opened, not loaded: OpenPose folders and CSV files are read
     // frame by frame as the windows need them.
@@ -228,13 +227,10 @@ pub fn compare_triangulation(
         .iter()
         .map(|v| readers::read_view(v, readers::FileFormat::Auto).map(|s| s.frames))
         .collect::<Result<_>>()?;
-    let w = match weights {
-        Some(w) => w.to_path_buf(),
-        None => crate::eval::run::default_weights().ok_or_else(|| {
-            Error::Invalid("no --weights given and no shipped model found".into())
-        })?,
+    let model = match weights {
+        Some(w) => Model::load(w, device)?,
+        None => Model::load_default(device)?,
     };
-    let model = Model::load(&w, device)?;
     let lifted = model.lift(&seqs, &mut |_, _| {})?;
     let c = compare::compare(&cams, &seqs, &lifted.poses);
     let r = compare::report(&c);

@@ -9,11 +9,15 @@
 //! Legend: B batch, T frames, J joints, C = dim_feat.
 
 use crate::autograd::Var;
+use crate::data::rig::Window;
+use crate::data::skeleton::J;
 use crate::error::{Error, Result};
+use crate::model::batch::{Batch, Input};
 use crate::model::config::{DstformerConfig, TemporalEmbedding};
+use crate::model::interface::{Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{join, Attention, AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
-use crate::nn::params::ParamId;
-use crate::tensor::Tensor;
+use crate::nn::params::{ParamId, ParamStore};
+use crate::tensor::{Device, Tensor};
 
 /// Which sub-block runs first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -240,6 +244,66 @@ impl Dstformer {
                 f.tape.reshape(r, &[1, t, 1, c])
             }
         }
+    }
+}
+
+impl ModelConfig for DstformerConfig {
+    const ARCH: &'static str = "dstformer";
+    const PRESETS: &'static [&'static str] = &["mb-lite", "mb", "small", "tiny"];
+
+    fn preset(name: &str) -> Result<Self> {
+        DstformerConfig::preset(name)
+    }
+    fn from_metadata(m: &Meta) -> Result<Self> {
+        DstformerConfig::from_metadata(m, "")
+    }
+    fn build(&self, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
+        Ok(Box::new(Dstformer::new(b, "", self)?))
+    }
+}
+
+impl PoseModel for Dstformer {
+    fn arch(&self) -> &'static str {
+        DstformerConfig::ARCH
+    }
+    fn metadata(&self) -> Meta {
+        self.cfg.to_metadata()
+    }
+    fn kind(&self) -> Kind {
+        Kind::Monocular
+    }
+    /// Pretrained on the dataset's windows, the temporal embedding is
+    /// interpolated to them (as STA-TFM uses its backbone); a model given by
+    /// file keeps its own rule.
+    fn prepare_training(&mut self, _store: &mut ParamStore, setup: &TrainSetup) -> Result<()> {
+        if setup.fresh {
+            self.cfg.temporal_embedding = TemporalEmbedding::Interpolate;
+        }
+        Ok(())
+    }
+    fn batch(&self, ws: &[&Window], views: usize, frames: usize) -> Batch {
+        Batch::views_as_rows(ws, views, frames)
+    }
+    fn predict(&self, f: &mut Fwd, input: &Input, dev: &Device) -> Result<Var> {
+        let x = Tensor::from_vec(
+            dev,
+            &[input.n * input.views, input.frames, J, 3],
+            input.x.clone(),
+        )?;
+        let x = f.tape.leaf(x, false);
+        Ok(self.forward(f, x)?.out)
+    }
+    fn forward_outputs(
+        &self,
+        f: &mut Fwd,
+        x: Var,
+        _mask: Option<&[f32]>,
+    ) -> Result<Vec<(&'static str, Var)>> {
+        let o = self.forward(f, x)?;
+        Ok(vec![("rep", o.rep), ("out", o.out)])
+    }
+    fn raw_layout(&self) -> &'static str {
+        "input [B, T, 17, 3] -> rep [B, T, 17, dim_rep], out [B, T, 17, 3]"
     }
 }
 

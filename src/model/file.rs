@@ -1,35 +1,26 @@
-//! Any of the three models with its parameters, created from a preset or
-//! loaded from a self-describing safetensors file (`arch` plus the config in
-//! the metadata), and saved the same way (atomically).
+//! A model with its parameters, created from a preset or loaded from a
+//! self-describing safetensors file (`arch` plus the config in the metadata),
+//! and saved the same way (atomically).
 
 use crate::error::{Error, Result};
 use crate::io::tensors::{self, TensorFile};
-use crate::model::config::{DstformerConfig, MplConfig, StaTfmConfig};
-use crate::model::{Dstformer, Mpl, StaTfm};
+use crate::model::interface::{Kind, Meta, PoseModel, TrainSetup};
+use crate::model::registry::{self, archs};
 use crate::nn::{Builder, ParamStore};
 use crate::tensor::Device;
 use std::collections::HashMap;
 use std::path::Path;
 
-/// One of the models.
-// One value per loaded model; boxing the larger variants would buy nothing.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, Debug)]
-pub enum AnyModel {
-    Dstformer(Dstformer),
-    StaTfm(StaTfm),
-    Mpl(Mpl),
-}
-
 /// A model and its parameters.
 #[derive(Clone, Debug)]
 pub struct LoadedModel {
-    pub model: AnyModel,
+    pub model: Box<dyn PoseModel>,
     pub store: ParamStore,
 }
 
-/// The architectures.
-pub const ARCHS: &[&str] = &["dstformer", "sta-tfm", "mpl"];
+/// Metadata key under which a file that carries more than a model (a training
+/// checkpoint) names the prefix of the tensors that are not the model's.
+pub const STATE_PREFIX_KEY: &str = "state_prefix";
 
 impl LoadedModel {
     /// A freshly initialised model (initialisation as in the source models).
@@ -37,23 +28,9 @@ impl LoadedModel {
     /// # Errors
     /// For an unknown arch or preset.
     pub fn init(arch: &str, preset: &str, device: &Device, seed: u64) -> Result<Self> {
+        let reg = registry::find(arch)?;
         let mut store = ParamStore::new();
-        let mut b = Builder::new(&mut store, device, seed);
-        let model = match arch {
-            "dstformer" => AnyModel::Dstformer(Dstformer::new(
-                &mut b,
-                "",
-                &DstformerConfig::preset(preset)?,
-            )?),
-            "sta-tfm" => AnyModel::StaTfm(StaTfm::new(&mut b, &StaTfmConfig::preset(preset)?)?),
-            "mpl" => AnyModel::Mpl(Mpl::new(&mut b, &MplConfig::preset(preset)?)?),
-            _ => {
-                return Err(Error::Invalid(format!(
-                    "unknown arch {arch:?} (one of {})",
-                    ARCHS.join(", ")
-                )))
-            }
-        };
+        let model = (reg.init)(preset, &mut Builder::new(&mut store, device, seed))?;
         Ok(LoadedModel { model, store })
     }
 
@@ -67,6 +44,14 @@ impl LoadedModel {
         Self::from_file(&file, path, device)
     }
 
+    /// The default model's shipped weights (see `registry::default_weights`).
+    ///
+    /// # Errors
+    /// When there are none, or as [`LoadedModel::load`].
+    pub fn load_default(device: &Device) -> Result<Self> {
+        Self::load(&registry::require_default_weights()?, device)
+    }
+
     /// Load from bytes already in memory (`name` is used in messages).
     ///
     /// # Errors
@@ -77,58 +62,102 @@ impl LoadedModel {
         Self::from_file(&file, path, device)
     }
 
-    fn from_file(file: &TensorFile, path: &Path, device: &Device) -> Result<Self> {
-        let arch = file.metadata.get("arch").map(String::as_str).unwrap_or("");
-        let mut store = ParamStore::new();
-        let mut b = Builder::for_loading(&mut store, device);
-        let meta_err = |e: Error| Error::Parse {
+    /// Build from a parsed file (`path` is used in messages). Tensors under the
+    /// file's declared state prefix (see [`STATE_PREFIX_KEY`]) are left out.
+    ///
+    /// # Errors
+    /// As [`LoadedModel::load`].
+    pub fn from_file(file: &TensorFile, path: &Path, device: &Device) -> Result<Self> {
+        let meta_err = |msg: String| Error::Parse {
             path: path.to_path_buf(),
             position: "metadata".into(),
-            msg: e.to_string(),
+            msg,
         };
-        let model = match arch {
-            "dstformer" => AnyModel::Dstformer(Dstformer::new(&mut b, "", &DstformerConfig::from_metadata(&file.metadata, "").map_err(meta_err)?)?),
-            "sta-tfm" => AnyModel::StaTfm(StaTfm::new(&mut b, &StaTfmConfig::from_metadata(&file.metadata).map_err(meta_err)?)?),
-            "mpl" => AnyModel::Mpl(Mpl::new(&mut b, &MplConfig::from_metadata(&file.metadata).map_err(meta_err)?)?),
-            "" => {
-                return Err(Error::Parse {
-                    path: path.to_path_buf(),
-                    position: "metadata".into(),
-                    msg: format!("no `arch` entry; expected one of {} (a converted MotionBERT checkpoint needs arch=dstformer, see tools/convert_motionbert.py)", ARCHS.join(", ")),
-                })
-            }
-            other => return Err(Error::Parse { path: path.to_path_buf(), position: "metadata".into(), msg: format!("arch {other:?}; expected one of {}", ARCHS.join(", ")) }),
+        let reg = match file.metadata.get("arch").map(String::as_str) {
+            None | Some("") => return Err(meta_err(format!("no `arch` entry; expected one of {} (a converted MotionBERT checkpoint needs arch=dstformer, see tools/convert_motionbert.py)", archs()))),
+            Some(a) => registry::MODELS.iter().find(|r| r.arch == a).ok_or_else(|| meta_err(format!("arch {a:?}; expected one of {}", archs())))?,
         };
-        if file.metadata.get("checkpoint").map(String::as_str) == Some("true") {
-            // A training checkpoint: the optimizer's moments ride along under `optim.`.
-            let mut model_only = file.clone();
-            model_only.tensors.retain(|k, _| !k.starts_with("optim."));
-            store.load(&model_only, path)?;
+        let mut store = ParamStore::new();
+        let model = (reg.load)(
+            &file.metadata,
+            &mut Builder::for_loading(&mut store, device),
+        )
+        .map_err(|e| match e {
+            Error::Invalid(msg) => meta_err(msg),
+            e => e,
+        })?;
+        // A checkpoint's training state rides beside the model; the file says
+        // under which prefix. Checkpoints from before that declaration are
+        // marked `checkpoint=true`: there every tensor the model does not
+        // define is training state.
+        let prefix = file.metadata.get(STATE_PREFIX_KEY);
+        let legacy =
+            prefix.is_none() && file.metadata.get("checkpoint").map(String::as_str) == Some("true");
+        let model_only;
+        let file = if prefix.is_some() || legacy {
+            let is_model = |k: &str| match prefix {
+                Some(p) => !k.starts_with(p.as_str()),
+                None => store.id(k.strip_prefix("module.").unwrap_or(k)).is_some(),
+            };
+            model_only = TensorFile {
+                tensors: file
+                    .tensors
+                    .iter()
+                    .filter(|(k, _)| is_model(k))
+                    .map(|(k, t)| (k.clone(), t.clone()))
+                    .collect(),
+                metadata: file.metadata.clone(),
+            };
+            &model_only
         } else {
-            store.load(file, path)?;
-        }
-        if let AnyModel::StaTfm(m) = &model {
-            m.apply_freezing(&mut store);
-        }
+            file
+        };
+        store.load(file, path)?;
+        model.apply_freezing(&mut store);
         Ok(LoadedModel { model, store })
     }
 
     /// The architecture name.
     pub fn arch(&self) -> &'static str {
-        match self.model {
-            AnyModel::Dstformer(_) => "dstformer",
-            AnyModel::StaTfm(_) => "sta-tfm",
-            AnyModel::Mpl(_) => "mpl",
-        }
+        self.model.arch()
+    }
+
+    /// What the model takes and gives.
+    pub fn kind(&self) -> Kind {
+        self.model.kind()
     }
 
     /// The metadata written with the weights (arch and config).
-    pub fn metadata(&self) -> HashMap<String, String> {
-        match &self.model {
-            AnyModel::Dstformer(m) => m.cfg.to_metadata(),
-            AnyModel::StaTfm(m) => m.cfg.to_metadata(),
-            AnyModel::Mpl(m) => m.cfg.to_metadata(),
-        }
+    pub fn metadata(&self) -> Meta {
+        self.model.metadata()
+    }
+
+    /// The device the parameters live on.
+    pub fn device(&self) -> Device {
+        self.store
+            .iter()
+            .next()
+            .map(|(_, p)| p.value.device())
+            .unwrap_or(Device::Cpu)
+    }
+
+    /// The model as its own type (e.g. `m.get::<StaTfm>()`), if it is one.
+    pub fn get<T: PoseModel + 'static>(&self) -> Option<&T> {
+        <dyn PoseModel as crate::model::interface::AsAny>::as_any(&*self.model).downcast_ref()
+    }
+
+    /// As [`LoadedModel::get`], mutable.
+    pub fn get_mut<T: PoseModel + 'static>(&mut self) -> Option<&mut T> {
+        <dyn PoseModel as crate::model::interface::AsAny>::as_any_mut(&mut *self.model)
+            .downcast_mut()
+    }
+
+    /// Adapt to a training run (see `PoseModel::prepare_training`).
+    ///
+    /// # Errors
+    /// As the model's `prepare_training`.
+    pub fn prepare_training(&mut self, setup: &TrainSetup) -> Result<()> {
+        self.model.prepare_training(&mut self.store, setup)
     }
 
     /// Save as safetensors (temporary file, then rename), with `extra` metadata added.

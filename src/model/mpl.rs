@@ -11,11 +11,15 @@
 //! Legend: B batch (frames), V views, J joints.
 
 use crate::autograd::Var;
+use crate::data::rig::Window;
+use crate::data::skeleton::J;
 use crate::error::{Error, Result};
+use crate::model::batch::{Batch, Input};
 use crate::model::config::MplConfig;
+use crate::model::interface::{Kind, Meta, ModelConfig, PoseModel};
 use crate::nn::layers::{AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, TransformerBlock};
 use crate::nn::params::ParamId;
-use crate::tensor::Tensor;
+use crate::tensor::{Device, Tensor};
 
 /// The MPL parameters and config.
 #[derive(Clone, Debug)]
@@ -187,5 +191,60 @@ impl Mpl {
         let h = self.head_norm.forward(f, h)?;
         let h = self.head.forward(f, h)?;
         f.tape.reshape(h, &[b, j, 3])
+    }
+}
+
+impl ModelConfig for MplConfig {
+    const ARCH: &'static str = "mpl";
+    const PRESETS: &'static [&'static str] = &["openmpl", "small", "tiny"];
+
+    fn preset(name: &str) -> Result<Self> {
+        MplConfig::preset(name)
+    }
+    fn from_metadata(m: &Meta) -> Result<Self> {
+        MplConfig::from_metadata(m)
+    }
+    fn build(&self, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
+        Ok(Box::new(Mpl::new(b, self)?))
+    }
+}
+
+impl PoseModel for Mpl {
+    fn arch(&self) -> &'static str {
+        MplConfig::ARCH
+    }
+    fn metadata(&self) -> Meta {
+        self.cfg.to_metadata()
+    }
+    fn kind(&self) -> Kind {
+        Kind::MultiViewFrame {
+            views: self.cfg.views,
+        }
+    }
+    /// Frame by frame: the target is [B*T, 1, J, 3], so the loss has no velocity term.
+    fn batch(&self, ws: &[&Window], views: usize, frames: usize) -> Batch {
+        let mut b = Batch::windows(ws, views, frames);
+        b.target_shape = vec![ws.len() * frames, 1, J, 3];
+        b
+    }
+    fn predict(&self, f: &mut Fwd, input: &Input, dev: &Device) -> Result<Var> {
+        let (x, mask) = input.by_frame();
+        let rows = input.n * input.frames;
+        let x = f
+            .tape
+            .leaf(Tensor::from_vec(dev, &[rows, input.views, J, 3], x)?, false);
+        let y = self.forward(f, x, Some(&mask))?; // [N*T, J, 3]
+        f.tape.reshape(y, &[input.n, input.frames, J, 3])
+    }
+    fn forward_outputs(
+        &self,
+        f: &mut Fwd,
+        x: Var,
+        mask: Option<&[f32]>,
+    ) -> Result<Vec<(&'static str, Var)>> {
+        Ok(vec![("pose3d", self.forward(f, x, mask)?)])
+    }
+    fn raw_layout(&self) -> &'static str {
+        "input [B, V, 17, 3] with optional mask [B, V] -> pose3d [B, 17, 3]"
     }
 }

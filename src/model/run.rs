@@ -4,7 +4,7 @@
 use crate::autograd::Tape;
 use crate::error::{Error, Result};
 use crate::io::TensorFile;
-use crate::model::file::{AnyModel, LoadedModel};
+use crate::model::file::LoadedModel;
 use crate::nn::Fwd;
 use crate::tensor::{Device, Tensor};
 use std::fmt::Write;
@@ -52,10 +52,10 @@ fn input(file: &TensorFile, name: &str, dev: &Device) -> Result<Option<Tensor>> 
         .transpose()
 }
 
-/// Run the model on the tensor `input` of `inputs` (dstformer: [B,T,17,3];
-/// sta-tfm: [B,V,T,17,3] with optional `mask` [B,V,T]; mpl: [B,V,17,3] with
-/// optional `mask` [B,V]) and return the named outputs (dstformer: `rep`,
-/// `out`; sta-tfm and mpl: `pose3d`).
+/// Run the model on the tensor `input` of `inputs` with the optional `mask`
+/// (the layouts are the model's `raw_layout`: dstformer [B,T,17,3] -> `rep`,
+/// `out`; sta-tfm [B,V,T,17,3] with mask [B,V,T] -> `pose3d`; mpl [B,V,17,3]
+/// with mask [B,V] -> `pose3d`) and return the named outputs.
 ///
 /// # Errors
 /// When `input` is missing or has the wrong shape.
@@ -64,17 +64,13 @@ pub fn forward(
     inputs: &TensorFile,
     source: &std::path::Path,
 ) -> Result<Vec<crate::io::tensors::NamedTensor>> {
-    let dev = m
-        .store
-        .iter()
-        .next()
-        .map(|(_, p)| p.value.device())
-        .unwrap_or(Device::Cpu);
+    let dev = m.device();
     let x = input(inputs, "input", &dev)?.ok_or_else(|| Error::Parse {
         path: source.to_path_buf(),
         position: "tensors".into(),
         msg: format!(
-            "no tensor named `input`; found [{}]",
+            "no tensor named `input` ({}); found [{}]",
+            m.model.raw_layout(),
             inputs
                 .tensors
                 .keys()
@@ -86,24 +82,8 @@ pub fn forward(
     let mask = inputs.tensors.get("mask").map(|t| t.data.clone());
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let shape = x.shape().to_vec();
     let xv = f.tape.leaf(x, false);
-    let outs: Vec<(&str, crate::autograd::Var)> = match &m.model {
-        AnyModel::Dstformer(d) => {
-            let o = d.forward(&mut f, xv)?;
-            vec![("rep", o.rep), ("out", o.out)]
-        }
-        AnyModel::StaTfm(s) => {
-            let n = if shape.len() == 5 {
-                shape[0] * shape[1] * shape[2]
-            } else {
-                0
-            };
-            let mask = mask.unwrap_or_else(|| vec![1.0; n]);
-            vec![("pose3d", s.forward(&mut f, xv, &mask)?)]
-        }
-        AnyModel::Mpl(p) => vec![("pose3d", p.forward(&mut f, xv, mask.as_deref())?)],
-    };
+    let outs = m.model.forward_outputs(&mut f, xv, mask.as_deref())?;
     outs.into_iter()
         .map(|(n, v)| {
             Ok((

@@ -14,10 +14,13 @@
 //! Legend: B batch, V views, T frames, J joints, R dim_rep, C_b bottleneck.
 
 use crate::autograd::Var;
+use crate::data::skeleton::J;
 use crate::error::{Error, Result};
+use crate::model::batch::Input;
 use crate::model::config::StaTfmConfig;
 use crate::model::dstformer::Dstformer;
 use crate::model::fusion::MaskedViewMean;
+use crate::model::interface::{FrozenBackbone, Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock};
 use crate::nn::params::{ParamId, ParamStore};
 use crate::tensor::{Device, Tensor};
@@ -184,6 +187,142 @@ impl StaTfm {
     }
 }
 
+impl ModelConfig for StaTfmConfig {
+    const ARCH: &'static str = "sta-tfm";
+    const PRESETS: &'static [&'static str] = &["paper", "small", "tiny"];
+    const SHIPPED: Option<&'static str> = Some("sta-tfm-small.safetensors");
+
+    fn preset(name: &str) -> Result<Self> {
+        StaTfmConfig::preset(name)
+    }
+    fn from_metadata(m: &Meta) -> Result<Self> {
+        StaTfmConfig::from_metadata(m)
+    }
+    fn build(&self, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
+        Ok(Box::new(StaTfm::new(b, self)?))
+    }
+}
+
+impl PoseModel for StaTfm {
+    fn arch(&self) -> &'static str {
+        StaTfmConfig::ARCH
+    }
+    fn metadata(&self) -> Meta {
+        self.cfg.to_metadata()
+    }
+    fn kind(&self) -> Kind {
+        Kind::MultiViewWindow {
+            views: self.cfg.views,
+            frames: self.cfg.frames,
+        }
+    }
+    fn apply_freezing(&self, store: &mut ParamStore) {
+        StaTfm::apply_freezing(self, store);
+    }
+    /// Trained on the dataset's window length; the backbone frozen unless fine-tuned.
+    fn prepare_training(&mut self, store: &mut ParamStore, setup: &TrainSetup) -> Result<()> {
+        self.cfg.frames = setup.frames;
+        self.cfg.freeze_backbone = !setup.finetune_backbone;
+        StaTfm::apply_freezing(self, store);
+        Ok(())
+    }
+    /// The backbone file fixes the backbone config: rebuilt with it (the
+    /// same seed), then its weights copied in.
+    fn with_backbone(
+        &self,
+        backbone: &dyn PoseModel,
+        backbone_store: &ParamStore,
+        device: &Device,
+        seed: u64,
+    ) -> Result<Option<(Box<dyn PoseModel>, ParamStore)>> {
+        let d = crate::model::interface::AsAny::as_any(backbone)
+            .downcast_ref::<Dstformer>()
+            .ok_or_else(|| {
+                Error::Invalid(format!(
+                    "--backbone must be a dstformer weights file, this is {}",
+                    backbone.arch()
+                ))
+            })?;
+        let mut cfg = self.cfg.clone();
+        cfg.backbone = d.cfg.clone();
+        let mut store = ParamStore::new();
+        let model = StaTfm::new(&mut Builder::new(&mut store, device, seed), &cfg)?;
+        for (_, p) in backbone_store.iter() {
+            let id = store.id(&format!("{BACKBONE}.{}", p.name)).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "backbone tensor {} has no place in sta-tfm",
+                    p.name
+                ))
+            })?;
+            store.get_mut(id).value = p.value.clone();
+        }
+        Ok(Some((Box::new(model), store)))
+    }
+    fn predict(&self, f: &mut Fwd, input: &Input, dev: &Device) -> Result<Var> {
+        let x = f.tape.leaf(
+            Tensor::from_vec(dev, &input.shape(), input.x.clone())?,
+            false,
+        );
+        self.forward(f, x, &input.mask)
+    }
+    fn forward_outputs(
+        &self,
+        f: &mut Fwd,
+        x: Var,
+        mask: Option<&[f32]>,
+    ) -> Result<Vec<(&'static str, Var)>> {
+        let s = f.tape.value(x).shape().to_vec();
+        let ones;
+        let mask = match mask {
+            Some(m) => m,
+            None => {
+                ones = vec![1.0; if s.len() == 5 { s[0] * s[1] * s[2] } else { 0 }];
+                &ones
+            }
+        };
+        Ok(vec![("pose3d", self.forward(f, x, mask)?)])
+    }
+    fn raw_layout(&self) -> &'static str {
+        "input [B, V, T, 17, 3] with optional mask [B, V, T] -> pose3d [B, T, 17, 3]"
+    }
+    fn frozen_backbone(&self) -> Option<&dyn FrozenBackbone> {
+        self.cfg
+            .freeze_backbone
+            .then_some(self as &dyn FrozenBackbone)
+    }
+}
+
+impl FrozenBackbone for StaTfm {
+    fn rep_len(&self, views: usize, frames: usize) -> usize {
+        views * frames * J * self.cfg.backbone.dim_rep
+    }
+    fn representation(&self, f: &mut Fwd, input: &Input, dev: &Device) -> Result<Var> {
+        let x = f.tape.leaf(
+            Tensor::from_vec(
+                dev,
+                &[input.n * input.views, input.frames, J, 3],
+                input.x.clone(),
+            )?,
+            false,
+        );
+        self.backbone.representation(f, x)
+    }
+    fn predict_from_rep(
+        &self,
+        f: &mut Fwd,
+        rep: Vec<f32>,
+        input: &Input,
+        dev: &Device,
+    ) -> Result<Var> {
+        let (n, v, t) = (input.n, input.views, input.frames);
+        let r = f.tape.leaf(
+            Tensor::from_vec(dev, &[n * v, t, J, self.cfg.backbone.dim_rep], rep)?,
+            false,
+        );
+        self.forward_from_rep(f, r, &input.mask, n)
+    }
+}
+
 /// [B, V, T] -> [B, T, V].
 pub fn permute_mask(mask: &[f32], b: usize, v: usize, t: usize) -> Vec<f32> {
     let mut out = vec![0.0; b * v * t];
@@ -195,14 +334,4 @@ pub fn permute_mask(mask: &[f32], b: usize, v: usize, t: usize) -> Vec<f32> {
         }
     }
     out
-}
-
-/// Convenience: a fresh model with its store on `device`.
-///
-/// # Errors
-/// As [`StaTfm::new`].
-pub fn init(cfg: &StaTfmConfig, device: &Device, seed: u64) -> Result<(StaTfm, ParamStore)> {
-    let mut store = ParamStore::new();
-    let m = StaTfm::new(&mut Builder::new(&mut store, device, seed), cfg)?;
-    Ok((m, store))
 }

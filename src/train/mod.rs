@@ -1,6 +1,5 @@
 //! Training: the optimizer (and, in the training issue, schedules, the loop and checkpoints).
 
-pub mod batch;
 pub mod optimizer;
 pub mod run;
 pub mod schedule;

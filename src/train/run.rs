@@ -5,16 +5,16 @@
 //! a progress line, a JSON-lines log and a loss-curve picture.
 
 use crate::autograd::Tape;
+use crate::autograd::Var;
 use crate::data::dataset::{Dataset, Split};
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
 use crate::io::tensors;
-use crate::model::{AnyModel, LoadedModel};
+use crate::model::{Batch, Input, LoadedModel, TrainSetup};
 use crate::nn::Fwd;
 use crate::ops::adamw::AdamWConfig;
 use crate::progress::Progress;
 use crate::tensor::{Device, Tensor};
-use crate::train::batch::{self, Batch};
 use crate::train::schedule::Cosine;
 use crate::train::AdamW;
 use rand::seq::SliceRandom;
@@ -213,6 +213,12 @@ fn model_for(
     frames: usize,
     device: &Device,
 ) -> Result<LoadedModel> {
+    let setup = TrainSetup {
+        views,
+        frames,
+        finetune_backbone: cfg.finetune_backbone,
+        fresh: cfg.init.is_none(),
+    };
     if let Some(path) = &cfg.init {
         let mut m = LoadedModel::load(path, device)?;
         if m.arch() != cfg.arch {
@@ -223,99 +229,49 @@ fn model_for(
                 cfg.arch
             )));
         }
-        let slots = match &mut m.model {
-            AnyModel::StaTfm(s) => {
-                s.cfg.frames = frames;
-                s.cfg.freeze_backbone = !cfg.finetune_backbone;
-                let s2 = s.clone();
-                s2.apply_freezing(&mut m.store);
-                Some(s.cfg.views)
-            }
-            AnyModel::Mpl(p) => Some(p.cfg.views),
-            AnyModel::Dstformer(_) => None,
-        };
-        if slots.is_some_and(|v| v != views) {
+        m.prepare_training(&setup)?;
+        if let Some(v) = m.kind().views().filter(|&v| v != views) {
             return Err(Error::Invalid(format!(
-                "{}: a model with {} view slots; the dataset has {views} views",
+                "{}: a model with {v} view slots; the dataset has {views} views",
                 path.display(),
-                slots.unwrap()
             )));
         }
         return Ok(m);
     }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
-    if let AnyModel::StaTfm(s) = &mut m.model {
-        if s.cfg.views != views {
-            return Err(Error::Invalid(format!(
-                "the dataset has {views} views; the sta-tfm preset {} has {}",
-                cfg.preset, s.cfg.views
-            )));
-        }
-        s.cfg.frames = frames;
-        if let Some(bb) = &cfg.backbone {
-            // The backbone file fixes the backbone config; rebuild with it, then copy its weights in.
-            let b = LoadedModel::load(bb, device)?;
-            let AnyModel::Dstformer(d) = &b.model else {
-                return Err(Error::Invalid(format!(
-                    "{}: --backbone must be a dstformer weights file, this is {}",
-                    bb.display(),
-                    b.arch()
-                )));
-            };
-            let mut scfg = s.cfg.clone();
-            scfg.backbone = d.cfg.clone();
-            scfg.freeze_backbone = !cfg.finetune_backbone;
-            let mut store = crate::nn::ParamStore::new();
-            let model = crate::model::StaTfm::new(
-                &mut crate::nn::Builder::new(&mut store, device, cfg.seed),
-                &scfg,
-            )?;
-            for (_, p) in b.store.iter() {
-                let id = store.id(&format!("backbone.{}", p.name)).ok_or_else(|| {
-                    Error::Invalid(format!(
-                        "backbone tensor {} has no place in sta-tfm",
-                        p.name
-                    ))
-                })?;
-                store.get_mut(id).value = p.value.clone();
-            }
-            m = LoadedModel {
-                model: AnyModel::StaTfm(model),
-                store,
-            };
-        } else {
-            s.cfg.freeze_backbone = !cfg.finetune_backbone;
-            let s2 = s.clone();
-            s2.apply_freezing(&mut m.store);
+    if let Some(v) = m.kind().views().filter(|&v| v != views) {
+        return Err(Error::Invalid(format!(
+            "the dataset has {views} views; the {} preset {} has {v}",
+            cfg.arch, cfg.preset
+        )));
+    }
+    if let Some(bb) = &cfg.backbone {
+        let b = LoadedModel::load(bb, device)?;
+        let rebuilt = m
+            .model
+            .with_backbone(&*b.model, &b.store, device, cfg.seed)
+            .map_err(|e| match e {
+                Error::Invalid(msg) => Error::Invalid(format!("{}: {msg}", bb.display())),
+                e => e,
+            })?;
+        match rebuilt {
+            Some((model, store)) => m = LoadedModel { model, store },
+            None => eprintln!(
+                "note: --backbone {} is not used: {} has no backbone",
+                bb.display(),
+                cfg.arch
+            ),
         }
     }
-    if let AnyModel::Mpl(p) = &m.model {
-        if p.cfg.views != views {
-            return Err(Error::Invalid(format!(
-                "the dataset has {views} views; the mpl preset {} has {}",
-                cfg.preset, p.cfg.views
-            )));
-        }
-    }
-    if let AnyModel::Dstformer(d) = &mut m.model {
-        d.cfg.temporal_embedding = crate::model::TemporalEmbedding::Interpolate;
-    }
+    m.prepare_training(&setup)?;
     Ok(m)
-}
-
-fn make_batch(m: &LoadedModel, ws: &[&Window], views: usize, frames: usize) -> Batch {
-    match &m.model {
-        AnyModel::StaTfm(_) => batch::sta_tfm(ws, views, frames),
-        AnyModel::Mpl(_) => batch::mpl(ws, views, frames),
-        AnyModel::Dstformer(_) => batch::dstformer(ws, views, frames),
-    }
 }
 
 /// Frozen-backbone representations, one [V, T, J, R] vector per window, in window order.
 pub type RepCache = Vec<Vec<f32>>;
 
-/// The cache for `ws` when `m` is an STA-TFM whose backbone is frozen and the
-/// cache fits in `budget_gib`; None otherwise (with the reason printed).
+/// The cache for `ws` when `m` has a frozen first stage and the cache fits
+/// in `budget_gib`; None otherwise (with the reason printed).
 ///
 /// # Errors
 /// On model errors.
@@ -328,30 +284,26 @@ pub fn build_rep_cache(
     budget_gib: f64,
     what: &str,
 ) -> Result<Option<RepCache>> {
-    let AnyModel::StaTfm(s) = &m.model else {
+    let Some(fb) = m.model.frozen_backbone() else {
         return Ok(None);
     };
-    if !s.cfg.freeze_backbone || budget_gib <= 0.0 || ws.is_empty() {
+    if budget_gib <= 0.0 || ws.is_empty() {
         return Ok(None);
     }
-    let per = views * frames * crate::data::skeleton::J * s.cfg.backbone.dim_rep;
+    let per = fb.rep_len(views, frames);
     let gib = (per * ws.len() * 4) as f64 / (1u64 << 30) as f64;
     if gib > budget_gib {
         eprintln!("backbone cache for {what}: {gib:.1} GiB exceeds the {budget_gib} GiB budget; running the frozen backbone every step instead");
         return Ok(None);
     }
-    let dev = crate::eval::predict::device_of(m);
+    let dev = m.device();
     let mut prog = Progress::new(&format!("backbone cache ({what}, {gib:.2} GiB)"), ws.len());
     let mut out = Vec::with_capacity(ws.len());
     for chunk in ws.chunks(batch_size.max(1)) {
-        let b = batch::sta_tfm(chunk, views, frames);
+        let input = Input::from_windows(chunk, views, frames);
         let mut tape = Tape::new();
         let mut f = Fwd::new(&mut tape, &m.store);
-        let x = f.tape.leaf(
-            Tensor::from_vec(&dev, &[chunk.len() * views, frames, b.x_shape[3], 3], b.x)?,
-            false,
-        );
-        let rep = s.backbone.representation(&mut f, x)?; // [B*V, T, J, R]
+        let rep = fb.representation(&mut f, &input, &dev)?; // [B*V, T, J, R]
         out.extend(f.tape.value(rep).to_vec()?.chunks(per).map(|c| c.to_vec()));
         prog.set(out.len());
     }
@@ -366,30 +318,20 @@ fn forward_loss(
     rep: Option<&[&Vec<f32>]>,
     lambda: f32,
     dev: &Device,
-) -> Result<(
-    Tape,
-    crate::autograd::Var,
-    crate::autograd::Var,
-    Vec<crate::autograd::Var>,
-)> {
+) -> Result<(Tape, Var, Var, Vec<Var>)> {
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
-    let y = match (&m.model, rep) {
-        (AnyModel::StaTfm(s), Some(rep)) => {
-            let (n, v, t) = (b.x_shape[0], b.x_shape[1], b.x_shape[2]);
+    let y = match (m.model.frozen_backbone(), rep) {
+        (Some(fb), Some(rep)) => {
             let data: Vec<f32> = rep.iter().flat_map(|r| r.iter().copied()).collect();
-            let r = f.tape.leaf(
-                Tensor::from_vec(dev, &[n * v, t, b.x_shape[3], s.cfg.backbone.dim_rep], data)?,
-                false,
-            );
-            s.forward_from_rep(&mut f, r, &b.mask, n)?
+            fb.predict_from_rep(&mut f, data, &b.input, dev)?
         }
-        (model, _) => {
-            let x = f
-                .tape
-                .leaf(Tensor::from_vec(dev, &b.x_shape, b.x.clone())?, false);
-            forward_model(model, &mut f, x, b)?
-        }
+        _ => m.model.predict(&mut f, &b.input, dev)?,
+    };
+    let y = if f.tape.value(y).shape() == b.target_shape.as_slice() {
+        y
+    } else {
+        f.tape.reshape(y, &b.target_shape)?
     };
     let tg = f.tape.leaf(
         Tensor::from_vec(dev, &b.target_shape, b.target.clone())?,
@@ -403,22 +345,6 @@ fn forward_loss(
     }
     let vars = f.param_vars().to_vec();
     Ok((tape, loss, y, vars))
-}
-
-fn forward_model(
-    model: &AnyModel,
-    f: &mut Fwd,
-    x: crate::autograd::Var,
-    b: &Batch,
-) -> Result<crate::autograd::Var> {
-    Ok(match model {
-        AnyModel::StaTfm(s) => s.forward(f, x, &b.mask)?,
-        AnyModel::Mpl(p) => {
-            let y = p.forward(f, x, Some(&b.mask))?;
-            f.tape.reshape(y, &b.target_shape)?
-        }
-        AnyModel::Dstformer(d) => d.forward(f, x)?.out,
-    })
 }
 
 /// Save a checkpoint: model, optimizer moments, step, epoch and configs (atomic).
@@ -545,15 +471,15 @@ pub fn validate(
     batch_size: usize,
     lambda: f32,
 ) -> Result<(f64, crate::eval::metrics::Summary)> {
-    let dev = crate::eval::predict::device_of(m);
+    let dev = m.device();
     let (mut loss_sum, mut n) = (0.0f64, 0usize);
-    let mono = matches!(m.model, AnyModel::Dstformer(_));
+    let mono = m.kind().is_monocular();
     // Multi-view models: the loss pass already holds each window's prediction, in window
     // order. A monocular batch holds every valid view, so its view-0 predictions are redone.
     let mut preds = Vec::with_capacity(ws.len());
     for (k, chunk) in ws.chunks(batch_size.max(1)).enumerate() {
-        let b = make_batch(m, chunk, views, frames);
-        if b.x_shape[0] == 0 {
+        let b = m.model.batch(chunk, views, frames);
+        if b.rows() == 0 {
             continue;
         }
         let rep: Option<Vec<&Vec<f32>>> =
@@ -691,8 +617,8 @@ pub fn train(
         let (mut loss_sum, mut seen) = (0.0f64, 0usize);
         for (k, idx) in order.chunks(cfg.batch).enumerate() {
             let ws: Vec<&Window> = idx.iter().map(|&i| &train_ws[i]).collect();
-            let b = make_batch(&model, &ws, views, frames);
-            if b.x_shape[0] == 0 {
+            let b = model.model.batch(&ws, views, frames);
+            if b.rows() == 0 {
                 continue;
             }
             opt.cfg.lr = sched.at(opt.step);
