@@ -197,23 +197,36 @@ enum Cmd {
         weights: Option<PathBuf>,
         #[arg(long)]
         device: Option<String>,
-        /// Output file: .json, .csv, .safetensors or .trc (or set --out-format).
+        /// Output file: .json, .csv, .safetensors or .trc (OpenSim / Pose2Sim), or set --out-format.
         #[arg(long)]
         out: PathBuf,
-        #[arg(long)]
-        out_format: Option<String>,
-        /// Subject height in metres: poses are rescaled so lengths read in metres.
+        /// The output format, when the extension of --out does not say it.
+        #[arg(long, value_enum)]
+        out_format: Option<sta_tfm::infer::output::OutFormat>,
+        /// Subject height in metres; poses are scaled so it is this tall
+        /// (default: 1.7 m, and the report says it was assumed).
         #[arg(long)]
         height: Option<f32>,
-        /// Add joint angles per frame (JSON and CSV).
+        /// Add joint angles in degrees: columns in JSON and CSV; with a TRC,
+        /// an OpenSim .mot file beside it (same name, .mot).
         #[arg(long)]
         angles: bool,
+        /// Joint names in the output (default: pose2sim for TRC, h36m otherwise).
+        #[arg(long, value_enum)]
+        markers: Option<sta_tfm::infer::output::Markers>,
+        /// Low-pass filter on the 3D, zero-phase: none, butterworth[:CUTOFF_HZ[:ORDER]]
+        /// (default 6 Hz, order 4) or savgol[:WINDOW[:ORDER]] (default 9 frames, order 2).
+        #[arg(long, default_value = "none")]
+        filter: sta_tfm::infer::post::Filter,
+        /// Fill gaps of up to this many frames without a pose by linear interpolation (0: none).
+        #[arg(long, default_value_t = 0)]
+        fill_gaps: usize,
         /// Also draw the result: OUT.gif (animated) or OUT.png (a strip of frames).
         #[arg(long)]
         render: Option<PathBuf>,
-        /// Frame rate of the input videos (for the output's time axis).
-        #[arg(long, default_value_t = 30.0)]
-        fps: f64,
+        /// Frame rate of the input videos, for the time axis (default: 30, with a warning).
+        #[arg(long)]
+        fps: Option<f64>,
     },
     /// Run `infer` on the bundled real 4-camera sample with the shipped weights.
     Demo {
@@ -654,6 +667,9 @@ fn run(cli: Cli) -> Result<()> {
             out_format,
             height,
             angles,
+            markers,
+            filter,
+            fill_gaps,
             render,
             fps,
         } => {
@@ -668,6 +684,9 @@ fn run(cli: Cli) -> Result<()> {
                 angles,
                 render,
                 fps,
+                markers,
+                filter,
+                fill_gaps,
             };
             let report = sta_tfm::infer::run(&req, &dev)?;
             print!("{report}");

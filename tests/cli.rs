@@ -181,7 +181,7 @@ fn demo_writes_poses_angles_and_a_gif() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("poses.json")).unwrap()).unwrap();
     assert_eq!(v["frames"].as_array().unwrap().len(), 100);
-    assert_eq!(v["units"], "m");
+    assert_eq!(v["units"]["position"], "m");
     let gif = std::fs::read(d.join("poses.gif")).unwrap();
     assert_eq!(&gif[..3], b"GIF");
 }

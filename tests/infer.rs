@@ -204,32 +204,18 @@ fn long_inputs_stream_their_output_in_bounded_memory() {
     // The writer streams too: with --height the scale is fixed by the first HEIGHT_FRAMES frames.
     let d = tmp("stream");
     let p = d.join("long.csv");
-    let mut w = output::PoseWriter::create(
-        &p,
-        output::OutFormat::Csv,
-        n,
-        plan.window,
-        plan.stride,
-        30.0,
-        output::Scaling::Height(1.7),
-        false,
-    )
-    .unwrap();
+    let opts =
+        output::OutputOptions::new(output::OutFormat::Csv, 30.0, output::Scaling::Height(1.7));
+    let mut w = output::PoseWriter::create(&p, n, &opts).unwrap();
     for t in 0..n {
-        w.push(sta_tfm::infer::lift::PoseFrame {
-            index: t,
-            pose: whole.poses[t],
-            confidence: whole.confidence[t],
-            views: whole.valid_views[t],
-        })
-        .unwrap();
+        w.push(whole.frame(t)).unwrap();
         assert_eq!(
             w.scale().is_some(),
             t + 1 >= output::HEIGHT_FRAMES,
             "frame {t}"
         );
     }
-    let scale = w.finish().unwrap();
+    let scale = w.finish().unwrap().scale;
     assert_eq!(
         scale,
         output::height_scale(&whole.poses[..output::HEIGHT_FRAMES], 1.7)
@@ -245,37 +231,21 @@ fn an_interrupted_output_leaves_no_file() {
         index: t,
         pose: person(t),
         confidence: 1.0,
+        joint_confidence: [1.0; J],
         views: 2,
+        state: sta_tfm::infer::lift::PoseState::Lifted,
     };
+    let opts =
+        output::OutputOptions::new(output::OutFormat::Json, 30.0, output::Scaling::Fixed(1.0));
     {
-        let mut w = output::PoseWriter::create(
-            &p,
-            output::OutFormat::Json,
-            10,
-            9,
-            4,
-            30.0,
-            output::Scaling::Fixed(1.0),
-            false,
-        )
-        .unwrap();
+        let mut w = output::PoseWriter::create(&p, 10, &opts).unwrap();
         w.push(frame(0)).unwrap();
         let e = w.push(frame(2)).unwrap_err().to_string();
         assert!(e.contains("frame 2 given where frame 1"), "{e}");
         // Dropped unfinished (a crash, an error upstream).
     }
     assert!(!p.exists());
-    let mut w = output::PoseWriter::create(
-        &p,
-        output::OutFormat::Json,
-        10,
-        9,
-        4,
-        30.0,
-        output::Scaling::Fixed(1.0),
-        false,
-    )
-    .unwrap();
+    let mut w = output::PoseWriter::create(&p, 10, &opts).unwrap();
     w.push(frame(0)).unwrap();
     let e = w.finish().unwrap_err().to_string();
     assert!(e.contains("1 of 10 frames"), "{e}");
@@ -372,7 +342,11 @@ fn outputs_in_every_format() {
     for ext in ["json", "csv", "trc", "safetensors"] {
         let p = d.join(format!("o.{ext}"));
         let f = output::OutFormat::choose(None, &p).unwrap();
-        let used = output::write(&p, f, &l, output::Scaling::Height(1.8), 30.0, true).unwrap();
+        let opts = output::OutputOptions {
+            angles: true,
+            ..output::OutputOptions::new(f, 30.0, output::Scaling::Height(1.8))
+        };
+        let used = output::write(&p, &l, &opts).unwrap().scale;
         assert_eq!(
             used, scale,
             "{ext}: a clip shorter than HEIGHT_FRAMES is scaled by its whole median"
@@ -390,7 +364,7 @@ fn outputs_in_every_format() {
     let trc = std::fs::read_to_string(d.join("o.trc")).unwrap();
     assert!(
         trc.starts_with("PathFileType\t4")
-            && trc.contains("pelvis")
+            && trc.contains("\tHip\t\t\tRHip\t")
             && trc.lines().count() == 6 + 20
     );
     // The safetensors output reads back as a motion clip (joints3d [T, 17, 3]).
@@ -404,8 +378,10 @@ fn outputs_in_every_format() {
         .iter()
         .map(|p| output::height_proxy(&p.map(|q| q.map(|c| c * scale))))
         .collect();
-    h.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    h.sort_by(f32::total_cmp);
     assert!((h[h.len() / 2] - 1.8).abs() < 1e-4);
+    // With angles, the TRC has its .mot beside it.
+    assert!(d.join("o.mot").exists());
     assert!(output::OutFormat::choose(None, Path::new("x.txt")).is_err());
 }
 
@@ -646,15 +622,8 @@ fn a_bad_row_deep_in_a_streamed_view_names_its_line_and_leaves_no_output() {
     }
     let out = d.join("poses.json");
     let req = sta_tfm::infer::InferRequest {
-        views: vec![op.clone(), op.clone()],
-        format: "auto".into(),
         weights: Some(tiny_model_path()),
-        out: out.clone(),
-        out_format: None,
-        height: None,
-        angles: false,
-        render: None,
-        fps: 30.0,
+        ..sta_tfm::infer::InferRequest::new(vec![op.clone(), op.clone()], out.clone())
     };
     let e = sta_tfm::infer::run(&req, &Device::Cpu)
         .unwrap_err()

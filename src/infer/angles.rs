@@ -15,8 +15,11 @@
 use crate::data::skeleton::{h36m, J};
 use glam::Vec3;
 
+/// Number of angles per frame.
+pub const COUNT: usize = 13;
+
 /// Angle names, in output order.
-pub const NAMES: [&str; 13] = [
+pub const NAMES: [&str; COUNT] = [
     "left_knee_flexion",
     "right_knee_flexion",
     "left_elbow_flexion",
@@ -49,7 +52,7 @@ fn flexion(p: &[[f32; 3]; J], a: usize, b: usize, c: usize) -> f32 {
 }
 
 /// The angles of one frame, in the order of [`NAMES`].
-pub fn angles(p: &[[f32; 3]; J]) -> [f32; 13] {
+pub fn angles(p: &[[f32; 3]; J]) -> [f32; COUNT] {
     let up = (v(p, h36m::THORAX) - v(p, h36m::PELVIS)).normalize_or_zero();
     let lat0 = v(p, h36m::L_HIP) - v(p, h36m::R_HIP);
     let lateral = (lat0 - up * lat0.dot(up)).normalize_or_zero(); // towards the left

@@ -40,6 +40,8 @@ pub struct Lifted {
     pub poses: Vec<[[f32; 3]; J]>,
     /// Per frame: mean over view slots of (valid ? mean keypoint confidence : 0).
     pub confidence: Vec<f32>,
+    /// Per frame and joint: mean over view slots of (valid ? that keypoint's confidence : 0).
+    pub joint_confidence: Vec<[f32; J]>,
     /// Views with data, per frame.
     pub valid_views: Vec<usize>,
     pub window: usize,
@@ -168,15 +170,18 @@ impl Model {
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Lifted> {
         let (mut poses, mut confidence, mut valid_views) = (Vec::new(), Vec::new(), Vec::new());
+        let mut joint_confidence = Vec::new();
         let plan = self.lift_each(views, progress, &mut |f| {
             poses.push(f.pose);
             confidence.push(f.confidence);
+            joint_confidence.push(f.joint_confidence);
             valid_views.push(f.views);
             Ok(())
         })?;
         Ok(Lifted {
             poses,
             confidence,
+            joint_confidence,
             valid_views,
             window: plan.window,
             stride: plan.stride,
@@ -197,7 +202,8 @@ impl Model {
                     views.iter().map(|s| s.get(t).copied().flatten()),
                     self.views,
                 )
-                .1 < 2
+                .valid
+                    < 2
             })
             .count();
         plan.warnings = warnings(poor, &counts);
@@ -327,13 +333,19 @@ impl Model {
                 let (p, w) = sum.pop_front().unwrap_or(([[0.0; 3]; J], 0.0));
                 let fr = input.pop_front().unwrap_or_default();
                 in_base += 1;
-                let (confidence, valid) = frame_stats(fr.iter().copied(), self.views);
-                poor += (valid < 2) as usize;
+                let st = frame_stats(fr.iter().copied(), self.views);
+                poor += (st.valid < 2) as usize;
                 emit(PoseFrame {
                     index: base,
                     pose: p.map(|q| q.map(|c| c / w.max(1e-12))),
-                    confidence,
-                    views: valid,
+                    confidence: st.confidence,
+                    joint_confidence: st.joints,
+                    views: st.valid,
+                    state: if st.valid > 0 {
+                        PoseState::Lifted
+                    } else {
+                        PoseState::Missing
+                    },
                 })?;
                 base += 1;
             }
@@ -360,12 +372,57 @@ fn warnings(poor: usize, counts: &[usize]) -> Vec<String> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PoseFrame {
     pub index: usize,
-    /// (x, y, z) per H36M joint, root-centred, normalised, Z up.
+    /// (x, y, z) per H36M joint, root-centred, normalised, Z up; meaningless
+    /// where `state` is [`PoseState::Missing`].
     pub pose: [[f32; 3]; J],
     /// Mean over view slots of (valid ? mean keypoint confidence : 0).
     pub confidence: f32,
+    /// Per joint: mean over view slots of (valid ? that keypoint's confidence : 0).
+    /// 0 for a joint no view saw: the model inferred it from the rest of the body.
+    pub joint_confidence: [f32; J],
     /// Views with data in this frame.
     pub views: usize,
+    pub state: PoseState,
+}
+
+/// Where a frame's pose comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PoseState {
+    /// Lifted from at least one view with data.
+    Lifted,
+    /// No view had data in this frame: there is no pose (outputs leave it empty).
+    Missing,
+    /// Missing, then filled by interpolation between the lifted frames around
+    /// a short gap (`--fill-gaps`).
+    Interpolated,
+}
+
+impl PoseState {
+    /// Whether the frame has a pose to write.
+    pub fn has_pose(self) -> bool {
+        self != PoseState::Missing
+    }
+}
+
+impl Lifted {
+    /// Frame `t` as the streaming API hands it out.
+    ///
+    /// # Panics
+    /// When `t` is out of range.
+    pub fn frame(&self, t: usize) -> PoseFrame {
+        PoseFrame {
+            index: t,
+            pose: self.poses[t],
+            confidence: self.confidence[t],
+            joint_confidence: self.joint_confidence[t],
+            views: self.valid_views[t],
+            state: if self.valid_views[t] > 0 {
+                PoseState::Lifted
+            } else {
+                PoseState::Missing
+            },
+        }
+    }
 }
 
 /// The windows a sequence is lifted with.
@@ -379,22 +436,36 @@ pub struct LiftPlan {
     pub warnings: Vec<String>,
 }
 
-/// (confidence, valid views) of frame `t`: a view counts when it has at least
-/// MIN_VISIBLE keypoints; confidence is the mean over `slots` view slots of the
-/// valid views' mean keypoint confidence.
-fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> (f32, usize) {
-    let (mut conf, mut valid) = (0.0f32, 0usize);
+/// What one frame's 2D says about its pose.
+struct FrameStats {
+    /// Mean over the view slots of the valid views' mean keypoint confidence.
+    confidence: f32,
+    /// Per joint: mean over the view slots of the valid views' keypoint confidence.
+    joints: [f32; J],
+    /// Views with at least MIN_VISIBLE keypoints (the model's mask).
+    valid: usize,
+}
+
+fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> FrameStats {
+    let mut st = FrameStats {
+        confidence: 0.0,
+        joints: [0.0; J],
+        valid: 0,
+    };
     for kp in frames.flatten() {
         let (s, k) = kp
             .iter()
             .filter(|k| k[2] > 0.0)
             .fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
         if k >= MIN_VISIBLE {
-            valid += 1;
-            conf += s / k as f32 / slots as f32;
+            st.valid += 1;
+            st.confidence += s / k as f32 / slots as f32;
+            for (j, q) in kp.iter().enumerate() {
+                st.joints[j] += q[2].max(0.0) / slots as f32;
+            }
         }
     }
-    (conf, valid)
+    st
 }
 
 /// Live capture: push one frame (all views) at a time; every `stride` frames,

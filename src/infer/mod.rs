@@ -5,6 +5,7 @@ pub mod angles;
 pub mod compare;
 pub mod lift;
 pub mod output;
+pub mod post;
 pub mod readers;
 pub mod render;
 
@@ -22,11 +23,39 @@ pub struct InferRequest {
     pub format: String,
     pub weights: Option<PathBuf>,
     pub out: PathBuf,
-    pub out_format: Option<String>,
+    pub out_format: Option<output::OutFormat>,
+    /// Subject height in metres (default: [`output::DEFAULT_HEIGHT_M`], said in the report).
     pub height: Option<f32>,
     pub angles: bool,
     pub render: Option<PathBuf>,
-    pub fps: f64,
+    /// Frames per second (default: the input's, else [`output::DEFAULT_FPS`] with a warning).
+    pub fps: Option<f64>,
+    /// Joint names (default: Pose2Sim's for TRC, H36M's otherwise).
+    pub markers: Option<output::Markers>,
+    pub filter: post::Filter,
+    /// Fill gaps of up to this many frames without a pose (0: none).
+    pub fill_gaps: usize,
+}
+
+impl InferRequest {
+    /// Lift `views` to `out` with the defaults: shipped weights, auto-detected
+    /// formats, no angles, no picture, no post-processing.
+    pub fn new(views: Vec<PathBuf>, out: PathBuf) -> InferRequest {
+        InferRequest {
+            views,
+            format: "auto".into(),
+            weights: None,
+            out,
+            out_format: None,
+            height: None,
+            angles: false,
+            render: None,
+            fps: None,
+            markers: None,
+            filter: post::Filter::None,
+            fill_gaps: 0,
+        }
+    }
 }
 
 /// Read the views, lift, write the outputs; returns a report for the user.
@@ -35,14 +64,19 @@ pub struct InferRequest {
 /// On unreadable input, a missing model, or write failures.
 pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let fmt = readers::FileFormat::parse(&req.format)?;
-    let out_fmt = output::OutFormat::choose(req.out_format.as_deref(), &req.out)?;
+    let out_fmt = output::OutFormat::choose(req.out_format, &req.out)?;
     if let Some(h) = req.height {
-        if !(0.5..=2.6).contains(&h) {
+        if !output::HEIGHT_RANGE_M.contains(&h) {
             return Err(Error::Invalid(format!(
-                "--height {h}: expected a subject height in metres (0.5 to 2.6)"
+                "--height {h}: expected a subject height in metres ({} to {})",
+                output::HEIGHT_RANGE_M.start(),
+                output::HEIGHT_RANGE_M.end()
             )));
         }
     }
+    // The readers carry no frame rate yet: --fps or the default.
+    let (fps, fps_note) = output::choose_fps(req.fps, None)?;
+    req.filter.check(fps)?;
     let model = match &req.weights {
         Some(w) => Model::load(w, device)?,
         None => Model::load_default(device)?,
@@ -72,25 +106,26 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         Some(r) => Some(render::frames_shown(r, plan.frames, 120)?),
         None => None,
     };
-    let scaling = match req.height {
-        Some(h) => output::Scaling::Height(h),
-        None => output::Scaling::Fixed(1.0),
+    let height = req.height.unwrap_or(output::DEFAULT_HEIGHT_M);
+    let opts = output::OutputOptions {
+        markers: req.markers,
+        angles: req.angles,
+        filter: req.filter,
+        fill_gaps: req.fill_gaps,
+        window: plan.window,
+        stride: plan.stride,
+        ..output::OutputOptions::new(out_fmt, fps, output::Scaling::Height(height))
     };
     // Poses stream to the output as windows finish; only the frames the
     // picture shows are kept, with their 2D.
-    let mut writer = output::PoseWriter::create(
-        &req.out,
-        out_fmt,
-        plan.frames,
-        plan.window,
-        plan.stride,
-        req.fps,
-        scaling,
-        req.angles,
-    )?;
+    let mut writer = output::PoseWriter::create(&req.out, plan.frames, &opts)?;
+    let lookahead = writer.lookahead();
+    if let Some((picks, _)) = &shown {
+        // The picture shows the poses as written: scaled and post-processed.
+        writer.keep(picks.clone());
+    }
     let mut bounds = render::ViewBounds::new(streams.len());
     let mut inputs: std::collections::BTreeMap<usize, Vec<lift::Frame2d>> = Default::default();
-    let mut kept = Vec::new();
     let mut with_person = vec![0usize; streams.len()];
     let mut prog: Option<crate::progress::Progress> = None;
     let is_shown = |t: usize| {
@@ -119,14 +154,10 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
                 }
             }
         },
-        &mut |f| {
-            if is_shown(f.index) {
-                kept.push(f);
-            }
-            writer.push(f)
-        },
+        &mut |f| writer.push(f),
     )?;
-    let scale = writer.finish()?;
+    let mut summary = writer.finish()?;
+    let scale = summary.scale;
     drop(refs);
     for (i, s) in streams.iter().enumerate() {
         let _ = writeln!(
@@ -140,27 +171,63 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             let _ = writeln!(report, "  {} frames had several people; the main subject was followed (largest, most confident, then nearest)", s.multi_person_frames());
         }
     }
-    for w in &done.warnings {
-        let _ = writeln!(report, "warning: {w}");
-        eprintln!("warning: {w}");
+    let mut warnings = done.warnings.clone();
+    warnings.extend(fps_note);
+    if req.height.is_none() {
+        warnings.push(format!("no --height given: poses are scaled for a subject {height} m tall (pass --height with the subject's height in metres)"));
     }
-    let units = match req.height {
-        Some(h) => format!("metres (scaled by {scale:.4} so the median standing height over the first {} frames is {h} m)", output::HEIGHT_FRAMES),
-        None => "normalised".into(),
+    for w in &warnings {
+        let _ = writeln!(report, "warning: {w}");
+    }
+    let lifted = summary.frames - summary.missing - summary.interpolated;
+    let median_over = if lifted <= output::HEIGHT_FRAMES {
+        format!("its {lifted} frames with a pose")
+    } else {
+        format!("the first {} frames with a pose", output::HEIGHT_FRAMES)
     };
-    let _ = writeln!(report, "lifted {} frames with windows of {} frames, stride {} (overlaps blended); poses root-centred, {units}, Z up", plan.frames, plan.window, plan.stride);
-    let _ = writeln!(report, "wrote {}", req.out.display());
+    let up = match out_fmt {
+        output::OutFormat::Trc => "Y up (OpenSim's convention)",
+        _ => "Z up",
+    };
+    let _ = writeln!(
+        report,
+        "lifted {} frames with windows of {} frames, stride {} (overlaps blended), {fps} fps",
+        plan.frames, plan.window, plan.stride
+    );
+    let _ = writeln!(report, "poses root-centred (pelvis at the origin), {up}, in metres: scaled by {scale:.4} so the median standing height over {median_over} is {height} m");
+    if summary.missing > 0 {
+        let _ = writeln!(
+            report,
+            "{} frames have no pose (no view had data): written as empty fields",
+            summary.missing
+        );
+    }
+    if req.fill_gaps > 0 {
+        let _ = writeln!(
+            report,
+            "filled {} frames in gaps of at most {} frames by linear interpolation",
+            summary.interpolated, req.fill_gaps
+        );
+    }
+    if req.filter != post::Filter::None {
+        let _ = writeln!(
+            report,
+            "filter: {} (holds back at most {lookahead} frames)",
+            req.filter
+        );
+    }
+    for f in &summary.files {
+        let _ = writeln!(report, "wrote {}", f.display());
+    }
     if let (Some(r), Some((_, step))) = (&req.render, &shown) {
-        // The picture shows poses at the output's scale.
-        let kept: Vec<_> = kept
+        let kept: Vec<_> = std::mem::take(&mut summary.kept)
             .into_iter()
-            .map(|mut f| {
-                f.pose = f.pose.map(|q| q.map(|c| c * scale));
+            .map(|f| {
                 let input = inputs.remove(&f.index).unwrap_or_default();
                 (f, input)
             })
             .collect();
-        render::render_frames(r, &bounds, &kept, req.fps, *step)?;
+        render::render_frames(r, &bounds, &kept, fps, *step)?;
         let _ = writeln!(report, "wrote {}", r.display());
     }
     Ok(report)
@@ -187,17 +254,17 @@ pub fn demo(out: &Path, device: &Device) -> Result<String> {
         err,
     })?;
     let req = InferRequest {
-        views: (1..=4)
-            .map(|i| data.join(format!("cam0{i}_json")))
-            .collect(),
-        format: "auto".into(),
-        weights: None,
-        out: out.join("poses.json"),
-        out_format: None,
         height: Some(1.7),
         angles: true,
         render: Some(out.join("poses.gif")),
-        fps: 60.0,
+        // Pose2Sim's demo videos are 60 fps.
+        fps: Some(60.0),
+        ..InferRequest::new(
+            (1..=4)
+                .map(|i| data.join(format!("cam0{i}_json")))
+                .collect(),
+            out.join("poses.json"),
+        )
     };
     let mut r = run(&req, device)?;
     let _ = writeln!(r, "demo outputs in {}: poses.json (3D poses in metres for a 1.7 m subject, with joint angles), poses.gif", out.display());

@@ -20,16 +20,21 @@ fn frame_canvas(input: &[Frame2d], bounds: &[[f32; 4]], f: &PoseFrame, extent: f
         let p = viz::panel_2d(&kp, PANEL, bounds[v], &format!("CAM {}", v + 1));
         c.paste(&p, v * PANEL, 0);
     }
-    c.paste(
-        &viz::panel_3d(&f.pose, PANEL, 0.0, extent, "3D FRONT"),
-        v_n * PANEL,
-        0,
-    );
-    c.paste(
-        &viz::panel_3d(&f.pose, PANEL, 90.0, extent, "3D SIDE"),
-        (v_n + 1) * PANEL,
-        0,
-    );
+    for (k, (az, name)) in [(0.0, "3D FRONT"), (90.0, "3D SIDE")]
+        .into_iter()
+        .enumerate()
+    {
+        let panel = if f.state.has_pose() {
+            viz::panel_3d(&f.pose, PANEL, az, extent, name)
+        } else {
+            // No view had data: there is no pose to draw.
+            let mut p = Canvas::new(PANEL, PANEL, viz::WHITE);
+            p.text(6, 6, name, 2, viz::BLACK);
+            p.text(PANEL / 2 - 40, PANEL / 2, "NO POSE", 2, viz::GREY);
+            p
+        };
+        c.paste(&panel, (v_n + k) * PANEL, 0);
+    }
     c.text(
         6,
         PANEL + 6,
@@ -128,6 +133,7 @@ pub fn render_frames(
     let bounds = bounds.get();
     let extent = shown
         .iter()
+        .filter(|(f, _)| f.state.has_pose())
         .flat_map(|(f, _)| f.pose.iter().flat_map(|q| q.iter().map(|c| c.abs())))
         .fold(0.1f32, f32::max)
         .min(2.0)
@@ -198,19 +204,7 @@ pub fn render(
     for t in 0..n {
         bounds.add(&input(t));
     }
-    let shown: Vec<(PoseFrame, Vec<Frame2d>)> = picks
-        .iter()
-        .map(|&t| {
-            (
-                PoseFrame {
-                    index: t,
-                    pose: l.poses[t],
-                    confidence: l.confidence[t],
-                    views: l.valid_views[t],
-                },
-                input(t),
-            )
-        })
-        .collect();
+    let shown: Vec<(PoseFrame, Vec<Frame2d>)> =
+        picks.iter().map(|&t| (l.frame(t), input(t))).collect();
     render_frames(out, &bounds, &shown, fps, step)
 }
