@@ -4,7 +4,7 @@
 //!
 //! Uses the bundled 4-camera OpenPose sample and the shipped weights by default.
 
-use sta_tfm::infer::readers::{open_view, read_view, FileFormat, FrameSource};
+use sta_tfm::infer::source::{open_view, read_view, FrameSource, Options};
 use sta_tfm::infer::{Model, Streaming};
 use sta_tfm::Device;
 use std::path::PathBuf;
@@ -22,7 +22,9 @@ fn main() -> anyhow::Result<()> {
 
     // Per-view sequences of H36M-17 keypoints (pixels + confidence; None where nobody was seen).
     let views: Vec<_> = (1..=4)
-        .map(|i| read_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto).map(|v| v.frames))
+        .map(|i| {
+            read_view(&data.join(format!("cam0{i}_json")), &Options::default()).map(|v| v.frames)
+        })
         .collect::<Result<_, _>>()?;
 
     // Whole sequence at once: overlapping windows, blended.
@@ -51,7 +53,7 @@ fn main() -> anyhow::Result<()> {
     // Files of any length, in bounded memory: open the views (not load them) and take
     // each pose as soon as it is final.
     let mut files: Vec<_> = (1..=4)
-        .map(|i| open_view(&data.join(format!("cam0{i}_json")), FileFormat::Auto))
+        .map(|i| open_view(&data.join(format!("cam0{i}_json")), &Options::default()))
         .collect::<Result<_, _>>()?;
     let mut sources: Vec<&mut dyn FrameSource> = files
         .iter_mut()

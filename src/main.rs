@@ -185,13 +185,18 @@ enum Cmd {
     },
     /// Lift multi-view 2D keypoint files to 3D poses (no calibration needed).
     Infer {
-        /// One per camera, in their order around the subject: an OpenPose folder, or an MMPose /
-        /// COCO / MediaPipe JSON or CSV file.
+        /// One per camera, in their order around the subject: a folder of OpenPose-layout or MMPose
+        /// frame files, or an MMPose / COCO / AlphaPose / MediaPipe JSON or CSV file.
         #[arg(long = "view", required = true)]
         views: Vec<PathBuf>,
-        /// auto, openpose, mmpose, coco-json, mediapipe or csv.
-        #[arg(long, default_value = "auto")]
-        format: String,
+        #[arg(long, value_enum, ignore_case = true, default_value = "auto")]
+        format: sta_tfm::infer::source::FileFormat,
+        /// The keypoint set, where sizes collide (25: BODY_25 or BODY_25B) or a guess is wrong.
+        #[arg(long, value_enum, ignore_case = true)]
+        keypoints: Option<sta_tfm::infer::source::KeypointSet>,
+        /// WIDTHxHEIGHT in pixels, for normalised coordinates without a stated size (MediaPipe).
+        #[arg(long)]
+        image_size: Option<sta_tfm::infer::source::ImageSize>,
         /// STA-TFM weights (default: the shipped model).
         #[arg(long)]
         weights: Option<PathBuf>,
@@ -661,6 +666,8 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Infer {
             views,
             format,
+            keypoints,
+            image_size,
             weights,
             device,
             out,
@@ -676,7 +683,11 @@ fn run(cli: Cli) -> Result<()> {
             let dev = open_device(device.as_deref())?;
             let req = sta_tfm::infer::InferRequest {
                 views,
-                format,
+                source: sta_tfm::infer::source::Options {
+                    format,
+                    keypoints,
+                    image_size,
+                },
                 weights,
                 out,
                 out_format,

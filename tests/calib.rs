@@ -297,10 +297,10 @@ fn read_calibration_reports_unreadable_and_unknown_files() {
 
 #[test]
 fn compare_triangulation_gives_the_same_numbers_with_either_calibration_file() {
-    use sta_tfm::infer::readers::{read_view, FileFormat};
+    use sta_tfm::infer::source::{read_view, Options};
     let views: Vec<_> = (1..=4)
         .map(|i| {
-            read_view(&sample().join(format!("cam0{i}_json")), FileFormat::Auto)
+            read_view(&sample().join(format!("cam0{i}_json")), &Options::default())
                 .unwrap()
                 .frames
         })

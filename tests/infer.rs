@@ -2,13 +2,21 @@
 
 use sta_tfm::data::skeleton::J;
 use sta_tfm::infer::lift::{Frame2d, Model, Streaming};
-use sta_tfm::infer::{output, readers};
+use sta_tfm::infer::output;
+use sta_tfm::infer::source::{self, FileFormat, Options};
 use sta_tfm::model::LoadedModel;
 use sta_tfm::Device;
 use std::path::{Path, PathBuf};
 
 fn sample() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data/pose2sim")
+}
+
+fn fmt(name: &str) -> Options {
+    Options {
+        format: FileFormat::parse(name).unwrap(),
+        ..Options::default()
+    }
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -41,13 +49,13 @@ fn person(seed: usize) -> [[f32; 3]; J] {
 #[test]
 fn the_bundled_openpose_sample_reads_as_body25b_with_one_subject() {
     for cam in 1..=4 {
-        let v = readers::read_view(
+        let v = source::read_view(
             &sample().join(format!("cam0{cam}_json")),
-            readers::FileFormat::Auto,
+            &Options::default(),
         )
         .unwrap();
         assert_eq!(v.frames.len(), 100);
-        assert!(v.format.contains("Body25B"), "{}", v.format);
+        assert!(v.format.contains("BODY_25B"), "{}", v.format);
         assert!(v.frames.iter().all(|f| f.is_some()));
         // The subject, not the bystander: the pelvis moves little between frames.
         let jumps = v
@@ -87,7 +95,7 @@ fn bad_openpose_input_names_file_and_problem() {
         ),
     ];
     for (name, body, needle) in cases {
-        let e = readers::read_view(&write(name, body), readers::FileFormat::OpenPose)
+        let e = source::read_view(&write(name, body), &fmt("openpose"))
             .unwrap_err()
             .to_string();
         assert!(
@@ -95,7 +103,7 @@ fn bad_openpose_input_names_file_and_problem() {
             "{name}: {e}"
         );
     }
-    let e = readers::read_view(&d.join("nothing-here"), readers::FileFormat::Auto)
+    let e = source::read_view(&d.join("nothing-here"), &Options::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("nothing-here"), "{e}");
@@ -107,7 +115,7 @@ fn bad_openpose_input_names_file_and_problem() {
     let mut body = serde_json::json!({"people": [{"pose_keypoints_2d": kp}]}).to_string();
     body = body.replacen("100.0", "NaN", 1);
     let dir = write("nan", &body.replace("NaN", "null"));
-    let v = readers::read_view(&dir, readers::FileFormat::OpenPose).unwrap();
+    let v = source::read_view(&dir, &fmt("openpose")).unwrap();
     assert!(v.frames[0].unwrap().iter().flatten().all(|x| x.is_finite()));
 }
 
@@ -439,7 +447,7 @@ fn mmpose_coco_and_mediapipe_files() {
     ]);
     let p = d.join("mm.json");
     std::fs::write(&p, mm.to_string()).unwrap();
-    let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    let v = source::read_view(&p, &Options::default()).unwrap();
     assert!(v.format.starts_with("mmpose"), "{}", v.format);
     assert_eq!(v.frames.len(), 3);
     assert!(v.frames[1].is_none(), "frame 1 is missing from the file");
@@ -449,7 +457,7 @@ fn mmpose_coco_and_mediapipe_files() {
     let coco: Vec<serde_json::Value> = (0..3).map(|i| serde_json::json!({"image_id": 10 + i, "keypoints": (0..51).map(|k| if k % 3 == 2 { 2.0 } else { k as f64 }).collect::<Vec<_>>(), "score": 0.9})).collect();
     let p = d.join("coco.json");
     std::fs::write(&p, serde_json::Value::Array(coco).to_string()).unwrap();
-    let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    let v = source::read_view(&p, &Options::default()).unwrap();
     assert_eq!(v.frames.len(), 3);
     assert!(v.format.starts_with("coco"));
     let lm: Vec<serde_json::Value> = (0..33)
@@ -459,7 +467,7 @@ fn mmpose_coco_and_mediapipe_files() {
         serde_json::json!({"image_width": 1280, "image_height": 720, "frames": [lm, null, lm]});
     let p = d.join("mp.json");
     std::fs::write(&p, mp.to_string()).unwrap();
-    let v = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
+    let v = source::read_view(&p, &Options::default()).unwrap();
     assert_eq!(v.frames.len(), 3);
     assert!(v.frames[1].is_none());
     assert!(
@@ -470,7 +478,7 @@ fn mmpose_coco_and_mediapipe_files() {
     let (k12, s12) = (vec![[1.0, 2.0]; 12], vec![0.5; 12]);
     let bad = serde_json::json!([{"frame_id": 0, "instances": [{"keypoints": k12, "keypoint_scores": s12}]}]);
     std::fs::write(d.join("bad.json"), bad.to_string()).unwrap();
-    let e = readers::read_view(&d.join("bad.json"), readers::FileFormat::MmPose)
+    let e = source::read_view(&d.join("bad.json"), &fmt("mmpose"))
         .unwrap_err()
         .to_string();
     assert!(e.contains("12 keypoints") && e.contains("bad.json"), "{e}");
@@ -494,7 +502,7 @@ fn csv_row(t: usize, kp: &[[f32; 3]; J]) -> String {
 
 #[test]
 fn csv_views_stream_frame_by_frame() {
-    use sta_tfm::infer::readers::FrameSource;
+    use sta_tfm::infer::source::FrameSource;
     let m = tiny_model();
     let d = tmp("csvstream");
     let n = 2000;
@@ -512,18 +520,14 @@ fn csv_views_stream_frame_by_frame() {
         .collect();
     let whole: Vec<Vec<Frame2d>> = paths
         .iter()
-        .map(|p| {
-            readers::read_view(p, readers::FileFormat::Auto)
-                .unwrap()
-                .frames
-        })
+        .map(|p| source::read_view(p, &Options::default()).unwrap().frames)
         .collect();
     assert_eq!(whole[0].len(), n);
     assert!(whole[0][3].is_none() && whole[0][4].is_some());
     let want = m.lift(&whole, &mut |_, _| {}).unwrap();
     let mut streams: Vec<_> = paths
         .iter()
-        .map(|p| readers::open_view(p, readers::FileFormat::Auto).unwrap())
+        .map(|p| source::open_view(p, &Options::default()).unwrap())
         .collect();
     assert_eq!(streams[0].frames(), n);
     let mut refs: Vec<&mut dyn FrameSource> = streams
@@ -571,11 +575,9 @@ fn a_bad_row_deep_in_a_streamed_view_names_its_line_and_leaves_no_output() {
         .collect();
     let a = d.join("a.csv");
     std::fs::write(&a, format!("{}\n{}\n", csv_header(), rows.join("\n"))).unwrap();
-    let e = readers::open_view(&a, readers::FileFormat::Csv)
-        .unwrap_err()
-        .to_string();
+    let e = source::open_view(&a, &fmt("csv")).unwrap_err().to_string();
     assert!(e.contains("line 252") && e.contains("columns"), "{e}");
-    // Out-of-order rows still read (whole), with a note.
+    // Out-of-order rows still read, with a note.
     let b = d.join("b.csv");
     std::fs::write(
         &b,
@@ -587,11 +589,11 @@ fn a_bad_row_deep_in_a_streamed_view_names_its_line_and_leaves_no_output() {
         ),
     )
     .unwrap();
-    let v = readers::read_view(&b, readers::FileFormat::Csv).unwrap();
+    let v = source::read_view(&b, &fmt("csv")).unwrap();
     assert_eq!(v.frames.len(), 6);
     assert!(v.frames[2].is_some() && v.frames[5].is_some() && v.frames[3].is_none());
     assert!(
-        v.notes.iter().any(|n| n.contains("ascending")),
+        v.notes.iter().any(|n| n.contains("not in frame order")),
         "{:?}",
         v.notes
     );
@@ -659,7 +661,7 @@ fn tiny_model_path() -> PathBuf {
 }
 
 #[test]
-fn single_document_json_views_stream_and_match_the_whole_file_reader() {
+fn single_document_json_views_stream_in_or_out_of_order() {
     let d = tmp("jsonstream");
     let n = 3000;
     let frame = |t: usize| {
@@ -677,35 +679,41 @@ fn single_document_json_views_stream_and_match_the_whole_file_reader() {
             .to_string(),
     )
     .unwrap();
-    let streamed = readers::read_view(&p, readers::FileFormat::Auto).unwrap();
-    let whole = readers::read_mmpose(&p).unwrap();
+    let streamed = source::read_view(&p, &Options::default()).unwrap();
     assert!(
-        streamed.notes.iter().any(|x| x.contains("stream")),
+        !streamed
+            .notes
+            .iter()
+            .any(|x| x.contains("not in frame order")),
         "{:?}",
         streamed.notes
     );
     assert_eq!(streamed.frames.len(), n);
-    assert_eq!(streamed.frames, whole.frames);
-    assert!(streamed.frames[4].is_none() && streamed.frames[5].is_some());
-    // Out of frame order: read whole, with a note, same result as the whole-file reader.
+    for (t, f) in streamed.frames.iter().enumerate() {
+        // COCO-17: the pelvis is the mean of the hips (points 11 and 12).
+        let want = (t % 10 != 4).then_some([300.0 + 11.5 + (t % 13) as f32, 257.5, 0.9]);
+        assert_eq!(f.map(|k| k[0]), want, "frame {t}");
+    }
+    // Out of frame order: held until each frame is read, with a note; the same
+    // frames as the sorted file.
     let shuffled = serde_json::json!([frame(3), frame(1), frame(2)]);
     let q = d.join("shuffled.json");
     std::fs::write(&q, shuffled.to_string()).unwrap();
-    let v = readers::read_view(&q, readers::FileFormat::Auto).unwrap();
+    let v = source::read_view(&q, &Options::default()).unwrap();
     assert!(
-        v.notes
-            .iter()
-            .any(|x| x.contains("not in increasing order")),
+        v.notes.iter().any(|x| x.contains("not in frame order")),
         "{:?}",
         v.notes
     );
-    assert_eq!(v.frames, readers::read_mmpose(&q).unwrap().frames);
+    assert_eq!(v.frames.len(), 4);
+    assert!(v.frames[0].is_none());
+    assert_eq!(v.frames[1..], streamed.frames[1..4]);
     // Malformed deep in the file: the error names the file, line and column.
     let mut text = serde_json::json!(frames[..200]).to_string();
     text.truncate(text.len() - 40);
     let r = d.join("cut.json");
     std::fs::write(&r, format!("{text}}}]")).unwrap();
-    let e = readers::read_view(&r, readers::FileFormat::MmPose)
+    let e = source::read_view(&r, &fmt("mmpose"))
         .unwrap_err()
         .to_string();
     assert!(

@@ -11,15 +11,14 @@ use crate::autograd::Tape;
 use crate::data::rig::normalise_2d;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
-use crate::infer::readers::{FrameSource, SliceSource};
+use crate::infer::source::{FrameSource, SliceSource};
 use crate::model::{Input, Kind, LoadedModel};
 use crate::nn::Fwd;
 use crate::tensor::Device;
 use std::collections::VecDeque;
 use std::path::Path;
 
-/// One view-frame: (x, y, confidence) per H36M joint in pixels, or None.
-pub type Frame2d = Option<[[f32; 3]; J]>;
+pub use crate::infer::source::Frame2d;
 
 /// Fewer visible keypoints than this in a view-frame: the view is masked there.
 pub const MIN_VISIBLE: usize = 6;

@@ -6,8 +6,8 @@ pub mod compare;
 pub mod lift;
 pub mod output;
 pub mod post;
-pub mod readers;
 pub mod render;
+pub mod source;
 
 pub use lift::{Lifted, Model, Streaming};
 
@@ -20,7 +20,8 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug)]
 pub struct InferRequest {
     pub views: Vec<PathBuf>,
-    pub format: String,
+    /// How to read the views (`--format`, `--keypoints`, `--image-size`).
+    pub source: source::Options,
     pub weights: Option<PathBuf>,
     pub out: PathBuf,
     pub out_format: Option<output::OutFormat>,
@@ -43,7 +44,7 @@ impl InferRequest {
     pub fn new(views: Vec<PathBuf>, out: PathBuf) -> InferRequest {
         InferRequest {
             views,
-            format: "auto".into(),
+            source: source::Options::default(),
             weights: None,
             out,
             out_format: None,
@@ -63,7 +64,6 @@ impl InferRequest {
 /// # Errors
 /// On unreadable input, a missing model, or write failures.
 pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
-    let fmt = readers::FileFormat::parse(&req.format)?;
     let out_fmt = output::OutFormat::choose(req.out_format, &req.out)?;
     if let Some(h) = req.height {
         if !output::HEIGHT_RANGE_M.contains(&h) {
@@ -86,21 +86,25 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     // frame by frame as the windows need them.
     let mut streams = Vec::new();
     for (i, v) in req.views.iter().enumerate() {
-        let s = readers::open_view(v, fmt)?;
+        let s = source::open_view(v, &req.source)?;
         let _ = writeln!(
             report,
             "view {}: {} ({}), {} frames",
             i + 1,
             v.display(),
             s.format,
-            readers::FrameSource::frames(&s)
+            source::FrameSource::frames(&s)
         );
         for n in &s.notes {
             let _ = writeln!(report, "  {n}");
         }
+        for w in &s.warnings {
+            let _ = writeln!(report, "  warning: {w}");
+            eprintln!("warning: {w}");
+        }
         streams.push(s);
     }
-    let counts: Vec<usize> = streams.iter().map(readers::FrameSource::frames).collect();
+    let counts: Vec<usize> = streams.iter().map(source::FrameSource::frames).collect();
     let plan = model.plan_counts(&counts)?;
     let shown = match &req.render {
         Some(r) => Some(render::frames_shown(r, plan.frames, 120)?),
@@ -133,9 +137,9 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             .as_ref()
             .is_some_and(|(picks, _)| picks.binary_search(&t).is_ok())
     };
-    let mut refs: Vec<&mut dyn readers::FrameSource> = streams
+    let mut refs: Vec<&mut dyn source::FrameSource> = streams
         .iter_mut()
-        .map(|s| s as &mut dyn readers::FrameSource)
+        .map(|s| s as &mut dyn source::FrameSource)
         .collect();
     let done = model.lift_sources(
         &mut refs,
@@ -292,7 +296,7 @@ pub fn compare_triangulation(
     }
     let seqs: Vec<Vec<lift::Frame2d>> = views
         .iter()
-        .map(|v| readers::read_view(v, readers::FileFormat::Auto).map(|s| s.frames))
+        .map(|v| source::read_view(v, &source::Options::default()).map(|s| s.frames))
         .collect::<Result<_>>()?;
     let model = match weights {
         Some(w) => Model::load(w, device)?,
