@@ -270,7 +270,7 @@ fn unmapped_skeletons_list_their_joints() {
 #[test]
 fn resampling_120_to_30_hz_keeps_every_fourth_frame() {
     let m = motion::load_file(&fx("02_01.amc"), &LoadOptions::default()).unwrap();
-    let r = motion::resample(&m, 30.0);
+    let r = motion::resample(&m, 30.0).unwrap();
     assert_eq!(r.fps, 30.0);
     assert_eq!(r.joints.len(), (m.joints.len() - 1) / 4 + 1);
     assert_eq!(r.joints[3], m.joints[12]);
@@ -403,4 +403,134 @@ fn a_user_mapping_file_maps_other_skeletons() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("NoSuchJoint"), "{e}");
+}
+
+/// The H36M joints every family must place exactly where the MotionBuilder
+/// reference puts them (the fixtures keep the CMU geometry; see names/make.py).
+const LIMBS_AND_PELVIS: [usize; 13] = [
+    h36m::PELVIS,
+    h36m::R_HIP,
+    h36m::R_KNEE,
+    h36m::R_ANKLE,
+    h36m::L_HIP,
+    h36m::L_KNEE,
+    h36m::L_ANKLE,
+    h36m::L_SHOULDER,
+    h36m::L_ELBOW,
+    h36m::L_WRIST,
+    h36m::R_SHOULDER,
+    h36m::R_ELBOW,
+    h36m::R_WRIST,
+];
+
+#[test]
+fn every_naming_family_is_guessed_and_lands_on_the_same_joints() {
+    let reference = motion::load_file(&fx("02_01.bvh"), &LoadOptions::default()).unwrap();
+    assert!(reference.source.contains("cmu-bvh-motionbuilder"));
+    // (family, H36M joint, the file joint the guess must pick)
+    let telling = [
+        ("cgspeed_3dsmax", h36m::L_HIP, "LeftHip"),
+        ("cgspeed_3dsmax", h36m::L_SHOULDER, "LeftShoulder"),
+        ("asf_names", h36m::L_HIP, "lfemur"),
+        ("asf_names", h36m::THORAX, "lowerneck"),
+        ("mocapbank", h36m::L_SHOULDER, "LeftShoulder"),
+        ("mocapbank", h36m::R_WRIST, "RightWrist"),
+        ("mixamo", h36m::HEAD, "mixamorig:HeadTop_End"),
+        ("mixamo", h36m::L_SHOULDER, "mixamorig:LeftArm"),
+        ("humanik", h36m::PELVIS, "Character1_Hips"),
+        ("sfu", h36m::R_KNEE, "RightLeg"),
+        ("lafan", h36m::HEAD, "Head"),
+        ("daz_genesis", h36m::L_HIP, "lThighBend"),
+        ("daz_genesis", h36m::L_SHOULDER, "lShldrBend"),
+        ("daz_genesis", h36m::R_ELBOW, "rForearmBend"),
+        ("truebones", h36m::R_KNEE, "Bip01_R_Calf"),
+        ("truebones", h36m::HEAD, "Bip01_HeadNub"),
+        ("rokoko", h36m::L_HIP, "LeftThigh"),
+        ("rokoko", h36m::L_KNEE, "LeftShin"),
+    ];
+    let families = [
+        "cgspeed_3dsmax",
+        "asf_names",
+        "mocapbank",
+        "mixamo",
+        "humanik",
+        "sfu",
+        "lafan",
+        "daz_genesis",
+        "truebones",
+        "rokoko",
+    ];
+    for fam in families {
+        let m = motion::load_file(&fx(&format!("names/{fam}.bvh")), &LoadOptions::default())
+            .unwrap_or_else(|e| panic!("{fam}: {e}"));
+        assert!(m.source.contains("guessed"), "{fam}: {}", m.source);
+        assert_eq!(m.joints.len(), 24, "{fam}");
+        for (f, (a, b)) in m.joints.iter().zip(&reference.joints).enumerate() {
+            for &j in &LIMBS_AND_PELVIS {
+                for c in 0..3 {
+                    // Same CMU numbers through the same f64 FK; 1e-5 m covers f32 rounding.
+                    assert!(
+                        (a[j][c] - b[j][c]).abs() < 1e-5,
+                        "{fam}: frame {f}, {}: {:?} vs {:?}; map {:?}",
+                        sta_tfm::data::skeleton::H36M_NAMES[j],
+                        a[j],
+                        b[j],
+                        m.map.sources
+                    );
+                }
+            }
+            // The trunk joints the guess chooses may differ by family, but the torso stands.
+            let up = a[h36m::THORAX][2] - a[h36m::PELVIS][2];
+            assert!((0.2..0.7).contains(&up), "{fam}: thorax {up} m above the pelvis");
+            assert!(a[h36m::HEAD][2] > a[h36m::THORAX][2], "{fam}: head below thorax");
+        }
+        for &(f, j, want) in &telling {
+            if f == fam {
+                assert_eq!(m.map.sources[j], [want], "{fam}: {}", sta_tfm::data::skeleton::H36M_NAMES[j]);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_wrong_guess_is_refused_with_the_map_and_how_to_fix_it() {
+    // MotionBuilder names with left and right swapped: the toes point backwards.
+    let e = motion::load_file(&fx("names/swapped.bvh"), &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("swapped.bvh") && e.contains("point backwards"), "{e}");
+    assert!(e.contains("--mapping map.json") && e.contains("\"left_hip\": \"LeftUpLeg\""), "{e}");
+}
+
+#[test]
+fn the_structural_check_refuses_legs_that_do_not_chain() {
+    use sta_tfm::data::names::{check, guess, Skeleton};
+    let b = bvh::read(&fx("02_01.bvh")).unwrap();
+    let sk = Skeleton {
+        names: b.names(),
+        parents: b.joints.iter().map(|j| j.parent).collect(),
+        rest: b.fk(&vec![0.0; b.frames[0].len()]),
+    };
+    let good = guess(&sk).unwrap();
+    assert!(check(&good, &sk).is_empty(), "{:?}", check(&good, &sk));
+    // Knee and ankle exchanged: the ankle is no longer below the knee.
+    let mut bad = good.clone();
+    bad.sources.swap(h36m::L_KNEE, h36m::L_ANKLE);
+    assert!(check(&bad, &sk).iter().any(|p| p.contains("is not below")), "{:?}", check(&bad, &sk));
+    // The hip on the zero-length LHipJoint: the hip width collapses.
+    let mut bad = good.clone();
+    bad.sources[h36m::L_HIP] = vec!["LHipJoint".into()];
+    bad.sources[h36m::R_HIP] = vec!["RHipJoint".into()];
+    assert!(check(&bad, &sk).iter().any(|p| p.contains("zero length")), "{:?}", check(&bad, &sk));
+    // An arm on the leg.
+    let mut bad = good;
+    bad.sources[h36m::L_SHOULDER] = vec!["LeftUpLeg".into()];
+    assert!(check(&bad, &sk).iter().any(|p| p.contains("hangs from the leg")), "{:?}", check(&bad, &sk));
+}
+
+#[test]
+fn joint_names_with_spaces_are_read_whole() {
+    let text = TWO_JOINTS.replace("JOINT arm", "JOINT Bip01 L UpperArm");
+    let b = bvh::parse(Path::new("spaces.bvh"), &text).unwrap();
+    assert_eq!(b.names(), ["root", "Bip01 L UpperArm", "Bip01 L UpperArm_end"]);
 }

@@ -15,6 +15,7 @@ fn walk() -> Motion3d {
         &motion::load_file(&p, &LoadOptions::default()).unwrap(),
         30.0,
     )
+    .unwrap()
 }
 
 #[test]
@@ -257,7 +258,7 @@ fn same_seed_gives_byte_identical_datasets() {
     assert_eq!(total, ds.manifest.windows.values().sum::<usize>());
     let again = rig::clip_windows(
         &cfg,
-        &motion::resample(&cs[train[0].clip], 30.0),
+        &motion::resample(&cs[train[0].clip], 30.0).unwrap(),
         train[0].clip,
     )
     .unwrap();

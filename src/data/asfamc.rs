@@ -94,10 +94,7 @@ fn ordered(order: &[usize], angles: &[f64]) -> DMat3 {
 /// # Errors
 /// On I/O failure or malformed content (file and line named).
 pub fn read_asf(path: &Path) -> Result<Asf> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
-        path: path.to_path_buf(),
-        err,
-    })?;
+    let text = crate::data::textfile::read_text(path)?;
     parse_asf(path, &text)
 }
 
@@ -282,33 +279,36 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
             parent[ci] = Some(pi);
         }
     }
-    // Order bones so parents come first.
+    // Order bones so parents come first (breadth first from the root's children).
+    let mut kids: Vec<Vec<usize>> = vec![Vec::new(); raws.len()];
     let mut order: Vec<usize> = Vec::new();
-    let mut placed = vec![false; raws.len()];
-    while order.len() < raws.len() {
-        let before = order.len();
-        for i in 0..raws.len() {
-            if placed[i] {
-                continue;
+    for (i, p) in parent.iter().enumerate() {
+        match p {
+            None => {
+                return Err(perr(
+                    path,
+                    1,
+                    format!("bone {} is not in the :hierarchy", raws[i].name),
+                ))
             }
-            match parent[i] {
-                None => {
-                    return Err(perr(
-                        path,
-                        1,
-                        format!("bone {} is not in the :hierarchy", raws[i].name),
-                    ))
-                }
-                Some(None) => {}
-                Some(Some(p)) if placed[p] => {}
-                Some(Some(_)) => continue,
-            }
-            placed[i] = true;
-            order.push(i);
+            Some(None) => order.push(i),
+            Some(Some(p)) => kids[*p].push(i),
         }
-        if order.len() == before {
-            return Err(perr(path, 1, "the :hierarchy has a cycle"));
-        }
+    }
+    let mut k = 0;
+    while k < order.len() {
+        order.extend_from_slice(&kids[order[k]]);
+        k += 1;
+    }
+    if order.len() < raws.len() {
+        return Err(perr(path, 1, "the :hierarchy has a cycle"));
+    }
+    if root_order.len() > 6 || (0..6).any(|c| root_order.iter().filter(|&&x| x == c).count() > 1) {
+        return Err(perr(
+            path,
+            1,
+            "the root `order` must list each of TX TY TZ RX RY RZ at most once",
+        ));
     }
     let new_index: HashMap<usize, usize> = order.iter().enumerate().map(|(n, &o)| (o, n)).collect();
     let bones = order
@@ -336,30 +336,39 @@ pub fn parse_asf(path: &Path, text: &str) -> Result<Asf> {
     })
 }
 
-/// AMC motion: per frame the root channels and each bone's dof values.
+/// AMC motion: per frame the root channels (in the skeleton's root order),
+/// then each bone's dof values in bone order, in one flat array.
 #[derive(Clone, Debug)]
 pub struct Amc {
-    /// root: [frames][6] in `root_order`; bones: [frames][bone] dof values.
-    pub root: Vec<Vec<f64>>,
-    pub bones: Vec<Vec<Vec<f64>>>,
+    /// [frames][stride] values.
+    pub values: Vec<f64>,
+    /// Values per frame: root channels plus every bone's dof.
+    pub stride: usize,
+    /// What the reader decided (a cut last frame dropped).
+    pub notes: Vec<String>,
 }
 
-/// Read an AMC file against its skeleton.
+impl Amc {
+    pub fn frames(&self) -> usize {
+        self.values.len().checked_div(self.stride).unwrap_or(0)
+    }
+}
+
+/// Read an AMC file (UTF-8, else latin-1) against its skeleton.
 ///
 /// # Errors
 /// On I/O failure, malformed lines, unknown bones or wrong value counts.
 pub fn read_amc(path: &Path, asf: &Asf) -> Result<Amc> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
-        path: path.to_path_buf(),
-        err,
-    })?;
+    let text = crate::data::textfile::read_text(path)?;
     parse_amc(path, &text, asf)
 }
 
-/// Parse AMC text.
+/// Parse AMC text. Every frame must give the root and each bone that has
+/// degrees of freedom exactly once, and frame numbers must count up by one;
+/// a last frame cut short (a truncated file) is dropped with a note.
 ///
 /// # Errors
-/// As [`read_amc`].
+/// As [`read_amc`], and for an incomplete frame before the last.
 pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
     let index: HashMap<&str, usize> = asf
         .bones
@@ -367,8 +376,36 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
         .enumerate()
         .map(|(i, b)| (b.name.as_str(), i))
         .collect();
-    let (mut root, mut bones): (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>) = (Vec::new(), Vec::new());
-    let mut in_frame = false;
+    let nr = asf.root_order.len();
+    let mut offset = Vec::with_capacity(asf.bones.len());
+    let mut stride = nr;
+    for b in &asf.bones {
+        offset.push(stride);
+        stride += b.dof.len();
+    }
+    let mut values: Vec<f64> = Vec::new();
+    let mut notes = Vec::new();
+    // The open frame: (its number, its first line, which of root + bones were given).
+    let mut open: Option<(u64, usize, Vec<bool>)> = None;
+    let missing = |seen: &[bool]| -> String {
+        std::iter::once("root")
+            .chain(asf.bones.iter().map(|b| b.name.as_str()))
+            .zip(seen)
+            .enumerate()
+            .filter(|(k, (_, s))| !**s && (*k == 0 || !asf.bones[*k - 1].dof.is_empty()))
+            .map(|(_, (n, _))| n)
+            .take(8)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let complete = |seen: &[bool]| {
+        seen[0]
+            && asf
+                .bones
+                .iter()
+                .zip(&seen[1..])
+                .all(|(b, &s)| s || b.dof.is_empty())
+    };
     for (i, line) in text.lines().enumerate() {
         let ln = i + 1;
         let line = line.trim();
@@ -376,36 +413,39 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
             continue;
         }
         let toks: Vec<&str> = line.split_whitespace().collect();
-        if toks.len() == 1 && toks[0].parse::<usize>().is_ok() {
-            root.push(vec![0.0; 6]);
-            bones.push(asf.bones.iter().map(|b| vec![0.0; b.dof.len()]).collect());
-            in_frame = true;
+        if toks.len() == 1 && toks[0].bytes().all(|c| c.is_ascii_digit()) {
+            let num: u64 = toks[0]
+                .parse()
+                .map_err(|_| perr(path, ln, format!("frame number `{}` is too large", toks[0])))?;
+            if let Some((prev, first, seen)) = open.take() {
+                if !complete(&seen) {
+                    return Err(perr(
+                        path,
+                        first,
+                        format!("frame {prev} lacks {}", missing(&seen)),
+                    ));
+                }
+                if num != prev + 1 {
+                    return Err(perr(
+                        path,
+                        ln,
+                        format!("frame number {num} follows frame {prev}; frames must count up by one"),
+                    ));
+                }
+            }
+            values.resize(values.len() + stride, 0.0);
+            open = Some((num, ln, vec![false; 1 + asf.bones.len()]));
             continue;
         }
-        if !in_frame {
+        let Some((fnum, _, seen)) = open.as_mut() else {
             return Err(perr(
                 path,
                 ln,
                 format!("expected a frame number before `{}`", toks[0]),
             ));
-        }
-        let vals: Vec<f64> = toks[1..]
-            .iter()
-            .map(|t| num(path, ln, t, toks[0]))
-            .collect::<Result<_>>()?;
-        if toks[0] == "root" {
-            if vals.len() != asf.root_order.len() {
-                return Err(perr(
-                    path,
-                    ln,
-                    format!(
-                        "root has {} values; the skeleton's root order has {}",
-                        vals.len(),
-                        asf.root_order.len()
-                    ),
-                ));
-            }
-            *root.last_mut().unwrap() = vals;
+        };
+        let (slot, at, n) = if toks[0] == "root" {
+            (0, 0, nr)
         } else {
             let b = *index.get(toks[0]).ok_or_else(|| {
                 perr(
@@ -414,69 +454,131 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
                     format!("bone `{}` is not in {}", toks[0], asf.path.display()),
                 )
             })?;
-            if vals.len() != asf.bones[b].dof.len() {
-                return Err(perr(
-                    path,
-                    ln,
-                    format!(
-                        "bone {} has {} values; its dof in the skeleton has {}",
-                        toks[0],
-                        vals.len(),
-                        asf.bones[b].dof.len()
-                    ),
-                ));
-            }
-            bones.last_mut().unwrap()[b] = vals;
+            (1 + b, offset[b], asf.bones[b].dof.len())
+        };
+        if toks.len() - 1 != n {
+            let what = if slot == 0 {
+                format!("root has {} values; the skeleton's root order has {n}", toks.len() - 1)
+            } else {
+                format!(
+                    "bone {} has {} values; its dof in the skeleton has {n}",
+                    toks[0],
+                    toks.len() - 1
+                )
+            };
+            return Err(perr(path, ln, what));
+        }
+        if std::mem::replace(&mut seen[slot], true) {
+            return Err(perr(path, ln, format!("`{}` given twice in frame {fnum}", toks[0])));
+        }
+        let base = values.len() - stride + at;
+        for (k, t) in toks[1..].iter().enumerate() {
+            values[base + k] = num(path, ln, t, toks[0])?;
         }
     }
-    if root.is_empty() {
-        return Err(perr(
-            path,
-            1,
-            "no frames (an AMC file lists a frame number, then one line per bone)",
-        ));
+    match open {
+        None => {
+            return Err(perr(
+                path,
+                1,
+                "no frames (an AMC file lists a frame number, then one line per bone)",
+            ))
+        }
+        Some((num, first, seen)) if !complete(&seen) => {
+            values.truncate(values.len() - stride);
+            if values.is_empty() {
+                return Err(perr(path, first, format!("frame {num} lacks {}", missing(&seen))));
+            }
+            notes.push(format!(
+                "dropped the last frame ({num}, line {first}): it lacks {} (file cut short?)",
+                missing(&seen)
+            ));
+        }
+        Some(_) => {}
     }
-    Ok(Amc { root, bones })
+    Ok(Amc {
+        values,
+        stride,
+        notes,
+    })
 }
 
 impl Asf {
-    /// Joint names: `root`, then each bone's end point by bone name.
-    pub fn names(&self) -> Vec<String> {
-        std::iter::once("root".to_string())
-            .chain(self.bones.iter().map(|b| b.name.clone()))
-            .collect()
+    /// The joints as pivots: `root`, then each bone's start point by bone
+    /// name (`lfemur` is the hip), then `<bone>_end` at the end of each bone
+    /// without children (`head_end`), parents first.
+    pub fn skeleton(&self) -> (Vec<String>, Vec<Option<usize>>) {
+        let mut names = vec!["root".to_string()];
+        let mut parents = vec![None];
+        for b in &self.bones {
+            names.push(b.name.clone());
+            parents.push(Some(b.parent.map_or(0, |p| 1 + p)));
+        }
+        let mut has_child = vec![false; self.bones.len()];
+        for b in &self.bones {
+            if let Some(p) = b.parent {
+                has_child[p] = true;
+            }
+        }
+        for (i, b) in self.bones.iter().enumerate() {
+            if !has_child[i] {
+                names.push(format!("{}_end", b.name));
+                parents.push(Some(1 + i));
+            }
+        }
+        (names, parents)
     }
 
-    /// World positions per frame: [root, bone ends...] in ASF units and axes.
-    pub fn positions(&self, amc: &Amc) -> Vec<Vec<DVec3>> {
+    /// Pivot positions (see [`Asf::skeleton`]) of one frame's values
+    /// (`None`: the rest pose), in ASF units and axes.
+    pub fn pose(&self, vals: Option<&[f64]>) -> Vec<DVec3> {
         let ang = |v: f64| if self.degrees { v.to_radians() } else { v };
-        (0..amc.root.len())
-            .map(|f| {
-                let (mut t, mut r) = (self.root_position, [0.0; 3]);
-                for (k, &ch) in self.root_order.iter().enumerate() {
-                    let v = amc.root[f][k];
-                    if ch < 3 {
-                        t[ch] = v;
-                    } else {
-                        r[ch - 3] = ang(v);
-                    }
+        let (mut t, mut r) = (self.root_position, [0.0; 3]);
+        if let Some(v) = vals {
+            for (k, &ch) in self.root_order.iter().enumerate() {
+                if ch < 3 {
+                    t[ch] = v[k];
+                } else {
+                    r[ch - 3] = ang(v[k]);
                 }
-                let c = self.root_axis;
-                let r_root = c * ordered(&[0, 1, 2], &r) * c.transpose();
-                let mut rots = vec![DMat3::IDENTITY; self.bones.len()];
-                let mut ends = vec![DVec3::ZERO; self.bones.len()];
-                for (i, b) in self.bones.iter().enumerate() {
-                    let (pr, start) = match b.parent {
-                        None => (r_root, t),
-                        Some(p) => (rots[p], ends[p]),
-                    };
-                    let vals: Vec<f64> = amc.bones[f][i].iter().map(|&v| ang(v)).collect();
-                    let m = ordered(&b.dof, &vals);
-                    rots[i] = pr * b.axis * m * b.axis.transpose();
-                    ends[i] = start + rots[i] * (b.direction * b.length);
+            }
+        }
+        let c = self.root_axis;
+        let r_root = c * ordered(&[0, 1, 2], &r) * c.transpose();
+        let mut rots = vec![DMat3::IDENTITY; self.bones.len()];
+        let mut ends = vec![DVec3::ZERO; self.bones.len()];
+        let mut starts = Vec::with_capacity(self.bones.len());
+        let mut at = self.root_order.len();
+        let mut has_child = vec![false; self.bones.len()];
+        for (i, b) in self.bones.iter().enumerate() {
+            let (pr, start) = match b.parent {
+                None => (r_root, t),
+                Some(p) => {
+                    has_child[p] = true;
+                    (rots[p], ends[p])
                 }
-                std::iter::once(t).chain(ends).collect()
-            })
+            };
+            let m = match vals {
+                Some(v) => {
+                    let a: Vec<f64> = v[at..at + b.dof.len()].iter().map(|&x| ang(x)).collect();
+                    ordered(&b.dof, &a)
+                }
+                None => DMat3::IDENTITY,
+            };
+            at += b.dof.len();
+            rots[i] = pr * b.axis * m * b.axis.transpose();
+            ends[i] = start + rots[i] * (b.direction * b.length);
+            starts.push(start);
+        }
+        let leaf_ends = (0..self.bones.len()).filter(|&i| !has_child[i]).map(|i| ends[i]);
+        std::iter::once(t).chain(starts).chain(leaf_ends).collect()
+    }
+
+    /// Pivot positions per frame.
+    pub fn positions(&self, amc: &Amc) -> Vec<Vec<DVec3>> {
+        amc.values
+            .chunks_exact(amc.stride.max(1))
+            .map(|v| self.pose(Some(v)))
             .collect()
     }
 }

@@ -39,114 +39,131 @@ pub struct Bvh {
     pub frame_time: f64,
 }
 
+/// The most joints (end sites included) a hierarchy may declare: real
+/// skeletons have tens to a few hundred; past this a file is refused.
+pub const MAX_JOINTS: usize = 10_000;
+
+/// Whitespace-separated words, read lazily line by line (the motion section
+/// of a long clip is never held as a token list).
 struct Tokens<'a> {
     path: &'a Path,
-    items: Vec<(usize, &'a str)>,
-    pos: usize,
+    lines: std::iter::Enumerate<std::str::Lines<'a>>,
+    cur: Vec<&'a str>,
+    idx: usize,
+    /// 1-based number of the line `cur` came from (0 before the first).
+    line: usize,
 }
 
 impl<'a> Tokens<'a> {
     fn new(path: &'a Path, text: &'a str) -> Self {
-        let items = text
-            .lines()
-            .enumerate()
-            .flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t)))
-            .collect();
         Tokens {
             path,
-            items,
-            pos: 0,
+            lines: text.lines().enumerate(),
+            cur: Vec::new(),
+            idx: 0,
+            line: 0,
         }
     }
-    fn line(&self) -> usize {
-        self.items
-            .get(self.pos.min(self.items.len().saturating_sub(1)))
-            .map_or(0, |t| t.0)
-    }
     fn err(&self, msg: impl Into<String>) -> Error {
+        self.err_at(self.line.max(1), msg)
+    }
+    fn err_at(&self, line: usize, msg: impl Into<String>) -> Error {
         Error::Parse {
             path: self.path.to_path_buf(),
-            position: format!("line {}", self.line()),
+            position: format!("line {line}"),
             msg: msg.into(),
         }
     }
-    fn next(&mut self, what: &str) -> Result<&'a str> {
-        let t = self
-            .items
-            .get(self.pos)
-            .map(|t| t.1)
-            .ok_or_else(|| self.err(format!("file ends where {what} was expected")))?;
-        self.pos += 1;
-        Ok(t)
+    /// Make `cur[idx]` the next word; false at the end of the text.
+    fn fill(&mut self) -> bool {
+        while self.idx >= self.cur.len() {
+            match self.lines.next() {
+                Some((i, l)) => {
+                    self.line = i + 1;
+                    self.cur = l.split_whitespace().collect();
+                    self.idx = 0;
+                }
+                None => return false,
+            }
+        }
+        true
     }
-    fn peek(&self) -> Option<&'a str> {
-        self.items.get(self.pos).map(|t| t.1)
+    fn peek(&mut self) -> Option<&'a str> {
+        self.fill().then(|| self.cur[self.idx])
+    }
+    fn next(&mut self, what: &str) -> Result<&'a str> {
+        if !self.fill() {
+            return Err(self.err(format!("file ends where {what} was expected")));
+        }
+        self.idx += 1;
+        Ok(self.cur[self.idx - 1])
+    }
+    /// The rest of the current line as one name (joint names may hold spaces,
+    /// e.g. `Bip01 L Thigh`); the next word when the line has no more.
+    fn name(&mut self, what: &str) -> Result<String> {
+        if self.idx < self.cur.len() {
+            let n = self.cur[self.idx..].join(" ");
+            self.idx = self.cur.len();
+            return Ok(n);
+        }
+        self.next(what).map(str::to_string)
     }
     fn expect(&mut self, word: &str) -> Result<()> {
         let t = self.next(&format!("`{word}`"))?;
         if t.eq_ignore_ascii_case(word) {
             Ok(())
         } else {
-            self.pos -= 1;
             Err(self.err(format!("expected `{word}`, found `{t}`")))
         }
     }
     fn number(&mut self, what: &str) -> Result<f64> {
         let t = self.next(what)?;
-        match t.parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(v),
-            Ok(v) => {
-                self.pos -= 1;
-                Err(self.err(format!("{what}: value {v} is not finite")))
-            }
-            Err(_) => {
-                self.pos -= 1;
-                Err(self.err(format!("expected a number for {what}, found `{t}`")))
-            }
-        }
+        parse_number(t, what).map_err(|m| self.err(m))
     }
     fn count(&mut self, what: &str) -> Result<usize> {
         let t = self.next(what)?;
-        t.parse::<usize>().map_err(|_| {
-            self.pos -= 1;
-            self.err(format!("expected a whole number for {what}, found `{t}`"))
-        })
+        t.parse::<usize>()
+            .map_err(|_| self.err(format!("expected a whole number for {what}, found `{t}`")))
     }
 }
 
-/// Read and parse a BVH file.
+fn parse_number(t: &str, what: &str) -> std::result::Result<f64, String> {
+    match t.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{what}: value {v} is not finite")),
+        Err(_) => Err(format!("expected a number for {what}, found `{t}`")),
+    }
+}
+
+/// Read and parse a BVH file (UTF-8, else latin-1).
 ///
 /// # Errors
 /// On I/O failure or malformed content (the error names the file and line).
 pub fn read(path: &Path) -> Result<Bvh> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
-        path: path.to_path_buf(),
-        err,
-    })?;
+    let text = crate::data::textfile::read_text(path)?;
     parse(path, &text)
 }
 
 /// Parse BVH text (`path` names the source in errors).
 ///
 /// # Errors
-/// On malformed content.
+/// On malformed content, a hierarchy of more than [`MAX_JOINTS`] joints or
+/// none with a channel, and a frame count that the data does not hold.
 pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     let mut tk = Tokens::new(path, text);
-    if tk.items.is_empty() {
-        return Err(Error::Parse {
-            path: path.to_path_buf(),
-            position: "line 1".into(),
-            msg: "empty file; a BVH file starts with HIERARCHY".into(),
-        });
+    if tk.peek().is_none() {
+        return Err(tk.err_at(
+            1,
+            "empty file; a BVH file starts with HIERARCHY",
+        ));
     }
     tk.expect("HIERARCHY")?;
-    let mut joints: Vec<BvhJoint> = Vec::new();
-    let mut n_values = 0usize;
     tk.expect("ROOT")?;
-    parse_joint(&mut tk, &mut joints, None, &mut n_values, false)?;
+    let joints = parse_hierarchy(&mut tk)?;
     if tk.peek().is_some_and(|t| t.eq_ignore_ascii_case("ROOT")) {
         return Err(tk.err("more than one ROOT; only single-hierarchy files are supported"));
     }
+    let n_values: usize = joints.iter().map(|j| j.channels.len()).sum();
     tk.expect("MOTION")?;
     tk.expect("Frames:")?;
     let n_frames = tk.count("the frame count")?;
@@ -156,44 +173,63 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     if frame_time <= 0.0 {
         return Err(tk.err(format!("frame time {frame_time} must be positive")));
     }
-    let mut frames = Vec::with_capacity(n_frames);
-    for f in 0..n_frames {
-        let start_line = tk.line();
+    if n_values == 0 {
+        return Err(tk.err(
+            "the hierarchy declares no channels, so there is no motion to read",
+        ));
+    }
+    if tk.idx < tk.cur.len() {
+        return Err(tk.err("frame values must start on the line after `Frame Time:`"));
+    }
+    // One frame per non-empty line, each with exactly n_values numbers. Memory
+    // grows with the lines present, never with the declared count.
+    let mut frames = Vec::new();
+    let mut last_line = tk.line;
+    let lines = std::mem::replace(&mut tk.lines, "".lines().enumerate());
+    for (i, l) in lines {
+        last_line = i + 1;
+        let ln = i + 1;
+        let mut words = l.split_whitespace().peekable();
+        if words.peek().is_none() {
+            continue;
+        }
+        let f = frames.len();
+        if f == n_frames {
+            return Err(tk.err_at(
+                ln,
+                format!("unexpected data after the {n_frames} declared frames"),
+            ));
+        }
         let mut row = Vec::with_capacity(n_values);
-        for c in 0..n_values {
-            if tk.peek().is_none() {
-                return Err(Error::Parse {
-                    path: path.to_path_buf(),
-                    position: format!("line {start_line}"),
-                    msg: format!("file ends in frame {f} of {n_frames} (value {c} of {n_values}); truncated?"),
-                });
+        for w in words {
+            if row.len() == n_values {
+                return Err(tk.err_at(
+                    ln,
+                    format!("frame {f} has more than the {n_values} values the hierarchy declares"),
+                ));
             }
-            row.push(tk.number(&format!("frame {f}, channel {c}"))?);
+            let c = row.len();
+            row.push(parse_number(w, &format!("frame {f}, channel {c}")).map_err(|m| tk.err_at(ln, m))?);
         }
-        // Every frame must be on its own line with exactly n_values numbers.
-        if let Some(&(line, _)) = tk.items.get(tk.pos) {
-            if line == tk.items[tk.pos - 1].0 {
-                return Err(tk.err(format!(
-                    "frame {f} has more than the {n_values} values the hierarchy declares"
-                )));
-            }
-        }
-        let end_line = tk.items[tk.pos - 1].0;
-        if n_values > 0 && end_line != start_line {
-            return Err(Error::Parse {
-                path: path.to_path_buf(),
-                position: format!("line {start_line}"),
-                msg: format!(
-                    "frame {f} has fewer than the {n_values} values the hierarchy declares"
+        if row.len() < n_values {
+            return Err(tk.err_at(
+                ln,
+                format!(
+                    "frame {f} has fewer than the {n_values} values the hierarchy declares ({}; truncated?)",
+                    row.len()
                 ),
-            });
+            ));
         }
         frames.push(row);
     }
-    if tk.peek().is_some() {
-        return Err(tk.err(format!(
-            "unexpected data after the {n_frames} declared frames"
-        )));
+    if frames.len() < n_frames {
+        return Err(tk.err_at(
+            last_line.max(1),
+            format!(
+                "file ends in frame {} of the {n_frames} declared; truncated?",
+                frames.len()
+            ),
+        ));
     }
     Ok(Bvh {
         joints,
@@ -202,22 +238,58 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     })
 }
 
-fn parse_joint(
+/// The joint tree after `ROOT`, read with an explicit stack (no recursion,
+/// so a deep hierarchy cannot overflow the call stack).
+fn parse_hierarchy(tk: &mut Tokens) -> Result<Vec<BvhJoint>> {
+    let mut joints: Vec<BvhJoint> = Vec::new();
+    let mut n_values = 0usize;
+    // (joint index, is an end site)
+    let mut stack: Vec<(usize, bool)> = Vec::new();
+    let mut pending: Option<(String, bool)> = Some((tk.name("the root's name")?, false));
+    loop {
+        if let Some((name, end_site)) = pending.take() {
+            if joints.len() == MAX_JOINTS {
+                return Err(tk.err(format!(
+                    "more than {MAX_JOINTS} joints; a skeleton may have at most {MAX_JOINTS}"
+                )));
+            }
+            let parent = stack.last().map(|s| s.0);
+            let j = parse_joint_head(tk, name, parent, end_site, n_values)?;
+            n_values += j.channels.len();
+            stack.push((joints.len(), end_site));
+            joints.push(j);
+        }
+        let Some(&(top, top_end)) = stack.last() else {
+            return Ok(joints);
+        };
+        let t = tk.next("`JOINT`, `End Site` or `}`")?;
+        if t == "}" {
+            stack.pop();
+            if stack.is_empty() {
+                return Ok(joints);
+            }
+        } else if t.eq_ignore_ascii_case("JOINT") && !top_end {
+            pending = Some((tk.name("a joint name")?, false));
+        } else if t.eq_ignore_ascii_case("End") && !top_end {
+            tk.expect("Site")?;
+            pending = Some((format!("{}_end", joints[top].name), true));
+        } else {
+            return Err(tk.err(format!(
+                "expected `JOINT`, `End Site` or `}}` inside {}, found `{t}`",
+                joints[top].name
+            )));
+        }
+    }
+}
+
+/// `{ OFFSET x y z [CHANNELS n ...]` of one joint.
+fn parse_joint_head(
     tk: &mut Tokens,
-    joints: &mut Vec<BvhJoint>,
+    name: String,
     parent: Option<usize>,
-    n_values: &mut usize,
     end_site: bool,
-) -> Result<()> {
-    let name = if end_site {
-        tk.expect("Site")?;
-        format!(
-            "{}_end",
-            parent.map(|p| joints[p].name.clone()).unwrap_or_default()
-        )
-    } else {
-        tk.next("a joint name")?.to_string()
-    };
+    first_value: usize,
+) -> Result<BvhJoint> {
     tk.expect("{")?;
     tk.expect("OFFSET")?;
     let offset = DVec3::new(
@@ -248,41 +320,19 @@ fn parse_joint(
             } else if lc.ends_with("rotation") {
                 Channel::Rot(axis)
             } else {
-                tk.pos -= 1;
                 return Err(tk.err(format!(
                     "joint {name}: unknown channel `{c}` (expected Xposition ... Zrotation)"
                 )));
             });
         }
     }
-    let idx = joints.len();
-    joints.push(BvhJoint {
+    Ok(BvhJoint {
         name,
         parent,
         offset,
-        channels: channels.clone(),
-        first_value: *n_values,
-    });
-    *n_values += channels.len();
-    loop {
-        let t = tk.next("`JOINT`, `End Site` or `}`")?;
-        match t {
-            "}" => return Ok(()),
-            _ if t.eq_ignore_ascii_case("JOINT") && !end_site => {
-                parse_joint(tk, joints, Some(idx), n_values, false)?
-            }
-            _ if t.eq_ignore_ascii_case("End") && !end_site => {
-                parse_joint(tk, joints, Some(idx), n_values, true)?
-            }
-            _ => {
-                tk.pos -= 1;
-                return Err(tk.err(format!(
-                    "expected `JOINT`, `End Site` or `}}` inside {}, found `{t}`",
-                    joints[idx].name
-                )));
-            }
-        }
-    }
+        channels,
+        first_value,
+    })
 }
 
 fn axis_rot(axis: usize, deg: f64) -> DMat3 {

@@ -157,7 +157,7 @@ pub fn write(
     let mut per_split: BTreeMap<Split, Vec<Window>> = BTreeMap::new();
     let mut infos = Vec::new();
     for (i, c) in clips.iter().enumerate() {
-        let c = crate::data::motion::resample(c, rig_cfg.fps);
+        let c = crate::data::motion::resample(c, rig_cfg.fps)?;
         let ws = rig::clip_windows(rig_cfg, &c, i)?;
         infos.push(ClipInfo {
             name: c.name.clone(),

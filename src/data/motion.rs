@@ -1,15 +1,30 @@
 //! Motion clips in the canonical form: H36M-17 joint positions in metres in a
 //! right-handed **Z-up** world (x, y on the floor), at a known frame rate.
-//! Readers: BVH, ASF/AMC, safetensors (`joints3d` [T, 17, 3]) and CSV; joint
-//! names are mapped by a built-in map (CMU's MotionBuilder BVH, CMU's Daz BVH,
-//! CMU's ASF bone names) or a user mapping file.
+//! Readers: BVH, ASF/AMC, DeepMimic JSON, safetensors (`joints3d` [T, 17, 3])
+//! and CSV. Joints are mapped by a user mapping file, else a built-in map
+//! (CMU's MotionBuilder BVH, CMU's Daz BVH, CMU's ASF bones), else a map
+//! guessed from the joint names (`names.rs`); built-in and guessed maps must
+//! pass the structural check, and every clip records the map it used.
+//!
+//! Limits (checked before anything is allocated for them): a clip has at most
+//! [`MAX_FRAMES`] frames, read or resampled; frame rates given as options are
+//! finite and in (0, [`MAX_FPS`]]; folders are scanned once per real folder, so
+//! symlink loops end.
 
+pub use crate::data::skeleton::JointMap;
+use crate::data::names::{self, Skeleton};
 use crate::data::skeleton::{H36M_NAMES, J};
-use crate::data::{asfamc, bvh};
+use crate::data::{asfamc, bvh, deepmimic};
 use crate::error::{Error, Result};
 use glam::DVec3;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
+
+/// The most frames a clip may have, as read or after resampling (4.6 hours
+/// at 120 Hz; 136 bytes per frame in memory).
+pub const MAX_FRAMES: usize = 2_000_000;
+/// The highest frame rate an option may give (a clip's rate or a resampling target).
+pub const MAX_FPS: f64 = 1000.0;
 
 /// One clip, canonical.
 #[derive(Clone, Debug)]
@@ -25,6 +40,8 @@ pub struct Motion3d {
     pub notes: Vec<String>,
     /// Source joints not used by the map.
     pub unmapped: Vec<String>,
+    /// The map from H36M-17 to the source joints.
+    pub map: JointMap,
 }
 
 /// Units of a file's positions.
@@ -49,7 +66,7 @@ impl Units {
             "mm" => Units::MetresPer(0.001),
             "inch" | "in" => Units::MetresPer(0.0254),
             "cmu" => Units::MetresPer(0.0254 / 0.45),
-            o => Units::MetresPer(o.parse().ok().filter(|v: &f64| *v > 0.0).ok_or_else(|| {
+            o => Units::MetresPer(o.parse().ok().filter(|v: &f64| v.is_finite() && *v > 0.0).ok_or_else(|| {
                 Error::Invalid(format!(
                     "units {o:?}: auto, m, cm, mm, inch, cmu or metres per unit"
                 ))
@@ -74,6 +91,41 @@ pub struct LoadOptions {
     pub drop_first_frame: Option<bool>,
 }
 
+/// A frame rate given as an option: finite and in (0, [`MAX_FPS`]].
+///
+/// # Errors
+/// Naming `what` and the value otherwise.
+pub fn check_fps(what: &str, fps: f64) -> Result<f64> {
+    if fps.is_finite() && fps > 0.0 && fps <= MAX_FPS {
+        Ok(fps)
+    } else {
+        Err(Error::Invalid(format!(
+            "{what} {fps}: a frame rate must be a finite number of frames per second in (0, {MAX_FPS}]"
+        )))
+    }
+}
+
+impl LoadOptions {
+    /// Check the options' numbers.
+    ///
+    /// # Errors
+    /// For a frame rate outside (0, [`MAX_FPS`]] or a non-finite unit.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(f) = self.fps {
+            check_fps("--fps", f)?;
+        }
+        if let Some(f) = self.target_fps {
+            check_fps("the target frame rate", f)?;
+        }
+        if let Units::MetresPer(m) = self.units {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(Error::Invalid(format!("units {m}: metres per file unit must be positive and finite")));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for LoadOptions {
     fn default() -> Self {
         LoadOptions {
@@ -87,181 +139,9 @@ impl Default for LoadOptions {
     }
 }
 
-/// H36M joint -> source joint names whose mean gives it.
-#[derive(Clone, Debug, PartialEq)]
-pub struct JointMap {
-    pub name: String,
-    pub sources: Vec<Vec<String>>,
-}
-
-impl JointMap {
-    fn builtin(name: &str, entries: [&[&str]; J]) -> JointMap {
-        JointMap {
-            name: name.into(),
-            sources: entries
-                .iter()
-                .map(|e| e.iter().map(|s| s.to_string()).collect())
-                .collect(),
-        }
-    }
-
-    /// The built-in maps.
-    pub fn builtins() -> Vec<JointMap> {
-        vec![
-            // cgspeed MotionBuilder-friendly CMU BVH.
-            Self::builtin(
-                "cmu-bvh-motionbuilder",
-                [
-                    &["Hips"],
-                    &["RightUpLeg"],
-                    &["RightLeg"],
-                    &["RightFoot"],
-                    &["LeftUpLeg"],
-                    &["LeftLeg"],
-                    &["LeftFoot"],
-                    &["Spine"],
-                    &["Neck"],
-                    &["Head"],
-                    &["Head_end"],
-                    &["LeftArm"],
-                    &["LeftForeArm"],
-                    &["LeftHand"],
-                    &["RightArm"],
-                    &["RightForeArm"],
-                    &["RightHand"],
-                ],
-            ),
-            // cgspeed Daz-friendly CMU BVH (one Daz figure; the eyes stand in for the head top).
-            Self::builtin(
-                "cmu-bvh-daz",
-                [
-                    &["hip"],
-                    &["rThigh"],
-                    &["rShin"],
-                    &["rFoot"],
-                    &["lThigh"],
-                    &["lShin"],
-                    &["lFoot"],
-                    &["abdomen"],
-                    &["neck"],
-                    &["head"],
-                    &["leftEye", "rightEye"],
-                    &["lShldr"],
-                    &["lForeArm"],
-                    &["lHand"],
-                    &["rShldr"],
-                    &["rForeArm"],
-                    &["rHand"],
-                ],
-            ),
-            // CMU ASF/AMC: a bone's name stands for its end point.
-            Self::builtin(
-                "cmu-asf",
-                [
-                    &["root"],
-                    &["rhipjoint"],
-                    &["rfemur"],
-                    &["rtibia"],
-                    &["lhipjoint"],
-                    &["lfemur"],
-                    &["ltibia"],
-                    &["lowerback"],
-                    &["thorax"],
-                    &["upperneck"],
-                    &["head"],
-                    &["lclavicle"],
-                    &["lhumerus"],
-                    &["lradius"],
-                    &["rclavicle"],
-                    &["rhumerus"],
-                    &["rradius"],
-                ],
-            ),
-        ]
-    }
-
-    /// Read a user map: JSON `{"pelvis": "Hips", "spine": ["LowerBack", "Spine"], ...}`
-    /// with every one of the 17 H36M names (see `H36M_NAMES`).
-    ///
-    /// # Errors
-    /// On unreadable files, unknown or missing H36M names.
-    pub fn read(path: &Path) -> Result<JointMap> {
-        let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
-            path: path.to_path_buf(),
-            err,
-        })?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse {
-            path: path.to_path_buf(),
-            position: format!("line {}", e.line()),
-            msg: e.to_string(),
-        })?;
-        let obj = v.as_object().ok_or_else(|| Error::Parse {
-            path: path.to_path_buf(),
-            position: "top level".into(),
-            msg: "expected a JSON object {\"pelvis\": \"Hips\", ...}".into(),
-        })?;
-        let mut sources = vec![Vec::new(); J];
-        for (k, val) in obj {
-            let j = H36M_NAMES
-                .iter()
-                .position(|n| n == k)
-                .ok_or_else(|| Error::Parse {
-                    path: path.to_path_buf(),
-                    position: format!("key {k:?}"),
-                    msg: format!(
-                        "not an H36M joint name; expected one of {}",
-                        H36M_NAMES.join(", ")
-                    ),
-                })?;
-            sources[j] = match val {
-                serde_json::Value::String(s) => vec![s.clone()],
-                serde_json::Value::Array(a) => a
-                    .iter()
-                    .map(|x| x.as_str().map(String::from))
-                    .collect::<Option<Vec<_>>>()
-                    .ok_or_else(|| Error::Parse {
-                        path: path.to_path_buf(),
-                        position: format!("key {k:?}"),
-                        msg: "expected a joint name or a list of names".into(),
-                    })?,
-                _ => {
-                    return Err(Error::Parse {
-                        path: path.to_path_buf(),
-                        position: format!("key {k:?}"),
-                        msg: "expected a joint name or a list of names".into(),
-                    })
-                }
-            };
-        }
-        let missing: Vec<&str> = (0..J)
-            .filter(|&j| sources[j].is_empty())
-            .map(|j| H36M_NAMES[j])
-            .collect();
-        if !missing.is_empty() {
-            return Err(Error::Parse {
-                path: path.to_path_buf(),
-                position: "keys".into(),
-                msg: format!("no source joint for: {}", missing.join(", ")),
-            });
-        }
-        Ok(JointMap {
-            name: path.display().to_string(),
-            sources,
-        })
-    }
-
-    /// Source names this map needs that `names` lacks.
-    pub fn missing_in(&self, names: &[String]) -> Vec<String> {
-        self.sources
-            .iter()
-            .flatten()
-            .filter(|s| !names.contains(s))
-            .cloned()
-            .collect()
-    }
-}
-
-fn choose_map(names: &[String], user: Option<&JointMap>, path: &Path) -> Result<JointMap> {
+/// The map a clip is read with, and notes about the choice.
+fn choose_map(sk: &Skeleton, user: Option<&JointMap>, path: &Path) -> Result<(JointMap, Vec<String>)> {
+    let names = &sk.names;
     if let Some(m) = user {
         let missing = m.missing_in(names);
         if !missing.is_empty() {
@@ -273,15 +153,44 @@ fn choose_map(names: &[String], user: Option<&JointMap>, path: &Path) -> Result<
                 names.join(", ")
             )));
         }
-        return Ok(m.clone());
+        let notes = names::check(m, sk)
+            .into_iter()
+            .map(|p| format!("warning: the map {}: {p}", m.name))
+            .collect();
+        return Ok((m.clone(), notes));
     }
-    JointMap::builtins().into_iter().find(|m| m.missing_in(names).is_empty()).ok_or_else(|| {
-        Error::Invalid(format!(
-            "{}: no built-in joint map fits this skeleton (joints: {}); write a mapping file (JSON from the 17 H36M names to joint names) and pass it with --mapping",
+    let mut refused = Vec::new();
+    for (m, sig) in JointMap::builtins_with_signatures() {
+        if m.missing_in(names).is_empty() && sig.iter().all(|s| names.iter().any(|n| n == s)) {
+            let problems = names::check(&m, sk);
+            if problems.is_empty() {
+                return Ok((m, vec![]));
+            }
+            refused.push(format!("the built-in map {} has the names but fails the check: {}", m.name, problems.join("; ")));
+        }
+    }
+    let hint = "write a mapping file (JSON from the 17 H36M names to joint names) and pass it with --mapping";
+    match names::guess(sk) {
+        Err(why) => Err(Error::Invalid(format!(
+            "{}: no built-in joint map fits this skeleton and the joint names do not give one: {why}{}; {hint} (file joints: {})",
             path.display(),
+            refused.iter().map(|r| format!("; {r}")).collect::<String>(),
             names.join(", ")
-        ))
-    })
+        ))),
+        Ok(m) => {
+            let problems = names::check(&m, sk);
+            if problems.is_empty() {
+                return Ok((m, vec!["joint map guessed from the joint names (passed the skeleton check)".into()]));
+            }
+            Err(Error::Invalid(format!(
+                "{}: the joint map guessed from the names fails the skeleton check:\n  - {}\nThe guessed map (save it as map.json, correct it, and pass --mapping map.json):\n{}\nfile joints: {}",
+                path.display(),
+                problems.join("\n  - "),
+                names::to_json(&m),
+                names.join(", ")
+            )))
+        }
+    }
 }
 
 /// Z-up from Y-up: (x, y, z) -> (x, -z, y) (a proper rotation about x).
@@ -302,87 +211,139 @@ fn guess_units(height: f64) -> Option<(f64, &'static str)> {
     }
 }
 
-/// Build the canonical clip from articulated positions (file units, `y_up`).
-#[allow(clippy::too_many_arguments)]
-fn finish(
-    path: &Path,
-    names: &[String],
-    frames: Vec<Vec<DVec3>>,
+/// The H36M-17 skeleton itself (for files that store its joints).
+fn h36m_skeleton() -> Skeleton {
+    let mut parents = vec![None; J];
+    for (p, c) in crate::data::skeleton::BONES {
+        parents[c] = Some(p);
+    }
+    Skeleton {
+        names: H36M_NAMES.iter().map(|s| s.to_string()).collect(),
+        parents,
+        rest: vec![DVec3::ZERO; J],
+    }
+}
+
+fn h36m_map() -> JointMap {
+    JointMap {
+        name: "h36m".into(),
+        sources: H36M_NAMES.iter().map(|n| vec![n.to_string()]).collect(),
+    }
+}
+
+/// One clip as a reader hands it over: `n` frames of articulated positions
+/// (file units; Y up when `y_up`), produced frame by frame.
+struct Clip<'a> {
+    path: &'a Path,
+    sk: &'a Skeleton,
+    n: usize,
     fps: f64,
     units: Units,
     y_up: bool,
-    opts: &LoadOptions,
-    mut notes: Vec<String>,
-    reader: &str,
-) -> Result<Motion3d> {
-    if frames.is_empty() {
-        return Err(Error::Invalid(format!("{}: no frames", path.display())));
-    }
-    let map = choose_map(names, opts.mapping.as_ref(), path)?;
-    let idx: HashMap<&str, usize> = names
-        .iter()
-        .enumerate()
-        .map(|(i, n)| (n.as_str(), i))
-        .collect();
-    let used: std::collections::HashSet<&str> =
-        map.sources.iter().flatten().map(String::as_str).collect();
-    let unmapped: Vec<String> = names
-        .iter()
-        .filter(|n| !used.contains(n.as_str()))
-        .cloned()
-        .collect();
-    let up = |p: DVec3| if y_up { p.y } else { p.z };
-    let h = frames[0].iter().map(|p| up(*p)).fold(f64::MIN, f64::max)
-        - frames[0].iter().map(|p| up(*p)).fold(f64::MAX, f64::min);
-    let mpu = match units {
-        Units::MetresPer(m) => m,
-        Units::Auto => {
-            let (m, what) = guess_units(h).ok_or_else(|| Error::Invalid(format!("{}: cannot guess the units from a body height of {h:.3} file units; pass --units", path.display())))?;
-            notes.push(format!(
-                "units: {what} (guessed from a body height of {h:.2} file units)"
-            ));
-            m
+    reader: &'a str,
+}
+
+impl Clip<'_> {
+    /// Map, convert to metres and Z up, and resample if asked. `fixed`: a map
+    /// decided by the format (the H36M joints themselves), not checked.
+    fn finish(
+        &self,
+        pose: &mut dyn FnMut(usize) -> Vec<DVec3>,
+        opts: &LoadOptions,
+        fixed: Option<JointMap>,
+        mut notes: Vec<String>,
+    ) -> Result<Motion3d> {
+        let path = self.path;
+        if self.n == 0 {
+            return Err(Error::Invalid(format!("{}: no frames", path.display())));
         }
-    };
-    let mut joints = Vec::with_capacity(frames.len());
-    for (f, fr) in frames.iter().enumerate() {
-        let mut out = [[0.0f32; 3]; J];
-        for (j, srcs) in map.sources.iter().enumerate() {
-            let mut p = DVec3::ZERO;
-            for s in srcs {
-                p += fr[idx[s.as_str()]];
-            }
-            p /= srcs.len() as f64;
-            let p = if y_up { y_up_to_z_up(p) } else { p } * mpu;
-            if !p.is_finite() {
-                return Err(Error::Invalid(format!(
-                    "{}: frame {f}, joint {}: non-finite position",
-                    path.display(),
-                    H36M_NAMES[j]
-                )));
-            }
-            out[j] = [p.x as f32, p.y as f32, p.z as f32];
+        if self.n > MAX_FRAMES {
+            return Err(Error::Invalid(format!(
+                "{}: {} frames; a clip may have at most {MAX_FRAMES} (split the file)",
+                path.display(),
+                self.n
+            )));
         }
-        joints.push(out);
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return Err(Error::Invalid(format!("{}: frame rate {} is not a positive number", path.display(), self.fps)));
+        }
+        let map = match fixed {
+            Some(m) => m,
+            None => {
+                let (m, n) = choose_map(self.sk, opts.mapping.as_ref(), path)?;
+                notes.extend(n);
+                m
+            }
+        };
+        let names = &self.sk.names;
+        let mut idx: HashMap<&str, usize> = HashMap::new();
+        for (i, n) in names.iter().enumerate() {
+            idx.entry(n.as_str()).or_insert(i);
+        }
+        let src: Vec<Vec<usize>> = map
+            .sources
+            .iter()
+            .map(|v| v.iter().map(|s| idx[s.as_str()]).collect())
+            .collect();
+        let used: HashSet<&str> = map.sources.iter().flatten().map(String::as_str).collect();
+        let unmapped: Vec<String> = names
+            .iter()
+            .filter(|n| !used.contains(n.as_str()))
+            .cloned()
+            .collect();
+        let first = pose(0);
+        let up = |p: &DVec3| if self.y_up { p.y } else { p.z };
+        let h = first.iter().map(up).fold(f64::MIN, f64::max)
+            - first.iter().map(up).fold(f64::MAX, f64::min);
+        let mpu = match self.units {
+            Units::MetresPer(m) => m,
+            Units::Auto => {
+                let (m, what) = guess_units(h).ok_or_else(|| Error::Invalid(format!("{}: cannot guess the units from a body height of {h:.3} file units; pass --units", path.display())))?;
+                notes.push(format!(
+                    "units: {what} (guessed from a body height of {h:.2} file units)"
+                ));
+                m
+            }
+        };
+        let mut joints = Vec::with_capacity(self.n);
+        for f in 0..self.n {
+            let fr = if f == 0 { first.clone() } else { pose(f) };
+            let mut out = [[0.0f32; 3]; J];
+            for (j, s) in src.iter().enumerate() {
+                let p = s.iter().map(|&i| fr[i]).sum::<DVec3>() / s.len() as f64;
+                let p = if self.y_up { y_up_to_z_up(p) } else { p } * mpu;
+                let q = p.as_vec3();
+                if !q.is_finite() {
+                    return Err(Error::Invalid(format!(
+                        "{}: frame {f}, joint {}: position {p} is not finite in f32 metres",
+                        path.display(),
+                        H36M_NAMES[j]
+                    )));
+                }
+                out[j] = q.to_array();
+            }
+            joints.push(out);
+        }
+        let name = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("clip")
+            .to_string();
+        let mut m = Motion3d {
+            name,
+            path: path.to_path_buf(),
+            source: format!("{}, map {}", self.reader, map.name),
+            fps: self.fps,
+            joints,
+            notes,
+            unmapped,
+            map,
+        };
+        if let Some(t) = opts.target_fps {
+            m = resample(&m, t)?;
+        }
+        Ok(m)
     }
-    let name = path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("clip")
-        .to_string();
-    let mut m = Motion3d {
-        name,
-        path: path.to_path_buf(),
-        source: format!("{reader}, map {}", map.name),
-        fps,
-        joints,
-        notes,
-        unmapped,
-    };
-    if let Some(t) = opts.target_fps {
-        m = resample(&m, t);
-    }
-    Ok(m)
 }
 
 /// Read a BVH clip.
@@ -390,20 +351,22 @@ fn finish(
 /// # Errors
 /// On parse errors or an unmapped skeleton.
 pub fn load_bvh(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
-    let mut b = bvh::read(path)?;
+    let b = bvh::read(path)?;
     let mut notes = Vec::new();
     let drop = opts
         .drop_first_frame
         .unwrap_or_else(|| b.has_reference_frame());
+    let mut start = 0;
     if drop && b.frames.len() > 1 {
-        b.frames.remove(0);
+        start = 1;
         notes.push("dropped frame 0 (a reference pose added by the BVH converter)".into());
     }
-    let mut pos = b.positions();
-    let root = |f: &Vec<DVec3>| f[0];
-    let lead = pos.iter().take_while(|f| root(f) == DVec3::ZERO).count();
-    if lead > 0 && lead < pos.len() {
-        pos.drain(..lead);
+    let lead = b.frames[start..]
+        .iter()
+        .take_while(|row| b.fk(row)[0] == DVec3::ZERO)
+        .count();
+    if lead > 0 && start + lead < b.frames.len() {
+        start += lead;
         notes.push(format!("dropped {lead} leading frame(s) whose root is exactly at the origin (placeholder frames)"));
     }
     let fps = opts.fps.unwrap_or(1.0 / b.frame_time);
@@ -413,17 +376,21 @@ pub fn load_bvh(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
             1.0 / b.frame_time
         ));
     }
-    finish(
+    let sk = Skeleton {
+        names: b.names(),
+        parents: b.joints.iter().map(|j| j.parent).collect(),
+        rest: b.fk(&vec![0.0; b.frames[0].len()]),
+    };
+    let c = Clip {
         path,
-        &b.names(),
-        pos,
+        sk: &sk,
+        n: b.frames.len() - start,
         fps,
-        opts.units,
-        true,
-        opts,
-        notes,
-        "bvh",
-    )
+        units: opts.units,
+        y_up: true,
+        reader: "bvh",
+    };
+    c.finish(&mut |f| b.fk(&b.frames[start + f]), opts, None, notes)
 }
 
 /// Read an AMC clip with its ASF skeleton.
@@ -438,6 +405,7 @@ pub fn load_amc(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
     let asf = asfamc::read_asf(&asf_path)?;
     let amc = asfamc::read_amc(path, &asf)?;
     let mut notes = vec![format!("skeleton {}", asf_path.display())];
+    notes.extend(amc.notes.iter().cloned());
     let fps = match opts.fps {
         Some(f) => f,
         None => {
@@ -455,17 +423,59 @@ pub fn load_amc(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
         }
         u => u,
     };
-    finish(
+    let (names, parents) = asf.skeleton();
+    let sk = Skeleton {
+        names,
+        parents,
+        rest: asf.pose(None),
+    };
+    let c = Clip {
         path,
-        &asf.names(),
-        asf.positions(&amc),
+        sk: &sk,
+        n: amc.frames(),
         fps,
         units,
-        true,
+        y_up: true,
+        reader: "asf/amc",
+    };
+    let stride = amc.stride;
+    c.finish(
+        &mut |f| asf.pose(Some(&amc.values[f * stride..(f + 1) * stride])),
         opts,
+        None,
         notes,
-        "asf/amc",
     )
+}
+
+/// Read a DeepMimic motion (`.txt` JSON; metres, Y up; see `deepmimic.rs`).
+///
+/// # Errors
+/// On parse errors (file and position named).
+pub fn load_deepmimic(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
+    let text = crate::data::textfile::read_text(path)?;
+    let d = deepmimic::parse(path, &text, MAX_FRAMES)?;
+    let mut notes = d.notes;
+    let fps = match opts.fps {
+        Some(f) => {
+            notes.push(format!("frame rate {f} Hz from the command line (the keyframes say {} Hz)", d.fps));
+            f
+        }
+        None => d.fps,
+    };
+    let units = match opts.units {
+        Units::Auto => Units::MetresPer(1.0),
+        u => u,
+    };
+    let c = Clip {
+        path,
+        sk: &d.skeleton,
+        n: d.frames.len(),
+        fps,
+        units,
+        y_up: true,
+        reader: "deepmimic",
+    };
+    c.finish(&mut |f| d.frames[f].clone(), opts, None, notes)
 }
 
 /// Read `joints3d` [T, 17, 3] from safetensors (metadata: `fps`, `units`
@@ -516,34 +526,29 @@ pub fn load_safetensors(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
         .metadata
         .get("up")
         .is_some_and(|u| u.eq_ignore_ascii_case("y"));
-    let frames: Vec<Vec<DVec3>> = t
-        .data
-        .chunks(J * 3)
-        .map(|fr| {
-            fr.chunks(3)
-                .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-                .collect()
-        })
-        .collect();
-    let names: Vec<String> = H36M_NAMES.iter().map(|s| s.to_string()).collect();
-    let opts = LoadOptions {
-        mapping: Some(JointMap {
-            name: "h36m".into(),
-            sources: names.iter().map(|n| vec![n.clone()]).collect(),
-        }),
-        ..opts.clone()
+    let fps = check_fps("metadata fps", fps).map_err(|e| Error::Parse {
+        path: path.to_path_buf(),
+        position: "metadata fps".into(),
+        msg: e.to_string(),
+    })?;
+    let n = t.data.len() / (J * 3);
+    let data = &t.data;
+    let mut pose = |f: usize| -> Vec<DVec3> {
+        data[f * J * 3..(f + 1) * J * 3]
+            .chunks(3)
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect()
     };
-    finish(
+    let c = Clip {
         path,
-        &names,
-        frames,
+        sk: &h36m_skeleton(),
+        n,
         fps,
         units,
         y_up,
-        &opts,
-        vec![],
-        "safetensors",
-    )
+        reader: "safetensors",
+    };
+    c.finish(&mut pose, opts, Some(h36m_map()), vec![])
 }
 
 /// Read CSV: a header of 51 columns `pelvis_x, pelvis_y, pelvis_z, ...` in H36M
@@ -553,10 +558,7 @@ pub fn load_safetensors(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
 /// # Errors
 /// On a wrong header, wrong column counts, or text in numbers (line named).
 pub fn load_csv(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
-    let text = std::fs::read_to_string(path).map_err(|err| Error::Io {
-        path: path.to_path_buf(),
-        err,
-    })?;
+    let text = crate::data::textfile::read_text(path)?;
     let perr = |line: usize, msg: String| Error::Parse {
         path: path.to_path_buf(),
         position: format!("line {line}"),
@@ -617,6 +619,9 @@ pub fn load_csv(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
             }
             fr.push(DVec3::from_array(p));
         }
+        if frames.len() == MAX_FRAMES {
+            return Err(perr(i + 1, format!("more than {MAX_FRAMES} frames; split the file")));
+        }
         frames.push(fr);
     }
     let fps = opts.fps.ok_or_else(|| {
@@ -625,43 +630,38 @@ pub fn load_csv(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
             path.display()
         ))
     })?;
-    let names: Vec<String> = H36M_NAMES.iter().map(|s| s.to_string()).collect();
     let units = if opts.units == Units::Auto {
         Units::MetresPer(1.0)
     } else {
         opts.units
     };
-    let opts = LoadOptions {
-        mapping: Some(JointMap {
-            name: "h36m".into(),
-            sources: names.iter().map(|n| vec![n.clone()]).collect(),
-        }),
-        ..opts.clone()
-    };
-    finish(
+    let c = Clip {
         path,
-        &names,
-        frames,
+        sk: &h36m_skeleton(),
+        n: frames.len(),
         fps,
         units,
-        false,
-        &opts,
-        vec![],
-        "csv",
-    )
+        y_up: false,
+        reader: "csv",
+    };
+    c.finish(&mut |f| frames[f].clone(), opts, Some(h36m_map()), vec![])
 }
 
 /// Read every clip under the paths (files or folders, recursively): `.bvh`,
-/// `.amc` (with its `.asf`), `.safetensors` (joints3d), `.csv`. Folders skip
-/// other files; a file named explicitly must be one of these.
+/// `.amc` (with its `.asf`), DeepMimic `.txt`, `.safetensors` (joints3d),
+/// `.csv`. Folders give `.bvh`, `.amc` and DeepMimic `.txt` files and skip
+/// other files; a file named explicitly must be one of these. Each real
+/// folder and file is visited once, so symlink loops end.
 ///
 /// # Errors
-/// On the first clip that fails, naming it.
+/// On invalid options, and on the first clip that fails, naming it.
 pub fn load_paths(paths: &[PathBuf], opts: &LoadOptions) -> Result<Vec<Motion3d>> {
+    opts.validate()?;
     let mut files = BTreeMap::new();
+    let mut seen = HashSet::new();
     for p in paths {
         if p.is_dir() {
-            collect(p, &mut files)?;
+            collect(p, &mut files, &mut seen)?;
         } else if p.exists() {
             files.insert(p.clone(), ());
         } else {
@@ -674,21 +674,43 @@ pub fn load_paths(paths: &[PathBuf], opts: &LoadOptions) -> Result<Vec<Motion3d>
     files.keys().map(|f| load_file(f, opts)).collect()
 }
 
-fn collect(dir: &Path, out: &mut BTreeMap<PathBuf, ()>) -> Result<()> {
-    for e in std::fs::read_dir(dir).map_err(|err| Error::Io {
-        path: dir.to_path_buf(),
+/// Files of a folder tree, each real folder once (an explicit stack, not recursion).
+fn collect(root: &Path, out: &mut BTreeMap<PathBuf, ()>, seen: &mut HashSet<PathBuf>) -> Result<()> {
+    let io = |path: &Path, err| Error::Io {
+        path: path.to_path_buf(),
         err,
-    })? {
-        let p = e
-            .map_err(|err| Error::Io {
-                path: dir.to_path_buf(),
-                err,
-            })?
-            .path();
-        if p.is_dir() {
-            collect(&p, out)?;
-        } else if matches!(ext(&p).as_str(), "bvh" | "amc") {
-            out.insert(p, ());
+    };
+    let mut stack = vec![root.to_path_buf()];
+    let mut real_files = HashSet::new();
+    while let Some(dir) = stack.pop() {
+        let real = std::fs::canonicalize(&dir).map_err(|e| io(&dir, e))?;
+        if !seen.insert(real) {
+            continue;
+        }
+        let mut entries = Vec::new();
+        for e in std::fs::read_dir(&dir).map_err(|e| io(&dir, e))? {
+            entries.push(e.map_err(|e| io(&dir, e))?.path());
+        }
+        entries.sort();
+        for p in entries.into_iter().rev() {
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            let keep = match ext(&p).as_str() {
+                "bvh" | "amc" => true,
+                "txt" => {
+                    let mut head = [0u8; 4096];
+                    let n = std::fs::File::open(&p)
+                        .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+                        .unwrap_or(0);
+                    deepmimic::sniff(&head[..n])
+                }
+                _ => false,
+            };
+            if keep && real_files.insert(std::fs::canonicalize(&p).unwrap_or_else(|_| p.clone())) {
+                out.insert(p, ());
+            }
         }
     }
     Ok(())
@@ -706,25 +728,39 @@ fn ext(p: &Path) -> String {
 /// # Errors
 /// As the readers.
 pub fn load_file(p: &Path, opts: &LoadOptions) -> Result<Motion3d> {
+    opts.validate()?;
     match ext(p).as_str() {
         "bvh" => load_bvh(p, opts),
         "amc" => load_amc(p, opts),
+        "txt" => load_deepmimic(p, opts),
         "safetensors" => load_safetensors(p, opts),
         "csv" => load_csv(p, opts),
         e => Err(Error::Invalid(format!(
-            "{}: unknown motion format `.{e}` (bvh, amc, safetensors, csv)",
+            "{}: unknown motion format `.{e}` (bvh, amc, txt (DeepMimic), safetensors, csv)",
             p.display()
         ))),
     }
 }
 
 /// Linear resampling in time to `fps`.
-pub fn resample(m: &Motion3d, fps: f64) -> Motion3d {
+///
+/// # Errors
+/// When `fps` is not in (0, [`MAX_FPS`]] or the result would have more than
+/// [`MAX_FRAMES`] frames.
+pub fn resample(m: &Motion3d, fps: f64) -> Result<Motion3d> {
+    check_fps("resampling rate", fps)?;
     if (fps - m.fps).abs() < 1e-9 || m.joints.len() < 2 {
-        return m.clone();
+        return Ok(m.clone());
     }
     let dur = (m.joints.len() - 1) as f64 / m.fps;
-    let n = (dur * fps).floor() as usize + 1;
+    let n = (dur * fps).floor() + 1.0;
+    if !(n <= MAX_FRAMES as f64) {
+        return Err(Error::Invalid(format!(
+            "{}: {dur:.1} s at {fps} Hz is more than {MAX_FRAMES} frames",
+            m.path.display()
+        )));
+    }
+    let n = n as usize;
     let joints = (0..n)
         .map(|i| {
             let src = i as f64 * m.fps / fps;
@@ -745,5 +781,5 @@ pub fn resample(m: &Motion3d, fps: f64) -> Motion3d {
     r.fps = fps;
     r.notes
         .push(format!("resampled from {:.3} Hz to {fps} Hz", m.fps));
-    r
+    Ok(r)
 }

@@ -7,8 +7,13 @@
 //! face points); a derived joint's confidence is that of its weakest source,
 //! and any joint whose confidence is 0 gets position (0, 0) as well, which is
 //! how MotionBERT marks a missing joint. Nothing is fabricated with confidence.
+//!
+//! 3D: [`JointMap`], from H36M-17 to the joints of a motion file's skeleton
+//! (built-in maps for the exporters whose layouts are pinned, user maps read
+//! from JSON; `names.rs` guesses one for any other skeleton).
 
 use crate::error::{Error, Result};
+use std::path::Path;
 
 /// Number of joints of the canonical skeleton.
 pub const J: usize = 17;
@@ -289,5 +294,188 @@ impl Format2d {
         }
         out[h36m::SPINE] = mid(out[h36m::PELVIS], out[h36m::THORAX]);
         Ok(out)
+    }
+}
+
+/// H36M joint -> source joint names whose mean gives it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointMap {
+    pub name: String,
+    pub sources: Vec<Vec<String>>,
+}
+
+impl JointMap {
+    fn builtin(name: &str, entries: [&[&str]; J]) -> JointMap {
+        JointMap {
+            name: name.into(),
+            sources: entries
+                .iter()
+                .map(|e| e.iter().map(|s| s.to_string()).collect())
+                .collect(),
+        }
+    }
+
+    /// The built-in maps with, for each, joints that only its exporter's
+    /// layout has: a built-in map is used for a file that has all of them
+    /// (other exporters reuse some of the same names for other joints).
+    pub fn builtins_with_signatures() -> Vec<(JointMap, &'static [&'static str])> {
+        let sig: [&'static [&'static str]; 3] = [
+            &["LHipJoint", "RHipJoint", "LowerBack", "Spine1", "Neck1"],
+            &["lButtock", "rButtock", "abdomen", "chest"],
+            &["root", "lhipjoint", "upperback", "lowerneck", "upperneck"],
+        ];
+        Self::builtins().into_iter().zip(sig).collect()
+    }
+
+    /// The built-in maps.
+    pub fn builtins() -> Vec<JointMap> {
+        vec![
+            // cgspeed MotionBuilder-friendly CMU BVH.
+            Self::builtin(
+                "cmu-bvh-motionbuilder",
+                [
+                    &["Hips"],
+                    &["RightUpLeg"],
+                    &["RightLeg"],
+                    &["RightFoot"],
+                    &["LeftUpLeg"],
+                    &["LeftLeg"],
+                    &["LeftFoot"],
+                    &["Spine"],
+                    &["Neck"],
+                    &["Head"],
+                    &["Head_end"],
+                    &["LeftArm"],
+                    &["LeftForeArm"],
+                    &["LeftHand"],
+                    &["RightArm"],
+                    &["RightForeArm"],
+                    &["RightHand"],
+                ],
+            ),
+            // cgspeed Daz-friendly CMU BVH (one Daz figure; the eyes stand in for the head top).
+            Self::builtin(
+                "cmu-bvh-daz",
+                [
+                    &["hip"],
+                    &["rThigh"],
+                    &["rShin"],
+                    &["rFoot"],
+                    &["lThigh"],
+                    &["lShin"],
+                    &["lFoot"],
+                    &["abdomen"],
+                    &["neck"],
+                    &["head"],
+                    &["leftEye", "rightEye"],
+                    &["lShldr"],
+                    &["lForeArm"],
+                    &["lHand"],
+                    &["rShldr"],
+                    &["rForeArm"],
+                    &["rHand"],
+                ],
+            ),
+            // CMU ASF/AMC, joints as pivots: a bone's name stands for its start point.
+            Self::builtin(
+                "cmu-asf",
+                [
+                    &["root"],
+                    &["rfemur"],
+                    &["rtibia"],
+                    &["rfoot"],
+                    &["lfemur"],
+                    &["ltibia"],
+                    &["lfoot"],
+                    &["upperback"],
+                    &["lowerneck"],
+                    &["head"],
+                    &["head_end"],
+                    &["lhumerus"],
+                    &["lradius"],
+                    &["lwrist"],
+                    &["rhumerus"],
+                    &["rradius"],
+                    &["rwrist"],
+                ],
+            ),
+        ]
+    }
+
+    /// Read a user map: JSON `{"pelvis": "Hips", "spine": ["LowerBack", "Spine"], ...}`
+    /// with every one of the 17 H36M names (see `H36M_NAMES`).
+    ///
+    /// # Errors
+    /// On unreadable files, unknown or missing H36M names.
+    pub fn read(path: &Path) -> Result<JointMap> {
+        let text = crate::data::textfile::read_text(path)?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            position: format!("line {}", e.line()),
+            msg: e.to_string(),
+        })?;
+        let obj = v.as_object().ok_or_else(|| Error::Parse {
+            path: path.to_path_buf(),
+            position: "top level".into(),
+            msg: "expected a JSON object {\"pelvis\": \"Hips\", ...}".into(),
+        })?;
+        let mut sources = vec![Vec::new(); J];
+        for (k, val) in obj {
+            let j = H36M_NAMES
+                .iter()
+                .position(|n| n == k)
+                .ok_or_else(|| Error::Parse {
+                    path: path.to_path_buf(),
+                    position: format!("key {k:?}"),
+                    msg: format!(
+                        "not an H36M joint name; expected one of {}",
+                        H36M_NAMES.join(", ")
+                    ),
+                })?;
+            sources[j] = match val {
+                serde_json::Value::String(s) => vec![s.clone()],
+                serde_json::Value::Array(a) => a
+                    .iter()
+                    .map(|x| x.as_str().map(String::from))
+                    .collect::<Option<Vec<_>>>()
+                    .ok_or_else(|| Error::Parse {
+                        path: path.to_path_buf(),
+                        position: format!("key {k:?}"),
+                        msg: "expected a joint name or a list of names".into(),
+                    })?,
+                _ => {
+                    return Err(Error::Parse {
+                        path: path.to_path_buf(),
+                        position: format!("key {k:?}"),
+                        msg: "expected a joint name or a list of names".into(),
+                    })
+                }
+            };
+        }
+        let missing: Vec<&str> = (0..J)
+            .filter(|&j| sources[j].is_empty())
+            .map(|j| H36M_NAMES[j])
+            .collect();
+        if !missing.is_empty() {
+            return Err(Error::Parse {
+                path: path.to_path_buf(),
+                position: "keys".into(),
+                msg: format!("no source joint for: {}", missing.join(", ")),
+            });
+        }
+        Ok(JointMap {
+            name: path.display().to_string(),
+            sources,
+        })
+    }
+
+    /// Source names this map needs that `names` lacks.
+    pub fn missing_in(&self, names: &[String]) -> Vec<String> {
+        self.sources
+            .iter()
+            .flatten()
+            .filter(|s| !names.contains(s))
+            .cloned()
+            .collect()
     }
 }

@@ -86,7 +86,7 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
             continue;
         }
         let m = motion::load_file(&PathBuf::from(&c.path), &LoadOptions::default())?;
-        let m = motion::resample(&m, cfg.fps);
+        let m = motion::resample(&m, cfg.fps)?;
         for mut w in rig::clip_windows(&cfg, &m, i)? {
             let keep: Vec<usize> = match cond.drop {
                 Drop::Ordered => (0..cond.views).collect(),
