@@ -34,10 +34,10 @@ pub fn sym_eig4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
                     row[p] = c * akp - s * akq;
                     row[q] = s * akp + c * akq;
                 }
+                let (rp, rq) = (a[p], a[q]);
                 for k in 0..4 {
-                    let (apk, aqk) = (a[p][k], a[q][k]);
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
+                    a[p][k] = c * rp[k] - s * rq[k];
+                    a[q][k] = s * rp[k] + c * rq[k];
                 }
                 for row in v.iter_mut() {
                     let (vkp, vkq) = (row[p], row[q]);
@@ -53,14 +53,15 @@ pub fn sym_eig4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
 /// The eigenvector of the smallest (`largest = false`) or largest eigenvalue.
 pub fn extreme_eigenvector(a: [[f64; 4]; 4], largest: bool) -> [f64; 4] {
     let (vals, v) = sym_eig4(a);
+    // total_cmp: a NaN eigenvalue (from NaN input) is ordered, never a panic.
     let k = (0..4)
         .max_by(|&i, &j| {
             if largest {
-                vals[i].partial_cmp(&vals[j]).unwrap()
+                vals[i].total_cmp(&vals[j])
             } else {
-                vals[j].partial_cmp(&vals[i]).unwrap()
+                vals[j].total_cmp(&vals[i])
             }
         })
-        .unwrap();
+        .unwrap_or(0);
     [v[0][k], v[1][k], v[2][k], v[3][k]]
 }

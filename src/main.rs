@@ -506,6 +506,7 @@ fn run(cli: Cli) -> Result<()> {
                 flicker,
                 ..Default::default()
             };
+            rig.validate()?;
             let split = sta_tfm::data::dataset::SplitConfig {
                 by_subject: split_by_subject,
                 seed,
@@ -610,6 +611,12 @@ fn run(cli: Cli) -> Result<()> {
             max_windows,
         } => {
             use sta_tfm::eval::run::{self as ev, Condition, Drop, EvalRequest};
+            if let Some(n) = noise {
+                anyhow::ensure!(
+                    n.is_finite() && (0.0..=1.0).contains(&n),
+                    "--noise {n}: a fraction of the body height in [0, 1]"
+                );
+            }
             let dev = open_device(device.as_deref())?;
             let ds = sta_tfm::data::dataset::Dataset::open(&data)?;
             let baselines: Vec<String> = baselines

@@ -481,12 +481,23 @@ fn every_naming_family_is_guessed_and_lands_on_the_same_joints() {
             }
             // The trunk joints the guess chooses may differ by family, but the torso stands.
             let up = a[h36m::THORAX][2] - a[h36m::PELVIS][2];
-            assert!((0.2..0.7).contains(&up), "{fam}: thorax {up} m above the pelvis");
-            assert!(a[h36m::HEAD][2] > a[h36m::THORAX][2], "{fam}: head below thorax");
+            assert!(
+                (0.2..0.7).contains(&up),
+                "{fam}: thorax {up} m above the pelvis"
+            );
+            assert!(
+                a[h36m::HEAD][2] > a[h36m::THORAX][2],
+                "{fam}: head below thorax"
+            );
         }
         for &(f, j, want) in &telling {
             if f == fam {
-                assert_eq!(m.map.sources[j], [want], "{fam}: {}", sta_tfm::data::skeleton::H36M_NAMES[j]);
+                assert_eq!(
+                    m.map.sources[j],
+                    [want],
+                    "{fam}: {}",
+                    sta_tfm::data::skeleton::H36M_NAMES[j]
+                );
             }
         }
     }
@@ -498,8 +509,14 @@ fn a_wrong_guess_is_refused_with_the_map_and_how_to_fix_it() {
     let e = motion::load_file(&fx("names/swapped.bvh"), &LoadOptions::default())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("swapped.bvh") && e.contains("point backwards"), "{e}");
-    assert!(e.contains("--mapping map.json") && e.contains("\"left_hip\": \"LeftUpLeg\""), "{e}");
+    assert!(
+        e.contains("swapped.bvh") && e.contains("point backwards"),
+        "{e}"
+    );
+    assert!(
+        e.contains("--mapping map.json") && e.contains("\"left_hip\": \"LeftUpLeg\""),
+        "{e}"
+    );
 }
 
 #[test]
@@ -516,21 +533,335 @@ fn the_structural_check_refuses_legs_that_do_not_chain() {
     // Knee and ankle exchanged: the ankle is no longer below the knee.
     let mut bad = good.clone();
     bad.sources.swap(h36m::L_KNEE, h36m::L_ANKLE);
-    assert!(check(&bad, &sk).iter().any(|p| p.contains("is not below")), "{:?}", check(&bad, &sk));
+    assert!(
+        check(&bad, &sk).iter().any(|p| p.contains("is not below")),
+        "{:?}",
+        check(&bad, &sk)
+    );
     // The hip on the zero-length LHipJoint: the hip width collapses.
     let mut bad = good.clone();
     bad.sources[h36m::L_HIP] = vec!["LHipJoint".into()];
     bad.sources[h36m::R_HIP] = vec!["RHipJoint".into()];
-    assert!(check(&bad, &sk).iter().any(|p| p.contains("zero length")), "{:?}", check(&bad, &sk));
+    assert!(
+        check(&bad, &sk).iter().any(|p| p.contains("zero length")),
+        "{:?}",
+        check(&bad, &sk)
+    );
     // An arm on the leg.
     let mut bad = good;
     bad.sources[h36m::L_SHOULDER] = vec!["LeftUpLeg".into()];
-    assert!(check(&bad, &sk).iter().any(|p| p.contains("hangs from the leg")), "{:?}", check(&bad, &sk));
+    assert!(
+        check(&bad, &sk)
+            .iter()
+            .any(|p| p.contains("hangs from the leg")),
+        "{:?}",
+        check(&bad, &sk)
+    );
 }
 
 #[test]
 fn joint_names_with_spaces_are_read_whole() {
     let text = TWO_JOINTS.replace("JOINT arm", "JOINT Bip01 L UpperArm");
     let b = bvh::parse(Path::new("spaces.bvh"), &text).unwrap();
-    assert_eq!(b.names(), ["root", "Bip01 L UpperArm", "Bip01 L UpperArm_end"]);
+    assert_eq!(
+        b.names(),
+        ["root", "Bip01 L UpperArm", "Bip01 L UpperArm_end"]
+    );
+}
+
+#[test]
+fn latin1_asf_and_amc_are_read() {
+    let m = motion::load_file(&fx("latin1/latin1_01.amc"), &LoadOptions::default()).unwrap();
+    assert_eq!(m.joints.len(), 20);
+    // Same numbers as the UTF-8 original.
+    let a = motion::load_file(&fx("02_01.amc"), &LoadOptions::default()).unwrap();
+    assert_eq!(m.joints[..], a.joints[..20]);
+}
+
+#[test]
+fn amc_frames_must_be_complete() {
+    let asf = asfamc::read_asf(&fx("02.asf")).unwrap();
+    let good = std::fs::read_to_string(fx("02_01.amc")).unwrap();
+    let n = asfamc::parse_amc(Path::new("x.amc"), &good, &asf)
+        .unwrap()
+        .frames();
+    // Cut in the middle of the last frame: dropped, with a note saying what it lacked.
+    let cut = &good[..good.trim_end().rfind("\nlfemur").unwrap()];
+    let a = asfamc::parse_amc(Path::new("x.amc"), cut, &asf).unwrap();
+    assert_eq!(a.frames(), n - 1);
+    assert!(
+        a.notes[0].contains("dropped the last frame") && a.notes[0].contains("lfemur"),
+        "{:?}",
+        a.notes
+    );
+    // A bone line missing in an earlier frame: an error naming the frame and the bone.
+    let pos = good.find("\nrtibia").unwrap();
+    let end = pos + 1 + good[pos + 1..].find('\n').unwrap();
+    let holed = format!("{}{}", &good[..pos], &good[end..]);
+    let e = asfamc::parse_amc(Path::new("x.amc"), &holed, &asf)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("x.amc") && e.contains("frame 1 lacks rtibia"),
+        "{e}"
+    );
+    // A bone given twice, and frame numbers that skip.
+    let twice = good.replacen("\nrtibia", "\nrtibia 1\nrtibia", 1);
+    let e = asfamc::parse_amc(Path::new("x.amc"), &twice, &asf)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("given twice") || e.contains("values"), "{e}");
+    let skip = good
+        .replacen("\n2\r\n", "\n3\r\n", 1)
+        .replacen("\n2\n", "\n3\n", 1);
+    let e = asfamc::parse_amc(Path::new("x.amc"), &skip, &asf)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("frame number 3 follows frame 1"), "{e}");
+}
+
+#[test]
+fn an_amc_of_frame_numbers_only_is_refused_at_once() {
+    // The 4 MB input: frame numbers and nothing else (it used to allocate 4.6 GB).
+    let asf = asfamc::read_asf(&fx("02.asf")).unwrap();
+    let mut text = String::from(":FULLY-SPECIFIED\n:DEGREES\n");
+    let mut i = 1;
+    while text.len() < 4 << 20 {
+        text.push_str(&format!("{i}\n"));
+        i += 1;
+    }
+    let e = asfamc::parse_amc(Path::new("numbers.amc"), &text, &asf)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("numbers.amc") && e.contains("frame 1 lacks root"),
+        "{e}"
+    );
+}
+
+#[test]
+fn deepmimic_clips_are_read_with_the_urdf_skeleton() {
+    let m = motion::load_file(
+        &fx("deepmimic/humanoid3d_walk.txt"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    // 39 keyframes of 0.033332 s (the last has duration 0), read as 30 Hz.
+    assert_eq!(m.joints.len(), 39);
+    assert_eq!(m.fps, 30.0);
+    assert!(
+        m.source.contains("deepmimic") && m.source.contains("guessed"),
+        "{}",
+        m.source
+    );
+    // Bone lengths of the URDF at globalScaling 0.25: thigh 1.686184 / 4, shin 1.639480 / 4,
+    // upper arm 1.099152 / 4, forearm 1.035788 / 4 (to f32 rounding).
+    let len = |f: &[[f32; 3]; J], a: usize, b: usize| {
+        ((0..3).map(|c| (f[a][c] - f[b][c]).powi(2)).sum::<f32>()).sqrt()
+    };
+    for f in &m.joints {
+        for (a, b, want) in [
+            (h36m::L_HIP, h36m::L_KNEE, 0.421546),
+            (h36m::R_KNEE, h36m::R_ANKLE, 0.40987),
+            (h36m::L_SHOULDER, h36m::L_ELBOW, 0.274788),
+            (h36m::R_ELBOW, h36m::R_WRIST, 0.258947),
+        ] {
+            assert!(
+                (len(f, a, b) - want).abs() < 1e-5,
+                "{a}-{b}: {}",
+                len(f, a, b)
+            );
+        }
+    }
+    // The data pack's FK check through pybullet (shared/data README, given to 2 decimals):
+    // the lowest joints at 0.05 m and 1.24 m of travel over the walk. Ours, to 0.01 m:
+    let low = m
+        .joints
+        .iter()
+        .flat_map(|f| [f[h36m::L_ANKLE][2], f[h36m::R_ANKLE][2]])
+        .fold(f32::MAX, f32::min);
+    assert!((low - 0.05).abs() < 0.01, "ankles down to {low} m");
+    let (a, b) = (m.joints[0][h36m::PELVIS], m.joints[38][h36m::PELVIS]);
+    let travel = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    assert!((travel - 1.24).abs() < 0.01, "travel {travel} m");
+}
+
+#[test]
+fn deepmimic_keyframes_of_varying_duration_are_resampled() {
+    let row = |dt: f64, x: f64| {
+        let mut r = vec![0.0; 44];
+        r[0] = dt;
+        r[1] = x;
+        r[2] = 0.85;
+        for q in [4, 8, 12, 16, 21, 25, 30, 35, 39] {
+            r[q] = 1.0;
+        }
+        r
+    };
+    let text = serde_json::json!({"Loop": "none", "Frames": [row(0.1, 0.0), row(0.2, 1.0), row(0.0, 3.0)]}).to_string();
+    let p = std::env::temp_dir().join(format!("dm-{}.txt", std::process::id()));
+    std::fs::write(&p, text).unwrap();
+    let m = motion::load_file(&p, &LoadOptions::default()).unwrap();
+    // Keyframes at 0, 0.1 and 0.3 s; the median duration (0.2 s, 5 Hz) gives frames at
+    // 0, 0.2 s: x = 0 and 2 (halfway from 1 to 3); Y-up x stays x.
+    assert_eq!(m.fps, 5.0);
+    assert_eq!(m.joints.len(), 2);
+    assert!(
+        (m.joints[1][h36m::PELVIS][0] - 2.0).abs() < 1e-6,
+        "{:?}",
+        m.joints[1][h36m::PELVIS]
+    );
+    assert!(
+        m.notes.iter().any(|n| n.contains("resampled")),
+        "{:?}",
+        m.notes
+    );
+    // Bad rows name the file and the frame.
+    let mut r = row(0.1, 0.0);
+    r.pop();
+    std::fs::write(&p, serde_json::json!({"Frames": [r]}).to_string()).unwrap();
+    let e = motion::load_file(&p, &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("dm-") && e.contains("frame 0") && e.contains("43 values"),
+        "{e}"
+    );
+    let _ = std::fs::remove_file(&p);
+}
+
+/// A BVH header of `depth` nested joints, each with one rotation channel.
+fn deep_bvh(depth: usize, frames: &str) -> String {
+    let mut s = String::from("HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 1 Zrotation\n");
+    for i in 0..depth {
+        s.push_str(&format!(
+            "JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 1 Zrotation\n"
+        ));
+    }
+    s.push_str("End Site\n{\nOFFSET 0 1 0\n}\n");
+    for _ in 0..=depth {
+        s.push_str("}\n");
+    }
+    s.push_str(frames);
+    s
+}
+
+#[test]
+fn bvh_counts_from_the_file_are_bounded_by_the_data() {
+    // The inputs: a frame count of u64::MAX (was a capacity-overflow panic) ...
+    let e = bvh::parse(
+        Path::new("huge.bvh"),
+        &TWO_JOINTS.replace("Frames: 2", "Frames: 18446744073709551615"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("huge.bvh") && e.contains("file ends in frame 2 of the 18446744073709551615"),
+        "{e}"
+    );
+    // ... and a 3 KB file of CHANNELS 0 joints claiming 10^9 frames (was 13 GB and rising).
+    let mut text = String::from("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 0\n");
+    while text.len() < 3000 {
+        text.push_str("JOINT b\n{\nOFFSET 0 1 0\nCHANNELS 0\nEnd Site\n{\nOFFSET 0 1 0\n}\n}\n");
+    }
+    text.push_str("}\nMOTION\nFrames: 1000000000\nFrame Time: 0.01\n");
+    let e = bvh::parse(Path::new("still.bvh"), &text)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("still.bvh") && e.contains("no channels"), "{e}");
+    // The same claim with channels and three frames present.
+    let frames = "MOTION\nFrames: 1000000000\nFrame Time: 0.01\n0 0\n0 0\n0 0\n";
+    let e = bvh::parse(Path::new("claim.bvh"), &deep_bvh(1, frames))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("file ends in frame 3 of the 1000000000"), "{e}");
+}
+
+#[test]
+fn deep_bvh_hierarchies_parse_without_recursion_and_huge_ones_are_refused() {
+    // 5,000 nested joints in a 2 MiB test thread: a recursive parser overflowed its stack
+    // at the 18,000 (SIGABRT); the explicit stack reads them.
+    let frames = format!(
+        "MOTION\nFrames: 1\nFrame Time: 0.01\n{}\n",
+        vec!["0"; 5001].join(" ")
+    );
+    let b = bvh::parse(Path::new("deep.bvh"), &deep_bvh(5000, &frames)).unwrap();
+    assert_eq!(b.joints.len(), 5002);
+    assert!((b.positions()[0][5001].y - 5001.0).abs() < 1e-9);
+    // 18,000 deep: more joints than a skeleton may have, a clear error.
+    let e = bvh::parse(Path::new("deeper.bvh"), &deep_bvh(18_000, "MOTION\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("deeper.bvh") && e.contains("more than 10000 joints"),
+        "{e}"
+    );
+    // And the loader refuses the 5,000-deep chain as a skeleton, without panicking.
+    let p = std::env::temp_dir().join(format!("deep-{}.bvh", std::process::id()));
+    std::fs::write(&p, deep_bvh(5000, &frames)).unwrap();
+    let e = motion::load_file(&p, &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("deep-") && e.contains("--mapping"), "{e}");
+    let _ = std::fs::remove_file(&p);
+}
+
+#[test]
+fn frame_rates_from_flags_must_be_positive_and_finite() {
+    for fps in [0.0, -30.0, f64::NAN, f64::INFINITY, 1e9] {
+        let opts = LoadOptions {
+            fps: Some(fps),
+            ..Default::default()
+        };
+        let e = motion::load_paths(&[fx("02_01.amc")], &opts)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--fps") && e.contains("frame rate"),
+            "{fps}: {e}"
+        );
+    }
+    let m = motion::load_file(&fx("02_01.amc"), &LoadOptions::default()).unwrap();
+    for fps in [0.0, f64::NAN, 1e6] {
+        assert!(motion::resample(&m, fps).is_err(), "{fps}");
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn folders_with_symlink_loops_are_scanned_once() {
+    let dir = std::env::temp_dir().join(format!("sta-loop-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("a")).unwrap();
+    std::fs::copy(fx("02_01.bvh"), dir.join("a/walk.bvh")).unwrap();
+    // a/self -> a, a/up -> the top folder, and a second name for the same file.
+    std::os::unix::fs::symlink(dir.join("a"), dir.join("a/self")).unwrap();
+    std::os::unix::fs::symlink(&dir, dir.join("a/up")).unwrap();
+    std::os::unix::fs::symlink(dir.join("a/walk.bvh"), dir.join("again.bvh")).unwrap();
+    let ms = motion::load_paths(std::slice::from_ref(&dir), &LoadOptions::default()).unwrap();
+    assert_eq!(
+        ms.len(),
+        1,
+        "{:?}",
+        ms.iter().map(|m| &m.path).collect::<Vec<_>>()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn nan_in_geometry_does_not_panic() {
+    use sta_tfm::eval::savgol;
+    use sta_tfm::linalg;
+    let mut a = [
+        [1.0, 0.5, 0.0, 0.0],
+        [0.5, 2.0, 0.0, 0.0],
+        [0.0, 0.0, 3.0, 0.0],
+        [0.0, 0.0, 0.0, 4.0],
+    ];
+    a[1][2] = f64::NAN;
+    a[2][1] = f64::NAN;
+    let _ = linalg::extreme_eigenvector(a, true);
+    let _ = linalg::extreme_eigenvector(a, false);
+    let x = vec![f32::NAN; 9 * 2];
+    assert_eq!(savgol::smooth(&x, 9, 2, 5, 2).len(), 18);
 }

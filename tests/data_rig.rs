@@ -288,3 +288,194 @@ fn splits_follow_the_paper_and_can_go_by_subject() {
         assert_eq!(by[i], by[(i / 10) * 10], "clips of one subject split apart");
     }
 }
+
+#[test]
+fn rig_configurations_are_validated_with_the_field_named() {
+    let ok = RigConfig::default();
+    ok.validate().unwrap();
+    let cases: Vec<(RigConfig, &str)> = vec![
+        (
+            RigConfig {
+                confidence: (0.9, 0.6),
+                ..ok.clone()
+            },
+            "confidence",
+        ),
+        (
+            RigConfig {
+                distance_noise: 1e308,
+                ..ok.clone()
+            },
+            "distance_noise",
+        ),
+        (
+            RigConfig {
+                fps: 0.0,
+                ..ok.clone()
+            },
+            "rig fps",
+        ),
+        (
+            RigConfig {
+                fps: 1e9,
+                ..ok.clone()
+            },
+            "rig fps",
+        ),
+        (
+            RigConfig {
+                fps: f64::NAN,
+                ..ok.clone()
+            },
+            "rig fps",
+        ),
+        (
+            RigConfig {
+                views: 100_000,
+                ..ok.clone()
+            },
+            "views",
+        ),
+        (
+            RigConfig {
+                views: 0,
+                ..ok.clone()
+            },
+            "views",
+        ),
+        (
+            RigConfig {
+                window: 1_000_000,
+                ..ok.clone()
+            },
+            "window",
+        ),
+        (
+            RigConfig {
+                noise: f64::NAN,
+                ..ok.clone()
+            },
+            "noise",
+        ),
+        (
+            RigConfig {
+                kp_drop: (3, 40),
+                ..ok.clone()
+            },
+            "kp_drop",
+        ),
+        (
+            RigConfig {
+                view_drop: 2.0,
+                ..ok.clone()
+            },
+            "view_drop",
+        ),
+    ];
+    for (cfg, needle) in cases {
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains(needle), "{needle}: {e}");
+        // The rig itself refuses it too (no panic in random_range, no huge allocation).
+        assert!(rig::clip_windows(&cfg, &walk(), 0).is_err(), "{needle}");
+    }
+}
+
+#[test]
+fn bad_manifests_are_refused_when_opened() {
+    let dir = std::env::temp_dir().join(format!("sta-manifest-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let rig = RigConfig {
+        window: 8,
+        stride: 8,
+        ..Default::default()
+    };
+    dataset::write(
+        &dir,
+        &[walk()],
+        &rig,
+        &SplitConfig::default(),
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let p = dir.join("dataset.json");
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    Dataset::open(&dir).unwrap();
+    let edits: Vec<(&str, serde_json::Value, &str)> = vec![
+        ("confidence", serde_json::json!([0.9, 0.1]), "empty range"),
+        ("distance_noise", serde_json::json!(1e308), "distance_noise"),
+        ("fps", serde_json::json!(0.0), "rig fps"),
+        ("fps", serde_json::json!(1e9), "rig fps"),
+        ("views", serde_json::json!(100000), "views"),
+    ];
+    for (key, v, needle) in edits {
+        let mut m = good.clone();
+        m["rig"][key] = v;
+        std::fs::write(&p, m.to_string()).unwrap();
+        let e = Dataset::open(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("dataset.json") && e.contains(needle),
+            "{key}: {e}"
+        );
+    }
+    let mut m = good.clone();
+    m["shards"]["train"] = serde_json::json!(["../../etc/passwd"]);
+    std::fs::write(&p, m.to_string()).unwrap();
+    let e = Dataset::open(&dir).unwrap_err().to_string();
+    assert!(e.contains("not a shard file name"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn synth_and_eval_refuse_flags_that_ask_for_too_much() {
+    let bin = env!("CARGO_BIN_EXE_sta-tfm");
+    let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
+    let out = std::env::temp_dir().join(format!("sta-synth-flags-{}", std::process::id()));
+    for (flag, value, needle) in [
+        ("--rate", "1000000", "rig fps"),
+        ("--views", "100000", "views"),
+        ("--window", "1000000", "window"),
+    ] {
+        let o = std::process::Command::new(bin)
+            .args([
+                "synth",
+                clip.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                flag,
+                value,
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+        assert!(err.contains(needle), "{flag} {value}: {err}");
+    }
+    for fps in ["0", "-30", "NaN"] {
+        let o = std::process::Command::new(bin)
+            .args(["motions", clip.to_str().unwrap(), &format!("--fps={fps}")])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "--fps {fps}: {err}");
+        assert!(
+            err.contains("--fps") && !err.contains("inf min"),
+            "--fps {fps}: {err}"
+        );
+    }
+    let o = std::process::Command::new(bin)
+        .args([
+            "eval",
+            "--data",
+            out.to_str().unwrap(),
+            "--noise",
+            "NaN",
+            "--baselines",
+            "triangulation",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--noise NaN"), "{err}");
+}

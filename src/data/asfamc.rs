@@ -429,7 +429,9 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
                     return Err(perr(
                         path,
                         ln,
-                        format!("frame number {num} follows frame {prev}; frames must count up by one"),
+                        format!(
+                            "frame number {num} follows frame {prev}; frames must count up by one"
+                        ),
                     ));
                 }
             }
@@ -458,7 +460,10 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
         };
         if toks.len() - 1 != n {
             let what = if slot == 0 {
-                format!("root has {} values; the skeleton's root order has {n}", toks.len() - 1)
+                format!(
+                    "root has {} values; the skeleton's root order has {n}",
+                    toks.len() - 1
+                )
             } else {
                 format!(
                     "bone {} has {} values; its dof in the skeleton has {n}",
@@ -469,7 +474,11 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
             return Err(perr(path, ln, what));
         }
         if std::mem::replace(&mut seen[slot], true) {
-            return Err(perr(path, ln, format!("`{}` given twice in frame {fnum}", toks[0])));
+            return Err(perr(
+                path,
+                ln,
+                format!("`{}` given twice in frame {fnum}", toks[0]),
+            ));
         }
         let base = values.len() - stride + at;
         for (k, t) in toks[1..].iter().enumerate() {
@@ -487,7 +496,11 @@ pub fn parse_amc(path: &Path, text: &str, asf: &Asf) -> Result<Amc> {
         Some((num, first, seen)) if !complete(&seen) => {
             values.truncate(values.len() - stride);
             if values.is_empty() {
-                return Err(perr(path, first, format!("frame {num} lacks {}", missing(&seen))));
+                return Err(perr(
+                    path,
+                    first,
+                    format!("frame {num} lacks {}", missing(&seen)),
+                ));
             }
             notes.push(format!(
                 "dropped the last frame ({num}, line {first}): it lacks {} (file cut short?)",
@@ -570,7 +583,9 @@ impl Asf {
             ends[i] = start + rots[i] * (b.direction * b.length);
             starts.push(start);
         }
-        let leaf_ends = (0..self.bones.len()).filter(|&i| !has_child[i]).map(|i| ends[i]);
+        let leaf_ends = (0..self.bones.len())
+            .filter(|&i| !has_child[i])
+            .map(|i| ends[i]);
         std::iter::once(t).chain(starts).chain(leaf_ends).collect()
     }
 

@@ -152,10 +152,7 @@ pub fn read(path: &Path) -> Result<Bvh> {
 pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     let mut tk = Tokens::new(path, text);
     if tk.peek().is_none() {
-        return Err(tk.err_at(
-            1,
-            "empty file; a BVH file starts with HIERARCHY",
-        ));
+        return Err(tk.err_at(1, "empty file; a BVH file starts with HIERARCHY"));
     }
     tk.expect("HIERARCHY")?;
     tk.expect("ROOT")?;
@@ -174,9 +171,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
         return Err(tk.err(format!("frame time {frame_time} must be positive")));
     }
     if n_values == 0 {
-        return Err(tk.err(
-            "the hierarchy declares no channels, so there is no motion to read",
-        ));
+        return Err(tk.err("the hierarchy declares no channels, so there is no motion to read"));
     }
     if tk.idx < tk.cur.len() {
         return Err(tk.err("frame values must start on the line after `Frame Time:`"));
@@ -209,7 +204,10 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
                 ));
             }
             let c = row.len();
-            row.push(parse_number(w, &format!("frame {f}, channel {c}")).map_err(|m| tk.err_at(ln, m))?);
+            row.push(
+                parse_number(w, &format!("frame {f}, channel {c}"))
+                    .map_err(|m| tk.err_at(ln, m))?,
+            );
         }
         if row.len() < n_values {
             return Err(tk.err_at(

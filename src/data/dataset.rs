@@ -136,6 +136,26 @@ pub struct Manifest {
 
 /// Windows per shard file.
 pub const SHARD: usize = 256;
+/// The most memory the windows of one dataset may take while it is written
+/// (they are held until the shards are written) or loaded.
+pub const MAX_DATASET_BYTES: usize = 8 << 30;
+
+impl SplitConfig {
+    /// Fractions in [0, 1].
+    ///
+    /// # Errors
+    /// Naming the fraction.
+    pub fn validate(&self) -> Result<()> {
+        for (what, v) in [("test", self.test), ("val", self.val)] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return Err(Error::Invalid(format!(
+                    "split {what} = {v}: a fraction in [0, 1]"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
 
 /// Generate and write a dataset; `progress(done, total)` is called per clip.
 ///
@@ -148,6 +168,8 @@ pub fn write(
     split_cfg: &SplitConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Manifest> {
+    rig_cfg.validate()?;
+    split_cfg.validate()?;
     std::fs::create_dir_all(out).map_err(|err| Error::Io {
         path: out.to_path_buf(),
         err,
@@ -156,8 +178,22 @@ pub fn write(
     let splits = split_clips(&names, split_cfg);
     let mut per_split: BTreeMap<Split, Vec<Window>> = BTreeMap::new();
     let mut infos = Vec::new();
+    let mut held = 0usize;
     for (i, c) in clips.iter().enumerate() {
         let c = crate::data::motion::resample(c, rig_cfg.fps)?;
+        let n_ws = rig::window_starts(c.joints.len(), rig_cfg.window, rig_cfg.stride).len();
+        held = held.saturating_add(n_ws.saturating_mul(rig_cfg.window_bytes()));
+        if held > MAX_DATASET_BYTES {
+            return Err(Error::Invalid(format!(
+                "{}: the windows so far need {} MiB (windows of {} bytes, {} views x {} frames); a dataset may hold at most {} MiB: raise --stride, lower --views or --window, or use fewer clips",
+                c.name,
+                held >> 20,
+                rig_cfg.window_bytes(),
+                rig_cfg.views,
+                rig_cfg.window,
+                MAX_DATASET_BYTES >> 20
+            )));
+        }
         let ws = rig::clip_windows(rig_cfg, &c, i)?;
         infos.push(ClipInfo {
             name: c.name.clone(),
@@ -255,6 +291,26 @@ impl Dataset {
             position: format!("line {}", e.line()),
             msg: e.to_string(),
         })?;
+        let invalid = |position: &str, e: Error| Error::Parse {
+            path: p.clone(),
+            position: position.into(),
+            msg: e.to_string(),
+        };
+        manifest.rig.validate().map_err(|e| invalid("rig", e))?;
+        manifest.split.validate().map_err(|e| invalid("split", e))?;
+        for name in manifest.shards.values().flatten() {
+            let plain = Path::new(name)
+                .file_name()
+                .is_some_and(|f| f == name.as_str());
+            if !plain || !name.ends_with(".safetensors") {
+                return Err(invalid(
+                    "shards",
+                    Error::Invalid(format!(
+                        "{name:?} is not a shard file name in the dataset folder"
+                    )),
+                ));
+            }
+        }
         Ok(Dataset {
             dir: dir.to_path_buf(),
             manifest,
@@ -318,6 +374,33 @@ impl Dataset {
                 .map(|(k, s)| get(k, s))
                 .collect::<Result<_>>()?;
             let n = data[7].len();
+            let held = (out.len() + n).saturating_mul(cfg.window_bytes());
+            if held > MAX_DATASET_BYTES {
+                return Err(Error::Parse {
+                    path: path.clone(),
+                    position: "tensors".into(),
+                    msg: format!(
+                        "the {} split would take {} MiB in memory; at most {} MiB",
+                        split.name(),
+                        held >> 20,
+                        MAX_DATASET_BYTES >> 20
+                    ),
+                });
+            }
+            let n_clips = self.manifest.clips.len();
+            let whole = |v: f32, below: f64| v >= 0.0 && v.fract() == 0.0 && (v as f64) < below;
+            for i in 0..n {
+                if !whole(data[7][i], n_clips as f64) || !whole(data[8][i], f64::from(u32::MAX)) {
+                    return Err(Error::Parse {
+                        path: path.clone(),
+                        position: format!("window {i}"),
+                        msg: format!(
+                            "clip {} / start {}: not a clip of the manifest ({n_clips}) and a frame index",
+                            data[7][i], data[8][i]
+                        ),
+                    });
+                }
+            }
             for (k, d) in keys.iter().zip(&data) {
                 if d.len() / sizes[keys.iter().position(|x| x == k).unwrap()] != n {
                     return Err(Error::Parse {

@@ -47,15 +47,35 @@ const JOINTS: [(&str, Option<usize>, [f64; 3], Dof); 19] = [
     ("right_knee", Some(5), [0.0, -1.686184, 0.0], Dof::Hinge(20)),
     ("right_ankle", Some(6), [0.0, -1.639480, 0.0], Dof::Quat(21)),
     ("right_toe", Some(7), [0.534, -0.2, 0.0], Dof::Fixed),
-    ("right_shoulder", Some(1), [-0.0962, 0.974, 0.73244], Dof::Quat(25)),
-    ("right_elbow", Some(9), [0.0, -1.099152, 0.0], Dof::Hinge(29)),
+    (
+        "right_shoulder",
+        Some(1),
+        [-0.0962, 0.974, 0.73244],
+        Dof::Quat(25),
+    ),
+    (
+        "right_elbow",
+        Some(9),
+        [0.0, -1.099152, 0.0],
+        Dof::Hinge(29),
+    ),
     ("right_wrist", Some(10), [0.0, -1.035788, 0.0], Dof::Fixed),
     ("left_hip", Some(0), [0.0, 0.0, -0.339548], Dof::Quat(30)),
     ("left_knee", Some(12), [0.0, -1.686184, 0.0], Dof::Hinge(34)),
     ("left_ankle", Some(13), [0.0, -1.639480, 0.0], Dof::Quat(35)),
     ("left_toe", Some(14), [0.534, -0.2, 0.0], Dof::Fixed),
-    ("left_shoulder", Some(1), [-0.0962, 0.974, -0.73244], Dof::Quat(39)),
-    ("left_elbow", Some(16), [0.0, -1.099152, 0.0], Dof::Hinge(43)),
+    (
+        "left_shoulder",
+        Some(1),
+        [-0.0962, 0.974, -0.73244],
+        Dof::Quat(39),
+    ),
+    (
+        "left_elbow",
+        Some(16),
+        [0.0, -1.099152, 0.0],
+        Dof::Hinge(43),
+    ),
     ("left_wrist", Some(17), [0.0, -1.035788, 0.0], Dof::Fixed),
 ];
 
@@ -92,11 +112,14 @@ pub fn skeleton() -> Skeleton {
 fn quat(path: &Path, f: usize, row: &[f64], at: usize) -> Result<DQuat> {
     let q = DQuat::from_xyzw(row[at + 1], row[at + 2], row[at + 3], row[at]);
     let n = q.length();
-    if !(n > 1e-6) {
+    if n.is_nan() || n <= 1e-6 {
         return Err(Error::Parse {
             path: path.to_path_buf(),
             position: format!("frame {f}, values {at}..{}", at + 4),
-            msg: format!("quaternion {:?} has no direction", [row[at], row[at + 1], row[at + 2], row[at + 3]]),
+            msg: format!(
+                "quaternion {:?} has no direction",
+                [row[at], row[at + 1], row[at + 2], row[at + 3]]
+            ),
         });
     }
     Ok(q / n)
@@ -141,45 +164,73 @@ pub fn parse(path: &Path, text: &str, max_frames: usize) -> Result<Clip> {
     let raw: Raw = serde_json::from_str(text).map_err(|e| {
         perr(
             format!("line {}, column {}", e.line(), e.column()),
-            format!("{e} (a DeepMimic motion is {{\"Loop\": ..., \"Frames\": [[44 numbers], ...]}})"),
+            format!(
+                "{e} (a DeepMimic motion is {{\"Loop\": ..., \"Frames\": [[44 numbers], ...]}})"
+            ),
         )
     })?;
     if raw.frames.is_empty() {
         return Err(perr("Frames".into(), "no keyframes".into()));
     }
     if raw.frames.len() > max_frames {
-        return Err(perr("Frames".into(), format!("{} keyframes; at most {max_frames}", raw.frames.len())));
+        return Err(perr(
+            "Frames".into(),
+            format!("{} keyframes; at most {max_frames}", raw.frames.len()),
+        ));
     }
     let mut poses = Vec::with_capacity(raw.frames.len());
     for (f, row) in raw.frames.iter().enumerate() {
         if row.len() != VALUES {
             return Err(perr(
                 format!("frame {f}"),
-                format!("{} values; a DeepMimic humanoid keyframe has {VALUES}", row.len()),
+                format!(
+                    "{} values; a DeepMimic humanoid keyframe has {VALUES}",
+                    row.len()
+                ),
             ));
         }
         if let Some(k) = row.iter().position(|v| !v.is_finite()) {
-            return Err(perr(format!("frame {f}, value {k}"), "not a finite number".into()));
+            return Err(perr(
+                format!("frame {f}, value {k}"),
+                "not a finite number".into(),
+            ));
         }
         if row[0] < 0.0 {
-            return Err(perr(format!("frame {f}, value 0"), format!("duration {} is negative", row[0])));
+            return Err(perr(
+                format!("frame {f}, value 0"),
+                format!("duration {} is negative", row[0]),
+            ));
         }
         poses.push(pose(path, f, row)?);
     }
-    let dts: Vec<f64> = raw.frames[..raw.frames.len() - 1].iter().map(|r| r[0]).collect();
+    let dts: Vec<f64> = raw.frames[..raw.frames.len() - 1]
+        .iter()
+        .map(|r| r[0])
+        .collect();
     let mut notes = Vec::new();
     if dts.is_empty() {
         let dt = raw.frames[0][0];
-        if !(dt > 0.0) {
-            return Err(perr("frame 0".into(), "one keyframe of zero duration; no rate".into()));
+        if dt <= 0.0 {
+            return Err(perr(
+                "frame 0".into(),
+                "one keyframe of zero duration; no rate".into(),
+            ));
         }
         let fps = 1.0 / dt;
-        return Ok(Clip { skeleton: skeleton(), frames: poses, fps, notes });
+        return Ok(Clip {
+            skeleton: skeleton(),
+            frames: poses,
+            fps,
+            notes,
+        });
     }
     let mut sorted: Vec<f64> = dts.iter().copied().filter(|&d| d > 0.0).collect();
     sorted.sort_by(f64::total_cmp);
     let Some(&dt) = sorted.get(sorted.len() / 2) else {
-        return Err(perr("Frames".into(), "every keyframe has zero duration".into()));
+        return Err(perr(
+            "Frames".into(),
+            "every keyframe has zero duration".into(),
+        ));
     };
     let raw_fps = 1.0 / dt;
     let fps = if (raw_fps - raw_fps.round()).abs() < 1e-3 * raw_fps {
@@ -188,11 +239,18 @@ pub fn parse(path: &Path, text: &str, max_frames: usize) -> Result<Clip> {
         raw_fps
     };
     if fps != raw_fps {
-        notes.push(format!("keyframe duration {dt} s ({raw_fps:.4} Hz) taken as {fps} Hz"));
+        notes.push(format!(
+            "keyframe duration {dt} s ({raw_fps:.4} Hz) taken as {fps} Hz"
+        ));
     }
     let uniform = dts.iter().all(|&d| (d - dt).abs() <= 1e-6 * dt.max(1.0));
     if uniform {
-        return Ok(Clip { skeleton: skeleton(), frames: poses, fps, notes });
+        return Ok(Clip {
+            skeleton: skeleton(),
+            frames: poses,
+            fps,
+            notes,
+        });
     }
     // Keyframe times, then linear interpolation at 1/fps steps.
     let mut times = Vec::with_capacity(poses.len());
@@ -203,8 +261,11 @@ pub fn parse(path: &Path, text: &str, max_frames: usize) -> Result<Clip> {
     }
     times.push(acc);
     let n = (acc * fps).floor() + 1.0;
-    if !(n <= max_frames as f64) {
-        return Err(perr("Frames".into(), format!("{acc} s at {fps} Hz is more than {max_frames} frames")));
+    if n > max_frames as f64 {
+        return Err(perr(
+            "Frames".into(),
+            format!("{acc} s at {fps} Hz is more than {max_frames} frames"),
+        ));
     }
     let mut frames = Vec::with_capacity(n as usize);
     let mut k = 0;
@@ -214,15 +275,30 @@ pub fn parse(path: &Path, text: &str, max_frames: usize) -> Result<Clip> {
             k += 1;
         }
         let span = times[k + 1] - times[k];
-        let w = if span > 0.0 { ((t - times[k]) / span).clamp(0.0, 1.0) } else { 0.0 };
-        frames.push(poses[k].iter().zip(&poses[k + 1]).map(|(a, b)| *a * (1.0 - w) + *b * w).collect());
+        let w = if span > 0.0 {
+            ((t - times[k]) / span).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        frames.push(
+            poses[k]
+                .iter()
+                .zip(&poses[k + 1])
+                .map(|(a, b)| *a * (1.0 - w) + *b * w)
+                .collect(),
+        );
     }
     notes.push(format!(
         "keyframe durations vary ({} to {} s): resampled to {fps} Hz",
         sorted[0],
         sorted[sorted.len() - 1]
     ));
-    Ok(Clip { skeleton: skeleton(), frames, fps, notes })
+    Ok(Clip {
+        skeleton: skeleton(),
+        frames,
+        fps,
+        notes,
+    })
 }
 
 /// Whether text looks like a DeepMimic motion (for folder scans of `.txt` files).

@@ -11,8 +11,8 @@
 //! finite and in (0, [`MAX_FPS`]]; folders are scanned once per real folder, so
 //! symlink loops end.
 
-pub use crate::data::skeleton::JointMap;
 use crate::data::names::{self, Skeleton};
+pub use crate::data::skeleton::JointMap;
 use crate::data::skeleton::{H36M_NAMES, J};
 use crate::data::{asfamc, bvh, deepmimic};
 use crate::error::{Error, Result};
@@ -66,11 +66,16 @@ impl Units {
             "mm" => Units::MetresPer(0.001),
             "inch" | "in" => Units::MetresPer(0.0254),
             "cmu" => Units::MetresPer(0.0254 / 0.45),
-            o => Units::MetresPer(o.parse().ok().filter(|v: &f64| v.is_finite() && *v > 0.0).ok_or_else(|| {
-                Error::Invalid(format!(
-                    "units {o:?}: auto, m, cm, mm, inch, cmu or metres per unit"
-                ))
-            })?),
+            o => Units::MetresPer(
+                o.parse()
+                    .ok()
+                    .filter(|v: &f64| v.is_finite() && *v > 0.0)
+                    .ok_or_else(|| {
+                        Error::Invalid(format!(
+                            "units {o:?}: auto, m, cm, mm, inch, cmu or metres per unit"
+                        ))
+                    })?,
+            ),
         })
     }
 }
@@ -119,7 +124,9 @@ impl LoadOptions {
         }
         if let Units::MetresPer(m) = self.units {
             if !(m.is_finite() && m > 0.0) {
-                return Err(Error::Invalid(format!("units {m}: metres per file unit must be positive and finite")));
+                return Err(Error::Invalid(format!(
+                    "units {m}: metres per file unit must be positive and finite"
+                )));
             }
         }
         Ok(())
@@ -140,7 +147,11 @@ impl Default for LoadOptions {
 }
 
 /// The map a clip is read with, and notes about the choice.
-fn choose_map(sk: &Skeleton, user: Option<&JointMap>, path: &Path) -> Result<(JointMap, Vec<String>)> {
+fn choose_map(
+    sk: &Skeleton,
+    user: Option<&JointMap>,
+    path: &Path,
+) -> Result<(JointMap, Vec<String>)> {
     let names = &sk.names;
     if let Some(m) = user {
         let missing = m.missing_in(names);
@@ -166,7 +177,11 @@ fn choose_map(sk: &Skeleton, user: Option<&JointMap>, path: &Path) -> Result<(Jo
             if problems.is_empty() {
                 return Ok((m, vec![]));
             }
-            refused.push(format!("the built-in map {} has the names but fails the check: {}", m.name, problems.join("; ")));
+            refused.push(format!(
+                "the built-in map {} has the names but fails the check: {}",
+                m.name,
+                problems.join("; ")
+            ));
         }
     }
     let hint = "write a mapping file (JSON from the 17 H36M names to joint names) and pass it with --mapping";
@@ -180,7 +195,7 @@ fn choose_map(sk: &Skeleton, user: Option<&JointMap>, path: &Path) -> Result<(Jo
         Ok(m) => {
             let problems = names::check(&m, sk);
             if problems.is_empty() {
-                return Ok((m, vec!["joint map guessed from the joint names (passed the skeleton check)".into()]));
+                return Ok((m, vec![]));
             }
             Err(Error::Invalid(format!(
                 "{}: the joint map guessed from the names fails the skeleton check:\n  - {}\nThe guessed map (save it as map.json, correct it, and pass --mapping map.json):\n{}\nfile joints: {}",
@@ -265,7 +280,11 @@ impl Clip<'_> {
             )));
         }
         if !(self.fps.is_finite() && self.fps > 0.0) {
-            return Err(Error::Invalid(format!("{}: frame rate {} is not a positive number", path.display(), self.fps)));
+            return Err(Error::Invalid(format!(
+                "{}: frame rate {} is not a positive number",
+                path.display(),
+                self.fps
+            )));
         }
         let map = match fixed {
             Some(m) => m,
@@ -457,7 +476,10 @@ pub fn load_deepmimic(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
     let mut notes = d.notes;
     let fps = match opts.fps {
         Some(f) => {
-            notes.push(format!("frame rate {f} Hz from the command line (the keyframes say {} Hz)", d.fps));
+            notes.push(format!(
+                "frame rate {f} Hz from the command line (the keyframes say {} Hz)",
+                d.fps
+            ));
             f
         }
         None => d.fps,
@@ -620,7 +642,10 @@ pub fn load_csv(path: &Path, opts: &LoadOptions) -> Result<Motion3d> {
             fr.push(DVec3::from_array(p));
         }
         if frames.len() == MAX_FRAMES {
-            return Err(perr(i + 1, format!("more than {MAX_FRAMES} frames; split the file")));
+            return Err(perr(
+                i + 1,
+                format!("more than {MAX_FRAMES} frames; split the file"),
+            ));
         }
         frames.push(fr);
     }
@@ -675,7 +700,11 @@ pub fn load_paths(paths: &[PathBuf], opts: &LoadOptions) -> Result<Vec<Motion3d>
 }
 
 /// Files of a folder tree, each real folder once (an explicit stack, not recursion).
-fn collect(root: &Path, out: &mut BTreeMap<PathBuf, ()>, seen: &mut HashSet<PathBuf>) -> Result<()> {
+fn collect(
+    root: &Path,
+    out: &mut BTreeMap<PathBuf, ()>,
+    seen: &mut HashSet<PathBuf>,
+) -> Result<()> {
     let io = |path: &Path, err| Error::Io {
         path: path.to_path_buf(),
         err,
@@ -754,7 +783,7 @@ pub fn resample(m: &Motion3d, fps: f64) -> Result<Motion3d> {
     }
     let dur = (m.joints.len() - 1) as f64 / m.fps;
     let n = (dur * fps).floor() + 1.0;
-    if !(n <= MAX_FRAMES as f64) {
+    if n.is_nan() || n > MAX_FRAMES as f64 {
         return Err(Error::Invalid(format!(
             "{}: {dur:.1} s at {fps} Hz is more than {MAX_FRAMES} frames",
             m.path.display()
@@ -767,13 +796,8 @@ pub fn resample(m: &Motion3d, fps: f64) -> Result<Motion3d> {
             let a = (src.floor() as usize).min(m.joints.len() - 1);
             let b = (a + 1).min(m.joints.len() - 1);
             let w = (src - a as f64) as f32;
-            let mut out = [[0.0f32; 3]; J];
-            for j in 0..J {
-                for c in 0..3 {
-                    out[j][c] = m.joints[a][j][c] * (1.0 - w) + m.joints[b][j][c] * w;
-                }
-            }
-            out
+            let (pa, pb) = (&m.joints[a], &m.joints[b]);
+            std::array::from_fn(|j| std::array::from_fn(|c| pa[j][c] * (1.0 - w) + pb[j][c] * w))
         })
         .collect();
     let mut r = m.clone();

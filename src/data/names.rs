@@ -90,7 +90,17 @@ fn words(name: &str) -> Vec<String> {
     if !cur.is_empty() {
         out.push(cur);
     }
-    let prefixes = ["bip", "mixamorig", "character", "cc", "base", "def", "org", "mch", "jnt"];
+    let prefixes = [
+        "bip",
+        "mixamorig",
+        "character",
+        "cc",
+        "base",
+        "def",
+        "org",
+        "mch",
+        "jnt",
+    ];
     out.into_iter()
         .map(|w| w.to_lowercase())
         .filter(|w| !w.chars().all(|c| c.is_ascii_digit()) && !prefixes.contains(&w.as_str()))
@@ -122,7 +132,12 @@ fn side_and_words(name: &str) -> (Option<Side>, Vec<String>) {
     });
     if side.is_none() {
         if let Some(first) = ws.first_mut() {
-            for (prefix, s) in [("left", Side::L), ("right", Side::R), ("l", Side::L), ("r", Side::R)] {
+            for (prefix, s) in [
+                ("left", Side::L),
+                ("right", Side::R),
+                ("l", Side::L),
+                ("r", Side::R),
+            ] {
                 if let Some(rest) = first.strip_prefix(prefix) {
                     if GLUE.iter().any(|g| rest.starts_with(g)) {
                         side = Some(s);
@@ -148,7 +163,8 @@ fn label(name: &str) -> (Option<Side>, Part) {
     }
     let core = ws.concat();
     let has = |ws: &[&str]| ws.iter().any(|w| core.contains(w));
-    let glued_head = ["headend", "headtop", "headnub", "headtopend", "headsite"].contains(&core.as_str());
+    let glued_head =
+        ["headend", "headtop", "headnub", "headtopend", "headsite"].contains(&core.as_str());
     let base = if glued_head { "head" } else { core.as_str() };
     terminal |= glued_head;
     let part = if core.is_empty() {
@@ -159,9 +175,12 @@ fn label(name: &str) -> (Option<Side>, Part) {
         } else {
             Part::Other
         }
-    } else if has(&["thumb", "index", "middle", "ring", "pinky", "pinkie", "finger", "carpal"])
-        || (side.is_some() && core.starts_with("mid"))
-        || has(&["eye", "jaw", "tongue", "brow", "teeth", "cheek", "nose", "mouth"])
+    } else if has(&[
+        "thumb", "index", "middle", "ring", "pinky", "pinkie", "finger", "carpal",
+    ]) || (side.is_some() && core.starts_with("mid"))
+        || has(&[
+            "eye", "jaw", "tongue", "brow", "teeth", "cheek", "nose", "mouth",
+        ])
         || core == "ear"
     {
         Part::Other
@@ -193,7 +212,9 @@ fn label(name: &str) -> (Option<Side>, Part) {
         Part::Head
     } else if has(&["hips", "hip", "pelvis", "root"]) {
         Part::Pelvis
-    } else if has(&["spine", "chest", "back", "abdomen", "torso", "waist", "thorax", "belly", "lumbar"]) {
+    } else if has(&[
+        "spine", "chest", "back", "abdomen", "torso", "waist", "thorax", "belly", "lumbar",
+    ]) {
         Part::Spine
     } else {
         Part::Other
@@ -240,7 +261,11 @@ impl<'a> Tree<'a> {
     }
     fn lca(&self, mut a: usize, mut b: usize) -> Option<usize> {
         while a != b {
-            let (deep, other) = if self.depth[a] >= self.depth[b] { (a, b) } else { (b, a) };
+            let (deep, other) = if self.depth[a] >= self.depth[b] {
+                (a, b)
+            } else {
+                (b, a)
+            };
             a = self.sk.parents[deep]?;
             b = other;
         }
@@ -278,7 +303,12 @@ pub fn guess(sk: &Skeleton) -> std::result::Result<JointMap, String> {
         let hip = t
             .topmost(of(Some(side), Part::Thigh).filter(|&i| t.above(i, knee)))
             .or_else(|| t.topmost(of(Some(side), Part::Hip).filter(|&i| t.above(i, knee))))
-            .ok_or_else(|| format!("no {sn} thigh joint (UpLeg, Thigh, Femur, Hip) above {}", name(knee)))?;
+            .ok_or_else(|| {
+                format!(
+                    "no {sn} thigh joint (UpLeg, Thigh, Femur, Hip) above {}",
+                    name(knee)
+                )
+            })?;
         let ankle = t
             .topmost(of(Some(side), Part::Foot).filter(|&i| t.above(knee, i)))
             .ok_or_else(|| format!("no {sn} foot/ankle joint below {}", name(knee)))?;
@@ -289,7 +319,12 @@ pub fn guess(sk: &Skeleton) -> std::result::Result<JointMap, String> {
         let shoulder = t
             .topmost(of(Some(side), Part::UpperArm).filter(|&i| t.above(i, elbow)))
             .or_else(|| t.deepest(of(Some(side), Part::Shoulder).filter(|&i| t.above(i, elbow))))
-            .ok_or_else(|| format!("no {sn} upper-arm joint (Arm, UpperArm, Humerus, Shoulder) above {}", name(elbow)))?;
+            .ok_or_else(|| {
+                format!(
+                    "no {sn} upper-arm joint (Arm, UpperArm, Humerus, Shoulder) above {}",
+                    name(elbow)
+                )
+            })?;
         let wrist = t
             .topmost(of(Some(side), Part::Hand).filter(|&i| t.above(elbow, i)))
             .ok_or_else(|| format!("no {sn} hand/wrist joint below {}", name(elbow)))?;
@@ -324,11 +359,27 @@ pub fn guess(sk: &Skeleton) -> std::result::Result<JointMap, String> {
             .length()
             .total_cmp(&(sk.rest[b] - mid).length())
     });
-    let set = |s: &mut Vec<Vec<String>>, j: usize, v: &[usize]| s[j] = v.iter().map(|&i| name(i)).collect();
+    let set = |s: &mut Vec<Vec<String>>, j: usize, v: &[usize]| {
+        s[j] = v.iter().map(|&i| name(i)).collect()
+    };
     set(&mut sources, h36m::PELVIS, &[pelvis]);
     for (k, (hip, knee, ankle, sh, el, wr)) in [
-        (h36m::L_HIP, h36m::L_KNEE, h36m::L_ANKLE, h36m::L_SHOULDER, h36m::L_ELBOW, h36m::L_WRIST),
-        (h36m::R_HIP, h36m::R_KNEE, h36m::R_ANKLE, h36m::R_SHOULDER, h36m::R_ELBOW, h36m::R_WRIST),
+        (
+            h36m::L_HIP,
+            h36m::L_KNEE,
+            h36m::L_ANKLE,
+            h36m::L_SHOULDER,
+            h36m::L_ELBOW,
+            h36m::L_WRIST,
+        ),
+        (
+            h36m::R_HIP,
+            h36m::R_KNEE,
+            h36m::R_ANKLE,
+            h36m::R_SHOULDER,
+            h36m::R_ELBOW,
+            h36m::R_WRIST,
+        ),
     ]
     .into_iter()
     .enumerate()
@@ -403,7 +454,14 @@ pub fn check(map: &JointMap, sk: &Skeleton) -> Vec<String> {
             }
         }
     }
-    for (arm, leg) in [(L_SHOULDER, L_HIP), (L_SHOULDER, R_HIP), (R_SHOULDER, L_HIP), (R_SHOULDER, R_HIP), (L_KNEE, R_HIP), (R_KNEE, L_HIP)] {
+    for (arm, leg) in [
+        (L_SHOULDER, L_HIP),
+        (L_SHOULDER, R_HIP),
+        (R_SHOULDER, L_HIP),
+        (R_SHOULDER, R_HIP),
+        (L_KNEE, R_HIP),
+        (R_KNEE, L_HIP),
+    ] {
         if let (Some(ia), Some(il)) = (one(arm), one(leg)) {
             if ia == il || t.above(il, ia) {
                 problems.push(format!("{} hangs from the leg {}", what(arm), what(leg)));
@@ -445,7 +503,12 @@ pub fn check(map: &JointMap, sk: &Skeleton) -> Vec<String> {
     }
     for (b, &v) in bones.iter().zip(&l) {
         if v < 1e-3 * scale {
-            problems.push(format!("the {} ({} → {}) has zero length", b.0, map.sources[b.1].join("+"), map.sources[b.2].join("+")));
+            problems.push(format!(
+                "the {} ({} → {}) has zero length",
+                b.0,
+                map.sources[b.1].join("+"),
+                map.sources[b.2].join("+")
+            ));
         }
     }
     if !problems.is_empty() {
@@ -477,7 +540,10 @@ pub fn check(map: &JointMap, sk: &Skeleton) -> Vec<String> {
     // Toes forward of left x up (right-handed axes), when the names give toes.
     let labels: Vec<(Option<Side>, Part)> = sk.names.iter().map(|n| label(n)).collect();
     let toe = |side: Side, ankle: usize| {
-        t.topmost((0..sk.names.len()).filter(|&i| labels[i] == (Some(side), Part::Toe) && t.above(ankle, i)))
+        t.topmost(
+            (0..sk.names.len())
+                .filter(|&i| labels[i] == (Some(side), Part::Toe) && t.above(ankle, i)),
+        )
     };
     if let (Some(al), Some(ar)) = (one(L_ANKLE), one(R_ANKLE)) {
         if let (Some(tl), Some(tr)) = (toe(Side::L, al), toe(Side::R, ar)) {

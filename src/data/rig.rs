@@ -117,6 +117,102 @@ pub struct Window {
     pub start: usize,
 }
 
+/// The most cameras a rig may have.
+pub const MAX_VIEWS: usize = 64;
+/// The longest window, in frames.
+pub const MAX_WINDOW: usize = 2048;
+/// The most memory the rigged 2D of one clip may take (views x frames x 2 x 204 bytes).
+pub const MAX_CLIP_RIG_BYTES: usize = 2 << 30;
+
+impl RigConfig {
+    /// Check every field against its meaning and the documented limits
+    /// ([`MAX_VIEWS`], [`MAX_WINDOW`], rates up to `motion::MAX_FPS`), so a
+    /// configuration from a flag or a manifest cannot make the rig panic or
+    /// allocate without bound.
+    ///
+    /// # Errors
+    /// Naming the field, its value and what is allowed.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: &str, v: String, allowed: &str| {
+            Err(Error::Invalid(format!("rig {what} = {v}: {allowed}")))
+        };
+        let finite_in = |what: &str, v: f64, lo: f64, hi: f64| -> Result<()> {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                bad(
+                    what,
+                    v.to_string(),
+                    &format!("must be a finite number in [{lo}, {hi}]"),
+                )
+            }
+        };
+        if !(1..=MAX_VIEWS).contains(&self.views) {
+            return bad(
+                "views",
+                self.views.to_string(),
+                &format!("1 to {MAX_VIEWS} cameras"),
+            );
+        }
+        if !(2..=MAX_WINDOW).contains(&self.window) {
+            return bad(
+                "window",
+                self.window.to_string(),
+                &format!("2 to {MAX_WINDOW} frames"),
+            );
+        }
+        if !(1..=crate::data::motion::MAX_FRAMES).contains(&self.stride) {
+            return bad("stride", self.stride.to_string(), "at least 1 frame");
+        }
+        crate::data::motion::check_fps("rig fps", self.fps)?;
+        finite_in("distance", self.distance, 1e-3, 1e3)?;
+        finite_in("distance_noise", self.distance_noise, 0.0, 1e3)?;
+        if self.distance_noise >= self.distance {
+            return bad(
+                "distance_noise",
+                self.distance_noise.to_string(),
+                &format!("must be smaller than the distance {}", self.distance),
+            );
+        }
+        finite_in("height", self.height, -1e3, 1e3)?;
+        finite_in("angle_noise_deg", self.angle_noise_deg, 0.0, 90.0)?;
+        finite_in("image width", self.image.0, 1.0, 1e5)?;
+        finite_in("image height", self.image.1, 1.0, 1e5)?;
+        finite_in("focal", self.focal, 1e-3, 1e6)?;
+        finite_in("focal_noise", self.focal_noise, 0.0, 0.99)?;
+        finite_in("principal_noise", self.principal_noise, 0.0, 0.5)?;
+        finite_in("noise", self.noise, 0.0, 1.0)?;
+        finite_in("noise_view_spread", self.noise_view_spread, 0.0, 1.0)?;
+        finite_in("view_drop", self.view_drop, 0.0, 1.0)?;
+        finite_in("flicker", self.flicker, 0.0, 1.0)?;
+        let (lo, hi) = self.kp_drop;
+        if lo > hi || hi > J {
+            return bad(
+                "kp_drop",
+                format!("{lo}-{hi}"),
+                &format!("MIN-MAX with MIN <= MAX <= {J}"),
+            );
+        }
+        let (clo, chi) = self.confidence;
+        finite_in("confidence min", clo, 0.0, 1.0)?;
+        finite_in("confidence max", chi, 0.0, 1.0)?;
+        if clo > chi {
+            return bad(
+                "confidence",
+                format!("{clo}-{chi}"),
+                "an empty range (MIN > MAX)",
+            );
+        }
+        Ok(())
+    }
+
+    /// Bytes of one window in memory (every tensor of [`Window`], f32).
+    pub fn window_bytes(&self) -> usize {
+        let (v, t) = (self.views, self.window);
+        4 * (2 * v * t * J * 3 + v * t + t + 2 * t * J * 3 + v * 18 + 2)
+    }
+}
+
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
     let u2: f64 = rng.random();
@@ -385,8 +481,25 @@ pub fn make_window(
 /// Every window of a clip, deterministic in (`cfg.seed`, `clip`).
 ///
 /// # Errors
-/// As [`rig_clip`].
+/// As [`rig_clip`]; for an invalid configuration; when the clip's 2D would
+/// take more than [`MAX_CLIP_RIG_BYTES`].
 pub fn clip_windows(cfg: &RigConfig, m: &Motion3d, clip: usize) -> Result<Vec<Window>> {
+    cfg.validate()?;
+    let rig_bytes = m
+        .joints
+        .len()
+        .saturating_mul(cfg.views)
+        .saturating_mul(2 * J * 12);
+    if rig_bytes > MAX_CLIP_RIG_BYTES {
+        return Err(Error::Invalid(format!(
+            "{}: {} frames seen by {} cameras need {} MiB of 2D; at most {} MiB per clip (split the clip)",
+            m.name,
+            m.joints.len(),
+            cfg.views,
+            rig_bytes >> 20,
+            MAX_CLIP_RIG_BYTES >> 20
+        )));
+    }
     let mut rng =
         ChaCha8Rng::seed_from_u64(cfg.seed ^ (clip as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let rc = rig_clip(cfg, m, &mut rng)?;

@@ -49,6 +49,38 @@ pub fn summary(clips: &[Motion3d]) -> String {
     for (d, (n, f, sec)) in &by_dir {
         let _ = writeln!(s, "  {d}: {n} clips, {f} frames, {:.1} min", sec / 60.0);
     }
+    // The joint maps used, each once, with the clips that used it.
+    let mut maps: Vec<(&crate::data::motion::JointMap, Vec<&str>)> = Vec::new();
+    for c in clips {
+        match maps.iter_mut().find(|(m, _)| m.sources == c.map.sources) {
+            Some((_, names)) => names.push(&c.name),
+            None => maps.push((&c.map, vec![&c.name])),
+        }
+    }
+    let _ = writeln!(s, "\njoint maps (H36M joint = source joints):");
+    for (m, names) in &maps {
+        let shown: Vec<&str> = names.iter().take(6).copied().collect();
+        let more = if names.len() > 6 {
+            format!(" and {} more", names.len() - 6)
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            s,
+            "  {} ({} clips: {}{more}):",
+            m.name,
+            names.len(),
+            shown.join(", ")
+        );
+        let pairs: Vec<String> = crate::data::skeleton::H36M_NAMES
+            .iter()
+            .zip(&m.sources)
+            .map(|(h, src)| format!("{h}={}", src.join("+")))
+            .collect();
+        for chunk in pairs.chunks(6) {
+            let _ = writeln!(s, "    {}", chunk.join("  "));
+        }
+    }
     let total: f64 = clips.iter().map(|c| c.joints.len() as f64 / c.fps).sum();
     let _ = writeln!(
         s,

@@ -12,9 +12,9 @@ pub fn weights(window: usize, order: usize, pos: usize) -> Vec<f64> {
     let mut ata = vec![vec![0.0f64; m]; m];
     for k in 0..window {
         let x = k as f64 - pos as f64;
-        for i in 0..m {
-            for j in 0..m {
-                ata[i][j] += x.powi((i + j) as i32);
+        for (i, row) in ata.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v += x.powi((i + j) as i32);
             }
         }
     }
@@ -33,9 +33,10 @@ fn invert(mut a: Vec<Vec<f64>>) -> Vec<Vec<f64>> {
         .map(|i| (0..n).map(|j| (i == j) as u8 as f64).collect())
         .collect();
     for c in 0..n {
+        // total_cmp: NaN input gives NaN weights, not a panic.
         let p = (c..n)
-            .max_by(|&i, &j| a[i][c].abs().partial_cmp(&a[j][c].abs()).unwrap())
-            .unwrap();
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap_or(c);
         a.swap(c, p);
         inv.swap(c, p);
         let d = a[c][c];
