@@ -382,6 +382,10 @@ fn open_device_for(choice: Option<&str>, check_kernels: bool) -> Result<Device> 
 }
 
 fn main() {
+    // Ctrl-C / SIGTERM: remove the unfinished output files before exiting.
+    if let Err(e) = sta_tfm::io::atomic::cleanup_on_signal() {
+        eprintln!("note: {e}");
+    }
     if let Err(e) = run(Cli::parse()) {
         eprintln!("error: {e:#}");
         std::process::exit(2);
