@@ -114,7 +114,7 @@ fn the_next_writer_removes_a_killed_writers_temporary() {
     child.kill().unwrap(); // SIGKILL: no hook runs
     child.wait().unwrap();
     let stale = format!("latest.safetensors.tmp{pid}");
-    assert_eq!(temporaries(&d), [stale.clone()]);
+    assert_eq!(temporaries(&d), std::slice::from_ref(&stale));
     // A temporary of another target and one of a live process (this one) stay.
     let other = d.join(format!("loss_curve.png.tmp{pid}"));
     std::fs::write(&other, "x").unwrap();

@@ -7,7 +7,9 @@
 //! heap past 1 GiB (the process then aborts and the test fails), and each row
 //! must stay within 256 MiB above where it started.
 //!
-//! Adding a parser is one row in `fuzz_rows!` below. `STA_TFM_FUZZ_CASES`
+//! Adding a parser is one row in `fuzz_rows!` below (named as its `cargo
+//! fuzz` target with a `fuzz_` prefix; `STA_TFM_FUZZ_SEEDS=DIR` writes the
+//! seeds to DIR/<target>/ as a starting corpus). `STA_TFM_FUZZ_CASES`
 //! sets the cases per row (default 300, about a second per row here; the
 //! `cargo fuzz` targets in fuzz/ run longer).
 
@@ -207,6 +209,9 @@ fn mutate(rng: &mut ChaCha8Rng, seed: &[u8], extra: &[&str]) -> Vec<u8> {
     b
 }
 
+/// A parser call on a file.
+type Reader = Box<dyn Fn(&Path) -> sta_tfm::Result<()>>;
+
 /// One parser under test.
 struct Row {
     /// Seed inputs (real files or their heads) and the file name each is written as.
@@ -214,7 +219,7 @@ struct Row {
     /// Words of this format to splice in, besides `DICT`.
     words: &'static [&'static str],
     /// Read the file at the path (in `dir`); any error must name that file.
-    run: Box<dyn Fn(&Path) -> sta_tfm::Result<()>>,
+    run: Reader,
     /// Files the parser reads besides the mutated one, written into the folder first.
     setup: Box<dyn Fn(&Path)>,
 }
@@ -235,6 +240,14 @@ fn run_row(tag: &str, row: Row) {
     let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ tag.len() as u64);
     let (mut ok, mut refused) = (0usize, 0usize);
     let t0 = std::time::Instant::now();
+    // STA_TFM_FUZZ_SEEDS=DIR: also write the seeds to DIR/<row>/ (a corpus for fuzz/).
+    if let Some(out) = std::env::var_os("STA_TFM_FUZZ_SEEDS") {
+        let out = Path::new(&out).join(tag.trim_start_matches("fuzz_"));
+        std::fs::create_dir_all(&out).unwrap();
+        for (k, (seed, _)) in row.seeds.iter().enumerate() {
+            std::fs::write(out.join(format!("seed{k}")), seed).unwrap();
+        }
+    }
     // The seeds themselves must be read.
     for (seed, name) in &row.seeds {
         let p = dir.join(name);
@@ -390,7 +403,7 @@ fuzz_rows! {
             std::fs::copy(fx("mocap/02.asf"), d.join("skel.asf")).unwrap();
         }),
     },
-    fuzz_csv_3d => Row {
+    fuzz_csv3d => Row {
         seeds: vec![({
             let names = sta_tfm::data::skeleton::H36M_NAMES;
             let head: Vec<String> = names.iter().flat_map(|n| ["x", "y", "z"].map(|a| format!("{n}_{a}"))).collect();
@@ -417,7 +430,7 @@ fuzz_rows! {
         run: Box::new(load),
         setup: Box::new(nothing),
     },
-    fuzz_safetensors_motion => Row {
+    fuzz_motion_safetensors => Row {
         seeds: vec![({
             let d = scratch("seed-st");
             let p = d.join("m.safetensors");
@@ -444,7 +457,7 @@ fuzz_rows! {
         run: Box::new(|p: &Path| sta_tfm::train::run::load_checkpoint(p, &sta_tfm::Device::Cpu).map(|_| ())),
         setup: Box::new(nothing),
     },
-    fuzz_dataset_manifest => Row {
+    fuzz_manifest => Row {
         seeds: vec![({
             let d = scratch("seed-ds");
             let b = std::fs::read(small_dataset(&d).join("dataset.json")).unwrap();

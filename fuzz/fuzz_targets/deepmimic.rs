@@ -1,0 +1,4 @@
+#![no_main]
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    sta_tfm_fuzz::run("clip.txt", data, sta_tfm_fuzz::load);
+});
