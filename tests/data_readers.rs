@@ -11,6 +11,13 @@ fn fx(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// Files made from the real ones for these tests (tests/fixtures/mocap_formats/README.md).
+fn fmt(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/mocap_formats")
+        .join(name)
+}
+
 const TWO_JOINTS: &str = "HIERARCHY
 ROOT root
 {
@@ -461,7 +468,7 @@ fn every_naming_family_is_guessed_and_lands_on_the_same_joints() {
         "rokoko",
     ];
     for fam in families {
-        let m = motion::load_file(&fx(&format!("names/{fam}.bvh")), &LoadOptions::default())
+        let m = motion::load_file(&fmt(&format!("names/{fam}.bvh")), &LoadOptions::default())
             .unwrap_or_else(|e| panic!("{fam}: {e}"));
         assert!(m.source.contains("guessed"), "{fam}: {}", m.source);
         assert_eq!(m.joints.len(), 24, "{fam}");
@@ -506,7 +513,7 @@ fn every_naming_family_is_guessed_and_lands_on_the_same_joints() {
 #[test]
 fn a_wrong_guess_is_refused_with_the_map_and_how_to_fix_it() {
     // MotionBuilder names with left and right swapped: the toes point backwards.
-    let e = motion::load_file(&fx("names/swapped.bvh"), &LoadOptions::default())
+    let e = motion::load_file(&fmt("names/swapped.bvh"), &LoadOptions::default())
         .unwrap_err()
         .to_string();
     assert!(
@@ -571,7 +578,7 @@ fn joint_names_with_spaces_are_read_whole() {
 
 #[test]
 fn latin1_asf_and_amc_are_read() {
-    let m = motion::load_file(&fx("latin1/latin1_01.amc"), &LoadOptions::default()).unwrap();
+    let m = motion::load_file(&fmt("latin1/latin1_01.amc"), &LoadOptions::default()).unwrap();
     assert_eq!(m.joints.len(), 20);
     // Same numbers as the UTF-8 original.
     let a = motion::load_file(&fx("02_01.amc"), &LoadOptions::default()).unwrap();
@@ -642,7 +649,7 @@ fn an_amc_of_frame_numbers_only_is_refused_at_once() {
 #[test]
 fn deepmimic_clips_are_read_with_the_urdf_skeleton() {
     let m = motion::load_file(
-        &fx("deepmimic/humanoid3d_walk.txt"),
+        &fmt("deepmimic/humanoid3d_walk.txt"),
         &LoadOptions::default(),
     )
     .unwrap();

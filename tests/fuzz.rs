@@ -327,8 +327,11 @@ macro_rules! fuzz_rows {
 fn small_dataset(dir: &Path) -> PathBuf {
     let d = dir.join("ds");
     if !d.join("dataset.json").exists() {
-        let m =
-            motion::load_file(&fx("mocap/latin1/latin1_01.amc"), &LoadOptions::default()).unwrap();
+        let m = motion::load_file(
+            &fx("mocap_formats/latin1/latin1_01.amc"),
+            &LoadOptions::default(),
+        )
+        .unwrap();
         let rig = sta_tfm::data::rig::RigConfig {
             window: 4,
             stride: 4,
@@ -376,9 +379,9 @@ fn tiny_model_bytes(checkpoint: bool) -> Vec<u8> {
 fuzz_rows! {
     fuzz_bvh => Row {
         seeds: vec![
-            (std::fs::read(fx("mocap/names/asf_names.bvh")).unwrap(), "asf.bvh".into()),
-            (std::fs::read(fx("mocap/names/mixamo.bvh")).unwrap(), "mixamo.bvh".into()),
-            (std::fs::read(fx("mocap/names/daz_genesis.bvh")).unwrap(), "daz.bvh".into()),
+            (std::fs::read(fx("mocap_formats/names/asf_names.bvh")).unwrap(), "asf.bvh".into()),
+            (std::fs::read(fx("mocap_formats/names/mixamo.bvh")).unwrap(), "mixamo.bvh".into()),
+            (std::fs::read(fx("mocap_formats/names/daz_genesis.bvh")).unwrap(), "daz.bvh".into()),
         ],
         words: &["HIERARCHY", "OFFSET", "Frames:", "mixamorig:", "LeftUpLeg", "Head_end", "Xposition"],
         run: Box::new(load),
@@ -392,11 +395,11 @@ fuzz_rows! {
             motion::load_file(&p.with_file_name("skel_01.amc"), &opts).map(|_| ())
         }),
         setup: Box::new(|d: &Path| {
-            std::fs::write(d.join("skel_01.amc"), head("mocap/latin1/latin1_01.amc", 100)).unwrap();
+            std::fs::write(d.join("skel_01.amc"), head("mocap_formats/latin1/latin1_01.amc", 100)).unwrap();
         }),
     },
     fuzz_amc => Row {
-        seeds: vec![(head("mocap/latin1/latin1_01.amc", 200), "skel_01.amc".into())],
+        seeds: vec![(head("mocap_formats/latin1/latin1_01.amc", 200), "skel_01.amc".into())],
         words: &["root 0 0 0 0 0 0", "lfemur", "head 0", ":DEGREES", "1\n"],
         run: Box::new(load),
         setup: Box::new(|d: &Path| {
@@ -422,7 +425,7 @@ fuzz_rows! {
     },
     fuzz_deepmimic => Row {
         seeds: vec![({
-            let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fx("mocap/deepmimic/humanoid3d_walk.txt")).unwrap()).unwrap();
+            let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fx("mocap_formats/deepmimic/humanoid3d_walk.txt")).unwrap()).unwrap();
             let frames: Vec<serde_json::Value> = v["Frames"].as_array().unwrap()[..6].to_vec();
             serde_json::json!({"Loop": "wrap", "Frames": frames}).to_string().into_bytes()
         }, "walk.txt".into())],

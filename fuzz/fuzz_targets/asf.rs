@@ -1,7 +1,7 @@
 #![no_main]
 // The mutated input is the skeleton; the motion is a fixed real AMC.
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
-    let amc = sta_tfm_fuzz::fixture("mocap/latin1/latin1_01.amc");
+    let amc = sta_tfm_fuzz::fixture("mocap_formats/latin1/latin1_01.amc");
     sta_tfm_fuzz::run("skel.asf", data, |p| {
         let opts = sta_tfm::data::motion::LoadOptions {
             asf: Some(p.to_path_buf()),

@@ -8,7 +8,7 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let ds = sta_tfm_fuzz::dir().join("ds");
     READY.call_once(|| {
         let m = sta_tfm::data::motion::load_file(
-            &sta_tfm_fuzz::fixture("mocap/latin1/latin1_01.amc"),
+            &sta_tfm_fuzz::fixture("mocap_formats/latin1/latin1_01.amc"),
             &Default::default(),
         )
         .unwrap();
