@@ -7,6 +7,7 @@
 
 pub mod autograd;
 pub mod calib;
+pub mod cpu;
 pub mod data;
 pub mod error;
 pub mod eval;

@@ -104,10 +104,47 @@ impl Device {
     }
 }
 
+/// A CPU tensor's values; the buffer goes back to [`crate::cpu::pool`] when dropped.
+#[derive(Debug)]
+pub struct CpuData(Vec<f32>);
+
+impl CpuData {
+    fn new(v: Vec<f32>) -> CpuData {
+        CpuData(v)
+    }
+}
+
+impl std::ops::Deref for CpuData {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for CpuData {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.0
+    }
+}
+
+impl Clone for CpuData {
+    fn clone(&self) -> CpuData {
+        let mut v = crate::cpu::pool::take(self.0.len());
+        v.copy_from_slice(&self.0);
+        CpuData(v)
+    }
+}
+
+impl Drop for CpuData {
+    fn drop(&mut self) {
+        crate::cpu::pool::give(std::mem::take(&mut self.0));
+    }
+}
+
 /// Tensor storage.
 #[derive(Clone, Debug)]
 pub enum Storage {
-    Cpu(Arc<Vec<f32>>),
+    Cpu(Arc<CpuData>),
     Gpu { gpu: Arc<Gpu>, buf: Arc<GpuBuffer> },
 }
 
@@ -134,7 +171,7 @@ impl Tensor {
         Ok(match device {
             Device::Cpu => Tensor {
                 shape: shape.to_vec(),
-                storage: Storage::Cpu(Arc::new(data)),
+                storage: Storage::Cpu(Arc::new(CpuData::new(data))),
             },
             Device::Gpu(g) => Tensor::from_gpu(g, shape, g.upload(&data)),
         })
@@ -146,7 +183,7 @@ impl Tensor {
         match device {
             Device::Cpu => Tensor {
                 shape: shape.to_vec(),
-                storage: Storage::Cpu(Arc::new(vec![0.0; n])),
+                storage: Storage::Cpu(Arc::new(CpuData::new(crate::cpu::pool::take_zeroed(n)))),
             },
             Device::Gpu(g) => Tensor::from_gpu(g, shape, g.zeros(n)),
         }
@@ -162,7 +199,7 @@ impl Tensor {
         debug_assert_eq!(shape.iter().product::<usize>(), data.len());
         Tensor {
             shape: shape.to_vec(),
-            storage: Storage::Cpu(Arc::new(data)),
+            storage: Storage::Cpu(Arc::new(CpuData::new(data))),
         }
     }
 
@@ -211,7 +248,7 @@ impl Tensor {
     /// When the GPU readback fails.
     pub fn to_vec(&self) -> Result<Vec<f32>> {
         match &self.storage {
-            Storage::Cpu(d) => Ok(d.as_ref().clone()),
+            Storage::Cpu(d) => Ok(d.to_vec()),
             Storage::Gpu { gpu, buf } => gpu.read(buf, 0, buf.len()),
         }
     }
@@ -254,9 +291,9 @@ impl Tensor {
     }
 
     /// Mutable CPU data (copies if shared). Panics for GPU tensors.
-    pub(crate) fn cpu_mut(&mut self) -> &mut Vec<f32> {
+    pub(crate) fn cpu_mut(&mut self) -> &mut [f32] {
         match &mut self.storage {
-            Storage::Cpu(d) => Arc::make_mut(d),
+            Storage::Cpu(d) => &mut **Arc::make_mut(d),
             Storage::Gpu { .. } => panic!("cpu data of a GPU tensor"),
         }
     }

@@ -155,7 +155,7 @@ fn forward_as(
     ts.extend(bias);
     match common_gpu("matmul", &ts) {
         None => {
-            let mut c = vec![0.0f32; g.batch * g.m * g.n];
+            let mut c = crate::cpu::pool::take(g.batch * g.m * g.n);
             if f16 {
                 cpu::matmul_f16(&g, a.cpu(), b.cpu(), bias.map(|t| t.cpu()), &mut c, false);
             } else {

@@ -1,0 +1,101 @@
+//! A pool of CPU tensor buffers, keyed by length. The CPU backend allocates
+//! one buffer per op; a large fresh allocation comes from the OS as untouched
+//! pages that the kernel must map and zero on first write (38% of a forward
+//! pass before this pool, under glibc, and 20-35% under mimalloc). Tensors
+//! hand their buffer back here when dropped, and the next op of the same size
+//! (the next window, the next training step) reuses it while it is still
+//! mapped and warm in cache.
+//!
+//! Buffers below [`MIN_POOLED`] floats bypass the pool (the allocator serves
+//! those from its own caches), and at most [`CAP_BYTES`] are kept.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+/// Smallest buffer (in f32 values, 64 KiB) worth pooling.
+pub const MIN_POOLED: usize = 16 * 1024;
+/// Most bytes the pool keeps; buffers given back beyond that are freed.
+pub const CAP_BYTES: usize = 4 << 30;
+
+struct Pool {
+    free: HashMap<usize, Vec<Vec<f32>>>,
+    bytes: usize,
+}
+
+static POOL: Mutex<Option<Pool>> = Mutex::new(None);
+
+fn with<T>(f: impl FnOnce(&mut Pool) -> T) -> T {
+    let mut g = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    let p = g.get_or_insert_with(|| Pool {
+        free: HashMap::new(),
+        bytes: 0,
+    });
+    f(p)
+}
+
+/// A buffer of `n` values whose contents are unspecified (left from an
+/// earlier use, or zero): for outputs that the caller overwrites entirely.
+pub fn take(n: usize) -> Vec<f32> {
+    if n >= MIN_POOLED {
+        let got = with(|p| {
+            let v = p.free.get_mut(&n)?.pop()?;
+            p.bytes -= n * 4;
+            Some(v)
+        });
+        if let Some(v) = got {
+            return v;
+        }
+    }
+    vec![0.0; n]
+}
+
+/// A buffer of `n` zeros.
+pub fn take_zeroed(n: usize) -> Vec<f32> {
+    if n >= MIN_POOLED {
+        let mut v = take(n);
+        v.fill(0.0);
+        v
+    } else {
+        vec![0.0; n]
+    }
+}
+
+/// Return a buffer for reuse (freed instead when small or the pool is full).
+pub fn give(v: Vec<f32>) {
+    let n = v.len();
+    if n < MIN_POOLED || v.capacity() != n {
+        return;
+    }
+    with(|p| {
+        if p.bytes + n * 4 <= CAP_BYTES {
+            p.bytes += n * 4;
+            p.free.entry(n).or_default().push(v);
+        }
+    });
+}
+
+/// Bytes held by the pool now.
+pub fn held_bytes() -> usize {
+    with(|p| p.bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reuses_a_returned_buffer_of_the_same_length() {
+        let n = MIN_POOLED + 12_345; // a length no other test uses
+        let mut a = take(n);
+        a[7] = 3.0;
+        let ptr = a.as_ptr();
+        give(a);
+        let b = take(n);
+        assert_eq!(b.as_ptr(), ptr, "the pooled buffer is handed out again");
+        assert_eq!(b[7], 3.0, "take() leaves contents as they were");
+        give(b);
+        let z = take_zeroed(n);
+        assert!(z.iter().all(|&v| v == 0.0));
+        assert_eq!(take(5).len(), 5);
+    }
+}
