@@ -166,7 +166,8 @@ pub fn forward(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<(Ten
     ts.extend(mask);
     match common_gpu("attention", &ts) {
         None => {
-            let (o, lse) = cpu::forward(qkv.cpu(), mask.map(|m| m.cpu()), g);
+            let (o, lse) =
+                crate::ops::fast::attention::forward(qkv.cpu(), mask.map(|m| m.cpu()), g);
             Ok((
                 Tensor::from_cpu(&out_shape(qkv, g), o),
                 Tensor::from_cpu(&[rows, g.heads], lse),
@@ -216,7 +217,7 @@ pub fn backward(
     match common_gpu("attention", &ts) {
         None => Ok(Tensor::from_cpu(
             qkv.shape(),
-            cpu::backward(
+            crate::ops::fast::attention::backward(
                 d_o.cpu(),
                 qkv.cpu(),
                 mask.map(|m| m.cpu()),

@@ -118,7 +118,7 @@ pub fn forward_scaled(a: &Tensor, b: &Tensor, op: BinaryOp, sa: f32, sb: f32) ->
     match common_gpu("binary", &[a, b]) {
         None => Ok(Tensor::from_cpu(
             a.shape(),
-            cpu::binary(a.cpu(), b.cpu(), &pl, op, sa, sb),
+            crate::ops::fast::elementwise::binary(a.cpu(), b.cpu(), &pl, op, sa, sb),
         )),
         Some(gpu) => {
             let n = a.numel();
@@ -222,7 +222,10 @@ pub fn reduce_broadcast(x: &Tensor, shape: &[usize]) -> Result<Tensor> {
     let pl = plan(x.shape(), shape)?;
     let n_out: usize = shape.iter().product();
     match common_gpu("reduce_broadcast", &[x]) {
-        None => Ok(Tensor::from_cpu(shape, cpu::reduce_broadcast(x.cpu(), &pl))),
+        None => Ok(Tensor::from_cpu(
+            shape,
+            crate::ops::fast::elementwise::reduce_broadcast(x.cpu(), &pl),
+        )),
         Some(gpu) => {
             let y = gpu.alloc(n_out);
             let params = ReduceParams {

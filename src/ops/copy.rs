@@ -73,9 +73,13 @@ fn apply(xs: &[(&Tensor, Copy)], out_shape: &[usize], zero: bool) -> Result<Tens
     let ts: Vec<&Tensor> = xs.iter().map(|(t, _)| *t).collect();
     match common_gpu("copy", &ts) {
         None => {
-            let mut y = vec![0.0f32; n];
+            let mut y = if zero {
+                crate::cpu::pool::take_zeroed(n)
+            } else {
+                crate::cpu::pool::take(n)
+            };
             for (t, c) in xs {
-                cpu::strided_copy(t.cpu(), &mut y, c);
+                crate::ops::fast::copy::strided_copy(t.cpu(), &mut y, c);
             }
             Ok(Tensor::from_cpu(out_shape, y))
         }

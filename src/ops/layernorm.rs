@@ -48,7 +48,8 @@ pub fn forward(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<(T
     let (rows, c) = dims(x, gamma, beta)?;
     match common_gpu("layernorm", &[x, gamma, beta]) {
         None => {
-            let (y, mean, rstd) = cpu::forward(x.cpu(), gamma.cpu(), beta.cpu(), c, eps as f64);
+            let (y, mean, rstd) =
+                crate::ops::fast::layernorm::forward(x.cpu(), gamma.cpu(), beta.cpu(), c, eps);
             Ok((
                 Tensor::from_cpu(x.shape(), y),
                 Saved {
@@ -106,13 +107,14 @@ pub fn backward(
     let (rows, c) = dims(x, gamma, gamma)?;
     match common_gpu("layernorm", &[dy, x, gamma, &saved.mean, &saved.rstd]) {
         None => {
-            let (dx, dg, db) = cpu::backward(
+            let (dx, dg, db) = crate::ops::fast::layernorm::backward(
                 dy.cpu(),
                 x.cpu(),
                 gamma.cpu(),
                 saved.mean.cpu(),
                 saved.rstd.cpu(),
                 c,
+                need_dx,
             );
             Ok((
                 need_dx.then(|| Tensor::from_cpu(x.shape(), dx)),

@@ -42,7 +42,7 @@ pub fn forward(logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     match common_gpu("mix2", &[logits, a, b]) {
         None => Ok(Tensor::from_cpu(
             a.shape(),
-            cpu::forward(logits.cpu(), a.cpu(), b.cpu(), c),
+            crate::ops::fast::elementwise::mix2(logits.cpu(), a.cpu(), b.cpu(), c),
         )),
         Some(gpu) => {
             let y = gpu.alloc(rows * c);
@@ -74,7 +74,13 @@ pub fn backward(dy: &Tensor, logits: &Tensor, a: &Tensor, b: &Tensor) -> Result<
     let (rows, c) = check(logits, a, b)?;
     match common_gpu("mix2", &[dy, logits, a, b]) {
         None => {
-            let (dl, da, db) = cpu::backward(dy.cpu(), logits.cpu(), a.cpu(), b.cpu(), c);
+            let (dl, da, db) = crate::ops::fast::elementwise::mix2_backward(
+                dy.cpu(),
+                logits.cpu(),
+                a.cpu(),
+                b.cpu(),
+                c,
+            );
             Ok([
                 Tensor::from_cpu(logits.shape(), dl),
                 Tensor::from_cpu(a.shape(), da),

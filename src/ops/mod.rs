@@ -6,6 +6,7 @@ pub mod adamw;
 pub mod attention;
 pub mod binary;
 pub mod copy;
+pub mod fast;
 pub mod layernorm;
 pub mod loss;
 pub mod matmul;

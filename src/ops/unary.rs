@@ -42,7 +42,10 @@ struct Params {
 /// Never on the CPU; propagates nothing on the GPU (kept for a uniform API).
 pub fn forward(x: &Tensor, op: UnaryOp) -> Result<Tensor> {
     match common_gpu("unary", &[x]) {
-        None => Ok(Tensor::from_cpu(x.shape(), cpu::forward(x.cpu(), op))),
+        None => Ok(Tensor::from_cpu(
+            x.shape(),
+            crate::ops::fast::elementwise::unary(x.cpu(), op),
+        )),
         Some(gpu) => {
             let n = x.numel();
             let y = gpu.alloc(n);
@@ -71,7 +74,7 @@ pub fn backward(dy: &Tensor, saved: &Tensor, op: UnaryOp) -> Result<Tensor> {
     match common_gpu("unary", &[dy, saved]) {
         None => Ok(Tensor::from_cpu(
             dy.shape(),
-            cpu::backward(dy.cpu(), saved.cpu(), op),
+            crate::ops::fast::elementwise::unary_backward(dy.cpu(), saved.cpu(), op),
         )),
         Some(gpu) => {
             let n = dy.numel();
