@@ -112,6 +112,9 @@ impl CpuData {
     fn new(v: Vec<f32>) -> CpuData {
         CpuData(v)
     }
+    fn as_mut_slice(&mut self) -> &mut [f32] {
+        &mut self.0
+    }
 }
 
 impl std::ops::Deref for CpuData {
@@ -293,7 +296,7 @@ impl Tensor {
     /// Mutable CPU data (copies if shared). Panics for GPU tensors.
     pub(crate) fn cpu_mut(&mut self) -> &mut [f32] {
         match &mut self.storage {
-            Storage::Cpu(d) => &mut **Arc::make_mut(d),
+            Storage::Cpu(d) => Arc::make_mut(d).as_mut_slice(),
             Storage::Gpu { .. } => panic!("cpu data of a GPU tensor"),
         }
     }

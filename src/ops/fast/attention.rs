@@ -29,6 +29,13 @@ struct Shared(*mut f32);
 unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
 
+impl Shared {
+    /// The pointer (a method, so closures capture the whole Send wrapper).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// `dst[m, n] (+)= beta * lhs[m, k] rhs[k, n]` through gemm with element strides
 /// (rs = row stride, cs = column stride), serial.
 ///
@@ -108,7 +115,6 @@ pub fn forward(qkv: &[f32], mask: Option<&[f32]>, g: &Geometry) -> (Vec<f32>, Ve
     tasks(g).for_each_init(
         || (vec![0.0f32; QB.min(len) * len], Vec::new()),
         |(s, valid), t| {
-            let (op, lp) = (op, lp);
             key_valid(mask, &t, len, valid);
             let any_valid = valid.iter().any(|&v| v);
             let ld = t.step * qs;
@@ -124,13 +130,13 @@ pub fn forward(qkv: &[f32], mask: Option<&[f32]>, g: &Geometry) -> (Vec<f32>, Ve
                 let s = &mut s[..qb * len];
                 // SAFETY: rows r0 + l*step (l < len) of qkv and o exist (checked by
                 // `attention::check`), columns h*hd.. +hd of each part lie within the row.
-                let out = unsafe { op.0.add((t.r0 + b0 * t.step) * c + t.h * hd) };
+                let out = unsafe { op.ptr().add((t.r0 + b0 * t.step) * c + t.h * hd) };
                 if !any_valid {
                     for l in 0..qb {
                         // SAFETY: as above; this task owns these output rows' head columns.
                         unsafe {
                             std::ptr::write_bytes(out.add(l * o_ld), 0, hd);
-                            *lp.0.add((t.r0 + (b0 + l) * t.step) * g.heads + t.h) = MASKED_LSE;
+                            *lp.ptr().add((t.r0 + (b0 + l) * t.step) * g.heads + t.h) = MASKED_LSE;
                         }
                     }
                     continue;
@@ -171,7 +177,7 @@ pub fn forward(qkv: &[f32], mask: Option<&[f32]>, g: &Geometry) -> (Vec<f32>, Ve
                     inv[l] = 1.0 / sum;
                     // SAFETY: this task's lse entry.
                     unsafe {
-                        *lp.0.add((t.r0 + (b0 + l) * t.step) * g.heads + t.h) = mx + sum.ln()
+                        *lp.ptr().add((t.r0 + (b0 + l) * t.step) * g.heads + t.h) = mx + sum.ln()
                     };
                 }
                 // SAFETY: see above.
@@ -221,7 +227,6 @@ pub fn backward(
             (vec![0.0f32; n], vec![0.0f32; n], Vec::new())
         },
         |(p, dp, valid), t| {
-            let dq_ptr = dp_;
             key_valid(mask, &t, len, valid);
             let ld = t.step * qs;
             let base = t.r0 * qs + t.h * hd;
@@ -233,9 +238,9 @@ pub fn backward(
             // SAFETY: this task's head columns of its rows; in bounds as in `forward`.
             let (dq, dk, dv) = unsafe {
                 (
-                    dq_ptr.0.add(base + g.q_off),
-                    dq_ptr.0.add(base + g.k_off),
-                    dq_ptr.0.add(base + g.v_off),
+                    dp_.ptr().add(base + g.q_off),
+                    dp_.ptr().add(base + g.k_off),
+                    dp_.ptr().add(base + g.v_off),
                 )
             };
             let o_ld = t.step * c;

@@ -13,6 +13,13 @@ struct Shared(*mut f32);
 unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
 
+impl Shared {
+    /// The pointer (a method, so closures capture the whole Send wrapper).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// `y[dst(i)] = x[src(i)]` over the index space of `c`.
 ///
 /// # Panics
@@ -48,7 +55,6 @@ pub fn strided_copy(x: &[f32], y: &mut [f32], c: &Copy) {
     let yp = Shared(y.as_mut_ptr());
     let per = (16 * 1024 / inner).max(1);
     (0..outer.div_ceil(per)).into_par_iter().for_each(|blk| {
-        let yp = yp;
         let o0 = blk * per;
         let o1 = (o0 + per).min(outer);
         // Multi-index of o0 over dims[..nd-1].
@@ -68,10 +74,10 @@ pub fn strided_copy(x: &[f32], y: &mut [f32], c: &Copy) {
             // destination elements are written by this task only.
             unsafe {
                 if ss == 1 && ds == 1 {
-                    std::ptr::copy_nonoverlapping(x.as_ptr().add(si), yp.0.add(di), inner);
+                    std::ptr::copy_nonoverlapping(x.as_ptr().add(si), yp.ptr().add(di), inner);
                 } else {
                     for l in 0..inner {
-                        *yp.0.add(di + l * ds) = x[si + l * ss];
+                        *yp.ptr().add(di + l * ds) = x[si + l * ss];
                     }
                 }
             }

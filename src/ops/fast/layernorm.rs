@@ -55,7 +55,8 @@ pub fn forward(
 
 vmath::multiversion! {
     /// One row of dx, and its terms of dgamma (+= dy xhat) and dbeta (+= dy).
-    fn row_backward(dy: &[f32], x: &[f32], gamma: &[f32], mu: f32, rs: f32, dx: Option<&mut [f32]>, dg: &mut [f32], db: &mut [f32]) {
+    fn row_backward(dy: &[f32], x: &[f32], gamma: &[f32], stats: (f32, f32), dx: Option<&mut [f32]>, dg: &mut [f32], db: &mut [f32]) {
+        let (mu, rs) = stats;
         let inv_c = 1.0 / x.len() as f32;
         let (mut sg, mut sgx) = ([0.0f32; 16], [0.0f32; 16]);
         let n16 = x.len() / 16 * 16;
@@ -124,8 +125,7 @@ pub fn backward(
                 &dy[rng.clone()],
                 &x[rng],
                 gamma,
-                mean[r],
-                rstd[r],
+                (mean[r], rstd[r]),
                 dxr,
                 &mut dg,
                 &mut db,
