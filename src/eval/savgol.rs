@@ -61,7 +61,7 @@ fn invert(mut a: Vec<Vec<f64>>) -> Vec<Vec<f64>> {
 /// `window` is made odd and at most the sequence length; order < window.
 pub fn smooth(x: &[f32], frames: usize, width: usize, window: usize, order: usize) -> Vec<f32> {
     let mut w = window.min(frames);
-    if w.is_multiple_of(2) {
+    if w % 2 == 0 {
         w = w.saturating_sub(1);
     }
     if w <= order || w < 3 {

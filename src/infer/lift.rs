@@ -511,7 +511,7 @@ impl<'a> Streaming<'a> {
         }
         self.seen += 1;
         let full = self.buf[0].len() == self.model.window;
-        if !full || !(self.seen - self.model.window).is_multiple_of(self.stride) {
+        if !full || (self.seen - self.model.window) % self.stride != 0 {
             return Ok(vec![]);
         }
         self.run_tail()

@@ -48,7 +48,7 @@ impl StaTfm {
     /// When a name is taken or the config is inconsistent.
     pub fn new(b: &mut Builder, cfg: &StaTfmConfig) -> Result<StaTfm> {
         let d = cfg.token_dim();
-        if cfg.fusion_heads == 0 || !d.is_multiple_of(cfg.fusion_heads) {
+        if cfg.fusion_heads == 0 || d % cfg.fusion_heads != 0 {
             return Err(Error::Invalid(format!(
                 "sta-tfm: token width {d} (17 x {}) is not divisible by {} heads",
                 cfg.bottleneck, cfg.fusion_heads

@@ -48,7 +48,7 @@ impl Geometry {
         heads: usize,
         channels: usize,
     ) -> Result<Geometry> {
-        if heads == 0 || !channels.is_multiple_of(heads) {
+        if heads == 0 || channels % heads != 0 {
             return Err(Error::shape(
                 "attention",
                 format!("{channels} channels do not split into {heads} heads"),
