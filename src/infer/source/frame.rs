@@ -79,7 +79,8 @@ pub fn keypoint(
     }
     if c.is_infinite() || c > MAX_CONFIDENCE {
         return Err(format!(
-            "keypoint {j}: confidence {c} is not a score (0 to {MAX_CONFIDENCE} expected)"
+            "keypoint {j}: confidence {} is not a score (0 to {MAX_CONFIDENCE} expected)",
+            show(c)
         ));
     }
     if c <= 0.0 {
@@ -88,11 +89,21 @@ pub fn keypoint(
     for (name, v) in [("x", x), ("y", y)] {
         if v.abs() > MAX_COORD {
             return Err(format!(
-                "keypoint {j}: {name} = {v} is not an image coordinate (|{name}| <= {MAX_COORD:e} pixels expected)"
+                "keypoint {j}: {name} = {} is not an image coordinate (|{name}| <= {MAX_COORD:e} pixels expected)",
+                show(v)
             ));
         }
     }
     Ok([x as f32, y as f32, c as f32])
+}
+
+/// A value for a message: huge ones as 3e38, not 39 digits.
+fn show(v: f64) -> String {
+    if v.abs() >= 1e6 {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 /// One person's raw keypoints (x, y, confidence) in a source's keypoint set.

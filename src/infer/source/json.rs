@@ -354,14 +354,18 @@ where
             });
             let _ = tx.send(r.map(|_| None));
         });
-    if let Err(e) = spawned {
-        let e = io_err(path, e);
-        return Box::new(std::iter::once(Err(e)));
-    }
+    let reader = match spawned {
+        Ok(h) => h,
+        Err(e) => {
+            let e = io_err(path, e);
+            return Box::new(std::iter::once(Err(e)));
+        }
+    };
     Box::new(Channel {
         rx,
         done: false,
         path: path.to_path_buf(),
+        reader: Some(reader),
     })
 }
 
@@ -370,6 +374,9 @@ struct Channel {
     rx: std::sync::mpsc::Receiver<Result<Option<Entry>>>,
     done: bool,
     path: PathBuf,
+    /// The reader thread: joined when it stops early, so that a panic there
+    /// (a bug) surfaces on the caller's thread instead of as a short file.
+    reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Iterator for Channel {
@@ -382,11 +389,16 @@ impl Iterator for Channel {
             Ok(Ok(Some(e))) => return Some(Ok(e)),
             Ok(Ok(None)) => None,
             Ok(Err(e)) => Some(Err(e)),
-            Err(_) => Some(Err(perr(
-                &self.path,
-                "reading",
-                "the reader stopped before the end of the file",
-            ))),
+            Err(_) => {
+                if let Some(Err(panic)) = self.reader.take().map(|h| h.join()) {
+                    std::panic::resume_unwind(panic);
+                }
+                Some(Err(perr(
+                    &self.path,
+                    "reading",
+                    "the reader stopped before the end of the file",
+                )))
+            }
         };
         self.done = true;
         r

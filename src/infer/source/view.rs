@@ -70,18 +70,21 @@ struct Sizes {
 }
 
 impl Sizes {
-    fn check(&mut self, e: &Entry, path: &Path, set: Option<KeypointSet>) -> Result<()> {
+    /// `set`: the keypoint set already known, and who says so.
+    fn check(&mut self, e: &Entry, path: &Path, set: Option<(KeypointSet, &str)>) -> Result<()> {
         for (k, p) in e.people.iter().enumerate() {
             let n = p.keypoints.len();
-            let want = set.map(KeypointSet::size).or(self.first);
+            let want = set.map(|s| s.0.size()).or(self.first);
             match want {
                 Some(w) if w != n => {
-                    let what = set.map_or(String::new(), |s| format!(" ({})", s.name()));
-                    return Err(perr(
-                        e.file.as_deref().unwrap_or(path),
-                        at(e, k),
-                        format!("a person with {n} keypoints; this view's people have {w}{what}"),
-                    ));
+                    let msg = match set {
+                        Some((s, how)) => format!(
+                            "a person with {n} keypoints, but {how} {} ({w} keypoints)",
+                            s.name()
+                        ),
+                        None => format!("a person with {n} keypoints; this view's people have {w}"),
+                    };
+                    return Err(perr(e.file.as_deref().unwrap_or(path), at(e, k), msg));
                 }
                 _ => self.first = Some(n),
             }
@@ -138,6 +141,15 @@ struct Choice {
 }
 
 impl Choice {
+    /// The set fixed before any person is seen, and who fixes it.
+    fn known(&self) -> Option<(KeypointSet, &'static str)> {
+        match (self.given, self.fixed) {
+            (Some(s), _) => Some((s, "--keypoints says")),
+            (None, Some(s)) => Some((s, "this format has")),
+            (None, None) => None,
+        }
+    }
+
     /// The set for people of `n` keypoints (`sample`: people of the first frames).
     fn decide(
         &self,
@@ -194,7 +206,7 @@ pub(crate) fn open(path: &Path, name: &str, layout: Layout, opts: &Options) -> R
     let mut first_at: Option<(PathBuf, String)> = None;
     let mut note =
         |e: &Entry, sizes: &mut Sizes, sample: &mut Vec<Person>, seen: usize| -> Result<()> {
-            sizes.check(e, path, choice.given.or(choice.fixed))?;
+            sizes.check(e, path, choice.known())?;
             if first_at.is_none() && !e.people.is_empty() {
                 first_at = Some((
                     e.file.clone().unwrap_or_else(|| path.to_path_buf()),
@@ -439,7 +451,9 @@ impl View {
         let slot = self.index.slot(&e.key).filter(|&s| s >= t).ok_or_else(|| {
             perr(&path, &e.at, "an entry the checking pass did not see here (was the file changed while being read?)")
         })?;
-        self.sizes.check(&e, &self.source, self.keypoints)?;
+        let known = self.keypoints.map(|k| (k, "this view's keypoint set is"));
+        self.sizes
+            .check(&e, &self.source, self.choice.known().or(known))?;
         if self.keypoints.is_none() && !e.people.is_empty() {
             let n = e.people[0].keypoints.len();
             let refs: Vec<&Person> = e.people.iter().collect();
