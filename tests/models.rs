@@ -543,3 +543,111 @@ fn every_registered_model_predicts_from_the_common_input() {
             .all(|x| x.is_finite()));
     }
 }
+
+/// The weights metadata, each of which panicked (division by zero,
+/// capacity overflow), aborted allocating 4.6e18 bytes or was OOM-killed at
+/// 23 GB, because the model was built from the metadata before any tensor
+/// shape was checked: each is now a clear error naming the file and the key,
+/// before any parameter is allocated. The test binary's heap is not capped;
+/// an allocation of the sizes asked for here would abort the process.
+#[test]
+fn weights_metadata_sizes_are_checked_before_anything_is_allocated() {
+    use sta_tfm::io::tensors::TensorFile;
+    let path = std::path::Path::new("bad-meta.safetensors");
+    /// (arch, metadata entries replaced, what the error must say)
+    type Case<'a> = (&'a str, &'a [(&'a str, &'a str)], &'a str);
+    let cases: &[Case] = &[
+        ("mpl", &[("heads", "0")], "heads = 0"),
+        ("mpl", &[("dim", "1000000000")], "dim = 1000000000"),
+        ("mpl", &[("mlp_ratio", "1e300")], "mlp_ratio"),
+        (
+            "mpl",
+            &[("num_joints", "18446744073709551615")],
+            "num_joints",
+        ),
+        ("mpl", &[("views", "100000")], "views = 100000"),
+        ("mpl", &[("depth", "1000000000")], "depth = 1000000000"),
+        ("mpl", &[("depth", "1e9")], "not a number"),
+        ("mpl", &[("heads", "3")], "divides dim = 8"),
+        ("mpl", &[("ln_eps", "NaN")], "ln_eps"),
+        (
+            "dstformer",
+            &[("dim_feat", "4611686018427387904")],
+            "dim_feat",
+        ),
+        ("dstformer", &[("maxlen", "4611686018427387904")], "maxlen"),
+        ("dstformer", &[("num_heads", "0")], "num_heads = 0"),
+        ("dstformer", &[("mlp_ratio", "inf")], "mlp_ratio"),
+        ("dstformer", &[("depth", "1000000000")], "depth"),
+        (
+            "sta-tfm",
+            &[("bottleneck", "4611686018427387904")],
+            "bottleneck",
+        ),
+        (
+            "sta-tfm",
+            &[("fusion_depth", "100000")],
+            "fusion_depth = 100000",
+        ),
+        ("sta-tfm", &[("views", "100000")], "views = 100000"),
+        ("sta-tfm", &[("fusion_heads", "0")], "fusion_heads = 0"),
+        (
+            "sta-tfm",
+            &[("backbone.num_heads", "0")],
+            "backbone.num_heads = 0",
+        ),
+        (
+            "sta-tfm",
+            &[("backbone.num_joints", "100000")],
+            "backbone.num_joints",
+        ),
+        // Each size within its limit, the whole far over the parameter cap.
+        (
+            "dstformer",
+            &[("dim_feat", "16384"), ("depth", "64"), ("num_heads", "8")],
+            "more than the cap",
+        ),
+    ];
+    for (arch, entries, want) in cases {
+        let m = LoadedModel::init(arch, "tiny", &Device::Cpu, 1).unwrap();
+        let mut file = TensorFile {
+            metadata: m.metadata(),
+            ..Default::default()
+        };
+        for (n, s, d) in m.store.export().unwrap() {
+            file.tensors
+                .insert(n, sta_tfm::io::tensors::RawTensor { shape: s, data: d });
+        }
+        for (k, v) in *entries {
+            file.metadata.insert(k.to_string(), v.to_string());
+        }
+        let e = LoadedModel::from_file(&file, path, &Device::Cpu)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad-meta.safetensors") && e.contains("metadata") && e.contains(want),
+            "{arch} {entries:?}: {e}"
+        );
+    }
+    // A config within the limits whose tensors in the file do not fit it: the
+    // mismatch is reported before the parameters are allocated.
+    let m = LoadedModel::init("dstformer", "tiny", &Device::Cpu, 1).unwrap();
+    let mut file = TensorFile {
+        metadata: m.metadata(),
+        ..Default::default()
+    };
+    for (n, s, d) in m.store.export().unwrap() {
+        file.tensors
+            .insert(n, sta_tfm::io::tensors::RawTensor { shape: s, data: d });
+    }
+    file.metadata.insert("maxlen".into(), "10000".into());
+    let e = LoadedModel::from_file(&file, path, &Device::Cpu)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("temp_embed")
+            && e.contains("[1, 10000, 1, 16]")
+            && e.contains("[1, 243, 1, 16]"),
+        "{e}"
+    );
+}

@@ -5,6 +5,131 @@
 use crate::error::{Error, Result};
 use std::collections::HashMap;
 
+/// The sizes a model config may ask for. A config comes from a weights file's
+/// metadata, so each size is checked before anything is built: far above
+/// every published model (MotionBERT: width 512, depth 5, 243 frames; the
+/// paper's STA-TFM: tokens of 1088, 4 views; OpenMPL: depth 12), low enough
+/// that no single size makes an allocation absurd. The total is bounded by
+/// [`max_params`].
+pub mod limits {
+    /// Any layer width: dim_feat, dim_rep, bottleneck, token and view widths.
+    pub const WIDTH: usize = 16_384;
+    /// Input and output channels per joint (3 for every model here).
+    pub const CHANNELS: usize = 16;
+    /// Blocks of a transformer stack.
+    pub const DEPTH: usize = 64;
+    /// Joints per pose.
+    pub const JOINTS: usize = 256;
+    /// View slots.
+    pub const VIEWS: usize = 64;
+    /// Frames: the temporal embedding's maxlen and a training window.
+    pub const FRAMES: usize = 10_000;
+    /// MLP hidden width over block width.
+    pub const MLP_RATIO: f64 = 64.0;
+    /// Default cap on a model's parameter count (10x the paper's 51.6 M
+    /// parameters; 2 GB of float32). `STA_TFM_MAX_PARAMS` raises it.
+    pub const MAX_PARAMS: u64 = 500_000_000;
+}
+
+/// The environment variable that sets the parameter cap (see [`max_params`]).
+pub const MAX_PARAMS_ENV: &str = "STA_TFM_MAX_PARAMS";
+
+/// The largest parameter count a model may have: `STA_TFM_MAX_PARAMS` if
+/// set, else [`limits::MAX_PARAMS`].
+///
+/// # Errors
+/// When the variable is set but not a positive whole number.
+pub fn max_params() -> Result<u64> {
+    match std::env::var(MAX_PARAMS_ENV) {
+        Err(_) => Ok(limits::MAX_PARAMS),
+        Ok(v) => v
+            .trim()
+            .parse::<u64>()
+            .ok()
+            .filter(|&n| n > 0)
+            .ok_or_else(|| {
+                Error::Invalid(format!(
+                    "{MAX_PARAMS_ENV}={v:?}: expected a positive whole number of parameters"
+                ))
+            }),
+    }
+}
+
+/// Collects what is wrong with a config, to report it all at once.
+struct Check {
+    arch: &'static str,
+    problems: Vec<String>,
+}
+
+impl Check {
+    fn new(arch: &'static str) -> Check {
+        Check {
+            arch,
+            problems: Vec::new(),
+        }
+    }
+    fn size(&mut self, key: &str, v: usize, lo: usize, hi: usize) {
+        if !(lo..=hi).contains(&v) {
+            self.problems
+                .push(format!("{key} = {v} (expected {lo} to {hi})"));
+        }
+    }
+    fn ratio(&mut self, key: &str, v: f64, width: usize) {
+        if !(v.is_finite() && v > 0.0 && v <= limits::MLP_RATIO) {
+            let shown = if v.abs() >= 1e6 {
+                format!("{v:e}")
+            } else {
+                format!("{v}")
+            };
+            self.problems.push(format!(
+                "{key} = {shown} (expected a number above 0, at most {})",
+                limits::MLP_RATIO
+            ));
+        } else if (width as f64 * v) < 1.0 {
+            self.problems.push(format!(
+                "{key} = {v} gives an MLP of no units at width {width}"
+            ));
+        }
+    }
+    /// `heads` attention heads over `width` channels (named by the keys).
+    fn heads(&mut self, key: &str, heads: usize, width_key: &str, width: usize) {
+        if heads == 0 || width == 0 || width % heads != 0 {
+            self.problems.push(format!(
+                "{key} = {heads} (expected a positive number of heads that divides {width_key} = {width})"
+            ));
+        }
+    }
+    fn eps(&mut self, key: &str, v: f32) {
+        if !(v.is_finite() && v > 0.0 && v < 1.0) {
+            self.problems.push(format!(
+                "{key} = {v} (expected a small positive number, e.g. 1e-6)"
+            ));
+        }
+    }
+    /// `a * b`, or None with a problem noted when it exceeds `hi`.
+    fn product(&mut self, what: &str, a: usize, b: usize, hi: usize) -> Option<usize> {
+        match a.checked_mul(b).filter(|&p| p <= hi) {
+            Some(p) => Some(p),
+            None => {
+                self.problems
+                    .push(format!("{what} = {a} x {b} (expected at most {hi})"));
+                None
+            }
+        }
+    }
+    fn finish(self) -> Result<()> {
+        if self.problems.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Invalid(format!(
+                "{} config: {}",
+                self.arch,
+                self.problems.join("; ")
+            )))
+        }
+    }
+}
+
 /// How DSTformer's temp_embed [1, maxlen, 1, C] is fitted to T < maxlen frames.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum TemporalEmbedding {
@@ -107,6 +232,37 @@ impl DstformerConfig {
             ))),
         }
     }
+    /// Check every size against [`limits`] (keys named with `prefix`, as in metadata).
+    fn check(&self, c: &mut Check, prefix: &str) {
+        use limits::*;
+        let k = |n: &str| format!("{prefix}{n}");
+        c.size(&k("dim_in"), self.dim_in, 1, CHANNELS);
+        c.size(&k("dim_out"), self.dim_out, 1, CHANNELS);
+        c.size(&k("dim_feat"), self.dim_feat, 1, WIDTH);
+        c.size(&k("dim_rep"), self.dim_rep, 1, WIDTH);
+        c.size(&k("depth"), self.depth, 1, DEPTH);
+        c.heads(
+            &k("num_heads"),
+            self.num_heads,
+            &k("dim_feat"),
+            self.dim_feat,
+        );
+        c.ratio(&k("mlp_ratio"), self.mlp_ratio, self.dim_feat);
+        c.size(&k("num_joints"), self.num_joints, 1, JOINTS);
+        c.size(&k("maxlen"), self.maxlen, 1, FRAMES);
+        c.eps(&k("ln_eps"), self.ln_eps);
+    }
+
+    /// Check the sizes against [`limits`] and the heads against the width.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    pub fn validate(&self) -> Result<()> {
+        let mut c = Check::new("dstformer");
+        self.check(&mut c, "");
+        c.finish()
+    }
+
     /// MLP hidden width, int(dim * mlp_ratio) as in MotionBERT.
     pub fn mlp_hidden(&self) -> usize {
         (self.dim_feat as f64 * self.mlp_ratio) as usize
@@ -290,6 +446,32 @@ impl StaTfmConfig {
             ))),
         }
     }
+    /// Check the sizes against [`limits`] and the heads against the widths.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    pub fn validate(&self) -> Result<()> {
+        use limits::*;
+        let mut c = Check::new("sta-tfm");
+        self.backbone.check(&mut c, "backbone.");
+        c.size("views", self.views, 1, VIEWS);
+        c.size("bottleneck", self.bottleneck, 1, WIDTH);
+        c.size("fusion_depth", self.fusion_depth, 1, DEPTH);
+        let token = c.product(
+            "token width backbone.num_joints x bottleneck",
+            self.backbone.num_joints,
+            self.bottleneck,
+            WIDTH,
+        );
+        if let Some(d) = token {
+            c.heads("fusion_heads", self.fusion_heads, "the token width", d);
+            c.ratio("fusion_mlp_ratio", self.fusion_mlp_ratio, d);
+        }
+        c.size("frames", self.frames, 1, FRAMES);
+        c.eps("ln_eps", self.ln_eps);
+        c.finish()
+    }
+
     /// Fusion token width J * C_b.
     pub fn token_dim(&self) -> usize {
         self.backbone.num_joints * self.bottleneck
@@ -403,6 +585,32 @@ impl MplConfig {
             ))),
         }
     }
+    /// Check the sizes against [`limits`] and the heads against the widths.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    pub fn validate(&self) -> Result<()> {
+        use limits::*;
+        let mut c = Check::new("mpl");
+        c.size("views", self.views, 1, VIEWS);
+        c.size("num_joints", self.num_joints, 1, JOINTS);
+        c.size("dim", self.dim, 1, WIDTH);
+        c.size("depth", self.depth, 1, DEPTH);
+        let view = c.product(
+            "view token width num_joints x dim",
+            self.num_joints,
+            self.dim,
+            WIDTH,
+        );
+        c.heads("heads", self.heads, "dim", self.dim);
+        if let Some(d) = view {
+            c.heads("heads", self.heads, "the view token width", d);
+        }
+        c.ratio("mlp_ratio", self.mlp_ratio, self.dim);
+        c.eps("ln_eps", self.ln_eps);
+        c.finish()
+    }
+
     /// Metadata entries.
     pub fn to_metadata(&self) -> HashMap<String, String> {
         let mut m = HashMap::new();

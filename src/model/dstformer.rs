@@ -257,6 +257,9 @@ impl ModelConfig for DstformerConfig {
     fn from_metadata(m: &Meta) -> Result<Self> {
         DstformerConfig::from_metadata(m, "")
     }
+    fn validate(&self) -> Result<()> {
+        DstformerConfig::validate(self)
+    }
     fn build(&self, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
         Ok(Box::new(Dstformer::new(b, "", self)?))
     }

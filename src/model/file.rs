@@ -4,8 +4,10 @@
 
 use crate::error::{Error, Result};
 use crate::io::tensors::{self, TensorFile};
+use crate::model::config::{max_params, MAX_PARAMS_ENV};
 use crate::model::interface::{Kind, Meta, PoseModel, TrainSetup};
 use crate::model::registry::{self, archs};
+use crate::nn::params::check_shapes;
 use crate::nn::{Builder, ParamStore};
 use crate::tensor::Device;
 use std::collections::HashMap;
@@ -77,15 +79,25 @@ impl LoadedModel {
             None | Some("") => return Err(meta_err(format!("no `arch` entry; expected one of {} (a converted MotionBERT checkpoint needs arch=dstformer, see tools/convert_motionbert.py)", archs()))),
             Some(a) => registry::MODELS.iter().find(|r| r.arch == a).ok_or_else(|| meta_err(format!("arch {a:?}; expected one of {}", archs())))?,
         };
-        let mut store = ParamStore::new();
-        let model = (reg.load)(
-            &file.metadata,
-            &mut Builder::for_loading(&mut store, device),
-        )
-        .map_err(|e| match e {
+        let as_meta = |e| match e {
             Error::Invalid(msg) => meta_err(msg),
             e => e,
-        })?;
+        };
+        // The config is validated and its parameters sized, then checked
+        // against the file's tensors, before any parameter is allocated.
+        let planned = (reg.plan)(&file.metadata).map_err(as_meta)?;
+        let count = planned.iter().fold(0u64, |n, (_, s)| {
+            n.saturating_add(s.iter().fold(1u64, |p, &d| p.saturating_mul(d as u64)))
+        });
+        let cap = max_params()?;
+        if count > cap {
+            return Err(meta_err(format!(
+                "the {} config has {count} parameters, more than the cap of {cap} (set {MAX_PARAMS_ENV} to allow more)",
+                reg.arch
+            )));
+        }
+        let names: std::collections::HashSet<&str> =
+            planned.iter().map(|(n, _)| n.as_str()).collect();
         // A checkpoint's training state rides beside the model; the file says
         // under which prefix. Checkpoints from before that declaration are
         // marked `checkpoint=true`: there every tensor the model does not
@@ -97,7 +109,7 @@ impl LoadedModel {
         let file = if prefix.is_some() || legacy {
             let is_model = |k: &str| match prefix {
                 Some(p) => !k.starts_with(p.as_str()),
-                None => store.id(k.strip_prefix("module.").unwrap_or(k)).is_some(),
+                None => names.contains(k.strip_prefix("module.").unwrap_or(k)),
             };
             model_only = TensorFile {
                 tensors: file
@@ -112,6 +124,17 @@ impl LoadedModel {
         } else {
             file
         };
+        let expected: Vec<(&str, &[usize])> = planned
+            .iter()
+            .map(|(n, s)| (n.as_str(), s.as_slice()))
+            .collect();
+        check_shapes(&expected, file, path)?;
+        let mut store = ParamStore::new();
+        let model = (reg.load)(
+            &file.metadata,
+            &mut Builder::for_loading(&mut store, device),
+        )
+        .map_err(as_meta)?;
         store.load(file, path)?;
         model.apply_freezing(&mut store);
         Ok(LoadedModel { model, store })

@@ -184,6 +184,13 @@ pub trait ModelConfig: Sized + 'static {
     /// On a value that does not parse.
     fn from_metadata(m: &Meta) -> Result<Self>;
 
+    /// Check every size against the documented limits (`config::limits`)
+    /// and the widths against the heads, before anything is built.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    fn validate(&self) -> Result<()>;
+
     /// Register the parameters and give the model.
     ///
     /// # Errors

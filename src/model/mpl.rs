@@ -204,6 +204,9 @@ impl ModelConfig for MplConfig {
     fn from_metadata(m: &Meta) -> Result<Self> {
         MplConfig::from_metadata(m)
     }
+    fn validate(&self) -> Result<()> {
+        MplConfig::validate(self)
+    }
     fn build(&self, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
         Ok(Box::new(Mpl::new(b, self)?))
     }

@@ -4,6 +4,7 @@
 use crate::error::{Error, Result};
 use crate::model::interface::{Meta, ModelConfig, PoseModel};
 use crate::model::{DstformerConfig, MplConfig, StaTfmConfig};
+use crate::nn::layers::Plan;
 use crate::nn::Builder;
 use std::path::{Path, PathBuf};
 
@@ -26,14 +27,30 @@ pub struct Registration {
     pub shipped: Option<&'static str>,
     pub(crate) init: fn(&str, &mut Builder) -> Result<Box<dyn PoseModel>>,
     pub(crate) load: fn(&Meta, &mut Builder) -> Result<Box<dyn PoseModel>>,
+    /// The parameters the metadata's config defines, (name, shape), found
+    /// without allocating them (the config is validated first).
+    pub(crate) plan: fn(&Meta) -> Result<Plan>,
 }
 
 fn init<C: ModelConfig>(preset: &str, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
-    C::preset(preset)?.build(b)
+    let c = C::preset(preset)?;
+    c.validate()?;
+    c.build(b)
 }
 
 fn load<C: ModelConfig>(meta: &Meta, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
-    C::from_metadata(meta)?.build(b)
+    let c = C::from_metadata(meta)?;
+    c.validate()?;
+    c.build(b)
+}
+
+fn plan<C: ModelConfig>(meta: &Meta) -> Result<Plan> {
+    let c = C::from_metadata(meta)?;
+    c.validate()?;
+    let mut store = crate::nn::ParamStore::new();
+    let mut b = Builder::for_planning(&mut store);
+    c.build(&mut b)?;
+    Ok(b.take_plan())
 }
 
 impl Registration {
@@ -45,6 +62,7 @@ impl Registration {
             shipped: C::SHIPPED,
             init: init::<C>,
             load: load::<C>,
+            plan: plan::<C>,
         }
     }
 }

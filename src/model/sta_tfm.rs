@@ -198,6 +198,9 @@ impl ModelConfig for StaTfmConfig {
     fn from_metadata(m: &Meta) -> Result<Self> {
         StaTfmConfig::from_metadata(m)
     }
+    fn validate(&self) -> Result<()> {
+        StaTfmConfig::validate(self)
+    }
     fn build(&self, b: &mut Builder) -> Result<Box<dyn PoseModel>> {
         Ok(Box::new(StaTfm::new(b, self)?))
     }

@@ -21,6 +21,9 @@ pub enum Init {
     Constant(f32),
 }
 
+/// The parameters a model defines, (name, shape) in definition order.
+pub type Plan = Vec<(String, Vec<usize>)>;
+
 /// Builds parameters under a name prefix.
 pub struct Builder<'a> {
     pub store: &'a mut ParamStore,
@@ -28,6 +31,9 @@ pub struct Builder<'a> {
     rng: ChaCha8Rng,
     /// When false, every parameter is zero-filled (the values come from a file next).
     random: bool,
+    /// When set, parameters are only recorded, (name, shape) in definition
+    /// order, with empty placeholders in the store: nothing is allocated.
+    plan: Option<Plan>,
 }
 
 impl<'a> Builder<'a> {
@@ -38,6 +44,7 @@ impl<'a> Builder<'a> {
             device: device.clone(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             random: true,
+            plan: None,
         }
     }
     /// A builder that zero-fills (for models whose weights are loaded right after).
@@ -47,7 +54,27 @@ impl<'a> Builder<'a> {
             device: device.clone(),
             rng: ChaCha8Rng::seed_from_u64(0),
             random: false,
+            plan: None,
         }
+    }
+
+    /// A builder that records each parameter's name and shape without
+    /// allocating it (the store gets empty CPU placeholders), so a config read
+    /// from a file can be sized and checked against the file's tensors first.
+    pub fn for_planning(store: &'a mut ParamStore) -> Self {
+        Builder {
+            store,
+            device: Device::Cpu,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            random: false,
+            plan: Some(Vec::new()),
+        }
+    }
+
+    /// The parameters recorded by a planning builder, (name, shape) in
+    /// definition order (empty for other builders).
+    pub fn take_plan(&mut self) -> Plan {
+        self.plan.take().unwrap_or_default()
     }
 
     /// Add parameter `name` of `shape`.
@@ -55,6 +82,11 @@ impl<'a> Builder<'a> {
     /// # Errors
     /// When the name is taken.
     pub fn param(&mut self, name: &str, shape: &[usize], init: Init) -> Result<ParamId> {
+        if let Some(plan) = &mut self.plan {
+            plan.push((name.to_string(), shape.to_vec()));
+            let empty = Tensor::from_vec(&Device::Cpu, &[0], Vec::new())?;
+            return self.store.add(name, empty, true);
+        }
         let n: usize = shape.iter().product();
         let data: Vec<f32> = if !self.random {
             vec![0.0; n]

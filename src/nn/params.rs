@@ -118,57 +118,13 @@ impl ParamStore {
     /// # Errors
     /// When any name or shape does not match.
     pub fn load(&mut self, file: &crate::io::TensorFile, source: &std::path::Path) -> Result<()> {
-        let strip = |n: &str| n.strip_prefix("module.").unwrap_or(n).to_string();
-        let given: HashMap<String, &crate::io::RawTensor> =
-            file.tensors.iter().map(|(n, t)| (strip(n), t)).collect();
-        let (mut missing, mut shapes) = (Vec::new(), Vec::new());
-        for p in &self.params {
-            match given.get(&p.name) {
-                None => missing.push(format!("{} {:?}", p.name, p.value.shape())),
-                Some(t) if t.shape != p.value.shape() => shapes.push(format!(
-                    "{}: expected {:?}, found {:?}",
-                    p.name,
-                    p.value.shape(),
-                    t.shape
-                )),
-                Some(_) => {}
-            }
-        }
-        let mut unexpected: Vec<String> = given
+        let expected: Vec<(&str, &[usize])> = self
+            .params
             .iter()
-            .filter(|(n, _)| !self.by_name.contains_key(*n))
-            .map(|(n, t)| format!("{n} {:?}", t.shape))
+            .map(|p| (p.name.as_str(), p.value.shape()))
             .collect();
-        unexpected.sort();
-        if !(missing.is_empty() && shapes.is_empty() && unexpected.is_empty()) {
-            let mut msg = Vec::new();
-            if !missing.is_empty() {
-                msg.push(format!(
-                    "{} missing tensor(s): {}",
-                    missing.len(),
-                    missing.join(", ")
-                ));
-            }
-            if !unexpected.is_empty() {
-                msg.push(format!(
-                    "{} unexpected tensor(s): {}",
-                    unexpected.len(),
-                    unexpected.join(", ")
-                ));
-            }
-            if !shapes.is_empty() {
-                msg.push(format!(
-                    "{} tensor(s) with the wrong shape: {}",
-                    shapes.len(),
-                    shapes.join("; ")
-                ));
-            }
-            return Err(Error::Parse {
-                path: source.to_path_buf(),
-                position: "tensors".into(),
-                msg: msg.join(". "),
-            });
-        }
+        check_shapes(&expected, file, source)?;
+        let given = by_stripped_name(file);
         for p in &mut self.params {
             let t = given[&p.name];
             p.value = Tensor::from_vec(&p.value.device(), &t.shape, t.data.clone())?;
@@ -186,4 +142,71 @@ impl ParamStore {
             .map(|p| Ok((p.name.clone(), p.value.shape().to_vec(), p.value.to_vec()?)))
             .collect()
     }
+}
+
+/// A file's tensors by name, a leading `module.` stripped.
+fn by_stripped_name(file: &crate::io::TensorFile) -> HashMap<String, &crate::io::RawTensor> {
+    let strip = |n: &str| n.strip_prefix("module.").unwrap_or(n).to_string();
+    file.tensors.iter().map(|(n, t)| (strip(n), t)).collect()
+}
+
+/// Check that `file` holds exactly the `expected` (name, shape) tensors (a
+/// leading `module.` stripped): missing, unexpected and mis-shaped tensors
+/// are all reported in one error naming `source`.
+///
+/// # Errors
+/// When any name or shape does not match.
+pub fn check_shapes(
+    expected: &[(&str, &[usize])],
+    file: &crate::io::TensorFile,
+    source: &std::path::Path,
+) -> Result<()> {
+    let given = by_stripped_name(file);
+    let names: std::collections::HashSet<&str> = expected.iter().map(|e| e.0).collect();
+    let (mut missing, mut shapes) = (Vec::new(), Vec::new());
+    for &(name, shape) in expected {
+        match given.get(name) {
+            None => missing.push(format!("{name} {shape:?}")),
+            Some(t) if t.shape != shape => {
+                shapes.push(format!("{name}: expected {shape:?}, found {:?}", t.shape))
+            }
+            Some(_) => {}
+        }
+    }
+    let mut unexpected: Vec<String> = given
+        .iter()
+        .filter(|(n, _)| !names.contains(n.as_str()))
+        .map(|(n, t)| format!("{n} {:?}", t.shape))
+        .collect();
+    unexpected.sort();
+    if !(missing.is_empty() && shapes.is_empty() && unexpected.is_empty()) {
+        let mut msg = Vec::new();
+        if !missing.is_empty() {
+            msg.push(format!(
+                "{} missing tensor(s): {}",
+                missing.len(),
+                missing.join(", ")
+            ));
+        }
+        if !unexpected.is_empty() {
+            msg.push(format!(
+                "{} unexpected tensor(s): {}",
+                unexpected.len(),
+                unexpected.join(", ")
+            ));
+        }
+        if !shapes.is_empty() {
+            msg.push(format!(
+                "{} tensor(s) with the wrong shape: {}",
+                shapes.len(),
+                shapes.join("; ")
+            ));
+        }
+        return Err(Error::Parse {
+            path: source.to_path_buf(),
+            position: "tensors".into(),
+            msg: msg.join(". "),
+        });
+    }
+    Ok(())
 }
