@@ -376,7 +376,131 @@ fn tiny_model_bytes(checkpoint: bool) -> Vec<u8> {
     b
 }
 
+/// A 2D fixture (tests/fixtures/2d).
+fn fx2d(rel: &str) -> Vec<u8> {
+    std::fs::read(fx("2d").join(rel)).unwrap()
+}
+
+/// The first `n` elements of a 2D fixture that is a JSON list, as JSON.
+fn first_of(rel: &str, n: usize) -> Vec<u8> {
+    let v: serde_json::Value = serde_json::from_slice(&fx2d(rel)).unwrap();
+    let a: Vec<serde_json::Value> = v.as_array().unwrap().iter().take(n).cloned().collect();
+    serde_json::Value::Array(a).to_string().into_bytes()
+}
+
+/// Copy the named frame files of a fixture folder into `dir`.
+fn frames_into(dir: &Path, folder: &str, names: &[&str]) {
+    for n in names {
+        std::fs::write(dir.join(n), fx2d(&format!("{folder}/{n}"))).unwrap();
+    }
+}
+
+/// Read a 2D view the way `infer --format auto` does.
+fn view(p: &Path) -> sta_tfm::Result<()> {
+    sta_tfm::infer::source::read_view(p, &Default::default()).map(|_| ())
+}
+
+/// Read the folder a frame file is in, as a view.
+fn folder_view(p: &Path) -> sta_tfm::Result<()> {
+    view(p.parent().unwrap())
+}
+
+/// Words of the 2D formats.
+const WORDS_2D: &[&str] = &[
+    "\"people\"",
+    "\"pose_keypoints_2d\"",
+    "\"person_id\"",
+    "NaN",
+    "Infinity",
+    "-Infinity",
+    "3e38",
+    "\"frame_id\": 10000000",
+    "\"frame_id\": 18446744073709551615",
+    "\"image_id\"",
+    "\"image_id\": \"9.jpg\"",
+    "\"image_id\": \"999999999999999999.jpg\"",
+    "\"idx\"",
+    "\"instances\"",
+    "\"instance_info\"",
+    "\"predictions\"",
+    "\"keypoints\"",
+    "\"keypoint_scores\"",
+    "\"track_id\"",
+    "\"frames\"",
+    "\"image_width\": 0",
+    "\"image_height\": 1e308",
+    "\"visibility\"",
+    "\"presence\"",
+    "\"pose_landmarks\"",
+    "\"x\"",
+    "null",
+    "[[[[[[[[[[[[",
+];
+
 fuzz_rows! {
+    fuzz_source_openpose => Row {
+        // The first frame file of a Pose2Sim HALPE_26 folder (detection reads it).
+        seeds: vec![(fx2d("pose2sim_halpe26/cam01_json/cam01_000000.json"), "cam01_000000.json".into())],
+        words: WORDS_2D,
+        run: Box::new(folder_view),
+        setup: Box::new(|d: &Path| {
+            frames_into(d, "pose2sim_halpe26/cam01_json", &["cam01_000001.json", "cam01_000007.json"]);
+        }),
+    },
+    fuzz_source_mmpose_images => Row {
+        seeds: vec![(fx2d("mmpose_images/frame_0.json"), "frame_0.json".into())],
+        words: WORDS_2D,
+        run: Box::new(folder_view),
+        setup: Box::new(|d: &Path| {
+            frames_into(d, "mmpose_images", &["frame_1.json", "frame_10.json"]);
+        }),
+    },
+    fuzz_source_mmpose => Row {
+        seeds: vec![
+            (first_of("mmpose_predictions.json", 4), "predictions.json".into()),
+            ({
+                // The video layout, MMPose's {"meta_info", "instance_info"} object.
+                let v: serde_json::Value = serde_json::from_slice(&first_of("mmpose_predictions.json", 4)).unwrap();
+                let frames: Vec<serde_json::Value> = v.as_array().unwrap().iter().enumerate()
+                    .map(|(i, r)| serde_json::json!({"frame_id": i, "instances": r["predictions"][0]}))
+                    .collect();
+                serde_json::json!({"meta_info": {"dataset_name": "coco"}, "instance_info": frames}).to_string().into_bytes()
+            }, "video.json".into()),
+        ],
+        words: WORDS_2D,
+        run: Box::new(view),
+        setup: Box::new(nothing),
+    },
+    fuzz_source_alphapose => Row {
+        seeds: vec![(first_of("alphapose/alphapose-results.json", 9), "alphapose-results.json".into())],
+        words: WORDS_2D,
+        run: Box::new(view),
+        setup: Box::new(nothing),
+    },
+    fuzz_source_mediapipe => Row {
+        seeds: vec![
+            (first_of("mediapipe_tasks.json", 3), "tasks.json".into()),
+            (first_of("mediapipe_frames.json", 4), "frames.json".into()),
+        ],
+        words: WORDS_2D,
+        run: Box::new(view),
+        setup: Box::new(nothing),
+    },
+    fuzz_source_csv => Row {
+        seeds: vec![({
+            let names = sta_tfm::data::skeleton::H36M_NAMES;
+            let head: Vec<String> = names.iter().flat_map(|n| ["x", "y", "c"].map(|a| format!("{n}_{a}"))).collect();
+            let mut s = format!("frame,{}\n", head.join(","));
+            for f in [0, 1, 3, 2] {
+                let row: Vec<String> = (0..51).map(|k| if k % 3 == 2 { "0.9".into() } else { format!("{:.2}", 500.0 + 40.0 * (k as f64 * 0.3 + f as f64 * 0.1).sin()) }).collect();
+                s.push_str(&format!("{f},{}\n", row.join(",")));
+            }
+            s.into_bytes()
+        }, "keypoints.csv".into())],
+        words: &["pelvis_x", "frame", ",", "10000000", "3e38", "NaN", "inf", "-1"],
+        run: Box::new(view),
+        setup: Box::new(nothing),
+    },
     fuzz_bvh => Row {
         seeds: vec![
             (std::fs::read(fx("mocap_formats/names/asf_names.bvh")).unwrap(), "asf.bvh".into()),

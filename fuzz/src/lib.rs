@@ -38,3 +38,23 @@ pub fn run(name: &str, data: &[u8], f: impl FnOnce(&Path) -> sta_tfm::Result<()>
 pub fn load(p: &Path) -> sta_tfm::Result<()> {
     sta_tfm::data::motion::load_file(p, &Default::default()).map(|_| ())
 }
+
+/// A 2D view read as `infer --format auto` reads it.
+pub fn view(p: &Path) -> sta_tfm::Result<()> {
+    sta_tfm::infer::source::read_view(p, &Default::default()).map(|_| ())
+}
+
+/// For folder formats: a subfolder `name` of the scratch folder holding the
+/// fixture folder's frame files (copied once per process); the input is
+/// then written as its first frame file (the one detection reads).
+pub fn frame_folder(name: &str, fixture_folder: &str) -> PathBuf {
+    let d = dir().join(name);
+    if !d.exists() {
+        std::fs::create_dir_all(&d).unwrap();
+        for e in std::fs::read_dir(fixture(fixture_folder)).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, d.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    d
+}
