@@ -872,3 +872,36 @@ fn nan_in_geometry_does_not_panic() {
     let x = vec![f32::NAN; 9 * 2];
     assert_eq!(savgol::smooth(&x, 9, 2, 5, 2).len(), 18);
 }
+
+#[test]
+fn odd_real_proportions_pass_and_implausible_ones_are_refused() {
+    // CMU subject 05 (MotionBuilder-friendly BVH, first 12 frames of 05_01):
+    // its fitted forearm is 0.45 times its upper arm, a real skeleton that
+    // a 0.5-2 range refused.
+    let m = motion::load_file(
+        &fmt("subjects/cmu05_motionbuilder.bvh"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    assert!(!m.joints.is_empty());
+    assert!(m.source.contains("cmu-bvh-motionbuilder"), "{}", m.source);
+    use sta_tfm::data::names::{check, Skeleton};
+    let b = bvh::read(&fmt("subjects/cmu05_motionbuilder.bvh")).unwrap();
+    let sk = Skeleton {
+        names: b.names(),
+        parents: b.joints.iter().map(|j| j.parent).collect(),
+        rest: b.fk(&vec![0.0; b.frames[0].len()]),
+    };
+    let good = sta_tfm::data::names::guess(&sk).unwrap();
+    assert!(check(&good, &sk).is_empty(), "{:?}", check(&good, &sk));
+    // The elbow taken at the hand: a forearm of a few finger bones is far
+    // below any human proportion.
+    let mut bad = good;
+    bad.sources[h36m::L_ELBOW] = vec!["LeftHand".into()];
+    bad.sources[h36m::L_WRIST] = vec!["LeftHandIndex1_end".into()];
+    let problems = check(&bad, &sk);
+    assert!(
+        problems.iter().any(|p| p.contains("left forearm is")),
+        "{problems:?}"
+    );
+}

@@ -515,11 +515,16 @@ pub fn check(map: &JointMap, sk: &Skeleton) -> Vec<String> {
         return problems;
     }
     // (numerator, denominator, allowed range): generous human proportions.
+    // Captured skeletons are fitted per subject and can be odd: CMU subject
+    // 05's forearm is 0.45 times its upper arm (2.44 vs 5.42 inches, in every
+    // exporter's file of that subject), so segment-to-segment ratios allow
+    // 0.35-2.85 (a factor 2.85 either way); a wrong guess (a joint taken from
+    // the wrong chain) fails the tree checks above or gives a zero length.
     let ratios = [
-        (1, 0, 0.5, 2.0),
-        (3, 2, 0.5, 2.0),
-        (5, 4, 0.5, 2.0),
-        (7, 6, 0.5, 2.0),
+        (1, 0, 0.35, 2.85),
+        (3, 2, 0.35, 2.85),
+        (5, 4, 0.35, 2.85),
+        (7, 6, 0.35, 2.85),
         (0, 2, 0.8, 1.25),
         (1, 3, 0.8, 1.25),
         (4, 6, 0.8, 1.25),
