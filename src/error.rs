@@ -30,7 +30,26 @@ pub enum Error {
 /// Result alias used across the crate.
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// What kind of failure an [`Error`] is, for callers that react differently
+/// (the command line's exit status: [`crate::cli::exit`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorClass {
+    /// The input is at fault: a file missing, unreadable or malformed, or a
+    /// value (flag, configuration, data) that does not fit.
+    Input,
+    /// The engine is at fault: a shape mismatch inside it, or a GPU failure.
+    Internal,
+}
+
 impl Error {
+    /// Whether the input or the engine is at fault.
+    pub fn class(&self) -> ErrorClass {
+        match self {
+            Error::Parse { .. } | Error::Io { .. } | Error::Invalid(_) => ErrorClass::Input,
+            Error::Shape { .. } | Error::Gpu(_) => ErrorClass::Internal,
+        }
+    }
+
     pub(crate) fn shape(op: &'static str, msg: impl Into<String>) -> Self {
         Error::Shape {
             op,

@@ -7,6 +7,7 @@
 
 pub mod autograd;
 pub mod calib;
+pub mod cli;
 pub mod cpu;
 pub mod data;
 pub mod error;
@@ -25,5 +26,5 @@ pub mod tensor;
 pub mod train;
 pub mod viz;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorClass, Result};
 pub use tensor::{Device, Tensor};

@@ -1,76 +1,144 @@
-//! A progress line on stderr for long work: count, rate and time left,
-//! redrawn at most 10 times a second (only when stderr is a terminal, else one
-//! line per 10%).
+//! A progress bar on stderr for long work: a bar, the count in its unit, the
+//! rate, the time spent and the time left, redrawn at most 10 times a second.
+//! Shown only when stderr is a terminal (logs and pipes get nothing; the
+//! commands print their results either way).
+//!
+//! Rates are shown once there is something to measure (a second of work and
+//! one finished step): before that a rate of a few microseconds' work says
+//! nothing. Below one step a second the rate is written as seconds per step.
 
 use std::io::{IsTerminal, Write};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-/// Progress of `total` steps.
+/// Progress of `total` steps of one unit (frames, windows, clips, ...).
+#[derive(Debug)]
 pub struct Progress {
     label: String,
+    unit: &'static str,
     total: usize,
     start: Instant,
-    last: Instant,
-    last_decile: usize,
+    last: Option<Instant>,
+    done: usize,
     tty: bool,
     /// Extra text shown after the counts (e.g. the current loss).
     pub info: String,
 }
 
+/// The least work measured before a rate and a time left are shown.
+const MIN_MEASURED: Duration = Duration::from_secs(1);
+
 impl Progress {
-    /// Start.
-    pub fn new(label: &str, total: usize) -> Progress {
-        let now = Instant::now();
+    /// Start counting `total` steps of `unit` (a plural noun: "frames").
+    pub fn new(label: &str, total: usize, unit: &'static str) -> Progress {
         Progress {
             label: label.to_string(),
+            unit,
             total,
-            start: now,
-            last: now,
-            last_decile: 0,
+            start: Instant::now(),
+            last: None,
+            done: 0,
             tty: std::io::stderr().is_terminal(),
             info: String::new(),
         }
     }
 
-    /// Report `done` steps.
+    /// Report `done` steps (the bar ends its line when `done` reaches the total).
     pub fn set(&mut self, done: usize) {
-        let now = Instant::now();
-        let decile = (done * 10).checked_div(self.total).unwrap_or(10);
-        let finished = done >= self.total;
-        if self.tty {
-            if now.duration_since(self.last).as_millis() < 100 && !finished {
-                return;
-            }
-        } else if decile == self.last_decile && !finished {
+        self.done = done;
+        if !self.tty {
             return;
         }
-        self.last = now;
-        self.last_decile = decile;
-        let el = now.duration_since(self.start).as_secs_f64();
-        let rate = done as f64 / el.max(1e-9);
-        let left = if rate > 0.0 {
-            (self.total.saturating_sub(done)) as f64 / rate
-        } else {
-            0.0
-        };
-        let width = 30;
-        let fill = (done * width)
-            .checked_div(self.total)
-            .map_or(width, |f| f.min(width));
-        let bar: String = "#".repeat(fill) + &".".repeat(width - fill);
-        let line = format!(
-            "{} [{bar}] {done}/{} {rate:.1}/s, {el:.0}s elapsed, ~{left:.0}s left {}",
-            self.label, self.total, self.info
-        );
+        let now = Instant::now();
+        let finished = done >= self.total;
+        if self
+            .last
+            .is_some_and(|l| now.duration_since(l) < Duration::from_millis(100))
+            && !finished
+        {
+            return;
+        }
+        self.last = Some(now);
+        let line = self.line(now.duration_since(self.start));
         let mut e = std::io::stderr();
-        if self.tty {
-            let _ = write!(e, "\r\x1b[2K{line}");
-            if finished {
-                let _ = writeln!(e);
-            }
-        } else {
-            let _ = writeln!(e, "{line}");
+        let _ = write!(e, "\r\x1b[2K{line}");
+        if finished {
+            let _ = writeln!(e);
         }
         let _ = e.flush();
+    }
+
+    /// The text of the bar after `elapsed`.
+    pub fn line(&self, elapsed: Duration) -> String {
+        let (done, total) = (self.done.min(self.total), self.total);
+        let width = 20;
+        let fill = (done * width).checked_div(total).unwrap_or(width);
+        let bar = "#".repeat(fill) + &".".repeat(width - fill);
+        let mut s = format!("{} [{bar}] {done}/{total} {}", self.label, self.unit);
+        let secs = elapsed.as_secs_f64();
+        if elapsed >= MIN_MEASURED && done > 0 {
+            let rate = done as f64 / secs;
+            let one = self.unit.strip_suffix('s').unwrap_or(self.unit);
+            if rate >= 100.0 {
+                s += &format!(", {rate:.0} {}/s", self.unit);
+            } else if rate >= 1.0 {
+                s += &format!(", {rate:.1} {}/s", self.unit);
+            } else {
+                s += &format!(", {:.1} s/{one}", 1.0 / rate);
+            }
+            s += &format!(", {} elapsed", clock(secs));
+            if done < total {
+                s += &format!(", {} left", clock((total - done) as f64 / rate));
+            }
+        } else if done >= total {
+            s += &format!(", {} elapsed", clock(secs));
+        }
+        if !self.info.is_empty() {
+            s += "  ";
+            s += &self.info;
+        }
+        s
+    }
+}
+
+/// `m:ss`, or `h:mm:ss` from an hour.
+fn clock(secs: f64) -> String {
+    let t = secs.max(0.0).round() as u64;
+    let (h, m, s) = (t / 3600, t / 60 % 60, t % 60);
+    if h > 0 {
+        format!("{h}:{m:02}:{s:02}")
+    } else {
+        format!("{m}:{s:02}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(done: usize, total: usize, unit: &'static str) -> Progress {
+        let mut p = Progress::new("lift", total, unit);
+        p.done = done;
+        p
+    }
+
+    #[test]
+    fn rates_have_units_and_wait_for_something_to_measure() {
+        // 5 of 5 windows in 5.5 microseconds: no rate, just the count and the time.
+        let l = at(5, 5, "windows").line(Duration::from_micros(5));
+        assert_eq!(l, "lift [####################] 5/5 windows, 0:00 elapsed");
+        // Half way after 2 s: 50 frames/s, 2 s more.
+        let l = at(100, 200, "frames").line(Duration::from_secs(2));
+        assert!(
+            l.ends_with("100/200 frames, 50.0 frames/s, 0:02 elapsed, 0:02 left"),
+            "{l}"
+        );
+        assert!(l.contains("[##########..........]"), "{l}");
+        // Slow steps read as seconds per step.
+        let l = at(2, 10, "epochs").line(Duration::from_secs(150));
+        assert!(
+            l.ends_with("2/10 epochs, 75.0 s/epoch, 2:30 elapsed, 10:00 left"),
+            "{l}"
+        );
+        assert_eq!(clock(3725.0), "1:02:05");
     }
 }

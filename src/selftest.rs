@@ -935,3 +935,38 @@ fn adamw_cases(c: &mut Ctx) -> Result<()> {
     }
     Ok(())
 }
+
+/// The results as a table: one row per case (kernel, pass, shape, errors,
+/// PASS/FAIL) with the first mismatches under a failed case, and a summary line.
+pub fn table(device: &str, results: &[CaseResult]) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(s, "device: {device}");
+    let _ = writeln!(
+        s,
+        "{:<16} {:<9} {:<52} {:>11} {:>11}  result",
+        "kernel", "pass", "shape", "max abs err", "max rel err"
+    );
+    for r in results {
+        let pass = match r.pass {
+            Pass::Forward => "forward",
+            Pass::Backward => "backward",
+        };
+        let _ = writeln!(
+            s,
+            "{:<16} {:<9} {:<52} {:>11.3e} {:>11.3e}  {}",
+            r.kernel,
+            pass,
+            r.shape,
+            r.max_abs_err,
+            r.max_rel_err,
+            if r.ok { "PASS" } else { "FAIL" }
+        );
+        for m in &r.mismatches {
+            let _ = writeln!(s, "    {m}");
+        }
+    }
+    let failed = results.iter().filter(|r| !r.ok).count();
+    let _ = writeln!(s, "{} passed, {} failed", results.len() - failed, failed);
+    s
+}

@@ -136,7 +136,10 @@ fn motions_synth_and_render_sample() {
         .arg(&ds)
         .args(["--index", "100000", "--out"])
         .arg(&png));
-    assert_eq!(code, 2);
+    assert_eq!(
+        code, 3,
+        "an index the data does not have is an input error: {err}"
+    );
     assert!(err.contains("out of range"), "{err}");
 }
 
@@ -146,13 +149,13 @@ fn bad_input_gets_a_message_not_a_panic() {
     let empty = d.join("empty.bvh");
     std::fs::write(&empty, "").unwrap();
     let (code, _, err) = run(bin().arg("motions").arg(&empty));
-    assert_eq!(code, 2);
+    assert_eq!(code, 3);
     assert!(
         err.contains("empty.bvh") && err.contains("empty file") && !err.contains("panicked"),
         "{err}"
     );
     let (code, _, err) = run(bin().args(["inspect", "--weights", "/nonexistent/w.safetensors"]));
-    assert_eq!(code, 2);
+    assert_eq!(code, 3);
     assert!(err.contains("/nonexistent/w.safetensors"), "{err}");
     let (code, _, err) = run(bin()
         .arg("synth")
@@ -184,4 +187,246 @@ fn demo_writes_poses_angles_and_a_gif() {
     assert_eq!(v["units"]["position"], "m");
     let gif = std::fs::read(d.join("poses.gif")).unwrap();
     assert_eq!(&gif[..3], b"GIF");
+}
+
+#[test]
+fn help_lists_commands_in_order_of_use_and_the_exit_statuses() {
+    let (code, out, err) = run(bin().arg("--help"));
+    assert_eq!(code, 0, "{err}");
+    let order = [
+        "demo",
+        "infer",
+        "batch",
+        "compare-triangulation",
+        "motions",
+        "synth",
+        "render-sample",
+        "train",
+        "eval",
+        "experiments",
+        "init",
+        "inspect",
+        "forward",
+        "selftest",
+        "devices",
+    ];
+    let at: Vec<usize> = order
+        .iter()
+        .map(|c| {
+            out.find(&format!("\n  {c} "))
+                .unwrap_or_else(|| panic!("{c} missing from --help:\n{out}"))
+        })
+        .collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "order: {at:?}\n{out}");
+    assert!(
+        out.contains("2 usage error") && out.contains("3 input or data error"),
+        "{out}"
+    );
+}
+
+#[test]
+fn choices_are_listed_by_help_and_refused_at_parse_time() {
+    for (cmd, listed) in [
+        (
+            "eval",
+            &[
+                "ordered",
+                "random",
+                "triangulation",
+                "mpl-sg",
+                "test",
+                "val",
+            ][..],
+        ),
+        (
+            "train",
+            &[
+                "dstformer",
+                "sta-tfm",
+                "mpl",
+                "mb-lite",
+                "openmpl",
+                "f32",
+                "mixed",
+            ][..],
+        ),
+        (
+            "infer",
+            &["pose2sim", "h36m", "trc", "openpose", "body25b"][..],
+        ),
+        ("render-sample", &["train", "val", "test"][..]),
+    ] {
+        let (code, out, err) = run(bin().args([cmd, "--help"]));
+        assert_eq!(code, 0, "{err}");
+        for v in listed {
+            assert!(out.contains(v), "{cmd} --help does not list {v}:\n{out}");
+        }
+    }
+    for (args, needle) in [
+        (
+            &["eval", "--data", "d", "--drop", "sideways"][..],
+            "ordered",
+        ),
+        (
+            &["eval", "--data", "d", "--baselines", "triangulation,oracle"][..],
+            "mpl-sg",
+        ),
+        (&["eval", "--data", "d", "--split", "tset"][..], "test"),
+        (
+            &["train", "--data", "d", "--out", "o", "--arch", "resnet"][..],
+            "sta-tfm",
+        ),
+        (
+            &["train", "--data", "d", "--out", "o", "--precision", "f8"][..],
+            "mixed",
+        ),
+        (
+            &["train", "--data", "d", "--out", "o", "--epochs", "0"][..],
+            "--epochs",
+        ),
+        (
+            &["init", "--arch", "mpl", "--preset", "huge", "--out", "o"][..],
+            "openmpl",
+        ),
+        (
+            &["infer", "--view", "v", "--out", "o.trc", "--height", "17"][..],
+            "metres",
+        ),
+        (
+            &[
+                "infer",
+                "--view",
+                "v",
+                "--out",
+                "o.trc",
+                "--markers",
+                "opensim",
+            ][..],
+            "pose2sim",
+        ),
+        (
+            &["synth", "x", "--out", "o", "--units", "furlong"][..],
+            "cmu",
+        ),
+        (&["selftest", "--no-such-flag"][..], "--no-such-flag"),
+    ] {
+        let (code, _, err) = run(bin().args(args));
+        assert_eq!(code, 2, "{args:?} is a usage error: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn exit_statuses_tell_usage_input_and_failed_trials_apart() {
+    let d = tmp("exit");
+    // Input: a view that does not exist (the message names it), a batch file that does not parse.
+    let missing = d.join("no-such-view");
+    let (code, _, err) = run(bin()
+        .args(["infer", "--view"])
+        .arg(&missing)
+        .arg("--out")
+        .arg(d.join("p.json")));
+    assert_eq!(code, 3, "{err}");
+    assert!(err.contains("no-such-view"), "{err}");
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, "[[trial]]\nviews = [\"a\"]\nhieght = 1.8\n").unwrap();
+    let (code, _, err) = run(bin().arg("batch").arg(&bad));
+    assert_eq!(code, 3, "{err}");
+    assert!(err.contains("bad.toml") && err.contains("hieght"), "{err}");
+}
+
+#[test]
+fn batch_runs_every_trial_and_reports_the_failed_one() {
+    let d = tmp("batch");
+    let w = d.join("m.safetensors");
+    sta_tfm::model::LoadedModel::init("sta-tfm", "tiny", &sta_tfm::Device::Cpu, 1)
+        .unwrap()
+        .save(&w, &Default::default())
+        .unwrap();
+    // Two CSV views of 30 frames of a still person.
+    let mut views = Vec::new();
+    for v in 0..2 {
+        let mut s = String::from("frame");
+        for nm in sta_tfm::data::skeleton::H36M_NAMES {
+            s.push_str(&format!(",{nm}_x,{nm}_y,{nm}_c"));
+        }
+        s.push('\n');
+        for t in 0..30 {
+            s.push_str(&t.to_string());
+            for j in 0..17 {
+                let (x, y) = (
+                    400.0 + 9.0 * j as f32 + v as f32,
+                    200.0 + 23.0 * ((j * 7) % 17) as f32,
+                );
+                s.push_str(&format!(",{x},{y},0.9"));
+            }
+            s.push('\n');
+        }
+        let p = d.join(format!("cam{v}.csv"));
+        std::fs::write(&p, s).unwrap();
+        views.push(p);
+    }
+    let cfg = d.join("trials.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+weights = "m.safetensors"
+[defaults]
+fps = 30
+height = 1.8
+[[trial]]
+name = "good"
+views = ["cam0.csv", "cam1.csv"]
+angles = true
+[[trial]]
+name = "broken"
+views = ["cam0.csv", "gone.csv"]
+[[trial]]
+name = "json"
+views = ["cam1.csv", "cam0.csv"]
+output = "p.json"
+"#,
+    )
+    .unwrap();
+    let (code, out, err) = run(bin().arg("batch").arg(&cfg));
+    // One trial failed, so the batch did; the others still ran.
+    assert_eq!(code, 1, "{out}{err}");
+    let rows: Vec<&str> = out.lines().collect();
+    assert!(
+        rows[0].starts_with("trial") && rows[0].contains("status"),
+        "{out}"
+    );
+    let row = |name: &str| {
+        *rows
+            .iter()
+            .find(|r| r.starts_with(name))
+            .unwrap_or_else(|| panic!("{name}: {out}"))
+    };
+    assert!(
+        row("good").contains(" 30 ") && row("good").contains("ok"),
+        "{out}"
+    );
+    assert!(row("json").contains("ok"), "{out}");
+    assert!(row("broken").contains("FAILED"), "{out}");
+    assert!(
+        out.contains("broken: ") && out.contains("gone.csv"),
+        "the error is named: {out}"
+    );
+    assert!(out.contains("2 of 3 trials lifted, 1 failed"), "{out}");
+    let base = d.join("trials-out");
+    assert!(base.join("good/poses.trc").is_file() && base.join("good/poses.mot").is_file());
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("json/p.json")).unwrap()).unwrap();
+    assert_eq!(v["frames"].as_array().unwrap().len(), 30);
+    assert!(!base.join("broken").join("poses.trc").exists());
+    let summary = std::fs::read_to_string(base.join("summary.txt")).unwrap();
+    assert!(
+        summary.contains("FAILED") && summary.contains("good"),
+        "{summary}"
+    );
+    // The trials' progress lines are on stderr, one per trial.
+    assert!(
+        err.contains("[1/3] good") && err.contains("[2/3] broken: failed"),
+        "{err}"
+    );
 }

@@ -432,7 +432,7 @@ fn synth_and_eval_refuse_flags_that_ask_for_too_much() {
     let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
     let out = std::env::temp_dir().join(format!("sta-synth-flags-{}", std::process::id()));
     for (flag, value, needle) in [
-        ("--rate", "1000000", "rig fps"),
+        ("--rate", "1000000", "--rate"),
         ("--views", "100000", "views"),
         ("--window", "1000000", "window"),
     ] {
@@ -477,5 +477,5 @@ fn synth_and_eval_refuse_flags_that_ask_for_too_much() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("--noise NaN"), "{err}");
+    assert!(err.contains("--noise") && err.contains("NaN"), "{err}");
 }

@@ -473,7 +473,7 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
     let req = EvalRequest {
         weights: Some(weights),
         mpl_weights: None,
-        baselines: vec!["triangulation".into()],
+        baselines: vec![sta_tfm::eval::run::Baseline::Triangulation],
         condition: Condition::default(),
         split: sta_tfm::data::dataset::Split::Test,
     };
@@ -504,14 +504,8 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
         .unwrap();
     assert_eq!(d.info().width, 200 * 3);
     assert!(d.info().height > 400);
-    let bad = EvalRequest {
-        baselines: vec!["oracle".into()],
-        ..req
-    };
-    assert!(evaluate_with(&ds, &bad, &Device::Cpu, None)
-        .unwrap_err()
-        .to_string()
-        .contains("unknown baseline"));
+    // Unknown baselines cannot be asked for: `Baseline` is a type, and `--baselines oracle`
+    // is refused by the parser (tests/cli.rs).
 }
 
 #[test]

@@ -323,7 +323,7 @@ fn the_frame_rate_is_validated_and_a_default_is_announced() {
     for bad in ["0", "-30", "nan", "inf"] {
         let flag = format!("--fps={bad}");
         let (code, out, err) = infer(&[&flag], "bad.json");
-        assert_ne!(code, 0, "--fps {bad} was accepted: {out}");
+        assert_eq!(code, 2, "--fps {bad}: a usage error: {out}");
         assert!(
             err.contains("--fps") && err.contains("positive"),
             "--fps {bad}: {err}"

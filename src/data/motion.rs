@@ -80,6 +80,13 @@ impl Units {
     }
 }
 
+impl std::str::FromStr for Units {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Units> {
+        Units::parse(s)
+    }
+}
+
 /// How clips are read.
 #[derive(Clone, Debug)]
 pub struct LoadOptions {

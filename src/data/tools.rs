@@ -113,7 +113,7 @@ pub fn synth(
                 .join(", ")
         )));
     }
-    let mut p = Progress::new("synth", clips.len());
+    let mut p = Progress::new("synth", clips.len(), "clips");
     dataset::write(out, &clips, rig, split, &mut |d, _| p.set(d))
 }
 

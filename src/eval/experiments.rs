@@ -5,7 +5,7 @@
 
 use crate::data::dataset::{Dataset, Split};
 use crate::error::{Error, Result};
-use crate::eval::run::{self, Condition, Drop, EvalRequest, Row};
+use crate::eval::run::{self, Baseline, Condition, Drop, EvalRequest, Row};
 use crate::tensor::Device;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -40,13 +40,13 @@ impl Grid<'_> {
         &self,
         weights: Option<&Path>,
         mpl: Option<&Path>,
-        baselines: &[&str],
+        baselines: &[Baseline],
         cond: Condition,
     ) -> Result<Vec<Row>> {
-        let baselines: Vec<String> = baselines
+        let baselines: Vec<Baseline> = baselines
             .iter()
-            .filter(|b| !b.starts_with("mpl") || mpl.is_some())
-            .map(|s| s.to_string())
+            .copied()
+            .filter(|&b| b == Baseline::Triangulation || mpl.is_some())
             .collect();
         let condition = Condition {
             max_windows: Some(self.max_windows),
@@ -122,7 +122,12 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
             };
             cams.push((
                 format!("{v} cams, {drop:?}"),
-                grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?,
+                grid.eval(
+                    sta.as_deref(),
+                    mpl.as_deref(),
+                    &[Baseline::Mpl, Baseline::Triangulation],
+                    c,
+                )?,
             ));
             eprintln!("cameras: {v} {drop:?} done");
         }
@@ -141,7 +146,12 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         };
         noise.push((
             format!("noise {}%", n * 100.0),
-            grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?,
+            grid.eval(
+                sta.as_deref(),
+                mpl.as_deref(),
+                &[Baseline::Mpl, Baseline::Triangulation],
+                c,
+            )?,
         ));
     }
     for (a, b) in [(0usize, 1usize), (0, 3), (0, 5)] {
@@ -151,7 +161,12 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         };
         noise.push((
             format!("kp drop {a}-{b}"),
-            grid.eval(sta.as_deref(), mpl.as_deref(), &["mpl", "triangulation"], c)?,
+            grid.eval(
+                sta.as_deref(),
+                mpl.as_deref(),
+                &[Baseline::Mpl, Baseline::Triangulation],
+                c,
+            )?,
         ));
     }
     eprintln!("noise done");
@@ -200,7 +215,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
     let main = grid.eval(
         sta.as_deref(),
         mpl.as_deref(),
-        &["mpl", "mpl-sg", "triangulation"],
+        &[Baseline::Mpl, Baseline::MplSg, Baseline::Triangulation],
         Condition::default(),
     )?;
     section(

@@ -16,7 +16,9 @@ use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 
 /// Which cameras are removed when fewer than all are kept.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Drop {
     /// Keep views 0..N (the same cameras everywhere).
@@ -226,12 +228,23 @@ pub fn table(rows: &[Row]) -> String {
     out
 }
 
+/// A method compared with the model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Baseline {
+    /// DLT triangulation with the rig's true cameras (which STA-TFM does not need).
+    Triangulation,
+    /// The MPL baseline (needs its weights).
+    Mpl,
+    /// MPL smoothed by a Savitzky-Golay filter chosen on the validation split.
+    MplSg,
+}
+
 /// What `sta-tfm eval` was asked for.
 #[derive(Clone, Debug)]
 pub struct EvalRequest {
     pub weights: Option<PathBuf>,
     pub mpl_weights: Option<PathBuf>,
-    pub baselines: Vec<String>,
+    pub baselines: Vec<Baseline>,
     pub condition: Condition,
     pub split: Split,
 }
@@ -239,7 +252,7 @@ pub struct EvalRequest {
 /// Evaluate the requested methods under the condition.
 ///
 /// # Errors
-/// On unknown baselines, missing MPL weights, or model/data errors.
+/// On missing MPL weights, or model/data errors.
 pub fn evaluate(
     ds: &Dataset,
     req: &EvalRequest,
@@ -261,13 +274,6 @@ pub fn evaluate_with(
     device: &crate::tensor::Device,
     render: Option<&Path>,
 ) -> Result<Vec<Row>> {
-    for b in &req.baselines {
-        if !["triangulation", "mpl", "mpl-sg"].contains(&b.as_str()) {
-            return Err(Error::Invalid(format!(
-                "unknown baseline {b:?} (triangulation, mpl, mpl-sg)"
-            )));
-        }
-    }
     let (cfg, ws) = windows(ds, req.split, &req.condition)?;
     let refs: Vec<&Window> = ws.iter().collect();
     let (views, frames) = (cfg.views, cfg.window);
@@ -293,8 +299,8 @@ pub fn evaluate_with(
             shown.push((name, preds));
         }
     }
-    let wants = |b: &str| req.baselines.iter().any(|x| x == b);
-    if wants("mpl") || wants("mpl-sg") {
+    let wants = |b: Baseline| req.baselines.contains(&b);
+    if wants(Baseline::Mpl) || wants(Baseline::MplSg) {
         let p = req.mpl_weights.as_ref().ok_or_else(|| Error::Invalid("the mpl baselines need --mpl-weights FILE (train one with `sta-tfm train --arch mpl`)".into()))?;
         let m = LoadedModel::load(p, device)?;
         if m.arch() != MplConfig::ARCH {
@@ -305,14 +311,14 @@ pub fn evaluate_with(
             )));
         }
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
-        if wants("mpl") {
+        if wants(Baseline::Mpl) {
             rows.push(Row {
                 model: "mpl".into(),
                 views: req.condition.views,
                 summary: score(&refs, &preds),
             });
         }
-        if wants("mpl-sg") {
+        if wants(Baseline::MplSg) {
             let val = ds.load(Split::Val)?;
             let vr: Vec<&Window> = val.iter().take(200).collect();
             let (w, order, _) = choose_savgol(&m, &vr, views, frames)?;
@@ -326,11 +332,11 @@ pub fn evaluate_with(
                 shown.push(("mpl-sg".into(), smoothed));
             }
         }
-        if render.is_some() && wants("mpl") {
+        if render.is_some() && wants(Baseline::Mpl) {
             shown.push(("mpl".into(), preds));
         }
     }
-    if wants("triangulation") {
+    if wants(Baseline::Triangulation) {
         let tri = triangulate_all(&refs, views, frames);
         rows.push(Row {
             model: "triangulation".into(),

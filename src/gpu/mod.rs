@@ -10,9 +10,11 @@
 //! is correct because staged writes land before the submission that uses them.
 
 mod buffer;
+mod quiet;
 pub mod shaders;
 
 pub use buffer::GpuBuffer;
+pub use quiet::{set_verbose, verbose};
 pub use shaders::Kernel;
 
 use crate::error::{Error, Result};
@@ -40,14 +42,16 @@ pub enum DeviceRequest {
 
 /// One line per adapter wgpu can see, for error messages and `selftest`.
 pub fn list_adapters() -> Vec<String> {
-    let instance = new_instance();
-    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
-        .into_iter()
-        .map(|a| {
-            let i = a.get_info();
-            format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend)
-        })
-        .collect()
+    quiet::quietly(|| {
+        let instance = new_instance();
+        pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+    })
+    .into_iter()
+    .map(|a| {
+        let i = a.get_info();
+        format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend)
+    })
+    .collect()
 }
 
 fn new_instance() -> wgpu::Instance {
@@ -142,6 +146,10 @@ impl Gpu {
     /// When no adapter matches or the device cannot be created; the message
     /// lists the adapters that were found.
     pub fn new(request: &DeviceRequest) -> Result<Gpu> {
+        quiet::quietly(|| Self::open(request))
+    }
+
+    fn open(request: &DeviceRequest) -> Result<Gpu> {
         let instance = new_instance();
         let mut adapters = pollster::block_on(instance.enumerate_adapters(
             wgpu::Backends::VULKAN | wgpu::Backends::METAL | wgpu::Backends::DX12,
@@ -247,7 +255,7 @@ impl Gpu {
     /// When switching on and the adapter lacks `SHADER_F16`.
     pub fn set_mixed_precision(&self, on: bool) -> crate::error::Result<()> {
         if on && !self.has_f16() {
-            return Err(crate::error::Error::Gpu(format!("{}: mixed precision needs the SHADER_F16 feature, which this adapter lacks; use f32", self.info.name)));
+            return Err(crate::error::Error::Invalid(format!("{}: mixed precision needs the SHADER_F16 feature, which this adapter lacks; use --precision f32", self.info.name)));
         }
         self.mixed_precision
             .store(on, std::sync::atomic::Ordering::Relaxed);

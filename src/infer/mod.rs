@@ -2,6 +2,7 @@
 //! pictures out, without calibration; plus the embedding API (`lift::Model`).
 
 pub mod angles;
+pub mod batch;
 pub mod compare;
 pub mod lift;
 pub mod output;
@@ -59,11 +60,45 @@ impl InferRequest {
     }
 }
 
-/// Read the views, lift, write the outputs; returns a report for the user.
+/// What one `infer` run did.
+#[derive(Clone, Debug, Default)]
+pub struct InferReport {
+    /// Frames lifted (the longest view's).
+    pub frames: usize,
+    /// Views read.
+    pub views: usize,
+    /// Files written: the pose file first (then the `.mot`, then the picture).
+    pub files: Vec<PathBuf>,
+    /// What the user should know about the result (each once, not in `text`).
+    pub warnings: Vec<String>,
+    /// The report's lines: the views, the scaling, what was written.
+    pub text: String,
+}
+
+impl std::fmt::Display for InferReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+/// Load the model `req` names (or the shipped one), then [`run_with`] it.
 ///
 /// # Errors
 /// On unreadable input, a missing model, or write failures.
-pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
+pub fn run(req: &InferRequest, device: &Device) -> Result<InferReport> {
+    let model = match &req.weights {
+        Some(w) => Model::load(w, device)?,
+        None => Model::load_default(device)?,
+    };
+    run_with(req, &model)
+}
+
+/// Read the views, lift with `model` (`req.weights` is not looked at), write
+/// the outputs; returns a report for the user.
+///
+/// # Errors
+/// On unreadable input or write failures.
+pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
     let out_fmt = output::OutFormat::choose(req.out_format, &req.out)?;
     if let Some(h) = req.height {
         if !output::HEIGHT_RANGE_M.contains(&h) {
@@ -77,11 +112,8 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     // The readers carry no frame rate yet: --fps or the default.
     let (fps, fps_note) = output::choose_fps(req.fps, None)?;
     req.filter.check(fps)?;
-    let model = match &req.weights {
-        Some(w) => Model::load(w, device)?,
-        None => Model::load_default(device)?,
-    };
     let mut report = String::new();
+    let mut warnings = Vec::new();
     // Views are opened, not loaded: OpenPose folders and CSV files are read
     // frame by frame as the windows need them.
     let mut streams = Vec::new();
@@ -99,8 +131,7 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             let _ = writeln!(report, "  {n}");
         }
         for w in &s.warnings {
-            let _ = writeln!(report, "  warning: {w}");
-            eprintln!("warning: {w}");
+            warnings.push(format!("view {}: {w}", i + 1));
         }
         streams.push(s);
     }
@@ -131,7 +162,7 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let mut bounds = render::ViewBounds::new(streams.len());
     let mut inputs: std::collections::BTreeMap<usize, Vec<lift::Frame2d>> = Default::default();
     let mut with_person = vec![0usize; streams.len()];
-    let mut prog: Option<crate::progress::Progress> = None;
+    let mut prog = crate::progress::Progress::new("lift", plan.frames, "frames");
     let is_shown = |t: usize| {
         shown
             .as_ref()
@@ -143,10 +174,7 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         .collect();
     let done = model.lift_sources(
         &mut refs,
-        &mut |d, t| {
-            prog.get_or_insert_with(|| crate::progress::Progress::new("lift", t))
-                .set(d)
-        },
+        &mut |_, _| {},
         &mut |t, frame| {
             for (c, f) in with_person.iter_mut().zip(frame) {
                 *c += f.is_some() as usize;
@@ -158,7 +186,10 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
                 }
             }
         },
-        &mut |f| writer.push(f),
+        &mut |f| {
+            prog.set(f.index + 1);
+            writer.push(f)
+        },
     )?;
     let mut summary = writer.finish()?;
     let scale = summary.scale;
@@ -175,13 +206,10 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             let _ = writeln!(report, "  {} frames had several people; the main subject was followed (largest, most confident, then nearest)", s.multi_person_frames());
         }
     }
-    let mut warnings = done.warnings.clone();
+    warnings.extend(done.warnings.iter().cloned());
     warnings.extend(fps_note);
     if req.height.is_none() {
         warnings.push(format!("no --height given: poses are scaled for a subject {height} m tall (pass --height with the subject's height in metres)"));
-    }
-    for w in &warnings {
-        let _ = writeln!(report, "warning: {w}");
     }
     let lifted = summary.frames - summary.missing - summary.interpolated;
     let median_over = if lifted <= output::HEIGHT_FRAMES {
@@ -220,7 +248,8 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             req.filter
         );
     }
-    for f in &summary.files {
+    let mut files = summary.files.clone();
+    for f in &files {
         let _ = writeln!(report, "wrote {}", f.display());
     }
     if let (Some(r), Some((_, step))) = (&req.render, &shown) {
@@ -233,8 +262,15 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             .collect();
         render::render_frames(r, &bounds, &kept, fps, *step)?;
         let _ = writeln!(report, "wrote {}", r.display());
+        files.push(r.clone());
     }
-    Ok(report)
+    Ok(InferReport {
+        frames: plan.frames,
+        views: streams.len(),
+        files,
+        warnings,
+        text: report,
+    })
 }
 
 /// The bundled real sample (Pose2Sim's 4-camera OpenPose demo), found beside the sources.
@@ -247,7 +283,7 @@ pub fn demo_data() -> Option<PathBuf> {
 ///
 /// # Errors
 /// As [`run`], or when the bundled data is missing.
-pub fn demo(out: &Path, device: &Device) -> Result<String> {
+pub fn demo(out: &Path, device: &Device) -> Result<InferReport> {
     let data = demo_data().ok_or_else(|| {
         Error::Invalid(
             "the bundled sample (examples/data/pose2sim) is not beside the sources".into(),
@@ -271,7 +307,7 @@ pub fn demo(out: &Path, device: &Device) -> Result<String> {
         )
     };
     let mut r = run(&req, device)?;
-    let _ = writeln!(r, "demo outputs in {}: poses.json (3D poses in metres for a 1.7 m subject, with joint angles), poses.gif", out.display());
+    let _ = writeln!(r.text, "demo outputs in {}: poses.json (3D poses in metres for a 1.7 m subject, with joint angles), poses.gif", out.display());
     Ok(r)
 }
 

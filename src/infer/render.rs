@@ -153,7 +153,7 @@ pub fn render_frames(
                 enc.set_repeat(gif::Repeat::Infinite)
                     .map_err(|e| Error::Invalid(format!("gif: {e}")))?;
                 let delay = ((100.0 * step as f64 / fps).round() as u16).max(2);
-                let mut p = Progress::new("render", shown.len());
+                let mut p = Progress::new("render", shown.len(), "frames");
                 for (k, (f, input)) in shown.iter().enumerate() {
                     let c = frame_canvas(input, &bounds, f, extent);
                     let rgb: Vec<u8> = c.px.iter().flatten().copied().collect();

@@ -113,3 +113,29 @@ pub fn require_default_weights() -> Result<PathBuf> {
         ))
     })
 }
+
+/// `--arch` for clap: the registered names, listed by `--help`, anything else refused at parse time.
+pub fn arch_parser() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(MODELS.iter().map(|r| r.arch))
+}
+
+/// `--preset` for clap: every registered model's presets (which of them an
+/// arch has is checked when the model is built; [`preset_help`] says it).
+pub fn preset_parser() -> clap::builder::PossibleValuesParser {
+    let mut names: Vec<&'static str> = Vec::new();
+    for p in MODELS.iter().flat_map(|r| r.presets) {
+        if !names.contains(p) {
+            names.push(p);
+        }
+    }
+    clap::builder::PossibleValuesParser::new(names)
+}
+
+/// The presets of each model, for `--preset`'s help: `dstformer: mb-lite, mb, ...; sta-tfm: ...`.
+pub fn preset_help() -> String {
+    let per_arch: Vec<String> = MODELS
+        .iter()
+        .map(|r| format!("{}: {}", r.arch, r.presets.join(", ")))
+        .collect();
+    format!("Model size preset ({})", per_arch.join("; "))
+}

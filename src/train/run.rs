@@ -68,28 +68,25 @@ pub struct TrainConfig {
 }
 
 /// Arithmetic of the training run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
 pub enum Precision {
     /// f32 everywhere (the default; the only choice on the CPU backend and on adapters without f16).
     #[default]
     F32,
     /// f16 products in every matmul (matmul_f16.wgsl) with f32 accumulation,
     /// f32 master weights, optimizer state and other kernels, and dynamic loss scaling.
+    #[value(alias = "f16")]
     Mixed,
-}
-
-impl Precision {
-    /// From `f32` or `mixed`.
-    ///
-    /// # Errors
-    /// For anything else.
-    pub fn parse(s: &str) -> Result<Precision> {
-        match s {
-            "f32" => Ok(Precision::F32),
-            "mixed" | "f16" => Ok(Precision::Mixed),
-            o => Err(Error::Invalid(format!("precision {o:?}: f32 or mixed"))),
-        }
-    }
 }
 
 /// Good steps after which the loss scale doubles.
@@ -297,7 +294,11 @@ pub fn build_rep_cache(
         return Ok(None);
     }
     let dev = m.device();
-    let mut prog = Progress::new(&format!("backbone cache ({what}, {gib:.2} GiB)"), ws.len());
+    let mut prog = Progress::new(
+        &format!("backbone cache ({what}, {gib:.2} GiB)"),
+        ws.len(),
+        "windows",
+    );
     let mut out = Vec::with_capacity(ws.len());
     for chunk in ws.chunks(batch_size.max(1)) {
         let input = Input::from_windows(chunk, views, frames);
@@ -613,6 +614,7 @@ pub fn train(
         let mut prog = Progress::new(
             &format!("epoch {}/{}", epoch + 1, cfg.epochs),
             steps_per_epoch as usize,
+            "steps",
         );
         let (mut loss_sum, mut seen) = (0.0f64, 0usize);
         for (k, idx) in order.chunks(cfg.batch).enumerate() {
@@ -649,11 +651,7 @@ pub fn train(
             loss_sum += l as f64 * ws.len() as f64;
             seen += ws.len();
             let _ = writeln!(steps_csv, "{},{},{l},{}", opt.step, epoch + 1, opt.cfg.lr);
-            prog.info = format!(
-                "loss {:.4} ({:.1} windows/s)",
-                loss_sum / seen as f64,
-                seen as f64 / t0.elapsed().as_secs_f64()
-            );
+            prog.info = format!("loss {:.4}", loss_sum / seen as f64);
             if mixed {
                 let _ = write!(
                     prog.info,

@@ -1,0 +1,416 @@
+//! Data, training and evaluation: `motions`, `synth`, `render-sample`,
+//! `train`, `eval`, `experiments`.
+
+use super::{at_least, count_range, non_negative, positive, probability, DeviceArgs, Report};
+use crate::data::dataset::{Dataset, Split, SplitConfig};
+use crate::data::motion::{self, JointMap, LoadOptions, Units};
+use crate::data::rig::{self, RigConfig};
+use crate::error::Result;
+use crate::eval::run::{self as ev, Baseline, Condition, Drop, EvalRequest};
+use crate::model::registry;
+use crate::train::run::{train, Precision, TrainConfig};
+use clap::Args;
+use std::fmt::Write;
+use std::path::PathBuf;
+
+/// A frame rate: finite, in (0, [`motion::MAX_FPS`]].
+fn frame_rate(s: &str) -> std::result::Result<f64, String> {
+    let f: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    motion::check_fps("frame rate", f).map_err(|e| e.to_string())
+}
+
+fn positive_f32(s: &str) -> std::result::Result<f32, String> {
+    positive(s).map(|v| v as f32)
+}
+
+fn non_negative_f32(s: &str) -> std::result::Result<f32, String> {
+    non_negative(s).map(|v| v as f32)
+}
+
+/// How motion files are read.
+#[derive(Args, Clone, Debug)]
+pub struct LoadArgs {
+    /// Frame rate of files that store none (AMC) or to override a header; AMC defaults to CMU's 120 Hz.
+    #[arg(long, value_name = "HZ", value_parser = frame_rate)]
+    pub fps: Option<f64>,
+    /// The .asf skeleton of .amc files (default: the .asf beside them with the longest matching name).
+    #[arg(long)]
+    pub asf: Option<PathBuf>,
+    /// A JSON joint map from the 17 H36M names to the file's joint names.
+    #[arg(long)]
+    pub mapping: Option<PathBuf>,
+    /// Units of the file's positions: auto (guessed from the standing height), m, cm, mm, inch,
+    /// cmu (CMU/Acclaim: 1/0.45 inch), or a number of metres per file unit.
+    #[arg(long, default_value = "auto", value_name = "UNITS")]
+    pub units: Units,
+}
+
+impl LoadArgs {
+    fn options(&self) -> Result<LoadOptions> {
+        Ok(LoadOptions {
+            fps: self.fps,
+            asf: self.asf.clone(),
+            mapping: self.mapping.as_deref().map(JointMap::read).transpose()?,
+            units: self.units,
+            ..Default::default()
+        })
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct MotionsArgs {
+    /// Motion files (.bvh, .amc, DeepMimic .txt, .csv, .safetensors) or folders (searched recursively for .bvh, .amc, .txt).
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    #[command(flatten)]
+    pub load: LoadArgs,
+}
+
+impl MotionsArgs {
+    /// # Errors
+    /// When a file cannot be read or mapped.
+    pub fn run(self) -> Result<Report> {
+        let clips = motion::load_paths(&self.paths, &self.load.options()?)?;
+        Ok(crate::data::tools::summary(&clips).into())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Motion files (.bvh, .amc, DeepMimic .txt, .csv, .safetensors) or folders (searched recursively for .bvh, .amc, .txt).
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// The dataset folder to write (manifest and shards).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub load: LoadArgs,
+    /// Cameras of the rig, placed around the subject.
+    #[arg(long, default_value_t = 4, value_parser = at_least(1).range(1..=rig::MAX_VIEWS as u64))]
+    pub views: usize,
+    /// Frames per training window.
+    #[arg(long, default_value_t = 36, value_parser = at_least(2).range(2..=rig::MAX_WINDOW as u64))]
+    pub window: usize,
+    /// Frames between the starts of consecutive windows.
+    #[arg(long, default_value_t = 12, value_parser = at_least(1))]
+    pub stride: usize,
+    /// Frame rate clips are resampled to.
+    #[arg(long, default_value_t = 30.0, value_name = "HZ", value_parser = frame_rate)]
+    pub rate: f64,
+    /// Seed of the cameras, noise and dropout, and of the split.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// 2D noise, a fraction of the body height in pixels (0.01 = 1%).
+    #[arg(long, default_value_t = 0.01, value_parser = probability)]
+    pub noise: f64,
+    /// Keypoints dropped per view and frame, MIN-MAX.
+    #[arg(long, default_value = "0-1", value_name = "MIN-MAX", value_parser = count_range)]
+    pub kp_drop: (usize, usize),
+    /// Probability that a view is dropped from a window.
+    #[arg(long, default_value_t = 0.25, value_parser = probability)]
+    pub view_drop: f64,
+    /// Probability that a view is missing in a single frame (detector flicker).
+    #[arg(long, default_value_t = 0.01, value_parser = probability)]
+    pub flicker: f64,
+    /// Split by subject (clip name before `_`) instead of by clip.
+    #[arg(long)]
+    pub split_by_subject: bool,
+}
+
+impl SynthArgs {
+    /// # Errors
+    /// When a clip cannot be read, the rig's limits are exceeded or the dataset cannot be written.
+    pub fn run(self) -> Result<Report> {
+        let rig = RigConfig {
+            views: self.views,
+            window: self.window,
+            stride: self.stride,
+            fps: self.rate,
+            seed: self.seed,
+            noise: self.noise,
+            kp_drop: self.kp_drop,
+            view_drop: self.view_drop,
+            flicker: self.flicker,
+            ..Default::default()
+        };
+        rig.validate()?;
+        let split = SplitConfig {
+            by_subject: self.split_by_subject,
+            seed: self.seed,
+            ..Default::default()
+        };
+        let m =
+            crate::data::tools::synth(&self.paths, &self.load.options()?, &rig, &split, &self.out)?;
+        let mut text = String::new();
+        for (s, n) in &m.windows {
+            let _ = writeln!(
+                text,
+                "{:>5}: {n} windows of {} frames x {} views",
+                s.name(),
+                self.window,
+                self.views
+            );
+        }
+        let _ = writeln!(
+            text,
+            "wrote {} ({} clips)",
+            self.out.display(),
+            m.clips.len()
+        );
+        Ok(text.into())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct RenderSampleArgs {
+    /// A dataset folder made by `synth`.
+    pub dataset: PathBuf,
+    /// Sample number within the split.
+    #[arg(long, default_value_t = 0)]
+    pub index: usize,
+    /// The part of the dataset.
+    #[arg(long, value_enum, default_value_t = Split::Train)]
+    pub split: Split,
+    /// Frame of the window (default: the middle).
+    #[arg(long)]
+    pub frame: Option<usize>,
+    /// The PNG to write.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+impl RenderSampleArgs {
+    /// # Errors
+    /// When the dataset cannot be read, the index is out of range or the picture cannot be written.
+    pub fn run(self) -> Result<Report> {
+        let ds = Dataset::open(&self.dataset)?;
+        crate::data::tools::render_sample(&ds, self.split, self.index, self.frame, &self.out)?;
+        Ok(format!("wrote {}\n", self.out.display()).into())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// The model: dstformer (monocular backbone pretraining), sta-tfm or mpl.
+    #[arg(long, default_value = "sta-tfm", value_parser = registry::arch_parser())]
+    pub arch: String,
+    #[arg(long, default_value = "small", value_parser = registry::preset_parser(), help = registry::preset_help())]
+    pub preset: String,
+    /// A dataset folder made by `synth`.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output folder: best.safetensors, latest.safetensors, log.jsonl, steps.csv, loss_curve.png.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Passes over the training windows.
+    #[arg(long, default_value_t = 5, value_parser = at_least(1))]
+    pub epochs: usize,
+    /// Windows per optimizer step.
+    #[arg(long, default_value_t = 16, value_parser = at_least(1))]
+    pub batch: usize,
+    /// Peak learning rate (AdamW; cosine decay after warm-up).
+    #[arg(long, default_value_t = 1e-4, value_parser = positive_f32)]
+    pub lr: f32,
+    /// Weight of MPJVE in the loss; 0 gives the MPJPE-only ablation.
+    #[arg(long = "lambda", default_value_t = 1.0, value_parser = non_negative_f32)]
+    pub lambda: f32,
+    /// AdamW's decoupled weight decay.
+    #[arg(long, default_value_t = 0.01, value_parser = non_negative_f32)]
+    pub weight_decay: f32,
+    /// Gradient-norm clipping (0 disables).
+    #[arg(long, default_value_t = 1.0, value_parser = non_negative_f32)]
+    pub clip: f32,
+    /// Seed of the initialisation and of the window order.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// DSTformer weights for STA-TFM's backbone (from `train --arch dstformer` or tools/convert_motionbert.py).
+    #[arg(long)]
+    pub backbone: Option<PathBuf>,
+    /// Fine-tune the backbone instead of freezing it.
+    #[arg(long)]
+    pub finetune_backbone: bool,
+    /// Start from a trained model of the same arch (its config and weights, a fresh optimizer).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Continue from a checkpoint (its configuration is used).
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// Use at most this many training windows.
+    #[arg(long)]
+    pub max_train: Option<usize>,
+    /// Use at most this many validation windows.
+    #[arg(long)]
+    pub max_val: Option<usize>,
+    /// STA-TFM with a frozen backbone: cache the backbone's output for every
+    /// window once when it fits in this many GiB (0: run the backbone every step).
+    #[arg(long, default_value_t = 8.0, value_name = "GIB", value_parser = non_negative)]
+    pub cache_gib: f64,
+    /// The arithmetic of training.
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    pub precision: Precision,
+    /// Mixed precision: the initial loss scale.
+    #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
+    pub loss_scale: f32,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+impl TrainArgs {
+    /// # Errors
+    /// When the dataset or a model file cannot be read, or training fails.
+    pub fn run(self) -> Result<Report> {
+        let dev = self.device.open()?;
+        let ds = Dataset::open(&self.data)?;
+        let cfg = TrainConfig {
+            arch: self.arch,
+            preset: self.preset,
+            epochs: self.epochs,
+            batch: self.batch,
+            lr: self.lr,
+            lambda: self.lambda,
+            weight_decay: self.weight_decay,
+            clip: (self.clip > 0.0).then_some(self.clip),
+            seed: self.seed,
+            backbone: self.backbone,
+            finetune_backbone: self.finetune_backbone,
+            max_train: self.max_train,
+            max_val: self.max_val,
+            cache_backbone_gib: self.cache_gib,
+            precision: self.precision,
+            loss_scale: self.loss_scale,
+            init: self.init,
+            ..Default::default()
+        };
+        eprintln!(
+            "training {} ({}) on {} with {}",
+            cfg.arch,
+            cfg.preset,
+            self.data.display(),
+            dev.name()
+        );
+        let r = train(&cfg, &ds, &self.out, &dev, self.resume.as_deref(), None)?;
+        let mut text = String::new();
+        if let Some(l) = r.log.last() {
+            let _ = writeln!(
+                text,
+                "final: train loss {:.4}, val P-MPJPE {:.1} mm",
+                l.train_loss, l.val_p_mpjpe_mm
+            );
+        }
+        let _ = writeln!(
+            text,
+            "best: {}\nlatest: {}\nlog: {}",
+            r.best.display(),
+            r.latest.display(),
+            self.out.join("log.jsonl").display()
+        );
+        Ok(text.into())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// A trained model (default, without --baselines: the shipped STA-TFM).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// A dataset folder made by `synth`.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Cameras kept (of the rig's).
+    #[arg(long, default_value_t = 4, value_parser = at_least(1))]
+    pub views: usize,
+    /// Which cameras are removed when fewer than the rig's are kept.
+    #[arg(long, value_enum, default_value_t = Drop::Ordered)]
+    pub drop: Drop,
+    /// 2D noise as a fraction of body height (default: the dataset's).
+    #[arg(long, value_parser = probability)]
+    pub noise: Option<f64>,
+    /// Keypoints dropped per view and frame, MIN-MAX (default: the dataset's).
+    #[arg(long, value_name = "MIN-MAX", value_parser = count_range)]
+    pub kp_drop: Option<(usize, usize)>,
+    /// Window length (default: the dataset's).
+    #[arg(long, value_parser = at_least(2))]
+    pub window: Option<usize>,
+    /// Methods to compare with, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub baselines: Vec<Baseline>,
+    /// Weights of the MPL baseline (`train --arch mpl`).
+    #[arg(long)]
+    pub mpl_weights: Option<PathBuf>,
+    /// Evaluate at most this many windows, evenly spaced (default: all).
+    #[arg(long, value_parser = at_least(1))]
+    pub max_windows: Option<usize>,
+    /// The part of the dataset to evaluate on.
+    #[arg(long, value_enum, default_value_t = Split::Test)]
+    pub split: Split,
+    /// Print the table as JSON (mean and std of every metric per method).
+    #[arg(long)]
+    pub json: bool,
+    /// A PNG of a few test windows: ground truth and each method's aligned prediction.
+    #[arg(long)]
+    pub render: Option<PathBuf>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+impl EvalArgs {
+    /// # Errors
+    /// When the dataset or a model cannot be read, or the picture cannot be written.
+    pub fn run(self) -> Result<Report> {
+        let dev = self.device.open()?;
+        let ds = Dataset::open(&self.data)?;
+        let weights = match (self.weights, self.baselines.is_empty()) {
+            (Some(w), _) => Some(w),
+            (None, true) => Some(registry::require_default_weights()?),
+            (None, false) => None,
+        };
+        let condition = Condition {
+            views: self.views,
+            drop: self.drop,
+            noise: self.noise,
+            kp_drop: self.kp_drop,
+            window: self.window,
+            max_windows: self.max_windows,
+            ..Default::default()
+        };
+        let req = EvalRequest {
+            weights,
+            mpl_weights: self.mpl_weights,
+            baselines: self.baselines,
+            condition,
+            split: self.split,
+        };
+        let rows = ev::evaluate_with(&ds, &req, &dev, self.render.as_deref())?;
+        let text = if self.json {
+            serde_json::to_string_pretty(&ev::to_json(&rows)).unwrap_or_default() + "\n"
+        } else {
+            ev::table(&rows)
+        };
+        if let Some(r) = &self.render {
+            eprintln!("wrote {}", r.display());
+        }
+        Ok(text.into())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentsArgs {
+    /// JSON: {"data": DIR, "sta_tfm": W, "sta_tfm_mpjpe_only": W, "mpl": W, "dstformer": W, "windows": {"54": W}}.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Output folder: RESULTS.md, results.json and the plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+impl ExperimentsArgs {
+    /// # Errors
+    /// When the configuration, the data or a model cannot be read.
+    pub fn run(self) -> Result<Report> {
+        let dev = self.device.open()?;
+        let md = crate::eval::experiments::run_grid(&self.config, &self.out, &dev)?;
+        Ok(format!("{md}wrote {}\n", self.out.join("RESULTS.md").display()).into())
+    }
+}
