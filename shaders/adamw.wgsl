@@ -10,6 +10,8 @@
 // Dispatch: one invocation per element, 256 per workgroup, folded over x/y.
 // CPU twin: ops::adamw::cpu::step.
 
+// #include "prelude_index.wgsl"
+
 struct Params {
     n: u32, clip: u32, lr: f32, b1: f32,
     b2: f32, eps: f32, wd: f32, bc1: f32,
@@ -26,7 +28,7 @@ struct Params {
 @compute @workgroup_size(256, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = group_index(wid, nwg) * 256u + lid.x;
     if (i >= p.n) { return; }
     let gs = gsq[0];
     if (p.skip_nonfinite != 0u && (bitcast<u32>(gs) & 0x7f800000u) == 0x7f800000u) { return; }

@@ -4,6 +4,8 @@
 // Dispatch: one invocation per (row, head), 64 per workgroup, folded over x/y.
 // CPU twin: ops::attention::cpu::backward (its delta).
 
+// #include "prelude_index.wgsl"
+
 struct Params { rows: u32, heads: u32, hd: u32, _p: u32, }
 
 @group(0) @binding(0) var<storage, read> o: array<f32>;
@@ -14,7 +16,7 @@ struct Params { rows: u32, heads: u32, hd: u32, _p: u32, }
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let t = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    let t = group_index(wid, nwg) * 64u + lid.x;
     if (t >= p.rows * p.heads) { return; }
     let base = t * p.hd; // (r * heads + h) * hd
     var s = 0.0;

@@ -13,11 +13,9 @@
 // Dispatch: one invocation per (row, head), 64 per workgroup, folded over x/y.
 // CPU twin: ops::attention::cpu::forward.
 
-struct Params {
-    outer: u32, len: u32, inner: u32, heads: u32,
-    hd: u32, qkv_stride: u32, q_off: u32, k_off: u32,
-    v_off: u32, has_mask: u32, scale: f32, _p: u32,
-}
+// #include "prelude_attention.wgsl"
+
+// #include "prelude_index.wgsl"
 
 @group(0) @binding(0) var<storage, read> qkv: array<f32>;
 @group(0) @binding(1) var<storage, read> mask: array<f32>;
@@ -25,12 +23,10 @@ struct Params {
 @group(0) @binding(3) var<storage, read_write> lse: array<f32>;
 @group(0) @binding(4) var<uniform> p: Params;
 
-const CHUNK: u32 = 64u;
-
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let t = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    let t = group_index(wid, nwg) * 64u + lid.x;
     let rows = p.outer * p.len * p.inner;
     if (t >= rows * p.heads) { return; }
     let r = t / p.heads;

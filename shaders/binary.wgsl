@@ -5,6 +5,8 @@
 // Dispatch: one invocation per element of y, 256 per workgroup, folded over x/y.
 // CPU twin: ops::binary::cpu::binary.
 
+// #include "prelude_index.wgsl"
+
 struct Params {
     d: vec4<u32>,
     bs: vec4<u32>,
@@ -19,7 +21,7 @@ struct Params {
 @compute @workgroup_size(256, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = group_index(wid, nwg) * 256u + lid.x;
     if (i >= p.n) { return; }
     let i3 = i % p.d.w;
     let r2 = i / p.d.w;

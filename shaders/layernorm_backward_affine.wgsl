@@ -4,6 +4,8 @@
 // Dispatch: one invocation per channel, 64 per workgroup, folded over x/y.
 // CPU twin: ops::layernorm::cpu::backward (its dgamma, dbeta).
 
+// #include "prelude_index.wgsl"
+
 struct Params { rows: u32, c: u32, _p0: u32, _p1: u32, }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -17,7 +19,7 @@ struct Params { rows: u32, c: u32, _p0: u32, _p1: u32, }
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let c = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    let c = group_index(wid, nwg) * 64u + lid.x;
     if (c >= p.c) { return; }
     var sg = 0.0;
     var sb = 0.0;

@@ -1,4 +1,4 @@
-// matmul: C[b] = alpha * op(A[b]) @ op(B[b]) (+ bias[n]) (+ C[b] when accumulate)
+// matmul: C[b] = op(A[b]) @ op(B[b]) (+ bias[n]) (+ C[b] when accumulate)
 //   op(A): [M, K], op(B): [K, N], C: [batch, M, N], bias: [N]
 //   Transposes and broadcasting are expressed with strides (elements):
 //   A[b, m, k] = a[b * a_bs + m * a_rs + k * a_cs], B[b, k, n] = b[b * b_bs + k * b_rs + n * b_cs].
@@ -11,25 +11,16 @@
 //   no workgroup memory and no barriers (barriers are slow on CPU drivers).
 // CPU twin: ops::matmul::cpu::matmul.
 
-struct Params {
-    m: u32, n: u32, k: u32, batch: u32,
-    a_rs: u32, a_cs: u32, b_rs: u32, b_cs: u32,
-    a_bs: u32, b_bs: u32, c_bs: u32, flags: u32, // flags: 1 = bias, 2 = accumulate
-    alpha: f32, a_off: u32, b_off: u32, c_off: u32, // element offsets inside the bound windows
-}
+// #include "prelude_matmul.wgsl"
 
-@group(0) @binding(0) var<storage, read> a: array<f32>;
-@group(0) @binding(1) var<storage, read> b: array<f32>;
-@group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read_write> c: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+// #include "prelude_index.wgsl"
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
     let tiles_n = (p.n + 31u) / 32u;
     let tiles_m = (p.m + 31u) / 32u;
-    let tile = wid.x + wid.y * nwg.x;
+    let tile = group_index(wid, nwg);
     if (tile >= tiles_n * tiles_m * p.batch) { return; }
     let bt = tile / (tiles_m * tiles_n);
     let rem = tile % (tiles_m * tiles_n);
@@ -60,7 +51,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         for (var j = 0u; j < 4u; j++) {
             let n = n0 + 8u * j;
             if (n >= p.n) { continue; }
-            var v = p.alpha * acc[i][j];
+            var v = acc[i][j];
             if ((p.flags & 1u) != 0u) { v += bias[n]; }
             let ci = p.c_off + bt * p.c_bs + m * p.n + n;
             if ((p.flags & 2u) != 0u) { v += c[ci]; }

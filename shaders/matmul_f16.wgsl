@@ -1,6 +1,6 @@
 // matmul_f16: matmul.wgsl with f16 arithmetic (mixed precision): each operand
 //   element is rounded to f16, each product a*b is computed in f16, and the
-//   products are accumulated in f32; alpha, bias and accumulation stay f32.
+//   products are accumulated in f32; bias and accumulation stay f32.
 //   Same Params, shapes, strides, offsets and outputs as matmul.wgsl:
 //   op(A): [M, K], op(B): [K, N], C: [batch, M, N] (f32 storage), bias: [N].
 //   Needs the adapter's SHADER_F16 feature (`enable f16`).
@@ -10,25 +10,16 @@
 // CPU twin: ops::matmul::cpu::matmul_f16.
 enable f16;
 
-struct Params {
-    m: u32, n: u32, k: u32, batch: u32,
-    a_rs: u32, a_cs: u32, b_rs: u32, b_cs: u32,
-    a_bs: u32, b_bs: u32, c_bs: u32, flags: u32, // flags: 1 = bias, 2 = accumulate
-    alpha: f32, a_off: u32, b_off: u32, c_off: u32,
-}
+// #include "prelude_matmul.wgsl"
 
-@group(0) @binding(0) var<storage, read> a: array<f32>;
-@group(0) @binding(1) var<storage, read> b: array<f32>;
-@group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read_write> c: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+// #include "prelude_index.wgsl"
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
     let tiles_n = (p.n + 31u) / 32u;
     let tiles_m = (p.m + 31u) / 32u;
-    let tile = wid.x + wid.y * nwg.x;
+    let tile = group_index(wid, nwg);
     if (tile >= tiles_n * tiles_m * p.batch) { return; }
     let bt = tile / (tiles_m * tiles_n);
     let rem = tile % (tiles_m * tiles_n);
@@ -57,7 +48,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         for (var j = 0u; j < 4u; j++) {
             let n = n0 + 8u * j;
             if (n >= p.n) { continue; }
-            var v = p.alpha * acc[i][j];
+            var v = acc[i][j];
             if ((p.flags & 1u) != 0u) { v += bias[n]; }
             let ci = p.c_off + bt * p.c_bs + m * p.n + n;
             if ((p.flags & 2u) != 0u) { v += c[ci]; }

@@ -5,6 +5,8 @@
 // Dispatch: one invocation per row, 64 per workgroup, folded over x/y.
 // CPU twin: ops::mix2::cpu::backward.
 
+// #include "prelude_index.wgsl"
+
 struct Params { rows: u32, c: u32, _p0: u32, _p1: u32, }
 
 @group(0) @binding(0) var<storage, read> logits: array<f32>;
@@ -19,7 +21,7 @@ struct Params { rows: u32, c: u32, _p0: u32, _p1: u32, }
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let r = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    let r = group_index(wid, nwg) * 64u + lid.x;
     if (r >= p.rows) { return; }
     let l0 = logits[2u * r];
     let l1 = logits[2u * r + 1u];

@@ -5,6 +5,8 @@
 // Dispatch: one invocation per (frame, joint), 256 per workgroup, folded over x/y.
 // CPU twin: ops::loss::cpu::mpjpe_backward.
 
+// #include "prelude_index.wgsl"
+
 struct Params { frames: u32, joints: u32, inv_norm: f32, _p: u32, }
 
 @group(0) @binding(0) var<storage, read> pred: array<f32>;
@@ -17,7 +19,7 @@ struct Params { frames: u32, joints: u32, inv_norm: f32, _p: u32, }
 @compute @workgroup_size(256, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = group_index(wid, nwg) * 256u + lid.x;
     if (i >= p.frames * p.joints) { return; }
     let f = i / p.joints;
     let e = vec3<f32>(pred[3u * i] - gt[3u * i], pred[3u * i + 1u] - gt[3u * i + 1u],

@@ -5,6 +5,8 @@
 // Dispatch: one invocation per (b, t, j), 256 per workgroup, folded over x/y.
 // CPU twin: ops::loss::cpu::mpjve_backward.
 
+// #include "prelude_index.wgsl"
+
 struct Params { batch: u32, frames: u32, joints: u32, inv_norm: f32, }
 
 @group(0) @binding(0) var<storage, read> pred: array<f32>;
@@ -29,7 +31,7 @@ fn u_vec(b: u32, t: u32, j: u32) -> vec3<f32> {
 @compute @workgroup_size(256, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = group_index(wid, nwg) * 256u + lid.x;
     if (i >= p.batch * p.frames * p.joints) { return; }
     let j = i % p.joints;
     let t = (i / p.joints) % p.frames;

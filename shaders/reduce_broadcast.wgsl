@@ -6,6 +6,8 @@
 // Dispatch: one invocation per element of db, 64 per workgroup, folded over x/y.
 // CPU twin: ops::binary::cpu::reduce_broadcast.
 
+// #include "prelude_index.wgsl"
+
 struct Params {
     d: vec4<u32>,
     e: vec4<u32>,
@@ -19,7 +21,7 @@ struct Params {
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let j = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    let j = group_index(wid, nwg) * 64u + lid.x;
     if (j >= p.n_out) { return; }
     let j3 = j % p.e.w;
     let j2 = (j / p.e.w) % p.e.z;

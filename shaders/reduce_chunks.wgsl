@@ -5,6 +5,8 @@
 // Dispatch: one invocation per chunk, 64 per workgroup, folded over x/y.
 // CPU twin: ops::reduce::cpu::sum / sum_sq.
 
+// #include "prelude_index.wgsl"
+
 struct Params { n: u32, chunk: u32, square: u32, out_off: u32, }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -14,7 +16,7 @@ struct Params { n: u32, chunk: u32, square: u32, out_off: u32, }
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    let i = group_index(wid, nwg) * 64u + lid.x;
     let chunks = (p.n + p.chunk - 1u) / p.chunk;
     if (i >= chunks) { return; }
     let start = i * p.chunk;

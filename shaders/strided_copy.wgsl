@@ -6,6 +6,8 @@
 // Dispatch: one invocation per element of the index space, 256 per workgroup, folded over x/y.
 // CPU twin: ops::copy::cpu::strided_copy.
 
+// #include "prelude_index.wgsl"
+
 struct Params {
     d: array<vec4<u32>, 2>,
     ss: array<vec4<u32>, 2>,
@@ -20,7 +22,7 @@ struct Params {
 @compute @workgroup_size(256, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = group_index(wid, nwg) * 256u + lid.x;
     if (i >= p.n) { return; }
     var rem = i;
     var si = p.src_off;

@@ -7,6 +7,8 @@
 // Dispatch: one invocation per element, 256 per workgroup, folded over x/y.
 // CPU twin: ops::unary::cpu::backward.
 
+// #include "prelude_index.wgsl"
+
 struct Params { n: u32, op: u32, s: f32, _p: u32, }
 
 @group(0) @binding(0) var<storage, read> dy: array<f32>;
@@ -14,24 +16,12 @@ struct Params { n: u32, op: u32, s: f32, _p: u32, }
 @group(0) @binding(2) var<storage, read_write> dx: array<f32>;
 @group(0) @binding(3) var<uniform> p: Params;
 
-fn erfc_pos(z: f32) -> f32 {
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let r = -z * z - 1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 +
-        t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 +
-        t * (-0.82215223 + t * 0.17087277))))))));
-    return t * exp(r);
-}
-
-fn phi_cdf(x: f32) -> f32 {
-    let z = abs(x) * 0.70710678118654752;
-    let half_tail = 0.5 * erfc_pos(z);
-    return select(half_tail, 1.0 - half_tail, x >= 0.0);
-}
+// #include "prelude_gelu.wgsl"
 
 @compute @workgroup_size(256, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = group_index(wid, nwg) * 256u + lid.x;
     if (i >= p.n) { return; }
     let g = dy[i];
     var d: f32;

@@ -331,7 +331,7 @@ fn permute_concat_slice_sum() {
     let out: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
     // f64 forward through the strided-copy reference: y[i0,i1,i2,i3] = x[i0,i2,i1,i3].
     let xs = [24usize, 8, 2, 1];
-    let plan = copy::Copy {
+    let plan = copy::CopyPlan {
         dims: out.clone(),
         src_strides: perm.iter().map(|&p| xs[p]).collect(),
         dst_strides: vec![24, 6, 2, 1],
@@ -347,7 +347,7 @@ fn permute_concat_slice_sum() {
     check("permute", std::slice::from_ref(&x), 0, &dy, &an, &f, false);
     // slice: the backward is unslice.
     // y = x[:, :, 1..3, :] in f64.
-    let plan = copy::Copy {
+    let plan = copy::CopyPlan {
         dims: vec![2, 3, 2, 2],
         src_strides: xs.to_vec(),
         dst_strides: vec![12, 4, 2, 1],

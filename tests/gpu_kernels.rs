@@ -4,6 +4,7 @@
 
 mod common;
 
+use sta_tfm::ops::KERNELS;
 use sta_tfm::selftest;
 use sta_tfm::Device;
 
@@ -12,6 +13,7 @@ fn run_kernel(dev: &Device, kernel: &str) {
         eprintln!("SKIPPING matmul_f16 on {}: no SHADER_F16", dev.name());
         return;
     }
+    let entry = KERNELS.iter().find(|k| k.name == kernel).unwrap();
     let results = selftest::run(dev, &|k| k == kernel).expect("device error");
     assert!(!results.is_empty(), "{kernel}: no cases ran");
     let failed: Vec<String> = results
@@ -36,71 +38,59 @@ fn run_kernel(dev: &Device, kernel: &str) {
         results.len(),
         failed.join("\n")
     );
+    // Every pass the registry declares for the kernel has cases, and no other.
     for pass in [selftest::Pass::Forward, selftest::Pass::Backward] {
-        // AdamW has no backward; matmul_f16's backward is itself with transposes (forward cases cover them).
-        if kernel != "adamw" && kernel != "matmul_f16" {
-            assert!(
-                results.iter().any(|r| r.pass == pass),
-                "{kernel}: no {pass:?} case"
-            );
-        }
+        assert_eq!(
+            results.iter().any(|r| r.pass == pass),
+            entry.passes.contains(&pass),
+            "{kernel}: {pass:?} cases do not match the registry's passes {:?}",
+            entry.passes
+        );
     }
 }
 
+// One GPU test and one CPU-backend test per line of the kernel registry.
 macro_rules! kernel_tests {
-    ($($name:ident => $kernel:literal),* $(,)?) => {
+    ($($name:ident [$($pass:ident)*]: $cases:path { $($variant:ident = $file:literal),+ $(,)? })*) => {
         mod gpu { $(
             #[test]
             fn $name() {
                 let _serial = super::common::serial();
-                if let Some(dev) = super::common::gpu() { super::run_kernel(&dev, $kernel); }
+                if let Some(dev) = super::common::gpu() {
+                    super::run_kernel(&dev, stringify!($name));
+                }
             }
         )* }
         mod cpu_backend { $(
             #[test]
-            fn $name() { super::run_kernel(&sta_tfm::Device::Cpu, $kernel); }
+            fn $name() { super::run_kernel(&sta_tfm::Device::Cpu, stringify!($name)); }
         )* }
     };
 }
 
-kernel_tests! {
-    matmul => "matmul",
-    elementwise => "elementwise",
-    gelu => "gelu",
-    tanh => "tanh",
-    exp => "exp",
-    softmax2 => "softmax2",
-    layernorm => "layernorm",
-    attention_view => "attention_view",
-    attention_joint => "attention_joint",
-    attention_time => "attention_time",
-    reduce => "reduce",
-    permute => "permute",
-    mpjpe => "mpjpe",
-    mpjve => "mpjve",
-    adamw => "adamw",
-    matmul_f16 => "matmul_f16",
-}
+sta_tfm::for_each_kernel!(kernel_tests);
 
 #[test]
-fn selftest_covers_every_kernel_name_the_issue_lists() {
+fn every_shader_belongs_to_one_registered_kernel_named_by_its_stem() {
+    for k in KERNELS {
+        for s in k.shaders {
+            let file = s.shader().file;
+            assert!(
+                file.starts_with(k.name),
+                "{file} is registered under {}, whose name it does not start with",
+                k.name
+            );
+        }
+    }
+    let names: Vec<&str> = selftest::kernel_names().collect();
     for k in [
         "matmul",
-        "elementwise",
-        "gelu",
-        "layernorm",
-        "attention_view",
-        "attention_joint",
-        "attention_time",
-        "reduce",
-        "permute",
-        "mpjpe",
-        "mpjve",
+        "binary",
+        "mix2",
+        "strided_copy",
+        "attention",
         "adamw",
     ] {
-        assert!(
-            selftest::KERNELS.contains(&k),
-            "{k} missing from the selftest table"
-        );
+        assert!(names.contains(&k), "{k} missing from the registry");
     }
 }

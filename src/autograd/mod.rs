@@ -7,6 +7,10 @@
 //! that do not depend on a leaf with `requires_grad` are marked and skipped,
 //! and no gradient is computed for an input that does not require one, so
 //! frozen parameters cost nothing in backward.
+//!
+//! One file though past 600 lines: an op joins the tape with its `Op` variant,
+//! its recording method and its backward arm, written together; kept in one
+//! file, a new differentiable kernel touches one file here.
 
 use crate::error::{Error, Result};
 use crate::ops::attention::Geometry as AttnGeometry;
@@ -36,7 +40,7 @@ pub enum Op {
         b: Var,
         op: BinaryOp,
     },
-    /// `saved` is the input for GELU and the output for tanh.
+    /// The backward reads x or the node's value, as [`UnaryOp::saves_output`] says.
     Unary {
         x: Var,
         op: UnaryOp,
@@ -521,9 +525,10 @@ impl Tape {
                 acc_opt(grads, *b, db)?;
             }
             Op::Unary { x, op } => {
-                let saved = match op {
-                    UnaryOp::Tanh | UnaryOp::Exp => &node.value,
-                    UnaryOp::Gelu | UnaryOp::Scale(_) => val(*x),
+                let saved = if op.saves_output() {
+                    &node.value
+                } else {
+                    val(*x)
                 };
                 accumulate(grads, *x, unary::backward(g, saved, *op)?)?;
             }

@@ -11,8 +11,6 @@ use std::sync::{Arc, Mutex};
 #[derive(Default, Debug)]
 pub(crate) struct BufferPool {
     free: HashMap<u64, Vec<wgpu::Buffer>>,
-    /// Bytes currently held in the free lists.
-    pub(crate) free_bytes: u64,
     /// Buffers created since start (a pool miss).
     pub(crate) created: u64,
     /// Allocations served from the pool (a pool hit).
@@ -22,17 +20,11 @@ pub(crate) struct BufferPool {
 impl BufferPool {
     pub(crate) fn take(&mut self, size: u64) -> Option<wgpu::Buffer> {
         let b = self.free.get_mut(&size)?.pop()?;
-        self.free_bytes -= size;
         self.reused += 1;
         Some(b)
     }
     pub(crate) fn give(&mut self, size: u64, b: wgpu::Buffer) {
-        self.free_bytes += size;
         self.free.entry(size).or_default().push(b);
-    }
-    pub(crate) fn clear(&mut self) {
-        self.free.clear();
-        self.free_bytes = 0;
     }
 }
 

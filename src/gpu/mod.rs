@@ -8,12 +8,16 @@
 //! with no readback between ops. Per-dispatch parameters live in a uniform
 //! arena written with `queue.write_buffer` at distinct 256-byte slots, which
 //! is correct because staged writes land before the submission that uses them.
+//!
+//! One file though near 620 lines: adapter choice, pipelines, buffers, uploads,
+//! dispatch and readback are methods of the one `Gpu`, sharing its pending
+//! encoder and pool under one lock order; the buffer pool is in buffer.rs.
 
 mod buffer;
 pub mod shaders;
 
 pub use buffer::GpuBuffer;
-pub use shaders::Kernel;
+pub use shaders::Shader;
 
 use crate::error::{Error, Result};
 use buffer::BufferPool;
@@ -92,7 +96,8 @@ pub struct Gpu {
     info: wgpu::AdapterInfo,
     limits: wgpu::Limits,
     features: wgpu::Features,
-    pipelines: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+    /// Compiled pipelines by shader file name.
+    pipelines: Mutex<HashMap<&'static str, Arc<wgpu::ComputePipeline>>>,
     pool: Arc<Mutex<BufferPool>>,
     pending: Mutex<Pending>,
     first_error: Arc<Mutex<Option<String>>>,
@@ -299,11 +304,6 @@ impl Gpu {
         s
     }
 
-    /// Drop all pooled (free) buffers.
-    pub fn trim_pool(&self) {
-        self.pool.lock().unwrap().clear();
-    }
-
     /// An uninitialised buffer of `len` f32 (contents are whatever the pool held).
     pub fn alloc(&self, len: usize) -> GpuBuffer {
         // Round to 16 bytes so vec4 views and copies stay legal; never zero-sized.
@@ -388,20 +388,20 @@ impl Gpu {
         f(enc)
     }
 
-    fn pipeline(&self, kernel: Kernel) -> Arc<wgpu::ComputePipeline> {
-        if let Some(p) = self.pipelines.lock().unwrap().get(&kernel) {
+    fn pipeline(&self, shader: &'static Shader) -> Arc<wgpu::ComputePipeline> {
+        if let Some(p) = self.pipelines.lock().unwrap().get(shader.file) {
             return p.clone();
         }
         let module = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(kernel.file()),
-                source: wgpu::ShaderSource::Wgsl(kernel.source().into()),
+                label: Some(shader.file),
+                source: wgpu::ShaderSource::Wgsl(shader.source()),
             });
         let p = Arc::new(
             self.device
                 .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(kernel.file()),
+                    label: Some(shader.file),
                     layout: None,
                     module: &module,
                     entry_point: Some("main"),
@@ -409,7 +409,10 @@ impl Gpu {
                     cache: None,
                 }),
         );
-        self.pipelines.lock().unwrap().insert(kernel, p.clone());
+        self.pipelines
+            .lock()
+            .unwrap()
+            .insert(shader.file, p.clone());
         p
     }
 
@@ -420,7 +423,7 @@ impl Gpu {
     /// linear index as `wid.x + wid.y * nwg.x` and bounds-check it.
     pub fn dispatch<P: bytemuck::Pod>(
         &self,
-        kernel: Kernel,
+        kernel: impl Into<&'static Shader>,
         bindings: &[Binding],
         params: &P,
         groups: u32,
@@ -428,12 +431,13 @@ impl Gpu {
         if groups == 0 {
             return;
         }
-        let pipeline = self.pipeline(kernel);
+        let shader = kernel.into();
+        let pipeline = self.pipeline(shader);
         let bytes = bytemuck::bytes_of(params);
         assert!(
             bytes.len() as u64 <= UNIFORM_SLOT,
             "{}: params exceed one uniform slot",
-            kernel.file()
+            shader.file
         );
         let mut p = self.pending.lock().unwrap();
         // Uniform slot.
@@ -467,7 +471,7 @@ impl Gpu {
                 debug_assert!(
                     b.offset + len <= b.buf.len,
                     "{}: binding {i} out of range",
-                    kernel.file()
+                    shader.file
                 );
                 let size = ((len.max(1) * 4) as u64).div_ceil(4) * 4;
                 wgpu::BindGroupEntry {

@@ -1,98 +1,76 @@
-//! The shader table: every WGSL kernel of the engine, compiled once per
-//! device on first use (see `Gpu::pipeline`). Adding a kernel adds one line here.
+//! WGSL sources. A [`Shader`] is one file under `shaders/`, embedded at build
+//! time (`include_str!` anchored on `CARGO_MANIFEST_DIR`) and compiled once per
+//! device on first use (`Gpu::pipeline`). A line `// #include "prelude_x.wgsl"`
+//! is replaced by that prelude (shared `Params` blocks and helpers, listed in
+//! [`PRELUDES`]) when the source is loaded. Which kernels exist is the kernel
+//! registry's business (`ops/mod.rs`); this floor compiles any of them.
 
-/// One compute kernel (one `.wgsl` file under `shaders/`, entry point `main`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Kernel {
-    Adamw,
-    AttentionBackwardDot,
-    AttentionBackwardKv,
-    AttentionBackwardQ,
-    AttentionForward,
-    Binary,
-    LayernormBackward,
-    LayernormBackwardAffine,
-    LayernormForward,
-    Matmul,
-    MatmulF16,
-    Mix2Backward,
-    Mix2Forward,
-    MpjpeBackward,
-    MpjpeForward,
-    MpjveBackward,
-    MpjveForward,
-    ReduceBroadcast,
-    ReduceChunks,
-    StridedCopy,
-    UnaryBackward,
-    UnaryForward,
+use std::borrow::Cow;
+
+/// One WGSL file.
+#[derive(Debug)]
+pub struct Shader {
+    /// Its file name under `shaders/`.
+    pub file: &'static str,
+    /// Its text as written, include lines unexpanded.
+    pub text: &'static str,
 }
 
-macro_rules! shader {
+/// A [`Shader`] from a file name under `shaders/`.
+macro_rules! wgsl {
     ($f:literal) => {
-        (
-            $f,
-            include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $f)),
-        )
+        $crate::gpu::shaders::Shader {
+            file: $f,
+            text: include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $f)),
+        }
     };
 }
+pub(crate) use wgsl;
 
-/// (kernel, file name, WGSL source) for every kernel.
-pub const SHADERS: &[(Kernel, (&str, &str))] = &[
-    (Kernel::Adamw, shader!("adamw.wgsl")),
-    (
-        Kernel::AttentionBackwardDot,
-        shader!("attention_backward_dot.wgsl"),
-    ),
-    (
-        Kernel::AttentionBackwardKv,
-        shader!("attention_backward_kv.wgsl"),
-    ),
-    (
-        Kernel::AttentionBackwardQ,
-        shader!("attention_backward_q.wgsl"),
-    ),
-    (Kernel::AttentionForward, shader!("attention_forward.wgsl")),
-    (Kernel::Binary, shader!("binary.wgsl")),
-    (
-        Kernel::LayernormBackward,
-        shader!("layernorm_backward.wgsl"),
-    ),
-    (
-        Kernel::LayernormBackwardAffine,
-        shader!("layernorm_backward_affine.wgsl"),
-    ),
-    (Kernel::LayernormForward, shader!("layernorm_forward.wgsl")),
-    (Kernel::Matmul, shader!("matmul.wgsl")),
-    (Kernel::MatmulF16, shader!("matmul_f16.wgsl")),
-    (Kernel::Mix2Backward, shader!("mix2_backward.wgsl")),
-    (Kernel::Mix2Forward, shader!("mix2_forward.wgsl")),
-    (Kernel::MpjpeBackward, shader!("mpjpe_backward.wgsl")),
-    (Kernel::MpjpeForward, shader!("mpjpe_forward.wgsl")),
-    (Kernel::MpjveBackward, shader!("mpjve_backward.wgsl")),
-    (Kernel::MpjveForward, shader!("mpjve_forward.wgsl")),
-    (Kernel::ReduceBroadcast, shader!("reduce_broadcast.wgsl")),
-    (Kernel::ReduceChunks, shader!("reduce_chunks.wgsl")),
-    (Kernel::StridedCopy, shader!("strided_copy.wgsl")),
-    (Kernel::UnaryBackward, shader!("unary_backward.wgsl")),
-    (Kernel::UnaryForward, shader!("unary_forward.wgsl")),
+/// The shared preludes a kernel may include (they include nothing themselves).
+pub const PRELUDES: &[Shader] = &[
+    wgsl!("prelude_attention.wgsl"),
+    wgsl!("prelude_gelu.wgsl"),
+    wgsl!("prelude_index.wgsl"),
+    wgsl!("prelude_matmul.wgsl"),
 ];
 
-impl Kernel {
-    /// The `.wgsl` file name.
-    pub fn file(self) -> &'static str {
-        SHADERS
-            .iter()
-            .find(|(k, _)| *k == self)
-            .map(|(_, (f, _))| *f)
-            .expect("kernel missing from SHADERS")
+const INCLUDE: &str = "// #include \"";
+
+impl Shader {
+    /// The preludes this file includes, in order.
+    ///
+    /// # Panics
+    /// When it names a file that is not in [`PRELUDES`] (a programming error,
+    /// caught by the shader tests).
+    pub fn includes(&self) -> Vec<&'static Shader> {
+        self.text
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix(INCLUDE)?.strip_suffix('"'))
+            .map(|name| {
+                PRELUDES
+                    .iter()
+                    .find(|p| p.file == name)
+                    .unwrap_or_else(|| panic!("{}: includes {name}, not in PRELUDES", self.file))
+            })
+            .collect()
     }
-    /// The WGSL source.
-    pub fn source(self) -> &'static str {
-        SHADERS
-            .iter()
-            .find(|(k, _)| *k == self)
-            .map(|(_, (_, s))| *s)
-            .expect("kernel missing from SHADERS")
+
+    /// The source to compile: the text with every include line replaced by its prelude.
+    pub fn source(&self) -> Cow<'static, str> {
+        if !self.text.contains(INCLUDE) {
+            return Cow::Borrowed(self.text);
+        }
+        let mut includes = self.includes().into_iter();
+        let mut out = String::with_capacity(self.text.len() + 2048);
+        for line in self.text.lines() {
+            if line.trim().starts_with(INCLUDE) {
+                out.push_str(includes.next().expect("counted above").text);
+            } else {
+                out.push_str(line);
+            }
+            out.push('\n');
+        }
+        Cow::Owned(out)
     }
 }

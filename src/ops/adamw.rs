@@ -3,7 +3,9 @@
 //! global gradient-norm clipping read on the device.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{Checker, Pass, Tolerance};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 
@@ -214,4 +216,49 @@ pub mod cpu {
             p[i] = pi - (lr / bc1) * m[i] / (v[i].sqrt() / sbc2 + eps);
         }
     }
+}
+
+/// The selftest cases of adamw.wgsl (kernel registry: `ops/mod.rs`).
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    for (n, clip, step) in [
+        (1usize, None, 1u64),
+        (1000, Some(1.0f32), 3),
+        (4099, Some(0.01), 10),
+    ] {
+        let p = c.rand(n, -1.0, 1.0);
+        let g = c.rand(n, -2.0, 2.0);
+        let m = c.rand(n, -0.1, 0.1);
+        let v = c.rand(n, 0.0, 0.1);
+        let gsq: f64 = g.iter().map(|x| x * x).sum::<f64>() as f32 as f64;
+        let cfg = AdamWConfig {
+            lr: 1e-2,
+            weight_decay: 0.05,
+            max_grad_norm: clip,
+            ..Default::default()
+        };
+        let (bc1, bc2) = (
+            1.0 - (cfg.beta1 as f64).powi(step as i32),
+            1.0 - (cfg.beta2 as f64).powi(step as i32),
+        );
+        let (mut wp, mut wm, mut wv) = (p.clone(), m.clone(), v.clone());
+        cpu::step(&mut wp, &g, &mut wm, &mut wv, gsq, bc1, bc2, &cfg);
+        let (mut pt, gt, mut mt, mut vt) = (
+            c.t(&[n], &p)?,
+            c.t(&[n], &g)?,
+            c.t(&[n], &m)?,
+            c.t(&[n], &v)?,
+        );
+        let gsq_t = Tensor::from_vec(c.dev(), &[1], vec![gsq as f32])?;
+        self::step(&mut pt, &gt, &mut mt, &mut vt, &gsq_t, step, &cfg)?;
+        let label = format!("[{n}] step {step} clip {clip:?}");
+        // sqrt and division per element; v near 0 makes the update sensitive, hence 1e-5.
+        let tol = Tolerance {
+            atol: 1e-6,
+            rtol: 1e-5,
+        };
+        c.check(Pass::Forward, format!("{label} param"), &pt, &wp, tol)?;
+        c.check(Pass::Forward, format!("{label} m"), &mt, &wm, tol)?;
+        c.check(Pass::Forward, format!("{label} v"), &vt, &wv, tol)?;
+    }
+    Ok(())
 }

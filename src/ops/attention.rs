@@ -12,9 +12,12 @@
 //! Legend: H heads, hd head dim, C = H*hd.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{Checker, Pass, TOL_ATTENTION};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
+use rand::Rng;
 
 /// Log-sum-exp stored for a row whose keys are all masked; exp(s - it) = 0.
 pub const MASKED_LSE: f32 = 1.0e30;
@@ -426,4 +429,75 @@ pub mod cpu {
             }
         }
     }
+}
+
+/// The selftest cases of the attention kernels (kernel registry: `ops/mod.rs`):
+/// the view axis (masked, with fully masked groups), the joint axis and the
+/// time axis (inner > 1), forward and backward.
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    for axis in ["view", "joint", "time"] {
+        cases(c, axis)?;
+    }
+    Ok(())
+}
+
+fn cases(c: &mut Checker, axis: &str) -> Result<()> {
+    // (outer, len, inner, heads, channels, masked)
+    let cases: Vec<(usize, usize, usize, usize, usize, bool)> = match axis {
+        "view" => vec![
+            (6, 4, 1, 2, 16, true),
+            (3, 1, 1, 1, 3, true),
+            (4, 8, 1, 4, 68, true),
+        ],
+        "joint" => vec![
+            (3, 17, 1, 4, 64, false),
+            (2, 17, 1, 1, 65, false),
+            (1, 3, 1, 8, 16, false),
+        ],
+        _ => vec![
+            (2, 27, 17, 2, 16, false),
+            (1, 243, 3, 1, 8, false),
+            (2, 5, 3, 2, 6, true),
+        ],
+    };
+    for (outer, len, inner, heads, ch, masked) in cases {
+        let g = Geometry::fused(outer, len, inner, heads, ch)?;
+        let rows = g.rows();
+        let qkv = c.rand(rows * 3 * ch, -1.5, 1.5);
+        let mask: Option<Vec<f64>> = masked.then(|| {
+            (0..rows)
+                .map(|r| {
+                    let o = r / (len * inner);
+                    // The first group is fully masked (its rows must come out zero); elsewhere ~30% masked.
+                    if (o == 0 && r % inner == 0) || c.rng().random_bool(0.3) {
+                        0.0
+                    } else {
+                        1.0
+                    }
+                })
+                .collect()
+        });
+        let shape = [rows, 3 * ch];
+        let qt = c.t(&shape, &qkv)?;
+        let mt = mask.as_ref().map(|m| c.t(&[rows], m)).transpose()?;
+        let (o, lse) = forward(&qt, mt.as_ref(), &g)?;
+        let (wo, wl) = cpu::forward(&qkv, mask.as_deref(), &g);
+        let label = format!(
+            "{axis} [{outer},{len},{inner}] H={heads} hd={}{}",
+            g.head_dim,
+            if masked { " masked" } else { "" }
+        );
+        c.check(Pass::Forward, label.clone(), &o, &wo, TOL_ATTENTION)?;
+        let d_o = c.rand(rows * ch, -1.0, 1.0);
+        let dq = backward(&c.t(&[rows, ch], &d_o)?, &qt, mt.as_ref(), &o, &lse, &g)?;
+        let wd = cpu::backward(&d_o, &qkv, mask.as_deref(), &wl, &wo, &g);
+        c.check(
+            Pass::Backward,
+            format!("{label} dqkv"),
+            &dq,
+            &wd,
+            TOL_ATTENTION,
+        )?;
+    }
+    Ok(())
 }

@@ -5,7 +5,9 @@
 //! The backward of a broadcast operand is `reduce_broadcast`.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{Checker, Pass, TOL_ELEMENTWISE, TOL_REDUCE};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 
@@ -287,4 +289,113 @@ pub mod cpu {
         }
         out
     }
+
+    /// Gradients of `a (op) b` with b broadcast, by direct summation.
+    pub fn backward(
+        a: &[f64],
+        b: &[f64],
+        dy: &[f64],
+        pl: &Plan,
+        op: BinaryOp,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let idx: Vec<f64> = (0..b.len()).map(|i| i as f64).collect();
+        let bi = binary(&vec![0.0; a.len()], &idx, pl, BinaryOp::Add, 1.0, 1.0);
+        let mut da = vec![0.0; a.len()];
+        let mut db = vec![0.0; b.len()];
+        for i in 0..a.len() {
+            let j = bi[i] as usize;
+            match op {
+                BinaryOp::Add => {
+                    da[i] = dy[i];
+                    db[j] += dy[i];
+                }
+                BinaryOp::Sub => {
+                    da[i] = dy[i];
+                    db[j] -= dy[i];
+                }
+                BinaryOp::Mul => {
+                    da[i] = dy[i] * b[j];
+                    db[j] += dy[i] * a[i];
+                }
+                BinaryOp::Div => {
+                    da[i] = dy[i] / b[j];
+                    db[j] -= dy[i] * a[i] / (b[j] * b[j]);
+                }
+            }
+        }
+        (da, db)
+    }
+}
+
+/// The selftest cases of binary.wgsl (kernel registry: `ops/mod.rs`).
+/// A case: the two operand shapes, the op, and the scales of a and b.
+type BinaryCase = (&'static [usize], &'static [usize], BinaryOp, f32, f32);
+
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    let cases: [BinaryCase; 7] = [
+        (&[17, 65], &[65], BinaryOp::Add, 1.0, 1.0),
+        (&[2, 3, 17, 5], &[3, 1, 5], BinaryOp::Mul, 1.0, 1.0),
+        (&[3, 243], &[3, 243], BinaryOp::Sub, 1.0, 1.0),
+        (&[5, 7], &[1], BinaryOp::Add, 0.5, 2.0), // scaled residual add with a scalar
+        (&[2, 27, 17, 8], &[27, 1, 8], BinaryOp::Add, 1.0, 1.0), // temp_embed style
+        (&[1], &[1], BinaryOp::Mul, 1.0, 1.0),
+        (&[6, 4], &[6, 1], BinaryOp::Div, 1.0, 1.0), // row normalisation (b kept away from 0 below)
+    ];
+    for (ash, bsh, op, sa, sb) in cases {
+        let (na, nb) = (ash.iter().product(), bsh.iter().product());
+        let a = c.rand(na, -2.0, 2.0);
+        let mut b = c.rand(nb, -2.0, 2.0);
+        if op == BinaryOp::Div {
+            b.iter_mut()
+                .for_each(|v| *v = (v.abs() + 0.5) as f32 as f64);
+        }
+        let pl = plan(ash, bsh)?;
+        let want = cpu::binary(&a, &b, &pl, op, sa, sb);
+        let (at, bt) = (c.t(ash, &a)?, c.t(bsh, &b)?);
+        let got = forward_scaled(&at, &bt, op, sa, sb)?;
+        let label = format!("{op:?} {ash:?},{bsh:?}");
+        c.check(Pass::Forward, label.clone(), &got, &want, TOL_ELEMENTWISE)?;
+        if sa != 1.0 || sb != 1.0 {
+            continue;
+        }
+        let dy = c.rand(na, -1.0, 1.0);
+        let dyt = c.t(ash, &dy)?;
+        let [da, db] = backward(&dyt, &at, &bt, op, [true, true])?;
+        let (wa, wb) = cpu::backward(&a, &b, &dy, &pl, op);
+        c.check(
+            Pass::Backward,
+            format!("{label} da"),
+            &da.unwrap(),
+            &wa,
+            TOL_ELEMENTWISE,
+        )?;
+        c.check(
+            Pass::Backward,
+            format!("{label} db"),
+            &db.unwrap(),
+            &wb,
+            TOL_REDUCE,
+        )?;
+    }
+    Ok(())
+}
+
+/// The selftest cases of reduce_broadcast.wgsl: row sums, the backward of broadcasting (kernel registry: `ops/mod.rs`).
+pub fn selftest_reduce_broadcast(c: &mut Checker) -> Result<()> {
+    // Row sums (bias gradients) are the backward of broadcasting.
+    for (rows, ch) in [(65usize, 17usize), (1, 3), (243, 1)] {
+        let x = c.rand(rows * ch, -1.0, 1.0);
+        let want: Vec<f64> = (0..ch)
+            .map(|k| (0..rows).map(|r| x[r * ch + k]).sum())
+            .collect();
+        let got = reduce_broadcast(&c.t(&[rows, ch], &x)?, &[ch])?;
+        c.check(
+            Pass::Forward,
+            format!("sum_rows [{rows},{ch}]"),
+            &got,
+            &want,
+            TOL_REDUCE,
+        )?;
+    }
+    Ok(())
 }

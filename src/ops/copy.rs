@@ -4,7 +4,9 @@
 //! zero-padded copy.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer, Kernel};
+use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer};
+use crate::ops::check::{Checker, Pass, Tolerance};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 use std::sync::Arc;
@@ -14,7 +16,7 @@ pub const MAX_DIMS: usize = 8;
 
 /// One copy: an index space `dims`, source/destination strides and offsets (elements).
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Copy {
+pub struct CopyPlan {
     pub dims: Vec<usize>,
     pub src_strides: Vec<usize>,
     pub dst_strides: Vec<usize>,
@@ -42,7 +44,7 @@ struct Params {
     _p: u32,
 }
 
-fn run_gpu(gpu: &Arc<Gpu>, src: &GpuBuffer, dst: &GpuBuffer, c: &Copy) {
+fn run_gpu(gpu: &Arc<Gpu>, src: &GpuBuffer, dst: &GpuBuffer, c: &CopyPlan) {
     let n: usize = c.dims.iter().product();
     let pad = MAX_DIMS - c.dims.len();
     let mut p = Params {
@@ -68,7 +70,7 @@ fn run_gpu(gpu: &Arc<Gpu>, src: &GpuBuffer, dst: &GpuBuffer, c: &Copy) {
 }
 
 /// Apply copies from `x` into a new tensor of `out_shape` (zero-filled first when `zero`).
-fn apply(xs: &[(&Tensor, Copy)], out_shape: &[usize], zero: bool) -> Result<Tensor> {
+fn apply(xs: &[(&Tensor, CopyPlan)], out_shape: &[usize], zero: bool) -> Result<Tensor> {
     let n: usize = out_shape.iter().product();
     let ts: Vec<&Tensor> = xs.iter().map(|(t, _)| *t).collect();
     match common_gpu("copy", &ts) {
@@ -116,7 +118,7 @@ pub fn permute(x: &Tensor, perm: &[usize]) -> Result<Tensor> {
     }
     let xs = contiguous_strides(x.shape());
     let out: Vec<usize> = perm.iter().map(|&p| x.shape()[p]).collect();
-    let c = Copy {
+    let c = CopyPlan {
         dims: out.clone(),
         src_strides: perm.iter().map(|&p| xs[p]).collect(),
         dst_strides: contiguous_strides(&out),
@@ -171,7 +173,7 @@ pub fn concat(xs: &[&Tensor], axis: usize) -> Result<Tensor> {
     let mut at = 0;
     let mut copies = Vec::new();
     for t in xs {
-        let c = Copy {
+        let c = CopyPlan {
             dims: t.shape().to_vec(),
             src_strides: contiguous_strides(t.shape()),
             dst_strides: ds.clone(),
@@ -199,7 +201,7 @@ pub fn slice(x: &Tensor, axis: usize, start: usize, len: usize) -> Result<Tensor
     let mut out = s.to_vec();
     out[axis] = len;
     let xs = contiguous_strides(s);
-    let c = Copy {
+    let c = CopyPlan {
         dims: out.clone(),
         src_strides: xs.clone(),
         dst_strides: contiguous_strides(&out),
@@ -222,7 +224,7 @@ pub fn unslice(dy: &Tensor, full: &[usize], axis: usize, start: usize) -> Result
         ));
     }
     let fs = contiguous_strides(full);
-    let c = Copy {
+    let c = CopyPlan {
         dims: s.to_vec(),
         src_strides: contiguous_strides(s),
         dst_strides: fs.clone(),
@@ -237,7 +239,7 @@ pub mod cpu {
     use super::*;
 
     /// Twin of strided_copy.wgsl.
-    pub fn strided_copy<R: Real>(x: &[R], y: &mut [R], c: &Copy) {
+    pub fn strided_copy<R: Real>(x: &[R], y: &mut [R], c: &CopyPlan) {
         let n: usize = c.dims.iter().product();
         for i in 0..n {
             let (mut rem, mut si, mut di) = (i, c.src_off, c.dst_off);
@@ -250,4 +252,96 @@ pub mod cpu {
             y[di] = x[si];
         }
     }
+}
+
+/// The selftest cases of strided_copy.wgsl: permute, concat, slice, unslice (kernel registry: `ops/mod.rs`).
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    let shape = [2usize, 3, 17, 5];
+    let n = shape.iter().product();
+    let x = c.rand(n, -1.0, 1.0);
+    let xt = c.t(&shape, &x)?;
+    let exact = Tolerance {
+        atol: 0.0,
+        rtol: 0.0,
+    };
+    for perm in [[0usize, 2, 1, 3], [3, 2, 1, 0], [0, 1, 2, 3]] {
+        let got = permute(&xt, &perm)?;
+        let out: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
+        let mut want = vec![0.0; n];
+        for (i, w) in want.iter_mut().enumerate() {
+            let mut rem = i;
+            let mut idx = [0usize; 4];
+            for k in (0..4).rev() {
+                idx[k] = rem % out[k];
+                rem /= out[k];
+            }
+            let mut src = [0usize; 4];
+            for k in 0..4 {
+                src[perm[k]] = idx[k];
+            }
+            *w = x[((src[0] * shape[1] + src[1]) * shape[2] + src[2]) * shape[3] + src[3]];
+        }
+        c.check(
+            Pass::Forward,
+            format!("{shape:?} perm {perm:?}"),
+            &got,
+            &want,
+            exact,
+        )?;
+        // Backward = inverse permute: restores x.
+        let back = permute(&got, &inverse_perm(&perm))?;
+        c.check(
+            Pass::Backward,
+            format!("{shape:?} perm {perm:?}"),
+            &back,
+            &x,
+            exact,
+        )?;
+    }
+    // Concatenation along the last axis and its backward (slices).
+    let y = c.rand(2 * 3 * 17 * 2, -1.0, 1.0);
+    let yt = c.t(&[2, 3, 17, 2], &y)?;
+    let cat = concat(&[&xt, &yt], 3)?;
+    let want: Vec<f64> = (0..2 * 3 * 17)
+        .flat_map(|r| {
+            x[r * 5..r * 5 + 5]
+                .iter()
+                .chain(&y[r * 2..r * 2 + 2])
+                .copied()
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    c.check(
+        Pass::Forward,
+        "concat [2,3,17,5]+[2,3,17,2] axis 3".into(),
+        &cat,
+        &want,
+        exact,
+    )?;
+    let back = slice(&cat, 3, 5, 2)?;
+    c.check(
+        Pass::Backward,
+        "slice [2,3,17,7] axis 3 5..7".into(),
+        &back,
+        &y,
+        exact,
+    )?;
+    let un = unslice(&back, &[2, 3, 17, 7], 3, 5)?;
+    let want_un: Vec<f64> = (0..2 * 3 * 17)
+        .flat_map(|r| {
+            [0.0; 5]
+                .iter()
+                .chain(&y[r * 2..r * 2 + 2])
+                .copied()
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    c.check(
+        Pass::Backward,
+        "unslice into [2,3,17,7]".into(),
+        &un,
+        &want_un,
+        exact,
+    )?;
+    Ok(())
 }

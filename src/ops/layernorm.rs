@@ -2,7 +2,9 @@
 //! Legend: R rows, C channels.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{Checker, Pass, TOL_LAYERNORM};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 
@@ -237,4 +239,48 @@ pub mod cpu {
         }
         (dx, dg, db)
     }
+}
+
+/// The selftest cases of the layernorm kernels (kernel registry: `ops/mod.rs`).
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    for (rows, ch) in [(1usize, 1usize), (3, 17), (65, 243), (2, 512)] {
+        let x = c.rand(rows * ch, -3.0, 3.0);
+        let gm = c.rand(ch, 0.5, 1.5);
+        let bt = c.rand(ch, -0.5, 0.5);
+        let dy = c.rand(rows * ch, -1.0, 1.0);
+        let eps = 1e-6;
+        let (xt, gt, btt) = (c.t(&[rows, ch], &x)?, c.t(&[ch], &gm)?, c.t(&[ch], &bt)?);
+        let (y, saved) = forward(&xt, &gt, &btt, eps as f32)?;
+        let (wy, wm, wr) = cpu::forward(&x, &gm, &bt, ch, eps as f32 as f64);
+        let label = format!("[{rows},{ch}]");
+        c.check(Pass::Forward, label.clone(), &y, &wy, TOL_LAYERNORM)?;
+        // C = 1 has zero variance: rstd = 1/sqrt(eps) = 1000 amplifies rounding of x - mean; its y is checked.
+        let (dx, aff) = backward(&c.t(&[rows, ch], &dy)?, &xt, &gt, &saved, true, true)?;
+        let (wdx, wdg, wdb) = cpu::backward(&dy, &x, &gm, &wm, &wr, ch);
+        let (dg, db) = aff.unwrap();
+        if ch > 1 {
+            c.check(
+                Pass::Backward,
+                format!("{label} dx"),
+                &dx.unwrap(),
+                &wdx,
+                TOL_LAYERNORM,
+            )?;
+        }
+        c.check(
+            Pass::Backward,
+            format!("{label} dgamma"),
+            &dg,
+            &wdg,
+            TOL_LAYERNORM,
+        )?;
+        c.check(
+            Pass::Backward,
+            format!("{label} dbeta"),
+            &db,
+            &wdb,
+            TOL_LAYERNORM,
+        )?;
+    }
+    Ok(())
 }

@@ -4,7 +4,9 @@
 //! Legend: B batch, T frames, J joints, F = B*T.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{Checker, Pass, TOL_ATTENTION};
+use crate::ops::Kernel;
 use crate::ops::{reduce, unary};
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
@@ -392,4 +394,66 @@ pub mod cpu {
         }
         d
     }
+}
+
+/// The selftest cases of mpjpe_forward.wgsl and mpjpe_backward.wgsl (kernel registry: `ops/mod.rs`).
+pub fn selftest_mpjpe(c: &mut Checker) -> Result<()> {
+    cases(c, false)
+}
+
+/// The selftest cases of mpjve_forward.wgsl and mpjve_backward.wgsl (kernel registry: `ops/mod.rs`).
+pub fn selftest_mpjve(c: &mut Checker) -> Result<()> {
+    cases(c, true)
+}
+
+/// Sequences with padded (weight 0) frames, forward and backward.
+fn cases(c: &mut Checker, velocity: bool) -> Result<()> {
+    for (b, t, j, pad) in [
+        (1usize, 2usize, 1usize, 0usize),
+        (2, 27, 17, 5),
+        (3, 36, 17, 0),
+    ] {
+        let n = b * t * j * 3;
+        let p = c.rand(n, -1.0, 1.0);
+        let q = c.rand(n, -1.0, 1.0);
+        // The last `pad` frames of each sequence are padding (weight 0).
+        let w: Vec<f32> = (0..b * t)
+            .map(|i| if i % t >= t - pad { 0.0 } else { 1.0 })
+            .collect();
+        let shape = [b, t, j, 3];
+        let (pt, qt) = (c.t(&shape, &p)?, c.t(&shape, &q)?);
+        let (got, saved) = if velocity {
+            mpjve(&pt, &qt, Some(&w))?
+        } else {
+            mpjpe(&pt, &qt, Some(&w))?
+        };
+        let w64: Vec<f64> = w.iter().map(|&v| v as f64).collect();
+        let raw = if velocity {
+            cpu::mpjve(&p, &q, &w, b, t, j)
+        } else {
+            cpu::mpjpe(&p, &q, &w, j)
+        };
+        let label = format!("{shape:?} pad {pad}");
+        c.check(
+            Pass::Forward,
+            label.clone(),
+            &got,
+            &[raw * saved.inv_norm as f64],
+            TOL_ATTENTION,
+        )?;
+        let g = Tensor::from_vec(c.dev(), &[1], vec![0.7])?;
+        let (gd, wd) = if velocity {
+            (
+                mpjve_backward(&g, &pt, &qt, &saved)?,
+                cpu::mpjve_backward(0.7f32 as f64, &p, &q, &w64, b, t, j, saved.inv_norm),
+            )
+        } else {
+            (
+                mpjpe_backward(&g, &pt, &qt, &saved)?,
+                cpu::mpjpe_backward(0.7f32 as f64, &p, &q, &w64, j, saved.inv_norm),
+            )
+        };
+        c.check(Pass::Backward, label, &gd, &wd, TOL_ATTENTION)?;
+    }
+    Ok(())
 }

@@ -7,8 +7,10 @@
 //! WGSL backward is the same kernel.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Gpu, Kernel};
+use crate::gpu::{groups_for, Binding, Gpu};
 use crate::ops::binary;
+use crate::ops::check::{Checker, Pass, Tolerance, TOL_MATMUL};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 use std::sync::Arc;
@@ -286,7 +288,7 @@ struct Params {
     b_bs: u32,
     c_bs: u32,
     flags: u32,
-    alpha: f32,
+    _p: u32,
     a_off: u32,
     b_off: u32,
     c_off: u32,
@@ -295,22 +297,10 @@ struct Params {
 /// Record the matmul on the GPU, splitting it into several dispatches when an
 /// operand would exceed the largest allowed binding: over the batch, then over
 /// rows of M (when A's rows are contiguous), then over K with accumulation.
+/// `f16`: f16 products (matmul_f16.wgsl) instead of f32.
 ///
 /// # Errors
 /// When an operand cannot be split to fit one binding.
-pub fn launch(
-    gpu: &Arc<Gpu>,
-    g: &Geometry,
-    a: &crate::gpu::GpuBuffer,
-    b: &crate::gpu::GpuBuffer,
-    bias: Option<&crate::gpu::GpuBuffer>,
-    c: &crate::gpu::GpuBuffer,
-    accumulate: bool,
-) -> Result<()> {
-    launch_as(gpu, g, a, b, bias, c, accumulate, gpu.mixed_precision())
-}
-
-/// [`launch`] with the arithmetic chosen: f16 products (matmul_f16.wgsl) or f32.
 #[allow(clippy::too_many_arguments)]
 fn launch_as(
     gpu: &Arc<Gpu>,
@@ -395,7 +385,7 @@ fn launch_part(
             b_bs: b_bs as u32,
             c_bs: c_bs as u32,
             flags,
-            alpha: 1.0,
+            _p: 0,
             a_off: ar as u32,
             b_off: br as u32,
             c_off: cr as u32,
@@ -587,4 +577,159 @@ pub mod cpu {
         }
         c
     }
+
+    /// Gradients of C = op(A) op(B) + bias by direct summation (f64).
+    pub fn backward_naive(
+        g: &Geometry,
+        a: &[f64],
+        b: &[f64],
+        dc: &[f64],
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
+        let (mut da, mut db, mut dbias) = (vec![0.0; a.len()], vec![0.0; b.len()], vec![0.0; g.n]);
+        for bt in 0..g.batch {
+            for i in 0..g.m {
+                for j in 0..g.n {
+                    let d = dc[bt * c_bs + i * g.n + j];
+                    dbias[j] += d;
+                    for kk in 0..g.k {
+                        da[bt * a_bs + i * a_rs + kk * a_cs] +=
+                            d * b[bt * b_bs + kk * b_rs + j * b_cs];
+                        db[bt * b_bs + kk * b_rs + j * b_cs] +=
+                            d * a[bt * a_bs + i * a_rs + kk * a_cs];
+                    }
+                }
+            }
+        }
+        (da, db, dbias)
+    }
+}
+
+/// The selftest cases of matmul.wgsl (kernel registry: `ops/mod.rs`).
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    // (batch, m, n, k, trans_a, trans_b, bias, b shared over the batch)
+    let cases = [
+        (1, 1, 1, 1, false, false, false, false),
+        (1, 3, 17, 65, false, false, true, false),
+        (1, 65, 3, 17, true, false, false, false),
+        (2, 17, 243, 5, false, true, false, true),
+        (3, 33, 31, 64, true, true, true, true),
+        (1, 243, 65, 17, false, true, true, false),
+        (4, 17, 17, 16, false, false, false, true),
+        (66000, 2, 2, 3, false, false, false, true), // 66000 tiles: more than 65535 workgroups
+    ];
+    for (batch, m, n, k, ta, tb, has_bias, batched) in cases {
+        let a_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }
+            .into_iter()
+            .chain(if ta { [k, m] } else { [m, k] })
+            .collect();
+        let b_shape: Vec<usize> = if batched && batch > 1 {
+            vec![batch]
+        } else {
+            vec![]
+        }
+        .into_iter()
+        .chain(if tb { [n, k] } else { [k, n] })
+        .collect();
+        let na: usize = a_shape.iter().product();
+        let nb: usize = b_shape.iter().product();
+        let a = c.rand(na, -1.0, 1.0);
+        let b = c.rand(nb, -1.0, 1.0);
+        let bias = c.rand(n, -1.0, 1.0);
+        let (g, out_shape) = geometry(&a_shape, &b_shape, ta, tb)?;
+        let want = cpu::matmul_naive(&g, &a, &b, has_bias.then_some(&bias[..]));
+        let (ta_t, tb_t, bias_t) = (c.t(&a_shape, &a)?, c.t(&b_shape, &b)?, c.t(&[n], &bias)?);
+        let got = forward(&ta_t, &tb_t, has_bias.then_some(&bias_t), ta, tb)?;
+        let label = format!(
+            "{}{a_shape:?}x{b_shape:?}{}",
+            if ta || tb {
+                format!("ta={} tb={} ", ta as u8, tb as u8)
+            } else {
+                String::new()
+            },
+            if has_bias { "+bias" } else { "" }
+        );
+        c.check(Pass::Forward, label.clone(), &got, &want, TOL_MATMUL)?;
+        if batch > 100 {
+            continue; // the backward of the huge-batch case repeats the small ones
+        }
+        // Backward: dA, dB, dbias from the f64 reference of the same transposed products.
+        let dc = c.rand(out_shape.iter().product(), -1.0, 1.0);
+        let dc_t = c.t(&out_shape, &dc)?;
+        let [da, db, dbias] = backward(
+            &dc_t,
+            &ta_t,
+            &tb_t,
+            has_bias,
+            ta,
+            tb,
+            [true, true, has_bias],
+        )?;
+        let (wa, wb, wbias) = cpu::backward_naive(&g, &a, &b, &dc);
+        c.check(
+            Pass::Backward,
+            format!("{label} dA"),
+            &da.unwrap(),
+            &wa,
+            TOL_MATMUL,
+        )?;
+        c.check(
+            Pass::Backward,
+            format!("{label} dB"),
+            &db.unwrap(),
+            &wb,
+            TOL_MATMUL,
+        )?;
+        if has_bias {
+            c.check(
+                Pass::Backward,
+                format!("{label} dbias"),
+                &dbias.unwrap(),
+                &wbias,
+                TOL_MATMUL,
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Mixed precision's matmul (f16 products, f32 accumulation) against the f64
+/// product, on the CPU twin or a GPU with SHADER_F16 (skipped on one without).
+pub fn selftest_f16(c: &mut Checker) -> Result<()> {
+    if c.dev().gpu().is_some_and(|g| !g.has_f16()) {
+        return Ok(());
+    }
+    for (batch, m, n, k, ta, tb) in [
+        (1, 3, 17, 65, false, false),
+        (2, 33, 31, 64, true, true),
+        (1, 243, 65, 17, false, true),
+    ] {
+        let a_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }
+            .into_iter()
+            .chain(if ta { [k, m] } else { [m, k] })
+            .collect();
+        let b_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }
+            .into_iter()
+            .chain(if tb { [n, k] } else { [k, n] })
+            .collect();
+        let a = c.rand(a_shape.iter().product(), -1.0, 1.0);
+        let b = c.rand(b_shape.iter().product(), -1.0, 1.0);
+        let (g, _) = geometry(&a_shape, &b_shape, ta, tb)?;
+        let want = cpu::matmul_naive(&g, &a, &b, None);
+        let got = forward_f16(&c.t(&a_shape, &a)?, &c.t(&b_shape, &b)?, None, ta, tb)?;
+        // Each of the K products of values in [-1, 1] is off by at most (1 + 2^-11)^3 - 1
+        // (both operands and the product rounded to f16), the f32 sum adds K 2^-24, and an
+        // underflowing product loses < 2^-25: a bound on the absolute error.
+        let kf = k as f64;
+        let atol =
+            ((1.0 + 2f64.powi(-11)).powi(3) - 1.0 + kf * 2f64.powi(-24)) * kf + kf * 2f64.powi(-25);
+        c.check(
+            Pass::Forward,
+            format!("{a_shape:?}x{b_shape:?} ta={} tb={}", ta as u8, tb as u8),
+            &got,
+            &want,
+            Tolerance { atol, rtol: 0.0 },
+        )?;
+    }
+    Ok(())
 }

@@ -4,7 +4,9 @@
 //! Legend: R rows (B*T*J), C channels.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{Checker, Pass, TOL_LAYERNORM, TOL_TRANSCENDENTAL};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 
@@ -169,4 +171,51 @@ pub mod cpu {
         }
         (dl, da, db)
     }
+}
+
+/// The selftest cases of mix2_forward.wgsl and mix2_backward.wgsl (kernel registry: `ops/mod.rs`).
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    for (rows, ch) in [(1usize, 1usize), (51, 65), (17, 512)] {
+        let l = c.rand(rows * 2, -4.0, 4.0);
+        let a = c.rand(rows * ch, -1.0, 1.0);
+        let b = c.rand(rows * ch, -1.0, 1.0);
+        let dy = c.rand(rows * ch, -1.0, 1.0);
+        let (lt, at, bt) = (
+            c.t(&[rows, 2], &l)?,
+            c.t(&[rows, ch], &a)?,
+            c.t(&[rows, ch], &b)?,
+        );
+        let got = forward(&lt, &at, &bt)?;
+        c.check(
+            Pass::Forward,
+            format!("[{rows},2],[{rows},{ch}]"),
+            &got,
+            &cpu::forward(&l, &a, &b, ch),
+            TOL_TRANSCENDENTAL,
+        )?;
+        let [dl, da, db] = backward(&c.t(&[rows, ch], &dy)?, &lt, &at, &bt)?;
+        let (wl, wa, wb) = cpu::backward(&dy, &l, &a, &b, ch);
+        c.check(
+            Pass::Backward,
+            format!("[{rows},{ch}] dlogits"),
+            &dl,
+            &wl,
+            TOL_LAYERNORM,
+        )?;
+        c.check(
+            Pass::Backward,
+            format!("[{rows},{ch}] da"),
+            &da,
+            &wa,
+            TOL_TRANSCENDENTAL,
+        )?;
+        c.check(
+            Pass::Backward,
+            format!("[{rows},{ch}] db"),
+            &db,
+            &wb,
+            TOL_TRANSCENDENTAL,
+        )?;
+    }
+    Ok(())
 }

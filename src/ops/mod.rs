@@ -1,10 +1,18 @@
 //! Kernels. Each file pairs a WGSL launcher with its CPU reference (`cpu`
 //! submodule, generic over f32/f64, the specification the shader is tested
-//! against) and its backward. Public functions dispatch on the inputs' device.
+//! against, forward and backward), its backward, and its selftest cases.
+//! Public functions dispatch on the inputs' device.
+//!
+//! The kernel registry below is the one list of kernels: it makes the
+//! [`Kernel`] enum the launchers dispatch, the shader table, the cases
+//! `sta-tfm selftest` runs (under the registry's names) and, through
+//! [`for_each_kernel`], one GPU and one CPU-backend test per kernel in
+//! `tests/gpu_kernels.rs`.
 
 pub mod adamw;
 pub mod attention;
 pub mod binary;
+pub mod check;
 pub mod copy;
 pub mod fast;
 pub mod layernorm;
@@ -13,3 +21,111 @@ pub mod matmul;
 pub mod mix2;
 pub mod reduce;
 pub mod unary;
+
+use crate::gpu::shaders::{wgsl, Shader};
+use check::{Checker, Pass};
+
+/// The kernel registry: one line per kernel. A line is the kernel's name (the
+/// stem its shader files share), the passes its cases check, the function in
+/// `ops/<op>.rs` that runs its cases, and its shaders (`Kernel` variant = file
+/// in `shaders/`). `for_each_kernel!(m)` hands the list to the macro `m`.
+#[macro_export]
+macro_rules! for_each_kernel {
+    ($then:ident) => {
+        $then! {
+            matmul [Forward Backward]: matmul::selftest { Matmul = "matmul.wgsl" }
+            binary [Forward Backward]: binary::selftest { Binary = "binary.wgsl" }
+            unary [Forward Backward]: unary::selftest {
+                UnaryForward = "unary_forward.wgsl",
+                UnaryBackward = "unary_backward.wgsl",
+            }
+            mix2 [Forward Backward]: mix2::selftest {
+                Mix2Forward = "mix2_forward.wgsl",
+                Mix2Backward = "mix2_backward.wgsl",
+            }
+            layernorm [Forward Backward]: layernorm::selftest {
+                LayernormForward = "layernorm_forward.wgsl",
+                LayernormBackward = "layernorm_backward.wgsl",
+                LayernormBackwardAffine = "layernorm_backward_affine.wgsl",
+            }
+            attention [Forward Backward]: attention::selftest {
+                AttentionForward = "attention_forward.wgsl",
+                AttentionBackwardDot = "attention_backward_dot.wgsl",
+                AttentionBackwardQ = "attention_backward_q.wgsl",
+                AttentionBackwardKv = "attention_backward_kv.wgsl",
+            }
+            reduce_chunks [Forward]: reduce::selftest { ReduceChunks = "reduce_chunks.wgsl" }
+            reduce_broadcast [Forward]: binary::selftest_reduce_broadcast {
+                ReduceBroadcast = "reduce_broadcast.wgsl",
+            }
+            strided_copy [Forward Backward]: copy::selftest { StridedCopy = "strided_copy.wgsl" }
+            mpjpe [Forward Backward]: loss::selftest_mpjpe {
+                MpjpeForward = "mpjpe_forward.wgsl",
+                MpjpeBackward = "mpjpe_backward.wgsl",
+            }
+            mpjve [Forward Backward]: loss::selftest_mpjve {
+                MpjveForward = "mpjve_forward.wgsl",
+                MpjveBackward = "mpjve_backward.wgsl",
+            }
+            adamw [Forward]: adamw::selftest { Adamw = "adamw.wgsl" }
+            // Mixed precision's matmul: its backward is itself with transposes.
+            matmul_f16 [Forward]: matmul::selftest_f16 { MatmulF16 = "matmul_f16.wgsl" }
+        }
+    };
+}
+
+/// One registered kernel.
+#[derive(Debug)]
+pub struct KernelEntry {
+    /// Its name, as `sta-tfm selftest` prints it and `--kernel` matches it.
+    pub name: &'static str,
+    /// The passes its cases check.
+    pub passes: &'static [Pass],
+    /// Runs its cases.
+    pub cases: fn(&mut Checker) -> crate::error::Result<()>,
+    /// Its shaders.
+    pub shaders: &'static [Kernel],
+}
+
+macro_rules! define_kernels {
+    ($($name:ident [$($pass:ident)*]: $cases:path {
+        $($variant:ident = $file:literal),+ $(,)?
+    })*) => {
+        /// One compute shader (one `.wgsl` file under `shaders/`, entry point `main`).
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        pub enum Kernel {
+            $($($variant,)+)*
+        }
+
+        impl Kernel {
+            /// Every shader, in registry order.
+            pub const ALL: &'static [Kernel] = &[$($(Kernel::$variant,)+)*];
+
+            /// Its WGSL source.
+            pub fn shader(self) -> &'static Shader {
+                match self {
+                    $($(Kernel::$variant => {
+                        const S: Shader = wgsl!($file);
+                        &S
+                    })+)*
+                }
+            }
+        }
+
+        /// The registered kernels, in the order `sta-tfm selftest` runs them.
+        pub const KERNELS: &[KernelEntry] = &[$(KernelEntry {
+            name: stringify!($name),
+            passes: &[$(Pass::$pass),*],
+            cases: $cases,
+            shaders: &[$(Kernel::$variant),+],
+        }),*];
+    };
+}
+
+for_each_kernel!(define_kernels);
+
+impl From<Kernel> for &'static Shader {
+    fn from(k: Kernel) -> Self {
+        k.shader()
+    }
+}

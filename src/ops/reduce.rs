@@ -4,7 +4,9 @@
 //! Row sums (bias gradients) are `binary::reduce_broadcast`.
 
 use crate::error::Result;
-use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer, Kernel};
+use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer};
+use crate::ops::check::{Checker, Pass, TOL_REDUCE};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 use std::sync::Arc;
@@ -162,4 +164,43 @@ pub mod cpu {
     pub fn sum_sq<R: Real>(x: &[R]) -> R {
         chunked(x, |v| v * v)
     }
+}
+
+/// The selftest cases of reduce_chunks.wgsl: sums and sums of squares (kernel registry: `ops/mod.rs`).
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    for n in [1usize, 255, 257, 70_001] {
+        let x = c.rand(n, -1.0, 1.0);
+        let xt = c.t(&[n], &x)?;
+        c.check(
+            Pass::Forward,
+            format!("sum [{n}]"),
+            &sum(&xt)?,
+            &[x.iter().sum()],
+            TOL_REDUCE,
+        )?;
+        c.check(
+            Pass::Forward,
+            format!("sum_sq [{n}]"),
+            &sum_sq(&xt)?,
+            &[x.iter().map(|v| v * v).sum()],
+            TOL_REDUCE,
+        )?;
+    }
+    let parts: Vec<Vec<f64>> = [3usize, 300, 1]
+        .iter()
+        .map(|&n| c.rand(n, -1.0, 1.0))
+        .collect();
+    let ts: Vec<Tensor> = parts
+        .iter()
+        .map(|p| c.t(&[p.len()], p))
+        .collect::<Result<_>>()?;
+    let want: f64 = parts.iter().flatten().map(|v| v * v).sum();
+    c.check(
+        Pass::Forward,
+        "sum_sq over 3 tensors".into(),
+        &sum_sq_many(&ts.iter().collect::<Vec<_>>())?,
+        &[want],
+        TOL_REDUCE,
+    )?;
+    Ok(())
 }

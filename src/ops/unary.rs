@@ -1,7 +1,9 @@
 //! Elementwise unary ops: exact GELU (erf form, PyTorch's default), tanh, scale, exp.
 
 use crate::error::Result;
-use crate::gpu::{groups_for, Binding, Kernel};
+use crate::gpu::{groups_for, Binding};
+use crate::ops::check::{r32, Checker, Pass, TOL_ELEMENTWISE, TOL_TRANSCENDENTAL};
+use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
 
@@ -24,6 +26,13 @@ impl UnaryOp {
             UnaryOp::Scale(s) => (2, s),
             UnaryOp::Exp => (3, 0.0),
         }
+    }
+
+    /// Whether the backward reads the forward's output (tanh, exp: f' is a
+    /// function of y) rather than its input (GELU, scale): the `saved` tensor
+    /// [`backward`] takes.
+    pub fn saves_output(self) -> bool {
+        matches!(self, UnaryOp::Tanh | UnaryOp::Exp)
     }
 }
 
@@ -144,4 +153,50 @@ pub mod cpu {
             UnaryOp::Exp => dy.iter().zip(saved).map(|(&g, &y)| g * y).collect(),
         }
     }
+}
+
+/// The selftest cases of unary_forward.wgsl and unary_backward.wgsl (kernel
+/// registry: `ops/mod.rs`): GELU, tanh and exp both ways, scale forward.
+pub fn selftest(c: &mut Checker) -> Result<()> {
+    for (name, op) in [
+        ("gelu", UnaryOp::Gelu),
+        ("tanh", UnaryOp::Tanh),
+        ("exp", UnaryOp::Exp),
+    ] {
+        let mut sizes = vec![1usize, 17, 4099];
+        if name == "gelu" {
+            sizes.push(65535 * 256 + 3); // more than 65535 workgroups of 256
+        }
+        for n in sizes {
+            let x = c.rand(n, -8.0, 8.0);
+            let want = cpu::forward(&x, op);
+            let xt = c.t(&[n], &x)?;
+            let got = forward(&xt, op)?;
+            let label = format!("{name} [{n}]");
+            c.check(
+                Pass::Forward,
+                label.clone(),
+                &got,
+                &want,
+                TOL_TRANSCENDENTAL,
+            )?;
+            let dy = c.rand(n, -1.0, 1.0);
+            let saved_is_y = op.saves_output();
+            let saved = if saved_is_y { r32(&want) } else { x.clone() };
+            let wd = cpu::backward(&dy, &saved, op);
+            let saved_t = if saved_is_y { got.clone() } else { xt.clone() };
+            let gd = backward(&c.t(&[n], &dy)?, &saved_t, op)?;
+            c.check(Pass::Backward, label, &gd, &wd, TOL_TRANSCENDENTAL)?;
+        }
+    }
+    let x = c.rand(65, -3.0, 3.0);
+    let got = forward(&c.t(&[65], &x)?, UnaryOp::Scale(-0.37))?;
+    let want = cpu::forward(&x, UnaryOp::Scale(-0.37));
+    c.check(
+        Pass::Forward,
+        "scale [65]".into(),
+        &got,
+        &want,
+        TOL_ELEMENTWISE,
+    )
 }

@@ -4,7 +4,7 @@
 //! contiguous there, as in every permute that keeps the channel axis last).
 //! Outer indices are split over the rayon pool; they write disjoint outputs.
 
-use crate::ops::copy::Copy;
+use crate::ops::copy::CopyPlan;
 use rayon::prelude::*;
 
 #[derive(Clone, Copy)]
@@ -24,7 +24,7 @@ impl Shared {
 ///
 /// # Panics
 /// When an index falls outside `x` or `y` (an engine bug: copies are planned from shapes).
-pub fn strided_copy(x: &[f32], y: &mut [f32], c: &Copy) {
+pub fn strided_copy(x: &[f32], y: &mut [f32], c: &CopyPlan) {
     let nd = c.dims.len();
     if nd == 0 || c.dims.contains(&0) {
         if nd == 0 {
