@@ -251,7 +251,7 @@ fn quick_cfg(arch: &str) -> TrainConfig {
 
 #[test]
 fn resuming_continues_bit_for_bit() {
-    resume_case(quick_cfg("sta-tfm"), "live");
+    resume_case(quick_cfg("sta-tfm"), "live", true);
     // A frozen backbone trains from its cached output: the cache is rebuilt on resume, identically.
     resume_case(
         TrainConfig {
@@ -259,25 +259,25 @@ fn resuming_continues_bit_for_bit() {
             ..quick_cfg("sta-tfm")
         },
         "cached",
+        false,
     );
 }
 
-fn resume_case(cfg: TrainConfig, tag: &str) {
+/// Train straight, and in two runs resumed from the first's checkpoint: the
+/// loss curves and weights agree bit for bit. With `rerun`, the second epoch
+/// is then run once more from the epoch-1 checkpoint, as after a crash that
+/// came after steps.csv rows were written but before the next checkpoint:
+/// steps.csv must not repeat those steps.
+fn resume_case(cfg: TrainConfig, tag: &str, rerun: bool) {
     let _serial = common::serial();
     let ds = Dataset::open(&tiny_dataset()).unwrap();
     let base = std::env::temp_dir().join(format!("sta-resume-{tag}-{}", std::process::id()));
     let (a, b) = (base.join("straight"), base.join("resumed"));
     run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
     run::train(&cfg, &ds, &b, &Device::Cpu, None, Some(1)).unwrap();
-    run::train(
-        &cfg,
-        &ds,
-        &b,
-        &Device::Cpu,
-        Some(&b.join("latest.safetensors")),
-        None,
-    )
-    .unwrap();
+    let epoch1 = base.join("epoch1.safetensors");
+    std::fs::copy(b.join("latest.safetensors"), &epoch1).unwrap();
+    run::train(&cfg, &ds, &b, &Device::Cpu, Some(&epoch1), None).unwrap();
     let steps = |d: &Path| std::fs::read_to_string(d.join("steps.csv")).unwrap();
     assert_eq!(
         steps(&a),
@@ -291,6 +291,48 @@ fn resume_case(cfg: TrainConfig, tag: &str) {
     for (k, t) in &wa.tensors {
         assert_eq!(t.data, wb.tensors[k].data, "{k} differs");
     }
+    if rerun {
+        run::train(&cfg, &ds, &b, &Device::Cpu, Some(&epoch1), None).unwrap();
+        assert_eq!(
+            steps(&a),
+            steps(&b),
+            "resuming again from the epoch-1 checkpoint repeated steps.csv rows"
+        );
+        let epochs = std::fs::read_to_string(b.join("log.jsonl")).unwrap();
+        assert_eq!(epochs.lines().count(), 2, "log.jsonl: {epochs}");
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+#[test]
+fn a_checkpoint_or_config_with_batch_0_is_refused_with_a_clear_error() {
+    use sta_tfm::model::LoadedModel;
+    use sta_tfm::ops::adamw::AdamWConfig;
+    use sta_tfm::train::checkpoint::{load_checkpoint, save_checkpoint};
+    use sta_tfm::train::precision::LossScaler;
+    use sta_tfm::train::AdamW;
+    let _serial = common::serial();
+    let dir = std::env::temp_dir().join(format!("sta-batch0-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("batch0.safetensors");
+    let m = LoadedModel::init("mpl", "tiny", &Device::Cpu, 0).unwrap();
+    let opt = AdamW::new(AdamWConfig::default(), &m.store);
+    let cfg = TrainConfig {
+        batch: 0,
+        ..Default::default()
+    };
+    save_checkpoint(&p, &m, &opt, 1, &cfg, &LossScaler::new(1.0)).unwrap();
+    let e = load_checkpoint(&p, &Device::Cpu).unwrap_err().to_string();
+    assert!(
+        e.contains("batch0.safetensors") && e.contains("train_config") && e.contains("batch 0"),
+        "{e}"
+    );
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let e = run::train(&cfg, &ds, &dir.join("run"), &Device::Cpu, None, None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("batch 0"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

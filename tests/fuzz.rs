@@ -359,14 +359,12 @@ fn tiny_model_bytes(checkpoint: bool) -> Vec<u8> {
     let m = LoadedModel::init("mpl", "tiny", &sta_tfm::Device::Cpu, 0).unwrap();
     if checkpoint {
         use sta_tfm::ops::adamw::AdamWConfig;
+        use sta_tfm::train::checkpoint::save_checkpoint;
+        use sta_tfm::train::config::TrainConfig;
         use sta_tfm::train::optimizer::AdamW;
-        use sta_tfm::train::run::{save_checkpoint, LossScaler, TrainConfig};
+        use sta_tfm::train::precision::LossScaler;
         let opt = AdamW::new(AdamWConfig::default(), &m.store);
-        let scaler = LossScaler {
-            scale: 1.0,
-            good_steps: 0,
-            skipped: 0,
-        };
+        let scaler = LossScaler::new(1.0);
         save_checkpoint(&p, &m, &opt, 1, &TrainConfig::default(), &scaler).unwrap();
     } else {
         m.save(&p, &Default::default()).unwrap();
@@ -581,7 +579,7 @@ fuzz_rows! {
     fuzz_checkpoint => Row {
         seeds: vec![(tiny_model_bytes(true), "latest.safetensors".into())],
         words: &["\"batch\":0", "\"epochs\":0", "\"lr\":NaN", "\"step\":\"18446744073709551615\"", "train_config"],
-        run: Box::new(|p: &Path| sta_tfm::train::run::load_checkpoint(p, &sta_tfm::Device::Cpu).map(|_| ())),
+        run: Box::new(|p: &Path| sta_tfm::train::checkpoint::load_checkpoint(p, &sta_tfm::Device::Cpu).map(|_| ())),
         setup: Box::new(nothing),
     },
     fuzz_manifest => Row {

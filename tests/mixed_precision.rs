@@ -6,7 +6,7 @@ mod common;
 
 use sta_tfm::ops::adamw::{self, AdamWConfig};
 use sta_tfm::ops::matmul;
-use sta_tfm::train::run::{LossScaler, LOSS_SCALE_GROWTH};
+use sta_tfm::train::precision::{LossScaler, LOSS_SCALE_GROWTH};
 use sta_tfm::{Device, Tensor};
 
 /// f16 unit roundoff (round to nearest, 11-bit significand).

@@ -1,6 +1,14 @@
-//! Training: the optimizer (and, in the training issue, schedules, the loop and checkpoints).
+//! Training, one concern per file: config (what to train), optimizer (AdamW),
+//! schedule (cosine), precision (mixed precision and loss scaling), cache (the
+//! frozen backbone's output), checkpoint, log (steps.csv, log.jsonl, the loss
+//! plot) and run (the loop, validation).
 
+pub mod cache;
+pub mod checkpoint;
+pub mod config;
+pub mod log;
 pub mod optimizer;
+pub mod precision;
 pub mod run;
 pub mod schedule;
 

@@ -37,17 +37,37 @@ impl AdamW {
     /// # Errors
     /// Propagates kernel errors.
     pub fn step(&mut self, store: &mut ParamStore, vars: &[Var], grads: &Grads) -> Result<Tensor> {
-        self.step_scaled(store, vars, grads, None)
+        self.apply(store, vars, grads, None)
     }
 
-    /// [`AdamW::step`] on gradients of a scaled loss (mixed precision):
-    /// `unscale` = Some(1 / S) undoes the loss scale S, and a non-finite norm
-    /// makes every parameter skip the step; the caller reads the returned norm
-    /// and, when it is not finite, takes the step back (`self.step -= 1`).
+    /// [`AdamW::step`] on the gradients of a loss scaled by `scale` (mixed
+    /// precision): the kernels divide by it, and when the gradients overflowed
+    /// (a non-finite norm) every parameter skips the step. Reads the norm back
+    /// to tell; a skipped step leaves the step count as it was.
     ///
     /// # Errors
     /// Propagates kernel errors.
     pub fn step_scaled(
+        &mut self,
+        store: &mut ParamStore,
+        vars: &[Var],
+        grads: &Grads,
+        scale: f32,
+    ) -> Result<ScaledStep> {
+        let gsq = self.apply(store, vars, grads, Some(1.0 / scale))?;
+        let grad_sq_norm = gsq.to_vec()?[0];
+        let applied = grad_sq_norm.is_finite();
+        if !applied {
+            self.step -= 1;
+        }
+        Ok(ScaledStep {
+            grad_sq_norm,
+            applied,
+        })
+    }
+
+    /// Record the AdamW kernels; `unscale` = Some(1 / S) undoes a loss scale S.
+    fn apply(
         &mut self,
         store: &mut ParamStore,
         vars: &[Var],
@@ -72,4 +92,13 @@ impl AdamW {
         }
         Ok(gsq)
     }
+}
+
+/// What a step on scaled gradients did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScaledStep {
+    /// The squared global norm of the scaled gradients (not finite on overflow).
+    pub grad_sq_norm: f32,
+    /// False when the gradients overflowed and every parameter kept its value.
+    pub applied: bool,
 }

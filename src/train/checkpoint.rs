@@ -1,0 +1,138 @@
+//! Training checkpoints: a model file (readable by anything that loads
+//! weights) that also carries the optimizer's moments under `optim.`, the step,
+//! the epochs done, the loss scale and the run's configs, written atomically.
+//! This module alone knows those keys; the model loader only learns, from the
+//! file's `state_prefix`, which tensors are not the model's.
+
+use crate::error::{Error, Result};
+use crate::io::tensors;
+use crate::model::file::STATE_PREFIX_KEY;
+use crate::model::LoadedModel;
+use crate::ops::adamw::AdamWConfig;
+use crate::tensor::{Device, Tensor};
+use crate::train::config::TrainConfig;
+use crate::train::precision::LossScaler;
+use crate::train::AdamW;
+use std::path::Path;
+
+/// The prefix of every tensor that is training state, not model.
+const STATE_PREFIX: &str = "optim.";
+/// Adam's first and second moments, by parameter name.
+const MOMENT_M: &str = "optim.m.";
+const MOMENT_V: &str = "optim.v.";
+
+/// A loaded checkpoint: everything a resumed run continues from.
+#[derive(Debug)]
+pub struct Checkpoint {
+    pub model: LoadedModel,
+    pub opt: AdamW,
+    /// Epochs done.
+    pub epoch: usize,
+    pub cfg: TrainConfig,
+    pub scaler: LossScaler,
+}
+
+/// Save a checkpoint: model, optimizer moments, step, epoch and configs (atomic).
+///
+/// # Errors
+/// On readback or write failures.
+pub fn save_checkpoint(
+    path: &Path,
+    m: &LoadedModel,
+    opt: &AdamW,
+    epoch: usize,
+    cfg: &TrainConfig,
+    scaler: &LossScaler,
+) -> Result<()> {
+    let mut tensors = m.store.export()?;
+    for (id, p) in m.store.iter() {
+        if let (Some(mm), Some(vv)) = (&opt.m[id.0], &opt.v[id.0]) {
+            for (pre, t) in [(MOMENT_M, mm), (MOMENT_V, vv)] {
+                tensors.push((format!("{pre}{}", p.name), t.shape().to_vec(), t.to_vec()?));
+            }
+        }
+    }
+    let refs: Vec<(String, Vec<usize>, &[f32])> = tensors
+        .iter()
+        .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+        .collect();
+    let mut meta = m.metadata();
+    meta.insert("checkpoint".into(), "true".into());
+    meta.insert(STATE_PREFIX_KEY.into(), STATE_PREFIX.into());
+    meta.insert("step".into(), opt.step.to_string());
+    meta.insert("epoch".into(), epoch.to_string());
+    meta.insert(
+        "loss_scale".into(),
+        format!("{} {} {}", scaler.scale, scaler.good_steps, scaler.skipped),
+    );
+    meta.insert("train_config".into(), to_json(cfg)?);
+    meta.insert("adamw".into(), to_json(&opt.cfg)?);
+    tensors::write(path, &refs, &meta)
+}
+
+fn to_json<T: serde::Serialize>(v: &T) -> Result<String> {
+    serde_json::to_string(v).map_err(|e| Error::Invalid(e.to_string()))
+}
+
+/// Load a checkpoint.
+///
+/// # Errors
+/// When the file is not a checkpoint, does not parse, or holds a training
+/// config the loop cannot run (e.g. `batch: 0`).
+pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint> {
+    let file = tensors::read(path)?;
+    let meta_err = |k: &str, msg: String| Error::Parse {
+        path: path.to_path_buf(),
+        position: format!("metadata {k}"),
+        msg,
+    };
+    let missing = |k: &str| {
+        meta_err(
+            k,
+            "missing or malformed (is this a training checkpoint?)".into(),
+        )
+    };
+    let get = |k: &str| file.metadata.get(k).ok_or_else(|| missing(k));
+    let step: u64 = get("step")?.parse().map_err(|_| missing("step"))?;
+    let epoch: usize = get("epoch")?.parse().map_err(|_| missing("epoch"))?;
+    let cfg: TrainConfig =
+        serde_json::from_str(get("train_config")?).map_err(|_| missing("train_config"))?;
+    cfg.check().map_err(|msg| meta_err("train_config", msg))?;
+    let acfg: AdamWConfig = serde_json::from_str(get("adamw")?).map_err(|_| missing("adamw"))?;
+    // Checkpoints from before mixed precision have no loss scale: start from the config's.
+    let scaler = match file.metadata.get("loss_scale") {
+        None => LossScaler::new(cfg.loss_scale),
+        Some(v) => {
+            let f: Vec<&str> = v.split(' ').collect();
+            match (
+                f.first().and_then(|x| x.parse().ok()),
+                f.get(1).and_then(|x| x.parse().ok()),
+                f.get(2).and_then(|x| x.parse().ok()),
+            ) {
+                (Some(scale), Some(good_steps), Some(skipped)) if f.len() == 3 => LossScaler {
+                    scale,
+                    good_steps,
+                    skipped,
+                },
+                _ => return Err(missing("loss_scale")),
+            }
+        }
+    };
+    let model = LoadedModel::from_file(&file, path, device)?;
+    let mut opt = AdamW::new(acfg, &model.store);
+    opt.step = step;
+    for (id, p) in model.store.iter() {
+        for (pre, slot) in [(MOMENT_M, &mut opt.m[id.0]), (MOMENT_V, &mut opt.v[id.0])] {
+            if let Some(t) = file.tensors.get(&format!("{pre}{}", p.name)) {
+                *slot = Some(Tensor::from_vec(device, &t.shape, t.data.clone())?);
+            }
+        }
+    }
+    Ok(Checkpoint {
+        model,
+        opt,
+        epoch,
+        cfg,
+        scaler,
+    })
+}

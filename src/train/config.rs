@@ -1,0 +1,120 @@
+//! What a training run trains and how: [`TrainConfig`] (defaults: the
+//! paper's recipe) and its [`Precision`]. Written into every checkpoint, so a
+//! resumed run continues with the same settings.
+
+use crate::error::{Error, Result};
+use std::path::PathBuf;
+
+/// What to train and how (defaults: the paper's recipe).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainConfig {
+    /// dstformer (monocular backbone pretraining), sta-tfm or mpl.
+    pub arch: String,
+    pub preset: String,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f32,
+    pub min_lr: f32,
+    pub weight_decay: f32,
+    /// Global gradient-norm clipping.
+    pub clip: Option<f32>,
+    /// Weight of MPJVE in the loss (0: the MPJPE-only ablation). Ignored for MPL (single frames).
+    pub lambda: f32,
+    pub seed: u64,
+    /// A DSTformer weights file for STA-TFM's backbone.
+    pub backbone: Option<PathBuf>,
+    /// Train the backbone too (default: frozen, as the paper).
+    pub finetune_backbone: bool,
+    /// Use at most this many training / validation windows (quick runs).
+    pub max_train: Option<usize>,
+    pub max_val: Option<usize>,
+    /// STA-TFM with a frozen backbone: compute the backbone's representation
+    /// of every window once and train the fusion stage from it, when the cache
+    /// fits in this many GiB (0 disables). Exact: a frozen backbone's output
+    /// does not change during training.
+    #[serde(default = "default_cache_gib")]
+    pub cache_backbone_gib: f64,
+    /// f32, or mixed precision on a GPU with SHADER_F16.
+    #[serde(default)]
+    pub precision: Precision,
+    /// Mixed precision: the first loss scale (halved on each overflow, doubled
+    /// after `LOSS_SCALE_GROWTH` good steps).
+    #[serde(default = "default_loss_scale")]
+    pub loss_scale: f32,
+    /// Start from this trained model of the same arch (its config, not the
+    /// preset's, and its weights; a fresh optimizer), e.g. to fine-tune the
+    /// backbone of a trained STA-TFM.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
+}
+
+/// Arithmetic of the training run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Precision {
+    /// f32 everywhere (the default; the only choice on the CPU backend and on adapters without f16).
+    #[default]
+    F32,
+    /// f16 products in every matmul (matmul_f16.wgsl) with f32 accumulation,
+    /// f32 master weights, optimizer state and other kernels, and dynamic loss scaling.
+    Mixed,
+}
+
+impl Precision {
+    /// From `f32` or `mixed`.
+    ///
+    /// # Errors
+    /// For anything else.
+    pub fn parse(s: &str) -> Result<Precision> {
+        match s {
+            "f32" => Ok(Precision::F32),
+            "mixed" | "f16" => Ok(Precision::Mixed),
+            o => Err(Error::Invalid(format!("precision {o:?}: f32 or mixed"))),
+        }
+    }
+}
+
+fn default_loss_scale() -> f32 {
+    4096.0
+}
+
+fn default_cache_gib() -> f64 {
+    8.0
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            arch: "sta-tfm".into(),
+            preset: "small".into(),
+            epochs: 5,
+            batch: 16,
+            lr: 1e-4,
+            min_lr: 0.0,
+            weight_decay: 0.01,
+            clip: Some(1.0),
+            lambda: 1.0,
+            seed: 0,
+            backbone: None,
+            finetune_backbone: false,
+            max_train: None,
+            max_val: None,
+            cache_backbone_gib: default_cache_gib(),
+            precision: Precision::F32,
+            loss_scale: default_loss_scale(),
+            init: None,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// What a config must hold for the loop to run, as a sentence naming the field.
+    ///
+    /// # Errors
+    /// For a batch of 0 windows.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if self.batch == 0 {
+            return Err("batch 0: a batch holds at least 1 window".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,156 @@
+//! A run's logs in its output folder: `steps.csv` (one row per optimizer
+//! step), `log.jsonl` (one [`EpochLog`] per epoch, rewritten atomically) and
+//! `loss_curve.png` drawn from both. On resume both logs are cut back to the
+//! checkpoint, so rows a stopped run wrote after it are not repeated.
+
+use crate::error::{Error, Result};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// One epoch's log line.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub step: u64,
+    pub train_loss: f64,
+    pub val_loss: f64,
+    pub val_p_mpjpe_mm: f64,
+    pub val_mpjpe_mm: f64,
+    pub lr: f32,
+    pub seconds: f64,
+    pub windows_per_second: f64,
+}
+
+/// `steps.csv`: step, epoch (from 1), loss, learning rate.
+#[derive(Debug)]
+pub struct StepLog {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl StepLog {
+    /// A fresh log (`resume_step` None), or the existing one cut back to its
+    /// header and the rows of steps up to `resume_step`, the checkpoint's step.
+    ///
+    /// # Errors
+    /// When the file cannot be read or written.
+    pub fn open(path: &Path, resume_step: Option<u64>) -> Result<StepLog> {
+        let io = |err| Error::Io {
+            path: path.to_path_buf(),
+            err,
+        };
+        let mut kept = String::from("step,epoch,loss,lr\n");
+        if let Some(last) = resume_step {
+            let old = match std::fs::read_to_string(path) {
+                Ok(s) => s,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+                Err(e) => return Err(io(e)),
+            };
+            for line in old.lines().skip(1) {
+                let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
+                if step.is_some_and(|s| s <= last) {
+                    kept.push_str(line);
+                    kept.push('\n');
+                }
+            }
+        }
+        crate::io::write_atomic(path, kept.as_bytes())?;
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(io)?;
+        Ok(StepLog {
+            file,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Append one step's row.
+    ///
+    /// # Errors
+    /// When the write fails.
+    pub fn row(&mut self, step: u64, epoch: usize, loss: f32, lr: f32) -> Result<()> {
+        writeln!(self.file, "{step},{epoch},{loss},{lr}").map_err(|err| Error::Io {
+            path: self.path.clone(),
+            err,
+        })
+    }
+}
+
+/// The epochs of `log.jsonl` in `dir` before `epoch` (those a resumed run keeps).
+pub fn epochs_before(dir: &Path, epoch: usize) -> Vec<EpochLog> {
+    read_log(&dir.join("log.jsonl"))
+        .into_iter()
+        .filter(|l| l.epoch < epoch)
+        .collect()
+}
+
+/// Rewrite `log.jsonl` in `dir` (atomically) and redraw the loss curve.
+///
+/// # Errors
+/// When the log cannot be written (a picture that cannot be drawn is skipped).
+pub fn write_epochs(dir: &Path, log: &[EpochLog]) -> Result<()> {
+    let lines: String = log
+        .iter()
+        .map(|l| serde_json::to_string(l).unwrap() + "\n")
+        .collect();
+    crate::io::write_atomic(&dir.join("log.jsonl"), lines.as_bytes())?;
+    let _ = plot_losses(dir);
+    Ok(())
+}
+
+fn read_log(path: &Path) -> Vec<EpochLog> {
+    std::fs::read_to_string(path)
+        .map(|s| {
+            s.lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Draw `loss_curve.png` from `steps.csv` and `log.jsonl` in `dir`.
+///
+/// # Errors
+/// When the picture cannot be written.
+pub fn plot_losses(dir: &Path) -> Result<()> {
+    let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap_or_default();
+    let pts: Vec<(f64, f64)> = steps
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            Some((v.first()?.parse().ok()?, v.get(2)?.parse().ok()?))
+        })
+        .collect();
+    // A running mean over 20 steps makes the trend readable.
+    let smooth: Vec<(f64, f64)> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let lo = i.saturating_sub(19);
+            (
+                p.0,
+                pts[lo..=i].iter().map(|q| q.1).sum::<f64>() / (i - lo + 1) as f64,
+            )
+        })
+        .collect();
+    let log = read_log(&dir.join("log.jsonl"));
+    let val: Vec<(f64, f64)> = log
+        .iter()
+        .filter(|l| l.val_loss.is_finite())
+        .map(|l| (l.step as f64, l.val_loss))
+        .collect();
+    let series = vec![
+        ("train (mean of 20)", crate::viz::BLUE, smooth),
+        ("validation", crate::viz::ORANGE, val),
+    ];
+    crate::viz::line_plot(
+        &series,
+        900,
+        500,
+        "LOSS (MPJPE + LAMBDA MPJVE) PER STEP",
+        true,
+    )
+    .save_png(&dir.join("loss_curve.png"))
+}
