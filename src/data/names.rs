@@ -20,6 +20,10 @@
 //! rest pose. [`check`] then tests any map against the tree and the rest
 //! pose: hip → knee → ankle and shoulder → elbow → wrist chains, arms from
 //! the upper spine, plausible bone-length ratios, and toes pointing forward.
+//!
+//! One file though past 600 lines (about 45 of them its unit tests): the
+//! matcher and the structural check share the part labels and the tree walk,
+//! and the check is what keeps a guess honest; apart they would be read together.
 
 use crate::data::skeleton::{h36m, JointMap, H36M_NAMES, J};
 use glam::DVec3;

@@ -1,5 +1,5 @@
-//! Fusion over views shared by STA-TFM and MPL: the mask-aware weighted mean
-//! over the view axis that replaces MPL's Conv1d(V -> 1, kernel 1).
+//! STA-TFM's fusion over views: the mask-aware weighted mean over the view
+//! axis, in place of the Conv1d(V -> 1, kernel 1) an MPL-style fusion uses.
 //!
 //! weights a[r, v] = m[r, v] exp(theta_v) / sum_v' m[r, v'] exp(theta_v'), so
 //! each view slot has one learned weight, the weights are renormalised over
