@@ -194,7 +194,8 @@ enum Cmd {
         /// The keypoint set, where sizes collide (25: BODY_25 or BODY_25B) or a guess is wrong.
         #[arg(long, value_enum, ignore_case = true)]
         keypoints: Option<sta_tfm::infer::source::KeypointSet>,
-        /// WIDTHxHEIGHT in pixels, for normalised coordinates without a stated size (MediaPipe).
+        /// WIDTHxHEIGHT in pixels, for normalised coordinates without a stated size (MediaPipe),
+        /// and with --refine for the principal point (the image centre).
         #[arg(long)]
         image_size: Option<sta_tfm::infer::source::ImageSize>,
         /// STA-TFM weights (default: the shipped model).
@@ -232,6 +233,15 @@ enum Cmd {
         /// Frame rate of the input videos, for the time axis (default: 30, with a warning).
         #[arg(long)]
         fps: Option<f64>,
+        /// Estimate the cameras from the subject (at least two views) and write the 3D
+        /// triangulated with them in their world (floor at z = 0, Z up, metres from --height),
+        /// with the root trajectory; the report gives each camera's reprojection error.
+        /// Pass --image-size for the principal point (else the keypoints' centre is assumed).
+        #[arg(long)]
+        refine: bool,
+        /// With --refine: write the estimated cameras as a Pose2Sim Calib.toml.
+        #[arg(long)]
+        calib_out: Option<PathBuf>,
     },
     /// Run `infer` on the bundled real 4-camera sample with the shipped weights.
     Demo {
@@ -690,6 +700,8 @@ fn run(cli: Cli) -> Result<()> {
             fill_gaps,
             render,
             fps,
+            refine,
+            calib_out,
         } => {
             let dev = open_device(device.as_deref())?;
             let req = sta_tfm::infer::InferRequest {
@@ -709,6 +721,8 @@ fn run(cli: Cli) -> Result<()> {
                 markers,
                 filter,
                 fill_gaps,
+                refine,
+                calib_out,
             };
             let report = sta_tfm::infer::run(&req, &dev)?;
             print!("{report}");

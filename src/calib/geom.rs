@@ -142,3 +142,84 @@ pub fn plane_normal(pts: &[DVec3]) -> Option<(DVec3, [f64; 2])> {
         [vals[idx[2]].max(0.0).sqrt(), vals[idx[1]].max(0.0).sqrt()],
     ))
 }
+
+/// Eigen-decomposition of a symmetric n x n matrix (row-major) by cyclic
+/// Jacobi rotations: (eigenvalues ascending, eigenvectors as columns of a
+/// row-major n x n matrix in the same order). For the small DLT systems of
+/// the pose-based PnP (n = 9 or 12), where Jacobi's accuracy on the smallest
+/// eigenvalue matters more than its O(n^3) sweeps.
+pub fn sym_eig(a: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
+    assert_eq!(
+        a.len(),
+        n * n,
+        "sym_eig: {} values for a {n} x {n} matrix",
+        a.len()
+    );
+    let mut a = a.to_vec();
+    let mut v = vec![0.0; n * n];
+    for i in 0..n {
+        v[i * n + i] = 1.0;
+    }
+    for _ in 0..60 {
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i * n + j] * a[i * n + j])
+            .sum();
+        let diag: f64 = (0..n).map(|i| a[i * n + i] * a[i * n + i]).sum();
+        if off <= 1e-30 * diag.max(1e-300) {
+            break;
+        }
+        for p in 0..n {
+            for q in p + 1..n {
+                let apq = a[p * n + q];
+                if apq == 0.0 {
+                    continue;
+                }
+                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
+                let t = if theta == 0.0 {
+                    1.0
+                } else {
+                    theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
+                };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..n {
+                    let (akp, akq) = (a[k * n + p], a[k * n + q]);
+                    a[k * n + p] = c * akp - s * akq;
+                    a[k * n + q] = s * akp + c * akq;
+                }
+                for k in 0..n {
+                    let (apk, aqk) = (a[p * n + k], a[q * n + k]);
+                    a[p * n + k] = c * apk - s * aqk;
+                    a[q * n + k] = s * apk + c * aqk;
+                }
+                for k in 0..n {
+                    let (vkp, vkq) = (v[k * n + p], v[k * n + q]);
+                    v[k * n + p] = c * vkp - s * vkq;
+                    v[k * n + q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&i, &j| a[i * n + i].total_cmp(&a[j * n + j]));
+    let vals = order.iter().map(|&k| a[k * n + k]).collect();
+    let mut vecs = vec![0.0; n * n];
+    for (c, &k) in order.iter().enumerate() {
+        for r in 0..n {
+            vecs[r * n + c] = v[r * n + k];
+        }
+    }
+    (vals, vecs)
+}
+
+/// Solve the symmetric positive definite system A x = b (A row-major n x n,
+/// consumed), or None when A is not positive definite.
+pub fn solve_spd(mut a: Vec<f64>, n: usize, b: &[f64]) -> Option<Vec<f64>> {
+    if !cholesky(&mut a, n) {
+        return None;
+    }
+    let mut x = b.to_vec();
+    cholesky_solve(&a, n, &mut x, 1);
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}

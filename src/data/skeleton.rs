@@ -479,3 +479,18 @@ impl JointMap {
             .collect()
     }
 }
+
+/// Standing-height proxy of a pose: ankle-knee-hip (mean of both legs) plus pelvis-spine-thorax-nose-head.
+pub fn height_proxy(p: &[[f32; 3]; J]) -> f32 {
+    let d = |a: usize, b: usize| ((0..3).map(|c| (p[a][c] - p[b][c]).powi(2)).sum::<f32>()).sqrt();
+    let leg = 0.5
+        * (d(h36m::L_ANKLE, h36m::L_KNEE)
+            + d(h36m::L_KNEE, h36m::L_HIP)
+            + d(h36m::R_ANKLE, h36m::R_KNEE)
+            + d(h36m::R_KNEE, h36m::R_HIP));
+    // The hips sit beside the pelvis, not below it, so the hip-pelvis bones add no height.
+    leg + d(h36m::PELVIS, h36m::SPINE)
+        + d(h36m::SPINE, h36m::THORAX)
+        + d(h36m::THORAX, h36m::NOSE)
+        + d(h36m::NOSE, h36m::HEAD)
+}

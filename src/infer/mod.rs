@@ -36,6 +36,11 @@ pub struct InferRequest {
     pub filter: post::Filter,
     /// Fill gaps of up to this many frames without a pose (0: none).
     pub fill_gaps: usize,
+    /// Estimate the cameras from the subject and write the refined 3D in
+    /// their world, with the root trajectory (see [`crate::calib`]).
+    pub refine: bool,
+    /// With `refine`: write the estimated cameras here (Pose2Sim's Calib.toml).
+    pub calib_out: Option<PathBuf>,
 }
 
 impl InferRequest {
@@ -55,6 +60,8 @@ impl InferRequest {
             markers: None,
             filter: post::Filter::None,
             fill_gaps: 0,
+            refine: false,
+            calib_out: None,
         }
     }
 }
@@ -73,6 +80,11 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
                 output::HEIGHT_RANGE_M.end()
             )));
         }
+    }
+    if req.calib_out.is_some() && !req.refine {
+        return Err(Error::Invalid(
+            "--calib-out: the cameras are estimated only with --refine".into(),
+        ));
     }
     // The readers carry no frame rate yet: --fps or the default.
     let (fps, fps_note) = output::choose_fps(req.fps, None)?;
@@ -118,7 +130,15 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         fill_gaps: req.fill_gaps,
         window: plan.window,
         stride: plan.stride,
-        ..output::OutputOptions::new(out_fmt, fps, output::Scaling::Height(height))
+        ..output::OutputOptions::new(
+            out_fmt,
+            fps,
+            if req.refine {
+                output::Scaling::World
+            } else {
+                output::Scaling::Height(height)
+            },
+        )
     };
     // Poses stream to the output as windows finish; only the frames the
     // picture shows are kept, with their 2D.
@@ -131,6 +151,9 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     let mut bounds = render::ViewBounds::new(streams.len());
     let mut inputs: std::collections::BTreeMap<usize, Vec<lift::Frame2d>> = Default::default();
     let mut with_person = vec![0usize; streams.len()];
+    // With --refine the whole clip is held: its 2D ([V][T]) and lifted frames.
+    let mut clip_2d: Vec<Vec<lift::Frame2d>> = vec![Vec::new(); streams.len()];
+    let mut held: Vec<lift::PoseFrame> = Vec::new();
     let mut prog: Option<crate::progress::Progress> = None;
     let is_shown = |t: usize| {
         shown
@@ -151,6 +174,11 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
             for (c, f) in with_person.iter_mut().zip(frame) {
                 *c += f.is_some() as usize;
             }
+            if req.refine {
+                for (seq, f) in clip_2d.iter_mut().zip(frame) {
+                    seq.push(*f);
+                }
+            }
             if shown.is_some() {
                 bounds.add(frame);
                 if is_shown(t) {
@@ -158,8 +186,38 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
                 }
             }
         },
-        &mut |f| writer.push(f),
+        &mut |f| {
+            if req.refine {
+                held.push(f);
+                Ok(())
+            } else {
+                writer.push(f)
+            }
+        },
     )?;
+    let refined = if req.refine {
+        let lifted: Vec<[[f32; 3]; crate::data::skeleton::J]> =
+            held.iter().map(|f| f.pose).collect();
+        let opts = crate::calib::CalibOptions {
+            image_size: req
+                .source
+                .image_size
+                .map(|s| (s.width as f64, s.height as f64)),
+            height_m: height as f64,
+            ..Default::default()
+        };
+        let c = crate::calib::calibrate(&clip_2d, &lifted, &opts)?;
+        for (mut f, p) in std::mem::take(&mut held).into_iter().zip(&c.poses) {
+            match p {
+                Some(p) => f.pose = p.map(|q| q.as_vec3().to_array()),
+                None => f.state = lift::PoseState::Missing,
+            }
+            writer.push(f)?;
+        }
+        Some(c)
+    } else {
+        None
+    };
     let mut summary = writer.finish()?;
     let scale = summary.scale;
     drop(refs);
@@ -198,7 +256,12 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         "lifted {} frames with windows of {} frames, stride {} (overlaps blended), {fps} fps",
         plan.frames, plan.window, plan.stride
     );
-    let _ = writeln!(report, "poses root-centred (pelvis at the origin), {up}, in metres: scaled by {scale:.4} so the median standing height over {median_over} is {height} m");
+    match &refined {
+        None => {
+            let _ = writeln!(report, "poses root-centred (pelvis at the origin), {up}, in metres: scaled by {scale:.4} so the median standing height over {median_over} is {height} m");
+        }
+        Some(c) => refine_report(&mut report, c, up, height, req.calib_out.as_deref())?,
+    }
     if summary.missing > 0 {
         let _ = writeln!(
             report,
@@ -226,7 +289,12 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
     if let (Some(r), Some((_, step))) = (&req.render, &shown) {
         let kept: Vec<_> = std::mem::take(&mut summary.kept)
             .into_iter()
-            .map(|f| {
+            .map(|mut f| {
+                if req.refine {
+                    // The picture shows the pose about its pelvis, as without --refine.
+                    let root = f.pose[0];
+                    f.pose = f.pose.map(|q| std::array::from_fn(|c| q[c] - root[c]));
+                }
                 let input = inputs.remove(&f.index).unwrap_or_default();
                 (f, input)
             })
@@ -235,6 +303,44 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<String> {
         let _ = writeln!(report, "wrote {}", r.display());
     }
     Ok(report)
+}
+
+/// The report's lines for `--refine`, and the cameras written to `calib_out`.
+fn refine_report(
+    report: &mut String,
+    c: &crate::calib::Calibrated,
+    up: &str,
+    height: f32,
+    calib_out: Option<&Path>,
+) -> Result<()> {
+    let _ = writeln!(report, "refined: cameras estimated from the subject ({} frames in the bundle adjustment); poses triangulated with them, the lift as a prior", c.adjusted_frames);
+    let _ = writeln!(report, "poses in the cameras' world, {up}, metres: floor (the lower ankles) at z = 0, origin below the pelvis at the first frame, scaled so the median standing height is {height} m; the pelvis gives the root trajectory");
+    for n in &c.notes {
+        let _ = writeln!(report, "  {n}");
+    }
+    for (v, cam) in c.cameras.iter().enumerate() {
+        let centre = cam.centre();
+        let _ = writeln!(
+            report,
+            "camera {}: focal {:.0} px, centre ({:.2}, {:.2}, {:.2}) m, reprojection error median {:.1} px, {} frames read with left and right swapped",
+            v + 1,
+            cam.fx,
+            centre.x,
+            centre.y,
+            centre.z,
+            c.reprojection_px[v],
+            c.swapped[v]
+        );
+    }
+    if let Some(path) = calib_out {
+        let err = crate::calib::median(c.reprojection_px.clone());
+        crate::calib::pose2sim::write(
+            path,
+            &crate::calib::pose2sim::Calibration::from_cameras(&c.cameras, err),
+        )?;
+        let _ = writeln!(report, "wrote {} (Pose2Sim Calib.toml)", path.display());
+    }
+    Ok(())
 }
 
 /// The bundled real sample (Pose2Sim's 4-camera OpenPose demo), found beside the sources.

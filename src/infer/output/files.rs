@@ -1,6 +1,6 @@
 //! The general-purpose pose files: JSON (serde, one frame object at a time),
 //! CSV and safetensors. Coordinates are root-centred (pelvis at the origin),
-//! Z up, in the units the header names.
+//! Z up, or with `--refine` in the world of the estimated cameras; the header says which.
 
 use super::{OutputOptions, Sink, Summary};
 use crate::data::skeleton::J;
@@ -104,7 +104,7 @@ impl Json {
                 angles: "deg",
                 confidence: "0 to 1 (mean keypoint confidence over the view slots)",
             },
-            coordinates: "root-centred (pelvis at the origin), Z up",
+            coordinates: opts.scaling.coordinates(),
             fps: opts.fps,
             frame_count: frames,
             window: opts.window,

@@ -4,7 +4,8 @@
 //! written under a temporary name and renamed when complete.
 //!
 //! Poses are scaled to metres by the subject's height ([`Scaling::Height`]:
-//! the median standing height over the first [`HEIGHT_FRAMES`] frames), then
+//! the median standing height over the first [`HEIGHT_FRAMES`] frames), or
+//! arrive in metres already ([`Scaling::World`], refined poses), then
 //! go through the post-processing pipeline (gap filling, filter; see
 //! [`crate::infer::post`]) before they reach the files. Frames without a pose
 //! ([`PoseState::Missing`]) are written as empty fields (TRC, CSV), `null`
@@ -15,7 +16,7 @@
 mod files;
 mod opensim;
 
-use crate::data::skeleton::{h36m, H36M_NAMES, J};
+use crate::data::skeleton::{H36M_NAMES, J};
 use crate::error::{Error, Result};
 use crate::infer::angles;
 use crate::infer::lift::{Lifted, PoseFrame, PoseState};
@@ -109,20 +110,7 @@ impl Markers {
     }
 }
 
-/// Standing-height proxy of a pose: ankle-knee-hip (mean of both legs) plus pelvis-spine-thorax-nose-head.
-pub fn height_proxy(p: &[[f32; 3]; J]) -> f32 {
-    let d = |a: usize, b: usize| ((0..3).map(|c| (p[a][c] - p[b][c]).powi(2)).sum::<f32>()).sqrt();
-    let leg = 0.5
-        * (d(h36m::L_ANKLE, h36m::L_KNEE)
-            + d(h36m::L_KNEE, h36m::L_HIP)
-            + d(h36m::R_ANKLE, h36m::R_KNEE)
-            + d(h36m::R_KNEE, h36m::R_HIP));
-    // The hips sit beside the pelvis, not below it, so the hip-pelvis bones add no height.
-    leg + d(h36m::PELVIS, h36m::SPINE)
-        + d(h36m::SPINE, h36m::THORAX)
-        + d(h36m::THORAX, h36m::NOSE)
-        + d(h36m::NOSE, h36m::HEAD)
-}
+pub use crate::data::skeleton::height_proxy;
 
 /// Scale factor that makes the median height proxy equal `height_m` (1 for no usable pose).
 pub fn height_scale(poses: &[[[f32; 3]; J]], height_m: f32) -> f32 {
@@ -157,14 +145,25 @@ pub enum Scaling {
     Fixed(f32),
     /// Metres, for a subject this tall (see [`HEIGHT_FRAMES`]).
     Height(f32),
+    /// Metres in a world frame, written as given (`infer --refine`: the world
+    /// of the cameras estimated from the subject, see [`crate::calib::gauge`]).
+    World,
 }
 
 impl Scaling {
     /// The unit name written into headers.
     pub fn units(self) -> &'static str {
         match self {
-            Scaling::Height(_) => "m",
+            Scaling::Height(_) | Scaling::World => "m",
             Scaling::Fixed(_) => "normalised",
+        }
+    }
+
+    /// The coordinate frame written into headers.
+    pub fn coordinates(self) -> &'static str {
+        match self {
+            Scaling::World => "world of the cameras estimated from the subject: floor (the lower ankles) at z = 0, Z up, origin below the pelvis at the first frame",
+            _ => "root-centred (pelvis at the origin), Z up",
         }
     }
 }
@@ -334,7 +333,7 @@ impl PoseWriter {
                 sinks.push(Box::new(files::Tensors::create(path, frames, opts)?))
             }
             OutFormat::Trc => {
-                if !matches!(opts.scaling, Scaling::Height(_)) {
+                if matches!(opts.scaling, Scaling::Fixed(_)) {
                     return Err(Error::Invalid(format!(
                         "{}: TRC files are in metres; scale by a subject height (Scaling::Height)",
                         path.display()
@@ -358,6 +357,7 @@ impl PoseWriter {
             scaling: opts.scaling,
             scale: match opts.scaling {
                 Scaling::Fixed(s) => Some(s),
+                Scaling::World => Some(1.0),
                 Scaling::Height(_) => None,
             },
             pending: Vec::new(),

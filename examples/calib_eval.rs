@@ -1,0 +1,244 @@
+//! Calibration from the subject, measured (docs/RESULTS.md, "Calibration from the subject").
+//!
+//!     cargo run --release --example calib_eval [-- real|synth]
+//!
+//! (a) real: the bundled Pose2Sim sample (4 OpenPose views, 100 frames) lifted
+//!     with the shipped model; the cameras estimated from the lift against the
+//!     real Qualisys calibration (examples/data/pose2sim/Calib.toml), the refined
+//!     3D against calibrated triangulation of the same 2D, the root trajectory
+//!     against the calibrated one, and the run time.
+//! (b) synth: CMU walks (tests/fixtures/mocap) seen by the rig's cameras, the
+//!     rig's detector errors at 1% and 3% noise (and 1% with left/right swaps and
+//!     outliers on top), lifted by the shipped model; camera errors against the
+//!     known cameras, over several seeds.
+
+use glam::DVec3;
+use sta_tfm::calib::metrics::{camera_errors, CameraError};
+use sta_tfm::calib::synth::{scene, SceneOptions};
+use sta_tfm::calib::{calibrate, median, CalibOptions};
+use sta_tfm::data::camera::{triangulate, Camera};
+use sta_tfm::data::motion::{self, LoadOptions};
+use sta_tfm::data::rig::RigConfig;
+use sta_tfm::data::skeleton::J;
+use sta_tfm::eval::procrustes;
+use sta_tfm::infer::source::{read_view, Options};
+use sta_tfm::infer::Model;
+use sta_tfm::Device;
+use std::path::Path;
+use std::time::Instant;
+
+fn main() -> anyhow::Result<()> {
+    let which = std::env::args().nth(1).unwrap_or_else(|| "all".into());
+    let (device, _) = Device::default_compute_device();
+    let model = Model::load_default(&device)?;
+    if which == "all" || which == "real" {
+        real(&model)?;
+    }
+    if which == "all" || which == "synth" {
+        synthetic(&model)?;
+    }
+    Ok(())
+}
+
+fn summary(errs: &[CameraError]) -> String {
+    let range = |f: &dyn Fn(&CameraError) -> f64| {
+        let v: Vec<f64> = errs.iter().map(f).collect();
+        let lo = v.iter().copied().fold(f64::MAX, f64::min);
+        let hi = v.iter().copied().fold(f64::MIN, f64::max);
+        format!("{lo:.2} to {hi:.2} (median {:.2})", median(v))
+    };
+    format!(
+        "rotation {} deg; centre {} % of distance; focal {} %",
+        range(&|e| e.rotation_deg),
+        range(&|e| e.centre_pct),
+        range(&|e| e.focal_pct)
+    )
+}
+
+fn real(model: &Model) -> anyhow::Result<()> {
+    let data =
+        sta_tfm::infer::demo_data().ok_or_else(|| anyhow::anyhow!("bundled sample missing"))?;
+    let views: Vec<Vec<_>> = (1..=4)
+        .map(|i| {
+            read_view(&data.join(format!("cam0{i}_json")), &Options::default()).map(|v| v.frames)
+        })
+        .collect::<Result<_, _>>()?;
+    let truth = sta_tfm::calib::pose2sim::read(&data.join("Calib.toml"))?.cams();
+    let t0 = Instant::now();
+    let lifted = model.lift(&views, &mut |_, _| {})?;
+    let lift_s = t0.elapsed().as_secs_f64();
+    let opts = CalibOptions {
+        image_size: Some(truth[0].size),
+        ..CalibOptions::default()
+    };
+    let t1 = Instant::now();
+    let c = calibrate(&views, &lifted.poses, &opts)?;
+    let calib_s = t1.elapsed().as_secs_f64();
+
+    // Calibrated triangulation of the same 2D (frames where every joint triangulates).
+    let n = lifted.poses.len();
+    let tri: Vec<Option<[DVec3; J]>> = (0..n)
+        .map(|t| {
+            let mut p = [DVec3::ZERO; J];
+            for j in 0..J {
+                let obs: Vec<(Camera, f64, f64, f64)> = views
+                    .iter()
+                    .zip(&truth)
+                    .filter_map(|(seq, cam)| {
+                        seq.get(t)
+                            .copied()
+                            .flatten()
+                            .map(|kp| (*cam, kp[j][0] as f64, kp[j][1] as f64, kp[j][2] as f64))
+                    })
+                    .collect();
+                p[j] = triangulate(&obs)?;
+            }
+            Some(p)
+        })
+        .collect();
+    let both: Vec<usize> = (0..n)
+        .filter(|&t| tri[t].is_some() && c.poses[t].is_some())
+        .collect();
+    let subject = both.iter().map(|&t| tri[t].unwrap()[0]).sum::<DVec3>() / both.len() as f64;
+    let errs = camera_errors(&c.cameras, &truth, subject);
+    // Per-frame similarity alignment (as compare-triangulation measures the lift).
+    let per_frame = |poses: &dyn Fn(usize) -> Vec<DVec3>| -> f64 {
+        median(
+            both.iter()
+                .map(|&t| {
+                    let g = tri[t].unwrap();
+                    let a = procrustes::align(&poses(t), &g);
+                    1000.0
+                        * a.iter()
+                            .zip(&g)
+                            .map(|(x, y)| (*x - *y).length())
+                            .sum::<f64>()
+                        / J as f64
+                })
+                .collect(),
+        )
+    };
+    let refined_mm = per_frame(&|t| c.poses[t].unwrap().to_vec());
+    let lift_mm = per_frame(&|t| {
+        lifted.poses[t]
+            .iter()
+            .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+            .collect()
+    });
+    // One similarity for the whole clip: the world poses and the root trajectory.
+    let (est, gt): (Vec<DVec3>, Vec<DVec3>) = both
+        .iter()
+        .flat_map(|&t| c.poses[t].unwrap().into_iter().zip(tri[t].unwrap()))
+        .unzip();
+    let clip_mm = {
+        let a = procrustes::align(&est, &gt);
+        let d: Vec<f64> = a
+            .iter()
+            .zip(&gt)
+            .map(|(x, y)| 1000.0 * (*x - *y).length())
+            .collect();
+        median(d)
+    };
+    let (re, rg): (Vec<DVec3>, Vec<DVec3>) = both
+        .iter()
+        .map(|&t| (c.poses[t].unwrap()[0], tri[t].unwrap()[0]))
+        .unzip();
+    let ra = procrustes::align(&re, &rg);
+    let root_mm = 1000.0
+        * ra.iter()
+            .zip(&rg)
+            .map(|(x, y)| (*x - *y).length())
+            .sum::<f64>()
+        / rg.len() as f64;
+    let travel = 1000.0 * rg.windows(2).map(|w| (w[1] - w[0]).length()).sum::<f64>();
+    println!(
+        "## (a) real: bundled Pose2Sim sample, {} frames, {} compared",
+        n,
+        both.len()
+    );
+    println!("estimated vs Qualisys calibration: {}", summary(&errs));
+    for (v, e) in errs.iter().enumerate() {
+        println!(
+            "  camera {}: rotation {:.2} deg, centre {:.2} %, focal {:+.1} % (estimated {:.0} px, real {:.0} px), reprojection median {:.1} px, {} swapped frames, {} PnP inliers",
+            v + 1,
+            e.rotation_deg,
+            e.centre_pct,
+            e.focal_pct,
+            c.cameras[v].fx,
+            truth[v].fx,
+            c.reprojection_px[v],
+            c.swapped[v],
+            c.pnp_inliers[v]
+        );
+    }
+    println!("vs calibrated triangulation of the same 2D, per-frame similarity alignment, median over frames of the mean joint error: refined {refined_mm:.1} mm, pure lift {lift_mm:.1} mm");
+    println!("whole clip under one similarity (world poses), median joint error: {clip_mm:.1} mm");
+    println!("root trajectory (pelvis) under one similarity: {root_mm:.1} mm per frame (calibrated root travels {travel:.0} mm)");
+    for note in &c.notes {
+        println!("  note: {note}");
+    }
+    println!("time: lift {lift_s:.2} s, calibration and refinement {calib_s:.2} s");
+    Ok(())
+}
+
+fn synthetic(model: &Model) -> anyhow::Result<()> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap");
+    let clips: Vec<_> = ["02_01.bvh", "12_01.bvh"]
+        .iter()
+        .map(|f| {
+            motion::load_file(&root.join(f), &LoadOptions::default())
+                .and_then(|m| motion::resample(&m, 30.0))
+        })
+        .collect::<Result<_, _>>()?;
+    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model, seeds 0-4");
+    let conditions: [(&str, f64, bool); 3] = [
+        ("1% noise", 0.01, false),
+        ("3% noise", 0.03, false),
+        ("1% noise + swaps + 5% outliers", 0.01, true),
+    ];
+    for (name, noise, extra) in conditions {
+        let mut all = Vec::new();
+        let mut times = Vec::new();
+        for m in &clips {
+            for seed in 0..5u64 {
+                let n = m.joints.len();
+                let opts = SceneOptions {
+                    rig: RigConfig {
+                        noise,
+                        kp_drop: (0, 1),
+                        flicker: 0.01,
+                        seed,
+                        ..RigConfig::default()
+                    },
+                    swap_runs: if extra {
+                        vec![(1, n / 4, n / 4), (3, 0, n / 6)]
+                    } else {
+                        vec![]
+                    },
+                    outliers: if extra { 0.05 } else { 0.0 },
+                    ..SceneOptions::default()
+                };
+                let s = scene(m, &opts)?;
+                let lifted = model.lift(&s.views, &mut |_, _| {})?;
+                let t0 = Instant::now();
+                let c = calibrate(
+                    &s.views,
+                    &lifted.poses,
+                    &CalibOptions {
+                        image_size: Some(s.cameras[0].size),
+                        ..CalibOptions::default()
+                    },
+                )?;
+                times.push(t0.elapsed().as_secs_f64());
+                all.extend(camera_errors(&c.cameras, &s.cameras, s.subject_centre()));
+            }
+        }
+        println!(
+            "{name}: {} cameras: {}; calibration {:.2} s per clip (median)",
+            all.len(),
+            summary(&all),
+            median(times)
+        );
+    }
+    Ok(())
+}

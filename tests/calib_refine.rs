@@ -1,0 +1,280 @@
+//! Cameras from the subject: the solver on synthetic scenes with known
+//! answers, the gauge, streaming, and the estimated cameras through Calib.toml.
+
+use glam::{DMat3, DVec3};
+use sta_tfm::calib::gauge::{self, Up};
+use sta_tfm::calib::metrics::camera_errors;
+use sta_tfm::calib::pose2sim::{self, Calibration};
+use sta_tfm::calib::synth::{scene, Scene, SceneOptions};
+use sta_tfm::calib::{calibrate, CalibOptions, StreamingRefiner};
+use sta_tfm::data::motion::{self, LoadOptions, Motion3d};
+use sta_tfm::data::rig::RigConfig;
+use sta_tfm::data::skeleton::{h36m, height_proxy, J};
+use sta_tfm::eval::procrustes;
+use std::path::Path;
+
+/// CMU 02_01 (a walk, 2.9 s) at 20 fps: 57 frames keep each solve well under a second.
+fn walk() -> Motion3d {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.bvh");
+    motion::resample(
+        &motion::load_file(&p, &LoadOptions::default()).unwrap(),
+        20.0,
+    )
+    .unwrap()
+}
+
+fn exact_options() -> SceneOptions {
+    SceneOptions {
+        rig: RigConfig {
+            noise: 0.0,
+            kp_drop: (0, 0),
+            principal_noise: 0.0,
+            flicker: 0.0,
+            seed: 3,
+            ..RigConfig::default()
+        },
+        ..SceneOptions::default()
+    }
+}
+
+fn options(s: &Scene) -> CalibOptions {
+    CalibOptions {
+        image_size: Some(s.cameras[0].size),
+        ..CalibOptions::default()
+    }
+}
+
+/// Mean joint distance (m) of the refined poses to the truth after one
+/// similarity alignment over the whole clip (the world's gauge is arbitrary).
+fn pose_error(s: &Scene, poses: &[Option<[DVec3; J]>]) -> f64 {
+    let (mut est, mut gt) = (Vec::new(), Vec::new());
+    for (p, g) in poses.iter().zip(&s.joints) {
+        if let Some(p) = p {
+            est.extend_from_slice(p);
+            gt.extend_from_slice(g);
+        }
+    }
+    let a = procrustes::align(&est, &gt);
+    a.iter()
+        .zip(&gt)
+        .map(|(x, y)| (*x - *y).length())
+        .sum::<f64>()
+        / gt.len() as f64
+}
+
+#[test]
+fn exact_data_gives_the_exact_cameras_and_poses() {
+    let s = scene(&walk(), &exact_options()).unwrap();
+    let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+    // Noise-free projections of a lift that is the true pose: the solution is
+    // exact, so what is left is the solver's convergence (its stopping rule is
+    // a relative cost decrease of 1e-9), far below these bounds.
+    for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            e.rotation_deg < 1e-3 && e.centre_pct < 1e-3 && e.focal_pct.abs() < 1e-3,
+            "camera {v}: {e:?}"
+        );
+    }
+    assert!(
+        c.reprojection_px.iter().all(|e| *e < 1e-3),
+        "{:?}",
+        c.reprojection_px
+    );
+    assert!(c.swapped.iter().all(|&k| k == 0), "{:?}", c.swapped);
+    assert!(c.poses.iter().all(|p| p.is_some()));
+    assert!(
+        pose_error(&s, &c.poses) < 1e-5,
+        "{}",
+        pose_error(&s, &c.poses)
+    );
+}
+
+#[test]
+fn outliers_and_swapped_views_are_tolerated() {
+    let mut o = exact_options();
+    o.rig.noise = 0.005;
+    o.rig.kp_drop = (0, 1);
+    o.outliers = 0.05;
+    o.lift_noise = 0.02;
+    let n = walk().joints.len();
+    // View 2 swapped throughout, view 0 over a run of a third of the clip.
+    o.swap_runs = vec![(2, 0, n), (0, n / 3, n / 3)];
+    let s = scene(&walk(), &o).unwrap();
+    let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+    // The done-when targets at 1% noise (rotation <= 2 deg, centre <= 5% of the
+    // distance) must hold with these errors on top; focal within 5%.
+    for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            e.rotation_deg <= 2.0 && e.centre_pct <= 5.0 && e.focal_pct.abs() <= 5.0,
+            "camera {v}: {e:?}"
+        );
+    }
+    // The labellings found: all of view 2, the run of view 0, almost nothing else
+    // (a few frames may go either way where the pose is nearly symmetric).
+    assert!(c.swapped[2] >= n * 9 / 10, "{:?}", c.swapped);
+    assert!(
+        (c.swapped[0] as i64 - (n / 3) as i64).abs() <= (n / 10) as i64,
+        "{:?}",
+        c.swapped
+    );
+    assert!(
+        c.swapped[1] <= n / 10 && c.swapped[3] <= n / 10,
+        "{:?}",
+        c.swapped
+    );
+    // Refined joints: 0.5% 2D noise at 4-5 m is about 1 cm; 3 cm leaves room for the
+    // outliers and the frames where only the prior holds a joint.
+    assert!(
+        pose_error(&s, &c.poses) < 0.03,
+        "{}",
+        pose_error(&s, &c.poses)
+    );
+}
+
+#[test]
+fn calibration_refuses_what_it_cannot_use() {
+    let s = scene(&walk(), &exact_options()).unwrap();
+    let e = calibrate(&s.views[..1], &s.lift, &options(&s))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("at least two views"), "{e}");
+    let e = calibrate(&s.views, &s.lift[..10], &options(&s))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("view 1 has") && e.contains("the lift has 10"),
+        "{e}"
+    );
+    let mut views = s.views.clone();
+    views[1].iter_mut().for_each(|f| *f = None);
+    let e = calibrate(&views, &s.lift, &options(&s))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("view 2") && e.contains("frames with at least"),
+        "{e}"
+    );
+}
+
+/// A standing pose (Z up, ankles at z = 0.08 m) moved by `offsets`.
+fn poses_at(offsets: &[DVec3]) -> Vec<[DVec3; J]> {
+    let s = scene(&walk(), &exact_options()).unwrap();
+    let p0 = s.joints[0];
+    let low = p0[h36m::L_ANKLE].z.min(p0[h36m::R_ANKLE].z);
+    offsets
+        .iter()
+        .map(|o| p0.map(|q| q - DVec3::new(p0[0].x, p0[0].y, low) + *o))
+        .collect()
+}
+
+#[test]
+fn the_gauge_puts_the_floor_at_z_0_with_z_up_and_the_height_in_metres() {
+    // Poses on a floor grid, then seen in a tilted, shifted, scaled world.
+    let grid: Vec<DVec3> = (0..25)
+        .map(|k| DVec3::new((k % 5) as f64 * 0.5, (k / 5) as f64 * 0.5, 0.0))
+        .collect();
+    let truth = poses_at(&grid);
+    let tilt = DMat3::from_rotation_x(0.3) * DMat3::from_rotation_z(1.0);
+    let seen: Vec<[DVec3; J]> = truth
+        .iter()
+        .map(|p| p.map(|q| tilt * q * 0.4 + DVec3::new(1.0, -2.0, 3.0)))
+        .collect();
+    // The lift's up is off by 10 degrees; the floor decides.
+    let up = DMat3::from_rotation_y(0.17) * (tilt * DVec3::Z);
+    let g = gauge::fix(&seen, up, 1.8);
+    assert_eq!(g.up, Up::Floor);
+    let out: Vec<[DVec3; J]> = seen.iter().map(|p| p.map(|q| g.point(q))).collect();
+    for p in &out {
+        // Exact geometry: only rounding is left (1e-9 m).
+        assert!(p[h36m::L_ANKLE].z.min(p[h36m::R_ANKLE].z).abs() < 1e-9);
+        assert!(
+            p[h36m::HEAD].z > 1.0,
+            "head above the floor: {}",
+            p[h36m::HEAD].z
+        );
+        let h = height_proxy(&p.map(|q| q.as_vec3().to_array()));
+        assert!((h - 1.8).abs() < 1e-5, "height {h}");
+    }
+    assert!(out[0][h36m::PELVIS].x.abs() < 1e-9 && out[0][h36m::PELVIS].y.abs() < 1e-9);
+    // Distances on the floor scale by 1.8 / (the pose's own height proxy).
+    let k = 1.8 / height_proxy(&truth[0].map(|q| q.as_vec3().to_array())) as f64;
+    let d = (out[4][0] - out[0][0]).length();
+    assert!((d - 2.0 * k).abs() < 1e-5, "{d} vs {}", 2.0 * k);
+
+    // Along a line, the floor's tilt across it is unknown: the lift's up, made
+    // perpendicular to the line, is used.
+    let line: Vec<DVec3> = (0..10)
+        .map(|k| DVec3::new(0.3 * k as f64, 0.0, 0.0))
+        .collect();
+    let up = DMat3::from_rotation_x(0.1) * DVec3::Z;
+    let g = gauge::fix(&poses_at(&line), up, 1.7);
+    assert_eq!(g.up, Up::Line);
+    let z_axis = g.rotation.transpose() * DVec3::Z;
+    assert!(
+        z_axis.dot(DVec3::X).abs() < 1e-9 && (z_axis - up).length() < 1e-9,
+        "{z_axis}"
+    );
+    // In place: the lift's up.
+    let g = gauge::fix(&poses_at(&[DVec3::ZERO; 5]), up, 1.7);
+    assert_eq!(g.up, Up::Lift);
+    assert!((g.rotation.transpose() * DVec3::Z - up).length() < 1e-9);
+}
+
+#[test]
+fn streaming_calibrates_on_the_first_frames_then_refines_each_frame() {
+    let s = scene(&walk(), &exact_options()).unwrap();
+    let n = s.lift.len();
+    let first = 30;
+    let mut st = StreamingRefiner::new(4, first, options(&s));
+    let mut out = Vec::new();
+    for t in 0..n {
+        let obs: Vec<_> = s.views.iter().map(|v| v[t]).collect();
+        let got = st.push(&obs, &s.lift[t]).unwrap();
+        // Nothing until the calibration, everything gathered then, one frame after.
+        match t + 1 {
+            k if k < first => assert!(got.is_empty()),
+            k if k == first => assert_eq!(got.len(), first),
+            _ => assert_eq!(got.len(), 1),
+        }
+        out.extend(got);
+    }
+    assert!(st.finish().unwrap().is_empty());
+    assert_eq!(
+        out.iter().map(|f| f.0).collect::<Vec<_>>(),
+        (0..n).collect::<Vec<_>>()
+    );
+    let poses: Vec<_> = out.into_iter().map(|f| f.1).collect();
+    // Exact data: frames after the calibration are as exact as those in it.
+    assert!(pose_error(&s, &poses) < 1e-5, "{}", pose_error(&s, &poses));
+}
+
+#[test]
+fn estimated_cameras_go_through_calib_toml_unchanged() {
+    let s = scene(&walk(), &exact_options()).unwrap();
+    let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+    let cal = Calibration::from_cameras(&c.cameras, 0.5);
+    let dir = std::env::temp_dir().join(format!("sta_tfm_calib_est_{}", std::process::id()));
+    let path = dir.join("cams.toml");
+    pose2sim::write(&path, &cal).unwrap();
+    let back = pose2sim::read(&path).unwrap();
+    assert_eq!(back.cameras.len(), 4);
+    assert_eq!(back.error_px, 0.5);
+    for (a, b) in back.cameras.iter().zip(&cal.cameras) {
+        let (x, y) = (&a.camera, &b.camera);
+        assert_eq!(a.name, b.name);
+        assert_eq!(
+            (x.fx, x.fy, x.cx, x.cy, x.size),
+            (y.fx, y.fy, y.cx, y.cy, y.size)
+        );
+        assert_eq!(x.t, y.t);
+        // Through a Rodrigues vector: rounding only.
+        assert!((x.r - y.r).to_cols_array().iter().all(|d| d.abs() < 1e-14));
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
