@@ -54,7 +54,8 @@ pub struct InferArgs {
     /// The keypoint set, where sizes collide (25: BODY_25 or BODY_25B) or a guess is wrong.
     #[arg(long, value_enum, ignore_case = true)]
     pub keypoints: Option<KeypointSet>,
-    /// WIDTHxHEIGHT in pixels, for normalised coordinates without a stated size (MediaPipe).
+    /// WIDTHxHEIGHT in pixels, for normalised coordinates without a stated size (MediaPipe),
+    /// and with --refine for the principal point (the image centre).
     #[arg(long)]
     pub image_size: Option<ImageSize>,
     /// STA-TFM weights (default: $STA_TFM_WEIGHTS, else the shipped model).
@@ -92,6 +93,15 @@ pub struct InferArgs {
     /// Frame rate of the input videos, for the time axis (default: 30, with a warning).
     #[arg(long, value_parser = super::positive)]
     pub fps: Option<f64>,
+    /// Estimate the cameras from the subject (at least two views) and write the 3D
+    /// triangulated with them in their world (floor at z = 0, Z up, metres from --height),
+    /// with the root trajectory; the report gives each camera's reprojection error.
+    /// Pass --image-size for the principal point (else the keypoints' centre is assumed).
+    #[arg(long)]
+    pub refine: bool,
+    /// With --refine: write the estimated cameras as a Pose2Sim Calib.toml.
+    #[arg(long, value_name = "FILE")]
+    pub calib_out: Option<PathBuf>,
 }
 
 impl InferArgs {
@@ -114,6 +124,8 @@ impl InferArgs {
             markers: self.markers,
             filter: self.filter,
             fill_gaps: self.fill_gaps,
+            refine: self.refine,
+            calib_out: self.calib_out.clone(),
         }
     }
 
