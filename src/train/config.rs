@@ -2,7 +2,6 @@
 //! paper's recipe) and its [`Precision`]. Written into every checkpoint, so a
 //! resumed run continues with the same settings.
 
-use crate::error::{Error, Result};
 use std::path::PathBuf;
 
 /// What to train and how (defaults: the paper's recipe).
