@@ -3,7 +3,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 fx=../tests/fixtures
-mkdir -p corpus/{bvh,asf,amc,csv3d,deepmimic,motion_safetensors,weights,checkpoint,manifest}
+mkdir -p corpus/{bvh,asf,amc,csv3d,deepmimic,motion_safetensors,weights,checkpoint,manifest} artifacts
 cp $fx/mocap_formats/names/*.bvh corpus/bvh/
 head -c 20000 $fx/mocap/02_01.bvh > corpus/bvh/cmu_head.bvh
 cp $fx/mocap/02.asf $fx/mocap_formats/latin1/latin1.asf corpus/asf/

@@ -7,7 +7,11 @@
 //! mapped and warm in cache.
 //!
 //! Buffers below [`MIN_POOLED`] floats bypass the pool (the allocator serves
-//! those from its own caches), and at most [`CAP_BYTES`] are kept.
+//! those from its own caches), and at most [`CAP_BYTES`] are kept. A length
+//! keeps at most as many buffers as it has been asked for: buffers no op
+//! asks for (a weights file's tensors, dropped after each load) are freed,
+//! not hoarded until the cap (the fuzz suite's repeated loads grew it by
+//! 120 KiB per load).
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -19,6 +23,8 @@ pub const CAP_BYTES: usize = 4 << 30;
 
 struct Pool {
     free: HashMap<usize, Vec<Vec<f32>>>,
+    /// take() calls per length: at most this many buffers of a length are kept.
+    asked: HashMap<usize, usize>,
     bytes: usize,
 }
 
@@ -28,6 +34,7 @@ fn with<T>(f: impl FnOnce(&mut Pool) -> T) -> T {
     let mut g = POOL.lock().unwrap_or_else(|e| e.into_inner());
     let p = g.get_or_insert_with(|| Pool {
         free: HashMap::new(),
+        asked: HashMap::new(),
         bytes: 0,
     });
     f(p)
@@ -38,6 +45,7 @@ fn with<T>(f: impl FnOnce(&mut Pool) -> T) -> T {
 pub fn take(n: usize) -> Vec<f32> {
     if n >= MIN_POOLED {
         let got = with(|p| {
+            *p.asked.entry(n).or_insert(0) += 1;
             let v = p.free.get_mut(&n)?.pop()?;
             p.bytes -= n * 4;
             Some(v)
@@ -67,9 +75,11 @@ pub fn give(v: Vec<f32>) {
         return;
     }
     with(|p| {
-        if p.bytes + n * 4 <= CAP_BYTES {
+        let asked = p.asked.get(&n).copied().unwrap_or(0);
+        let free = p.free.entry(n).or_default();
+        if p.bytes + n * 4 <= CAP_BYTES && free.len() < asked {
             p.bytes += n * 4;
-            p.free.entry(n).or_default().push(v);
+            free.push(v);
         }
     });
 }
@@ -97,5 +107,20 @@ mod tests {
         let z = take_zeroed(n);
         assert!(z.iter().all(|&v| v == 0.0));
         assert_eq!(take(5).len(), 5);
+    }
+
+    #[test]
+    fn keeps_no_more_buffers_of_a_length_than_were_asked_for() {
+        let n = MIN_POOLED + 54_321; // a length no other test uses
+        let kept = |p: &Pool| p.free.get(&n).map_or(0, Vec::len);
+        // Never asked for (a loaded tensor): freed on return.
+        give(vec![1.0; n]);
+        assert_eq!(with(|p| kept(p)), 0);
+        // Asked for twice: two kept, a third freed.
+        let (a, b) = (take(n), take(n));
+        give(a);
+        give(b);
+        give(vec![2.0; n]);
+        assert_eq!(with(|p| kept(p)), 2);
     }
 }
