@@ -31,6 +31,12 @@ export STA_TFM_REQUIRE_GPU=1
 
 # Formatting and lints first: they are cheap and fail fast.
 cargo fmt --check
+# The module graph: no import cycle, no module using one above it in the README's code map.
+if command -v python3 >/dev/null; then
+    python3 tools/module_deps.py >/dev/null
+else
+    echo "tools/test.sh: no python3; the module graph check (tools/module_deps.py) is skipped" >&2
+fi
 cargo clippy --all-targets -- -D warnings
 cargo build --release --all-targets
 cargo test --release

@@ -8,6 +8,7 @@
 //! then model files, then the device checks.
 
 mod check;
+mod data_tools;
 mod lift;
 mod models;
 mod training;

@@ -71,7 +71,7 @@ impl MotionsArgs {
     /// When a file cannot be read or mapped.
     pub fn run(self) -> Result<Report> {
         let clips = motion::load_paths(&self.paths, &self.load.options()?)?;
-        Ok(crate::data::tools::summary(&clips).into())
+        Ok(super::data_tools::summary(&clips).into())
     }
 }
 
@@ -140,7 +140,7 @@ impl SynthArgs {
             ..Default::default()
         };
         let m =
-            crate::data::tools::synth(&self.paths, &self.load.options()?, &rig, &split, &self.out)?;
+            super::data_tools::synth(&self.paths, &self.load.options()?, &rig, &split, &self.out)?;
         let mut text = String::new();
         for (s, n) in &m.windows {
             let _ = writeln!(
@@ -184,7 +184,7 @@ impl RenderSampleArgs {
     /// When the dataset cannot be read, the index is out of range or the picture cannot be written.
     pub fn run(self) -> Result<Report> {
         let ds = Dataset::open(&self.dataset)?;
-        crate::data::tools::render_sample(&ds, self.split, self.index, self.frame, &self.out)?;
+        super::data_tools::render_sample(&ds, self.split, self.index, self.frame, &self.out)?;
         Ok(format!("wrote {}\n", self.out.display()).into())
     }
 }

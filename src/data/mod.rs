@@ -14,4 +14,3 @@ pub mod names;
 pub mod rig;
 pub mod skeleton;
 pub mod textfile;
-pub mod tools;

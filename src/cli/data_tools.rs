@@ -1,5 +1,6 @@
-//! The data commands' library side: clip summaries, dataset synthesis with
-//! progress, and a picture of one sample.
+//! The data commands' work (`motions`, `synth`, `render-sample`): clip
+//! summaries, dataset synthesis with progress, and a picture of one sample.
+//! Beside the other commands, above data and viz, which it uses.
 
 use crate::data::dataset::{self, Dataset, Split, SplitConfig};
 use crate::data::motion::{self, LoadOptions, Motion3d};
