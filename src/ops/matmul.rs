@@ -5,15 +5,18 @@
 //! Backward is matmul again (dA = dC op(B)^T, dB = op(A)^T dC, with the
 //! transposes arranged so no data is moved) plus a row sum for dbias, so the
 //! WGSL backward is the same kernel.
+//!
+//! The GPU launcher, which splits operands larger than one binding, is in
+//! `matmul/launch.rs`.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Gpu};
 use crate::ops::binary;
 use crate::ops::check::{Checker, Pass, Tolerance, TOL_MATMUL};
-use crate::ops::Kernel;
 use crate::real::Real;
 use crate::tensor::{common_gpu, Tensor};
-use std::sync::Arc;
+
+mod launch;
+use launch::launch_as;
 
 /// The geometry of one matmul call (resolved from shapes and flags).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -270,193 +273,6 @@ fn broadcast_batch(x: &Tensor, batch: usize) -> Result<Tensor> {
     shape.extend_from_slice(x.shape());
     let zeros = Tensor::zeros(&x.device(), &shape);
     binary::forward(&zeros, x, binary::BinaryOp::Add)
-}
-
-/// Parameters of matmul.wgsl (mirrors its `Params`).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    m: u32,
-    n: u32,
-    k: u32,
-    batch: u32,
-    a_rs: u32,
-    a_cs: u32,
-    b_rs: u32,
-    b_cs: u32,
-    a_bs: u32,
-    b_bs: u32,
-    c_bs: u32,
-    flags: u32,
-    _p: u32,
-    a_off: u32,
-    b_off: u32,
-    c_off: u32,
-}
-
-/// Record the matmul on the GPU, splitting it into several dispatches when an
-/// operand would exceed the largest allowed binding: over the batch, then over
-/// rows of M (when A's rows are contiguous), then over K with accumulation.
-/// `f16`: f16 products (matmul_f16.wgsl) instead of f32.
-///
-/// # Errors
-/// When an operand cannot be split to fit one binding.
-#[allow(clippy::too_many_arguments)]
-fn launch_as(
-    gpu: &Arc<Gpu>,
-    g: &Geometry,
-    a: &crate::gpu::GpuBuffer,
-    b: &crate::gpu::GpuBuffer,
-    bias: Option<&crate::gpu::GpuBuffer>,
-    c: &crate::gpu::GpuBuffer,
-    accumulate: bool,
-    f16: bool,
-) -> Result<()> {
-    let part = Part {
-        batch: g.batch,
-        m: g.m,
-        k: g.k,
-        a_off: 0,
-        b_off: 0,
-        c_off: 0,
-        accumulate,
-        bias: true,
-        f16,
-    };
-    launch_part(gpu, g, g.strides(), a, b, bias, c, part)
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Part {
-    batch: usize,
-    m: usize,
-    k: usize,
-    a_off: usize,
-    b_off: usize,
-    c_off: usize,
-    accumulate: bool,
-    bias: bool,
-    /// f16 arithmetic (matmul_f16.wgsl).
-    f16: bool,
-}
-
-#[allow(clippy::too_many_arguments)]
-fn launch_part(
-    gpu: &Arc<Gpu>,
-    g: &Geometry,
-    s: [usize; 7],
-    a: &crate::gpu::GpuBuffer,
-    b: &crate::gpu::GpuBuffer,
-    bias: Option<&crate::gpu::GpuBuffer>,
-    c: &crate::gpu::GpuBuffer,
-    p: Part,
-) -> Result<()> {
-    let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = s;
-    let n = g.n;
-    let span = |bs: usize, r: usize, rs: usize, cc: usize, cs: usize| {
-        (p.batch - 1) * bs + (r - 1) * rs + (cc - 1) * cs + 1
-    };
-    let a_span = span(a_bs, p.m, a_rs, p.k, a_cs);
-    let b_span = span(b_bs, p.k, b_rs, n, b_cs);
-    let c_span = (p.batch - 1) * c_bs + p.m * n;
-    let max = (gpu.max_binding_bytes() / 4) as usize;
-    let align = gpu.offset_align_elems();
-    if a_span <= max && b_span <= max && c_span <= max {
-        // Bind each operand from an aligned offset and pass the remainder.
-        let win = |off: usize, span: usize| {
-            let base = off / align * align;
-            (base, off - base, span + (off - base))
-        };
-        let (ab, ar, al) = win(p.a_off, a_span);
-        let (bb, br, bl) = win(p.b_off, b_span);
-        let (cb, cr, cl) = win(p.c_off, c_span);
-        let use_bias = p.bias && bias.is_some();
-        let flags = (use_bias as u32) | ((p.accumulate as u32) << 1);
-        let params = Params {
-            m: p.m as u32,
-            n: n as u32,
-            k: p.k as u32,
-            batch: p.batch as u32,
-            a_rs: a_rs as u32,
-            a_cs: a_cs as u32,
-            b_rs: b_rs as u32,
-            b_cs: b_cs as u32,
-            a_bs: a_bs as u32,
-            b_bs: b_bs as u32,
-            c_bs: c_bs as u32,
-            flags,
-            _p: 0,
-            a_off: ar as u32,
-            b_off: br as u32,
-            c_off: cr as u32,
-        };
-        let bias_b = match bias {
-            Some(t) if use_bias => Binding::all(t),
-            _ => Binding::range(a, ab, 1),
-        };
-        let tiles = p.batch * p.m.div_ceil(32) * n.div_ceil(32);
-        gpu.dispatch(
-            if p.f16 {
-                Kernel::MatmulF16
-            } else {
-                Kernel::Matmul
-            },
-            &[
-                Binding::range(a, ab, al),
-                Binding::range(b, bb, bl),
-                bias_b,
-                Binding::range(c, cb, cl),
-            ],
-            &params,
-            groups_for(tiles, 1),
-        );
-        return Ok(());
-    }
-    if p.batch > 1 {
-        let h = p.batch / 2;
-        let first = Part { batch: h, ..p };
-        let second = Part {
-            batch: p.batch - h,
-            a_off: p.a_off + h * a_bs,
-            b_off: p.b_off + h * b_bs,
-            c_off: p.c_off + h * c_bs,
-            ..p
-        };
-        launch_part(gpu, g, s, a, b, bias, c, first)?;
-        return launch_part(gpu, g, s, a, b, bias, c, second);
-    }
-    let a_rows_contiguous = a_rs >= a_cs;
-    if p.m > 1 && (c_span > max || (a_span > max && a_rows_contiguous)) {
-        let h = p.m / 2;
-        let first = Part { m: h, ..p };
-        let second = Part {
-            m: p.m - h,
-            a_off: p.a_off + h * a_rs,
-            c_off: p.c_off + h * n,
-            ..p
-        };
-        launch_part(gpu, g, s, a, b, bias, c, first)?;
-        return launch_part(gpu, g, s, a, b, bias, c, second);
-    }
-    let k_contiguous = a_cs >= a_rs && b_rs >= b_cs;
-    if p.k > 1 && (k_contiguous || b_span > max && a_span <= max) {
-        let h = p.k / 2;
-        let first = Part { k: h, ..p };
-        let second = Part {
-            k: p.k - h,
-            a_off: p.a_off + h * a_cs,
-            b_off: p.b_off + h * b_rs,
-            accumulate: true,
-            bias: false,
-            ..p
-        };
-        launch_part(gpu, g, s, a, b, bias, c, first)?;
-        return launch_part(gpu, g, s, a, b, bias, c, second);
-    }
-    Err(Error::Gpu(format!(
-        "matmul {g:?}: an operand needs more than one binding ({} MiB max) and cannot be split along this layout",
-        (max * 4) >> 20
-    )))
 }
 
 /// CPU reference (the specification of matmul.wgsl).
