@@ -65,7 +65,7 @@ fn real(model: &Model) -> anyhow::Result<()> {
         .collect::<Result<_, _>>()?;
     let truth = sta_tfm::calib::pose2sim::read(&data.join("Calib.toml"))?.cams();
     let t0 = Instant::now();
-    let lifted = model.lift(&views, &mut |_, _| {})?;
+    let lifted = model.lift(&views)?;
     let lift_s = t0.elapsed().as_secs_f64();
     let opts = CalibOptions {
         image_size: Some(truth[0].size),
@@ -219,7 +219,7 @@ fn synthetic(model: &Model) -> anyhow::Result<()> {
                     ..SceneOptions::default()
                 };
                 let s = scene(m, &opts)?;
-                let lifted = model.lift(&s.views, &mut |_, _| {})?;
+                let lifted = model.lift(&s.views)?;
                 let t0 = Instant::now();
                 let c = calibrate(
                     &s.views,

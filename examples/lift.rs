@@ -2,33 +2,35 @@
 //!
 //!     cargo run --release --example lift [-- WEIGHTS.safetensors]
 //!
-//! Uses the bundled 4-camera OpenPose sample and the shipped weights by default.
+//! Uses the bundled 4-camera OpenPose sample and the shipped weights by default
+//! ($STA_TFM_WEIGHTS names other weights). `examples/own_detector.rs` shows how
+//! to feed keypoints from your own 2D detector instead of files.
 
 use sta_tfm::infer::source::{open_view, read_view, FrameSource, Options};
-use sta_tfm::infer::{Model, Streaming};
+use sta_tfm::infer::{Joint, Model, Streaming};
 use sta_tfm::Device;
 use std::path::PathBuf;
 
 fn main() -> anyhow::Result<()> {
-    let weights = std::env::args()
-        .nth(1)
-        .map(PathBuf::from)
-        .or_else(sta_tfm::model::default_weights)
-        .ok_or_else(|| anyhow::anyhow!("pass a weights file (no shipped model found)"))?;
     let (device, _) = Device::default_compute_device();
-    let model = Model::load(&weights, &device)?;
+    let model = match std::env::args().nth(1).map(PathBuf::from) {
+        Some(w) => Model::load(&w, &device)?,
+        None => Model::load_default(&device)?,
+    };
     let data =
         sta_tfm::infer::demo_data().ok_or_else(|| anyhow::anyhow!("bundled sample missing"))?;
+    let cams: Vec<PathBuf> = (1..=4)
+        .map(|i| data.join(format!("cam0{i}_json")))
+        .collect();
 
     // Per-view sequences of H36M-17 keypoints (pixels + confidence; None where nobody was seen).
-    let views: Vec<_> = (1..=4)
-        .map(|i| {
-            read_view(&data.join(format!("cam0{i}_json")), &Options::default()).map(|v| v.frames)
-        })
+    let views: Vec<_> = cams
+        .iter()
+        .map(|c| read_view(c, &Options::default()).map(|v| v.frames))
         .collect::<Result<_, _>>()?;
 
     // Whole sequence at once: overlapping windows, blended.
-    let lifted = model.lift(&views, &mut |_, _| {})?;
+    let mut lifted = model.lift(&views)?;
     println!(
         "{} frames lifted (window {}, stride {})",
         lifted.poses.len(),
@@ -37,10 +39,18 @@ fn main() -> anyhow::Result<()> {
     );
     println!(
         "frame 0, head (x, y, z), normalised: {:?}",
-        lifted.poses[0][10]
+        lifted.poses[0][Joint::Head]
+    );
+    // Metres: for the default 1.7 m subject, or the subject's own height.
+    lifted.set_height(1.75);
+    let m = lifted.pose_m(0);
+    println!(
+        "frame 0, head above the pelvis for a 1.75 m subject: {:.2} m (Z up)",
+        m[Joint::Head][2] - m[Joint::Pelvis][2]
     );
 
-    // Streaming, as frames arrive from live capture: each pose comes back once its window is complete.
+    // Streaming, as frames arrive from live capture: each pose comes back once
+    // its window is complete, as the same PoseFrame the other forms give.
     let mut stream = Streaming::new(&model, views.len(), 6);
     let mut done = 0;
     for t in 0..views[0].len() {
@@ -52,15 +62,16 @@ fn main() -> anyhow::Result<()> {
 
     // Files of any length, in bounded memory: open the views (not load them) and take
     // each pose as soon as it is final.
-    let mut files: Vec<_> = (1..=4)
-        .map(|i| open_view(&data.join(format!("cam0{i}_json")), &Options::default()))
+    let mut files: Vec<_> = cams
+        .iter()
+        .map(|c| open_view(c, &Options::default()))
         .collect::<Result<_, _>>()?;
     let mut sources: Vec<&mut dyn FrameSource> = files
         .iter_mut()
         .map(|f| f as &mut dyn FrameSource)
         .collect();
     let mut last = None;
-    model.lift_sources(&mut sources, &mut |_, _| {}, &mut |_, _| {}, &mut |pose| {
+    model.lift_sources(&mut sources, &mut |pose| {
         last = Some(pose.index);
         Ok(())
     })?;

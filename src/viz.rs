@@ -89,6 +89,17 @@ impl Canvas {
         }
     }
 
+    /// A one-pixel rectangle outline (a panel's border).
+    pub fn outline(&mut self, x: usize, y: usize, w: usize, h: usize, c: [u8; 3]) {
+        if w == 0 || h == 0 {
+            return;
+        }
+        self.rect(x, y, w, 1, c);
+        self.rect(x, y + h - 1, w, 1, c);
+        self.rect(x, y, 1, h, c);
+        self.rect(x + w - 1, y, 1, h, c);
+    }
+
     /// Text in a 5x7 bitmap font at integer `scale`; unknown characters draw as a box.
     pub fn text(&mut self, x: usize, y: usize, s: &str, scale: usize, c: [u8; 3]) {
         let mut cx = x;
@@ -176,47 +187,113 @@ pub fn draw_skeleton(c: &mut Canvas, pts: &[[f32; 2]; J], visible: &[bool; J], w
     }
 }
 
-/// A 2D pose (x, y, confidence) fitted into a `size`-square panel (y down, as images).
-/// `bounds` = (min x, min y, max x, max y) fixes the view across frames.
+/// The strip at the top of a panel kept for its title (scale-2 text and margins),
+/// so no skeleton is drawn under it.
+pub const TITLE_BAND: usize = 22;
+
+/// A 2D pose (x, y, confidence) fitted below the title of a `size`-square panel
+/// (y down, as images). `bounds` = (min x, min y, max x, max y) fixes the view
+/// across frames.
 pub fn panel_2d(kp: &[[f32; 3]; J], size: usize, bounds: [f32; 4], title: &str) -> Canvas {
     let mut c = Canvas::new(size, size, WHITE);
-    c.rect(0, 0, size, 1, LIGHT);
+    let (s, ox, oy) = fit_2d(size, bounds);
+    let pts: [[f32; 2]; J] = std::array::from_fn(|j| [ox + s * kp[j][0], oy + s * kp[j][1]]);
+    let vis: [bool; J] = std::array::from_fn(|j| kp[j][2] > 0.0);
+    draw_skeleton(&mut c, &pts, &vis, (size as f32 / 80.0).max(1.5));
+    c.text(4, 4, title, 2, BLACK);
+    c
+}
+
+/// How [`panel_2d`] maps image points into the panel: pixel (x, y) goes to
+/// (ox + s x, oy + s y); returns (s, ox, oy).
+pub fn fit_2d(size: usize, bounds: [f32; 4]) -> (f32, f32, f32) {
     let (w, h) = (
         (bounds[2] - bounds[0]).max(1e-6),
         (bounds[3] - bounds[1]).max(1e-6),
     );
-    let s = 0.86 * size as f32 / w.max(h);
-    let (ox, oy) = (
+    let area = (size - TITLE_BAND) as f32;
+    let s = 0.9 * area / w.max(h);
+    (
+        s,
         size as f32 * 0.5 - s * (bounds[0] + bounds[2]) * 0.5,
-        size as f32 * 0.5 - s * (bounds[1] + bounds[3]) * 0.5,
-    );
-    let pts: [[f32; 2]; J] = std::array::from_fn(|j| [ox + s * kp[j][0], oy + s * kp[j][1]]);
-    let vis: [bool; J] = std::array::from_fn(|j| kp[j][2] > 0.0);
-    draw_skeleton(&mut c, &pts, &vis, (size as f32 / 80.0).max(1.5));
-    c.text(4, 4, title, 2.max(size / 200), BLACK);
-    c
+        TITLE_BAND as f32 + area * 0.5 - s * (bounds[1] + bounds[3]) * 0.5,
+    )
 }
 
-/// A 3D pose (Z up) seen from azimuth `az_deg` (orthographic), in a square panel
-/// scaled by `extent` (the half-size of the view volume).
+/// Pixels per pose unit in a [`panel_3d`] of `size` with half-extent `extent`.
+fn scale_3d(size: usize, extent: f32) -> f32 {
+    0.47 * (size - TITLE_BAND) as f32 / extent.max(1e-6)
+}
+
+/// A 3D pose (Z up) seen from azimuth `az_deg` (orthographic), below the title
+/// of a square panel, scaled by `extent` (the half-size of the view volume).
 pub fn panel_3d(p: &[[f32; 3]; J], size: usize, az_deg: f32, extent: f32, title: &str) -> Canvas {
     let mut c = Canvas::new(size, size, WHITE);
     let (sa, ca) = az_deg.to_radians().sin_cos();
-    let s = 0.45 * size as f32 / extent.max(1e-6);
+    let s = scale_3d(size, extent);
+    let cy = TITLE_BAND as f32 + (size - TITLE_BAND) as f32 * 0.5;
     let proj = |q: [f32; 3]| {
         [
             size as f32 * 0.5 + s * (ca * q[0] + sa * q[1]),
-            size as f32 * 0.5 - s * q[2],
+            cy - s * q[2],
         ]
     };
     // Ground line at the lowest joint.
     let floor = p.iter().map(|q| q[2]).fold(f32::MAX, f32::min);
-    let y = size as f32 * 0.5 - s * floor;
+    let y = cy - s * floor;
     c.line(size as f32 * 0.1, y, size as f32 * 0.9, y, 1.0, GREY);
     let pts: [[f32; 2]; J] = std::array::from_fn(|j| proj(p[j]));
     draw_skeleton(&mut c, &pts, &[true; J], (size as f32 / 80.0).max(1.5));
-    c.text(4, 4, title, 2.max(size / 200), BLACK);
+    c.text(4, 4, title, 2, BLACK);
     c
+}
+
+/// A scale bar in the bottom-left corner of a [`panel_3d`] drawn with
+/// `extent`: the roundest length (1, 2 or 5 times a power of ten) of about a
+/// quarter of the panel, labelled with `unit` (`M`; empty for model units).
+pub fn scale_bar_3d(c: &mut Canvas, extent: f32, unit: &str) {
+    let s = scale_3d(c.w.min(c.h), extent);
+    let want = 0.25 * c.w as f32 / s;
+    let p10 = 10f32.powf(want.log10().floor());
+    let len = [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p10)
+        .min_by(|a, b| (a - want).abs().total_cmp(&(b - want).abs()))
+        .unwrap_or(p10);
+    let (x0, y) = (8.0, c.h as f32 - 10.0);
+    let x1 = x0 + len * s;
+    c.line(x0, y, x1, y, 2.0, BLACK);
+    c.line(x0, y - 4.0, x0, y + 3.0, 1.5, BLACK);
+    c.line(x1, y - 4.0, x1, y + 3.0, 1.5, BLACK);
+    let label = format!("{} {unit}", trim_number(len));
+    c.text(x1 as usize + 6, c.h - 14, label.trim_end(), 1, BLACK);
+}
+
+/// `0.5`, `1`, `20`: a round length without trailing zeros.
+fn trim_number(v: f32) -> String {
+    let t = format!("{v:.3}");
+    t.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+const LEGEND: [(&str, [u8; 3]); 3] = [("LEFT", BLUE), ("RIGHT", RED), ("CENTRE", GREEN)];
+
+/// Width of [`legend`] in pixels.
+pub fn legend_width() -> usize {
+    LEGEND
+        .iter()
+        .map(|(n, _)| 16 + n.len() * 12 + 12)
+        .sum::<usize>()
+        - 12
+}
+
+/// The colours of the body's sides, as swatches and names, from (x, y) at text scale 2.
+pub fn legend(c: &mut Canvas, x: usize, y: usize) {
+    let mut cx = x;
+    for (name, col) in LEGEND {
+        c.rect(cx, y + 2, 12, 10, col);
+        c.text(cx + 16, y, name, 2, BLACK);
+        cx += 16 + name.len() * 12 + 12;
+    }
 }
 
 /// `p` drawn over a reference pose `reference` (light grey, thicker) in one

@@ -187,6 +187,19 @@ fn demo_writes_poses_angles_and_a_gif() {
     assert_eq!(v["units"]["position"], "m");
     let gif = std::fs::read(d.join("poses.gif")).unwrap();
     assert_eq!(&gif[..3], b"GIF");
+    // The 100 frames of the 60 fps sample play in their own time, 1.67 s: every 2nd frame,
+    // delays of whole 1/100 s (3, 4, 3, ...) that add up to the clip's clock, none under 2.
+    let mut dec = gif::DecodeOptions::new()
+        .read_info(std::io::Cursor::new(&gif))
+        .unwrap();
+    let mut delays = Vec::new();
+    while let Some(f) = dec.read_next_frame().unwrap() {
+        delays.push(f.delay as u32);
+    }
+    assert_eq!(delays.len(), 50);
+    assert_eq!(delays.iter().sum::<u32>(), 167, "{delays:?}");
+    assert!(delays.iter().all(|&x| x >= 2), "{delays:?}");
+    assert!(out.contains("every 2nd frame"), "{out}");
 }
 
 #[test]

@@ -123,14 +123,11 @@ fn bad_openpose_input_names_file_and_problem() {
 fn views_zero_one_many_and_ragged() {
     let m = tiny_model();
     let seq = |n: usize| -> Vec<Frame2d> { (0..n).map(|t| Some(person(t))).collect() };
-    let e = m.lift(&[], &mut |_, _| {}).unwrap_err().to_string();
+    let e = m.lift(&[]).unwrap_err().to_string();
     assert!(e.contains("no views"), "{e}");
-    let e = m
-        .lift(&vec![seq(10); 5], &mut |_, _| {})
-        .unwrap_err()
-        .to_string();
+    let e = m.lift(&vec![seq(10); 5]).unwrap_err().to_string();
     assert!(e.contains("5 views") && e.contains("4 view slots"), "{e}");
-    let one = m.lift(&[seq(20)], &mut |_, _| {}).unwrap();
+    let one = m.lift(&[seq(20)]).unwrap();
     assert!(
         one.warnings
             .iter()
@@ -138,7 +135,7 @@ fn views_zero_one_many_and_ragged() {
         "{:?}",
         one.warnings
     );
-    let ragged = m.lift(&[seq(40), seq(5)], &mut |_, _| {}).unwrap();
+    let ragged = m.lift(&[seq(40), seq(5)]).unwrap();
     assert_eq!(ragged.poses.len(), 40);
     assert!(ragged
         .warnings
@@ -152,25 +149,14 @@ fn views_zero_one_many_and_ragged() {
         .flatten()
         .all(|v| v.is_finite()));
     // Shorter than a window: padded and masked; no frames at all: an error.
-    assert_eq!(
-        m.lift(&[seq(3), seq(3)], &mut |_, _| {})
-            .unwrap()
-            .poses
-            .len(),
-        3
-    );
-    assert!(m.lift(&[vec![], vec![]], &mut |_, _| {}).is_err());
+    assert_eq!(m.lift(&[seq(3), seq(3)]).unwrap().poses.len(), 3);
+    assert!(m.lift(&[vec![], vec![]]).is_err());
     // Frames with nobody are masked, not errors.
     let mut gaps = seq(30);
     for t in (0..30).step_by(3) {
         gaps[t] = None;
     }
-    assert_eq!(
-        m.lift(&[gaps, seq(30)], &mut |_, _| {})
-            .unwrap()
-            .valid_views[3],
-        1
-    );
+    assert_eq!(m.lift(&[gaps, seq(30)]).unwrap().valid_views[3], 1);
 }
 
 #[test]
@@ -180,7 +166,7 @@ fn long_inputs_stream_their_output_in_bounded_memory() {
     let views: Vec<Vec<Frame2d>> = (0..2)
         .map(|v| (0..n).map(|t| Some(person((t + 7 * v) % 50))).collect())
         .collect();
-    let whole = m.lift(&views, &mut |_, _| {}).unwrap();
+    let whole = m.lift(&views).unwrap();
     let plan = m.plan(&views).unwrap();
     assert_eq!((whole.poses.len(), plan.stride), (n, m.window / 2));
     // Frames come out in order while later windows are still to run: after each
@@ -197,7 +183,11 @@ fn long_inputs_stream_their_output_in_bounded_memory() {
             checks += 1;
         }
     };
-    m.lift_each(&views, &mut progress, &mut |f| {
+    let hooks = sta_tfm::infer::LiftHooks {
+        progress: Some(&mut progress),
+        ..Default::default()
+    };
+    m.lift_each(&views, hooks, &mut |f| {
         assert_eq!(f.index, emitted.get(), "frames out of order");
         assert_eq!(f.pose, whole.poses[f.index]);
         emitted.set(emitted.get() + 1);
@@ -272,14 +262,16 @@ fn a_single_window_equals_the_streaming_output() {
     let views: Vec<Vec<Frame2d>> = (0..2)
         .map(|v| (0..t).map(|k| Some(person(k + 3 * v))).collect())
         .collect();
-    let whole = m.lift(&views, &mut |_, _| {}).unwrap();
+    let whole = m.lift(&views).unwrap();
     let mut s = Streaming::new(&m, 2, 3);
     let mut got = Vec::new();
     for k in 0..t {
         got.extend(s.push(&[views[0][k], views[1][k]]).unwrap());
     }
     assert_eq!(got.len(), t, "the first full window returns every frame");
-    for (k, p) in got {
+    for f in got {
+        let (k, p) = (f.index, f.pose);
+        assert_eq!(f.views, 2);
         for j in 0..J {
             for c in 0..3 {
                 assert!((p[j][c] - whole.poses[k][j][c]).abs() < 1e-6);
@@ -310,21 +302,22 @@ fn a_stream_hands_out_every_frame_once_finished() {
     assert!(before < n);
     got.extend(s.finish().unwrap());
     assert_eq!(
-        got.iter().map(|g| g.0).collect::<Vec<_>>(),
+        got.iter().map(|g| g.index).collect::<Vec<_>>(),
         (0..n).collect::<Vec<_>>(),
         "each frame exactly once, in order"
     );
     assert!(s.finish().unwrap().is_empty());
     // Shorter than a window: everything comes from finish, equal to lifting the whole (padded) sequence.
     let short: Vec<Vec<Frame2d>> = views.iter().map(|v| v[..m.window - 3].to_vec()).collect();
-    let whole = m.lift(&short, &mut |_, _| {}).unwrap();
+    let whole = m.lift(&short).unwrap();
     let mut s = Streaming::new(&m, 2, 4);
     for k in 0..short[0].len() {
         assert!(s.push(&[short[0][k], short[1][k]]).unwrap().is_empty());
     }
     let tail = s.finish().unwrap();
     assert_eq!(tail.len(), short[0].len());
-    for (k, p) in tail {
+    for f in tail {
+        let (k, p) = (f.index, f.pose);
         // lift blends (w * pose) / w: two f32 roundings, so a few ulp apart at most.
         for j in 0..J {
             for c in 0..3 {
@@ -344,7 +337,7 @@ fn outputs_in_every_format() {
     let views: Vec<Vec<Frame2d>> = (0..3)
         .map(|v| (0..20).map(|k| Some(person(k + v))).collect())
         .collect();
-    let l = m.lift(&views, &mut |_, _| {}).unwrap();
+    let l = m.lift(&views).unwrap();
     let d = tmp("out");
     let scale = output::height_scale(&l.poses, 1.8);
     for ext in ["json", "csv", "trc", "safetensors"] {
@@ -524,7 +517,7 @@ fn csv_views_stream_frame_by_frame() {
         .collect();
     assert_eq!(whole[0].len(), n);
     assert!(whole[0][3].is_none() && whole[0][4].is_some());
-    let want = m.lift(&whole, &mut |_, _| {}).unwrap();
+    let want = m.lift(&whole).unwrap();
     let mut streams: Vec<_> = paths
         .iter()
         .map(|p| source::open_view(p, &Options::default()).unwrap())
@@ -537,20 +530,20 @@ fn csv_views_stream_frame_by_frame() {
     let read = std::cell::Cell::new(0usize);
     let mut most_ahead = 0usize;
     let mut got = 0usize;
-    m.lift_sources(
-        &mut refs,
-        &mut |_, _| {},
-        &mut |t, f| {
-            assert_eq!((t, f), (read.get(), &[whole[0][t], whole[1][t]][..]));
-            read.set(t + 1);
-        },
-        &mut |f| {
-            assert_eq!(f.pose, want.poses[f.index]);
-            most_ahead = most_ahead.max(read.get() - f.index);
-            got += 1;
-            Ok(())
-        },
-    )
+    let mut on_input = |t: usize, f: &[Frame2d]| {
+        assert_eq!((t, f), (read.get(), &[whole[0][t], whole[1][t]][..]));
+        read.set(t + 1);
+    };
+    let hooks = sta_tfm::infer::LiftHooks {
+        input: Some(&mut on_input),
+        ..Default::default()
+    };
+    m.lift_sources_with(&mut refs, hooks, &mut |f| {
+        assert_eq!(f.pose, want.poses[f.index]);
+        most_ahead = most_ahead.max(read.get() - f.index);
+        got += 1;
+        Ok(())
+    })
     .unwrap();
     assert_eq!(got, n);
     // Reading runs ahead of the output by at most one batch of 8 windows plus a window.
@@ -719,5 +712,32 @@ fn single_document_json_views_stream_in_or_out_of_order() {
     assert!(
         e.contains("cut.json") && e.contains("line 1, column") && e.contains("malformed JSON"),
         "{e}"
+    );
+}
+
+#[test]
+fn a_lifted_sequence_carries_its_scale_to_metres() {
+    use sta_tfm::infer::Joint;
+    let m = tiny_model();
+    let views: Vec<Vec<Frame2d>> = (0..2)
+        .map(|v| (0..20).map(|k| Some(person(k + v))).collect())
+        .collect();
+    let mut l = m.lift(&views).unwrap();
+    // By default for a subject of the default height: the median standing height is 1.7 m.
+    assert_eq!(l.height_m, output::DEFAULT_HEIGHT_M);
+    let mut h: Vec<f32> = l.poses_m().iter().map(output::height_proxy).collect();
+    h.sort_by(f32::total_cmp);
+    // One multiplication per coordinate and the proxy's sums: f32 rounding only.
+    assert!((h[h.len() / 2] - 1.7).abs() < 1e-5, "{}", h[h.len() / 2]);
+    // The writer's scale for the same height is the same number.
+    l.set_height(1.8);
+    let d = tmp("scale");
+    let opts =
+        output::OutputOptions::new(output::OutFormat::Json, 30.0, output::Scaling::Height(1.8));
+    let written = output::write(&d.join("p.json"), &l, &opts).unwrap();
+    assert_eq!(written.scale, l.scale);
+    assert_eq!(
+        l.pose_m(3)[Joint::Head],
+        l.poses[3][10].map(|c| c * l.scale)
     );
 }

@@ -60,6 +60,85 @@ pub mod h36m {
     pub const R_WRIST: usize = 16;
 }
 
+/// A joint of the H36M-17 skeleton, in its order: a pose `[[f32; 3]; J]` can be
+/// indexed by it.
+///
+/// ```
+/// use sta_tfm::data::skeleton::{Joint, J};
+/// let mut pose = [[0.0f32; 3]; J];
+/// pose[Joint::Head] = [0.0, 0.1, 0.9];
+/// assert_eq!(pose[10], pose[Joint::Head]);
+/// assert_eq!(Joint::Head.name(), "head");
+/// assert_eq!(Joint::ALL.len(), J);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(usize)]
+pub enum Joint {
+    Pelvis = h36m::PELVIS,
+    RHip = h36m::R_HIP,
+    RKnee = h36m::R_KNEE,
+    RAnkle = h36m::R_ANKLE,
+    LHip = h36m::L_HIP,
+    LKnee = h36m::L_KNEE,
+    LAnkle = h36m::L_ANKLE,
+    Spine = h36m::SPINE,
+    Thorax = h36m::THORAX,
+    Nose = h36m::NOSE,
+    Head = h36m::HEAD,
+    LShoulder = h36m::L_SHOULDER,
+    LElbow = h36m::L_ELBOW,
+    LWrist = h36m::L_WRIST,
+    RShoulder = h36m::R_SHOULDER,
+    RElbow = h36m::R_ELBOW,
+    RWrist = h36m::R_WRIST,
+}
+
+impl Joint {
+    /// Every joint, in H36M order (`Joint::ALL[j].index() == j`).
+    pub const ALL: [Joint; J] = [
+        Joint::Pelvis,
+        Joint::RHip,
+        Joint::RKnee,
+        Joint::RAnkle,
+        Joint::LHip,
+        Joint::LKnee,
+        Joint::LAnkle,
+        Joint::Spine,
+        Joint::Thorax,
+        Joint::Nose,
+        Joint::Head,
+        Joint::LShoulder,
+        Joint::LElbow,
+        Joint::LWrist,
+        Joint::RShoulder,
+        Joint::RElbow,
+        Joint::RWrist,
+    ];
+
+    /// Its index in a pose.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Its H36M name (`right_knee`), as in the outputs' headers.
+    pub fn name(self) -> &'static str {
+        H36M_NAMES[self.index()]
+    }
+}
+
+impl<T> std::ops::Index<Joint> for [T; J] {
+    type Output = T;
+    fn index(&self, j: Joint) -> &T {
+        &self[j.index()]
+    }
+}
+
+impl<T> std::ops::IndexMut<Joint> for [T; J] {
+    fn index_mut(&mut self, j: Joint) -> &mut T {
+        &mut self[j.index()]
+    }
+}
+
 /// (parent, child) bones of the H36M-17 tree.
 pub const BONES: [(usize, usize); 16] = [
     (0, 1),

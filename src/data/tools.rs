@@ -173,12 +173,8 @@ pub fn render_sample(
             (ih + m) * 0.5,
         ];
         let mut p = viz::panel_2d(&kp, size, bounds, &title);
-        // Frame outline of the image.
-        let s = 0.86 * size as f32 / m;
-        let (ox, oy) = (
-            size as f32 * 0.5 - s * iw * 0.5,
-            size as f32 * 0.5 - s * ih * 0.5,
-        );
+        // Frame outline of the image, mapped as the skeleton is.
+        let (s, ox, oy) = viz::fit_2d(size, bounds);
         for (a, b) in [
             ((0.0, 0.0), (iw, 0.0)),
             ((iw, 0.0), (iw, ih)),

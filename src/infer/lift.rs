@@ -1,16 +1,20 @@
 //! The embedding API: load a trained STA-TFM once, feed per-view 2D keypoint
-//! sequences with masks, get root-centred, normalised 3D poses back; long
-//! sequences run as overlapping windows of the model's length, blended with
-//! triangular weights so window seams do not show. Three forms: `lift` (whole
-//! sequences in memory), `lift_sources` (views read in order from files of any
-//! length, each frame handed out once final, memory bounded), and `Streaming`
-//! (live capture: push frames, get each pose once its window is complete).
+//! sequences with masks, get root-centred 3D poses back (normalised, and in
+//! metres for a given subject height); long sequences run as overlapping
+//! windows of the model's length, blended with triangular weights so window
+//! seams do not show. Three forms, all handing out [`PoseFrame`]s: `lift`
+//! (whole sequences in memory), `lift_sources` (views read in order from files
+//! of any length, each frame handed out once final, memory bounded), and
+//! `Streaming` (live capture: push frames, get each pose once its window is
+//! complete). Joints are indexed by [`Joint`] (`pose[Joint::Head]`).
 //! Legend: V views, T frames, J = 17 joints (H36M order).
 
 use crate::autograd::Tape;
 use crate::data::rig::normalise_2d;
+pub use crate::data::skeleton::Joint;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
+use crate::infer::scale;
 use crate::infer::source::{FrameSource, SliceSource};
 use crate::model::{Input, Kind, LoadedModel};
 use crate::nn::Fwd;
@@ -23,6 +27,9 @@ pub use crate::infer::source::Frame2d;
 /// Fewer visible keypoints than this in a view-frame: the view is masked there.
 pub const MIN_VISIBLE: usize = 6;
 
+/// One pose: (x, y, z) per H36M joint, indexed by [`Joint`] or 0..J.
+pub type Pose = [[f32; 3]; J];
+
 /// A loaded STA-TFM ready to lift.
 #[derive(Debug)]
 pub struct Model {
@@ -32,11 +39,17 @@ pub struct Model {
     pub window: usize,
 }
 
-/// Lifted poses for a whole sequence.
+/// Lifted poses for a whole sequence, with the scale to metres.
 #[derive(Clone, Debug)]
 pub struct Lifted {
-    /// poses: [T][J] (x, y, z), root-centred, normalised (largest extent about 1), Z up.
-    pub poses: Vec<[[f32; 3]; J]>,
+    /// poses: [T][J] (x, y, z), root-centred, normalised (largest extent about 1), Z up;
+    /// meaningless in frames where no view had data (`valid_views[t] == 0`).
+    pub poses: Vec<Pose>,
+    /// Metres per normalised unit, for a subject [`Lifted::height_m`] tall (the
+    /// median standing height of the first `scale::HEIGHT_FRAMES` frames with a pose).
+    pub scale: f32,
+    /// The subject height the scale is for (default [`scale::DEFAULT_HEIGHT_M`]; [`Lifted::set_height`]).
+    pub height_m: f32,
     /// Per frame: mean over view slots of (valid ? mean keypoint confidence : 0).
     pub confidence: Vec<f32>,
     /// Per frame and joint: mean over view slots of (valid ? that keypoint's confidence : 0).
@@ -48,8 +61,51 @@ pub struct Lifted {
     pub warnings: Vec<String>,
 }
 
+/// Sees `(t, frames)`: frame t's 2D in every view.
+pub type InputHook<'a> = &'a mut dyn FnMut(usize, &[Frame2d]);
+/// Sees `(done, total)`.
+pub type ProgressHook<'a> = &'a mut dyn FnMut(usize, usize);
+
+/// Optional observers of a lift (all `None` by default).
+#[derive(Default)]
+pub struct LiftHooks<'a> {
+    /// `(windows done, windows in all)`, after each batch of windows.
+    pub progress: Option<ProgressHook<'a>>,
+    /// `(t, frames)`: frame t's 2D in every view, once, as it is read.
+    pub input: Option<InputHook<'a>>,
+}
+
+impl std::fmt::Debug for LiftHooks<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.debug_struct("LiftHooks")
+            .field("progress", &self.progress.is_some())
+            .field("input", &self.input.is_some())
+            .finish()
+    }
+}
+
 impl Model {
+    /// The shipped model's weights file: `$STA_TFM_WEIGHTS` if set, else
+    /// `weights/sta-tfm-small.safetensors` beside the sources or the executable.
+    pub fn default_weights() -> Option<std::path::PathBuf> {
+        crate::model::registry::default_weights()
+    }
+
     /// Load from a weights file.
+    ///
+    /// ```
+    /// # fn main() -> sta_tfm::Result<()> {
+    /// use sta_tfm::infer::Model;
+    /// use sta_tfm::model::LoadedModel;
+    /// use sta_tfm::Device;
+    /// let path = std::env::temp_dir().join(format!("doc-load-{}.safetensors", std::process::id()));
+    /// LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0)?.save(&path, &Default::default())?;
+    /// let model = Model::load(&path, &Device::Cpu)?;
+    /// assert_eq!(model.views, 4);
+    /// # std::fs::remove_file(&path).ok();
+    /// # Ok(())
+    /// # }
+    /// ```
     ///
     /// # Errors
     /// When the file is unreadable or not an STA-TFM.
@@ -71,12 +127,33 @@ impl Model {
         )
     }
 
-    /// The shipped model (see `model::default_weights`).
+    /// The shipped model ([`Model::default_weights`]).
+    ///
+    /// ```
+    /// # fn main() -> sta_tfm::Result<()> {
+    /// use sta_tfm::infer::Model;
+    /// use sta_tfm::Device;
+    /// if Model::default_weights().is_some() {
+    ///     let model = Model::load_default(&Device::Cpu)?;
+    ///     assert!(model.window >= 2);
+    /// }
+    /// # Ok(())
+    /// # }
+    /// ```
     ///
     /// # Errors
     /// When there is none, or as [`Model::load`].
     pub fn load_default(device: &Device) -> Result<Model> {
         Self::load(&crate::model::registry::require_default_weights()?, device)
+    }
+
+    /// A model already in memory (e.g. freshly initialised, for tests).
+    ///
+    /// # Errors
+    /// When it is not a multi-view sequence model.
+    pub fn from_loaded(m: LoadedModel) -> Result<Model> {
+        let name = m.arch().to_string();
+        Self::wrap(m, &name)
     }
 
     fn wrap(m: LoadedModel, name: &str) -> Result<Model> {
@@ -158,34 +235,59 @@ impl Model {
             .collect())
     }
 
-    /// Lift a whole sequence: `views[v][t]` per camera, in their order around the subject.
-    /// `progress(done, total)` is called per batch of windows.
+    /// Lift a whole sequence: `views[v][t]` per camera, in their order around
+    /// the subject (pixels and confidence per H36M joint; `None` where nobody was seen).
+    ///
+    /// ```
+    /// # fn main() -> sta_tfm::Result<()> {
+    /// use sta_tfm::infer::{Joint, Model};
+    /// use sta_tfm::model::LoadedModel;
+    /// use sta_tfm::Device;
+    /// let model = Model::from_loaded(LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0)?)?;
+    /// // Two cameras, 30 frames of one person: x, y in pixels and a confidence per joint.
+    /// let person = |v: usize| Some(std::array::from_fn(|j| [300.0 + 10.0 * j as f32 + v as f32, 100.0 + 20.0 * j as f32, 0.9]));
+    /// let views = vec![vec![person(0); 30], vec![person(1); 30]];
+    /// let lifted = model.lift(&views)?;
+    /// let head_m = lifted.pose_m(0)[Joint::Head]; // metres, for a 1.7 m subject
+    /// assert_eq!(lifted.poses.len(), 30);
+    /// assert!(head_m.iter().all(|c| c.is_finite()));
+    /// # Ok(())
+    /// # }
+    /// ```
     ///
     /// # Errors
     /// With no views, more views than the model has slots, or no frames.
-    pub fn lift(
-        &self,
-        views: &[Vec<Frame2d>],
-        progress: &mut dyn FnMut(usize, usize),
-    ) -> Result<Lifted> {
+    pub fn lift(&self, views: &[Vec<Frame2d>]) -> Result<Lifted> {
+        self.lift_with(views, LiftHooks::default())
+    }
+
+    /// [`Model::lift`] with observers.
+    ///
+    /// # Errors
+    /// As [`Model::lift`].
+    pub fn lift_with(&self, views: &[Vec<Frame2d>], hooks: LiftHooks) -> Result<Lifted> {
         let (mut poses, mut confidence, mut valid_views) = (Vec::new(), Vec::new(), Vec::new());
         let mut joint_confidence = Vec::new();
-        let plan = self.lift_each(views, progress, &mut |f| {
+        let plan = self.lift_each(views, hooks, &mut |f| {
             poses.push(f.pose);
             confidence.push(f.confidence);
             joint_confidence.push(f.joint_confidence);
             valid_views.push(f.views);
             Ok(())
         })?;
-        Ok(Lifted {
+        let mut l = Lifted {
             poses,
+            scale: 1.0,
+            height_m: scale::DEFAULT_HEIGHT_M,
             confidence,
             joint_confidence,
             valid_views,
             window: plan.window,
             stride: plan.stride,
             warnings: plan.warnings,
-        })
+        };
+        l.set_height(scale::DEFAULT_HEIGHT_M);
+        Ok(l)
     }
 
     /// How a sequence will be lifted, and what is wrong with it, before any model work.
@@ -256,29 +358,64 @@ impl Model {
     pub fn lift_each(
         &self,
         views: &[Vec<Frame2d>],
-        progress: &mut dyn FnMut(usize, usize),
+        hooks: LiftHooks,
         emit: &mut dyn FnMut(PoseFrame) -> Result<()>,
     ) -> Result<LiftPlan> {
         let mut srcs: Vec<SliceSource> = views.iter().map(|v| SliceSource::new(v)).collect();
         let mut refs: Vec<&mut dyn FrameSource> =
             srcs.iter_mut().map(|s| s as &mut dyn FrameSource).collect();
-        self.lift_sources(&mut refs, progress, &mut |_, _| {}, emit)
+        self.lift_sources_with(&mut refs, hooks, emit)
     }
 
     /// Lift views read in order from `sources` (one per camera, in their
-    /// order around the subject): frames are read as the windows need them
-    /// (`on_input(t, frames)` sees each frame's 2D once), and each lifted frame
-    /// goes to `emit`, in order, as soon as no later window overlaps it. Input
-    /// and blend state span about five windows, so memory is bounded however
-    /// long the sequence is. The returned plan carries the warnings.
+    /// order around the subject): frames are read as the windows need them,
+    /// and each lifted frame goes to `emit`, in order, as soon as no later
+    /// window overlaps it. Input and blend state span about five windows, so
+    /// memory is bounded however long the sequence is. The returned plan
+    /// carries the warnings.
+    ///
+    /// ```
+    /// # fn main() -> sta_tfm::Result<()> {
+    /// use sta_tfm::infer::source::{FrameSource, SliceSource};
+    /// use sta_tfm::infer::Model;
+    /// use sta_tfm::model::LoadedModel;
+    /// use sta_tfm::Device;
+    /// let model = Model::from_loaded(LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0)?)?;
+    /// let person = Some(std::array::from_fn(|j| [300.0 + 10.0 * j as f32, 100.0 + 20.0 * j as f32, 0.9]));
+    /// let (a, b) = (vec![person; 50], vec![person; 50]);
+    /// // Any FrameSource: files opened with source::open_view, or frames in memory.
+    /// let (mut a, mut b) = (SliceSource::new(&a), SliceSource::new(&b));
+    /// let mut sources: Vec<&mut dyn FrameSource> = vec![&mut a, &mut b];
+    /// let mut n = 0;
+    /// model.lift_sources(&mut sources, &mut |frame| {
+    ///     assert_eq!(frame.index, n);
+    ///     n += 1;
+    ///     Ok(())
+    /// })?;
+    /// assert_eq!(n, 50);
+    /// # Ok(())
+    /// # }
+    /// ```
     ///
     /// # Errors
     /// As [`Model::plan_counts`], on read or model errors, or what `emit` returns.
     pub fn lift_sources(
         &self,
         sources: &mut [&mut dyn FrameSource],
-        progress: &mut dyn FnMut(usize, usize),
-        on_input: &mut dyn FnMut(usize, &[Frame2d]),
+        emit: &mut dyn FnMut(PoseFrame) -> Result<()>,
+    ) -> Result<LiftPlan> {
+        self.lift_sources_with(sources, LiftHooks::default(), emit)
+    }
+
+    /// [`Model::lift_sources`] with observers: `hooks.input` sees each
+    /// frame's 2D once as it is read, `hooks.progress` the windows done.
+    ///
+    /// # Errors
+    /// As [`Model::lift_sources`].
+    pub fn lift_sources_with(
+        &self,
+        sources: &mut [&mut dyn FrameSource],
+        mut hooks: LiftHooks,
         emit: &mut dyn FnMut(PoseFrame) -> Result<()>,
     ) -> Result<LiftPlan> {
         let counts: Vec<usize> = sources.iter().map(|s| s.frames()).collect();
@@ -298,7 +435,9 @@ impl Model {
                 for s in sources.iter_mut() {
                     fr.push(s.next_frame()?.flatten());
                 }
-                on_input(t, &fr);
+                if let Some(h) = hooks.input.as_mut() {
+                    h(t, &fr);
+                }
                 input.push_back(fr);
             }
             let frame = |v: usize, t: usize| {
@@ -348,7 +487,9 @@ impl Model {
                 })?;
                 base += 1;
             }
-            progress(((k + 1) * batch).min(plan.starts.len()), plan.starts.len());
+            if let Some(p) = hooks.progress.as_mut() {
+                p(((k + 1) * batch).min(plan.starts.len()), plan.starts.len());
+            }
         }
         plan.warnings = warnings(poor, &counts);
         Ok(plan)
@@ -404,6 +545,29 @@ impl PoseState {
 }
 
 impl Lifted {
+    /// Scale for a subject `height_m` tall (by the writer's rule: the median
+    /// standing height of the first `scale::HEIGHT_FRAMES` frames with a pose).
+    pub fn set_height(&mut self, height_m: f32) {
+        let with_pose = (0..self.poses.len())
+            .filter(|&t| self.valid_views[t] > 0)
+            .map(|t| &self.poses[t]);
+        self.scale = scale::sequence_scale(with_pose, height_m);
+        self.height_m = height_m;
+    }
+
+    /// Frame `t`'s pose in metres (root-centred, Z up).
+    ///
+    /// # Panics
+    /// When `t` is out of range.
+    pub fn pose_m(&self, t: usize) -> Pose {
+        self.poses[t].map(|q| q.map(|c| c * self.scale))
+    }
+
+    /// Every pose in metres.
+    pub fn poses_m(&self) -> Vec<Pose> {
+        (0..self.poses.len()).map(|t| self.pose_m(t)).collect()
+    }
+
     /// Frame `t` as the streaming API hands it out.
     ///
     /// # Panics
@@ -468,11 +632,33 @@ fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> FrameStat
 }
 
 /// Live capture: push one frame (all views) at a time; every `stride` frames,
-/// once `window` frames have arrived, the newest `stride` frames' poses come back.
+/// once `window` frames have arrived, the newest `stride` frames' poses come
+/// back, as the same [`PoseFrame`]s the whole-sequence forms hand out.
+///
+/// ```
+/// # fn main() -> sta_tfm::Result<()> {
+/// use sta_tfm::infer::{Model, Streaming};
+/// use sta_tfm::model::LoadedModel;
+/// use sta_tfm::Device;
+/// let model = Model::from_loaded(LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0)?)?;
+/// let person = Some(std::array::from_fn(|j| [300.0 + 10.0 * j as f32, 100.0 + 20.0 * j as f32, 0.9]));
+/// let mut stream = Streaming::new(&model, 2, 4);
+/// let mut got = Vec::new();
+/// for _ in 0..40 {
+///     // One frame from each of the two cameras, as it is captured.
+///     got.extend(stream.push(&[person, person])?);
+/// }
+/// got.extend(stream.finish()?); // the last frames, once the input ends
+/// assert_eq!(got.len(), 40);
+/// assert_eq!(got[39].index, 39);
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Streaming<'a> {
     model: &'a Model,
-    buf: Vec<Vec<Frame2d>>,
+    /// buf: [V][at most `window`] the latest frames of each view.
+    buf: Vec<VecDeque<Frame2d>>,
     seen: usize,
     /// Frames 0..returned have been handed out.
     returned: usize,
@@ -480,22 +666,23 @@ pub struct Streaming<'a> {
 }
 
 impl<'a> Streaming<'a> {
-    /// A stream over `views` cameras.
+    /// A stream over `views` cameras, returning poses every `stride` frames
+    /// (1 to the model's window).
     pub fn new(model: &'a Model, views: usize, stride: usize) -> Streaming<'a> {
         Streaming {
             model,
-            buf: vec![Vec::new(); views],
+            buf: vec![VecDeque::new(); views],
             seen: 0,
             returned: 0,
             stride: stride.clamp(1, model.window),
         }
     }
 
-    /// Add one frame; returns (frame index, pose) for each frame that became final.
+    /// Add one frame (one entry per view); returns each frame that became final.
     ///
     /// # Errors
     /// When the frame has the wrong number of views or the model fails.
-    pub fn push(&mut self, frame: &[Frame2d]) -> Result<Vec<(usize, [[f32; 3]; J])>> {
+    pub fn push(&mut self, frame: &[Frame2d]) -> Result<Vec<PoseFrame>> {
         if frame.len() != self.buf.len() {
             return Err(Error::Invalid(format!(
                 "a frame with {} views; the stream has {}",
@@ -504,9 +691,9 @@ impl<'a> Streaming<'a> {
             )));
         }
         for (b, f) in self.buf.iter_mut().zip(frame) {
-            b.push(*f);
+            b.push_back(*f);
             if b.len() > self.model.window {
-                b.remove(0);
+                b.pop_front();
             }
         }
         self.seen += 1;
@@ -523,7 +710,7 @@ impl<'a> Streaming<'a> {
     ///
     /// # Errors
     /// When the model fails.
-    pub fn finish(&mut self) -> Result<Vec<(usize, [[f32; 3]; J])>> {
+    pub fn finish(&mut self) -> Result<Vec<PoseFrame>> {
         if self.returned == self.seen {
             return Ok(vec![]);
         }
@@ -531,7 +718,7 @@ impl<'a> Streaming<'a> {
     }
 
     /// Run the buffered window and return frames returned..seen.
-    fn run_tail(&mut self) -> Result<Vec<(usize, [[f32; 3]; J])>> {
+    fn run_tail(&mut self) -> Result<Vec<PoseFrame>> {
         let buf = &self.buf;
         let out = self
             .model
@@ -543,16 +730,22 @@ impl<'a> Streaming<'a> {
         Ok((from..self.seen)
             .map(|f| {
                 let t = f - first;
-                (
-                    f,
-                    std::array::from_fn(|j| {
-                        [
-                            out[(t * J + j) * 3],
-                            out[(t * J + j) * 3 + 1],
-                            out[(t * J + j) * 3 + 2],
-                        ]
+                let st = frame_stats(buf.iter().map(|b| b[t]), self.model.views);
+                PoseFrame {
+                    index: f,
+                    pose: std::array::from_fn(|j| {
+                        let k = (t * J + j) * 3;
+                        [out[k], out[k + 1], out[k + 2]]
                     }),
-                )
+                    confidence: st.confidence,
+                    joint_confidence: st.joints,
+                    views: st.valid,
+                    state: if st.valid > 0 {
+                        PoseState::Lifted
+                    } else {
+                        PoseState::Missing
+                    },
+                }
             })
             .collect())
     }

@@ -8,9 +8,10 @@ pub mod lift;
 pub mod output;
 pub mod post;
 pub mod render;
+pub mod scale;
 pub mod source;
 
-pub use lift::{Lifted, Model, Streaming};
+pub use lift::{Joint, LiftHooks, Lifted, Model, Pose, PoseFrame, PoseState, Streaming};
 
 use crate::error::{Error, Result};
 use crate::tensor::Device;
@@ -150,7 +151,7 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
     let counts: Vec<usize> = streams.iter().map(source::FrameSource::frames).collect();
     let plan = model.plan_counts(&counts)?;
     let shown = match &req.render {
-        Some(r) => Some(render::frames_shown(r, plan.frames, 120)?),
+        Some(r) => Some(render::frames_shown(r, plan.frames, 120, fps)?),
         None => None,
     };
     let height = req.height.unwrap_or(output::DEFAULT_HEIGHT_M);
@@ -195,35 +196,35 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
         .iter_mut()
         .map(|s| s as &mut dyn source::FrameSource)
         .collect();
-    let done = model.lift_sources(
-        &mut refs,
-        &mut |_, _| {},
-        &mut |t, frame| {
-            for (c, f) in with_person.iter_mut().zip(frame) {
-                *c += f.is_some() as usize;
+    let mut on_input = |t: usize, frame: &[lift::Frame2d]| {
+        for (c, f) in with_person.iter_mut().zip(frame) {
+            *c += f.is_some() as usize;
+        }
+        if req.refine {
+            for (seq, f) in clip_2d.iter_mut().zip(frame) {
+                seq.push(*f);
             }
-            if req.refine {
-                for (seq, f) in clip_2d.iter_mut().zip(frame) {
-                    seq.push(*f);
-                }
+        }
+        if shown.is_some() {
+            bounds.add(frame);
+            if is_shown(t) {
+                inputs.insert(t, frame.to_vec());
             }
-            if shown.is_some() {
-                bounds.add(frame);
-                if is_shown(t) {
-                    inputs.insert(t, frame.to_vec());
-                }
-            }
-        },
-        &mut |f| {
-            prog.set(f.index + 1);
-            if req.refine {
-                held.push(f);
-                Ok(())
-            } else {
-                writer.push(f)
-            }
-        },
-    )?;
+        }
+    };
+    let hooks = lift::LiftHooks {
+        input: Some(&mut on_input),
+        ..Default::default()
+    };
+    let done = model.lift_sources_with(&mut refs, hooks, &mut |f| {
+        prog.set(f.index + 1);
+        if req.refine {
+            held.push(f);
+            Ok(())
+        } else {
+            writer.push(f)
+        }
+    })?;
     let refined = if req.refine {
         let lifted: Vec<[[f32; 3]; crate::data::skeleton::J]> =
             held.iter().map(|f| f.pose).collect();
@@ -326,8 +327,19 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
                 (f, input)
             })
             .collect();
-        render::render_frames(r, &bounds, &kept, fps, *step)?;
-        let _ = writeln!(report, "wrote {}", r.display());
+        // The writer scales to metres (Scaling::Height).
+        render::render_frames(r, &bounds, &kept, fps, *step, true)?;
+        let is_gif = r.extension().is_some_and(|e| e.eq_ignore_ascii_case("gif"));
+        if is_gif {
+            let _ = writeln!(
+                report,
+                "wrote {}: {}",
+                r.display(),
+                render::gif_timing(fps, *step)
+            );
+        } else {
+            let _ = writeln!(report, "wrote {}", r.display());
+        }
         files.push(r.clone());
     }
     Ok(InferReport {
@@ -442,7 +454,7 @@ pub fn compare_triangulation(
         Some(w) => Model::load(w, device)?,
         None => Model::load_default(device)?,
     };
-    let lifted = model.lift(&seqs, &mut |_, _| {})?;
+    let lifted = model.lift(&seqs)?;
     let c = compare::compare(&cams, &seqs, &lifted.poses);
     let r = compare::report(&c);
     Ok((c, r))

@@ -21,6 +21,7 @@ use crate::error::{Error, Result};
 use crate::infer::angles;
 use crate::infer::lift::{Lifted, PoseFrame, PoseState};
 use crate::infer::post::{Filter, Pipeline};
+pub use crate::infer::scale::{height_proxy, height_scale, DEFAULT_HEIGHT_M, HEIGHT_FRAMES};
 use std::path::{Path, PathBuf};
 
 /// Output formats.
@@ -109,31 +110,6 @@ impl Markers {
         }
     }
 }
-
-pub use crate::data::skeleton::height_proxy;
-
-/// Scale factor that makes the median height proxy equal `height_m` (1 for no usable pose).
-pub fn height_scale(poses: &[[[f32; 3]; J]], height_m: f32) -> f32 {
-    let mut h: Vec<f32> = poses
-        .iter()
-        .map(height_proxy)
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .collect();
-    if h.is_empty() {
-        return 1.0;
-    }
-    h.sort_by(f32::total_cmp);
-    height_m / h[h.len() / 2]
-}
-
-/// With a height, the scale is the median height proxy over this many
-/// leading frames with a pose (all of a shorter clip), so output can stream after them.
-pub const HEIGHT_FRAMES: usize = 3000;
-
-/// The subject height assumed when none is given, in metres (Pose2Sim's
-/// `default_height` too): the outputs are in metres either way, and the
-/// report says the height was assumed.
-pub const DEFAULT_HEIGHT_M: f32 = 1.7;
 
 /// Subject heights accepted, in metres.
 pub const HEIGHT_RANGE_M: std::ops::RangeInclusive<f32> = 0.5..=2.6;
