@@ -177,7 +177,10 @@ fn real(model: &Model) -> anyhow::Result<()> {
     for note in &c.notes {
         println!("  note: {note}");
     }
-    println!("time: lift {lift_s:.2} s, calibration and refinement {calib_s:.2} s");
+    println!(
+        "time: lift {lift_s:.2} s; calibration and refinement {calib_s:.2} s (PnP {:.2} s, bundle adjustment {:.2} s in {} iterations, every frame {:.2} s)",
+        c.seconds[0], c.seconds[1], c.adjust_iterations, c.seconds[2]
+    );
     Ok(())
 }
 
@@ -190,7 +193,7 @@ fn synthetic(model: &Model) -> anyhow::Result<()> {
                 .and_then(|m| motion::resample(&m, 30.0))
         })
         .collect::<Result<_, _>>()?;
-    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model, seeds 0-4");
+    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model, seeds 0-2");
     let conditions: [(&str, f64, bool); 3] = [
         ("1% noise", 0.01, false),
         ("3% noise", 0.03, false),
@@ -200,7 +203,7 @@ fn synthetic(model: &Model) -> anyhow::Result<()> {
         let mut all = Vec::new();
         let mut times = Vec::new();
         for m in &clips {
-            for seed in 0..5u64 {
+            for seed in 0..3u64 {
                 let n = m.joints.len();
                 let opts = SceneOptions {
                     rig: RigConfig {

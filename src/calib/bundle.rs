@@ -92,6 +92,9 @@ fn cauchy(e2: f64, c2: f64) -> (f64, f64) {
     (0.5 * c2 * (1.0 + e2 / c2).ln(), 1.0 / (1.0 + e2 / c2))
 }
 
+/// Iterations stop when a step lowers the cost by less than this fraction.
+const STOP: f64 = 1e-9;
+
 /// A joint behind a camera costs as a residual of 100 sigma.
 const BEHIND_E2: f64 = 1e4;
 
@@ -277,7 +280,7 @@ pub fn solve_frame(
         let trial = apply_frame(st, &dx);
         let t2 = terms(cams, data, &trial, w, false);
         if t2.cost < tm.cost {
-            let small = tm.cost - t2.cost <= 1e-10 * tm.cost;
+            let small = tm.cost - t2.cost <= STOP * tm.cost;
             *st = trial;
             tm = t2;
             lambda = (lambda / 3.0).max(1e-9);
@@ -429,7 +432,7 @@ pub fn adjust(
             .collect();
         let new_cost = total_cost(&trial_cams, data, &trial_frames, w);
         if new_cost < cost {
-            let small = cost - new_cost <= 1e-9 * cost;
+            let small = cost - new_cost <= STOP * cost;
             cams.copy_from_slice(&trial_cams);
             frames.clone_from_slice(&trial_frames);
             cost = new_cost;

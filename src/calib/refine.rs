@@ -42,6 +42,12 @@ pub struct CalibOptions {
     pub seed: u64,
 }
 
+/// Levenberg-Marquardt iterations per round of the bundle adjustment. Its
+/// Cauchy loss converges slowly along the focal length / distance valley:
+/// with 40 a round (stopping at a relative decrease of 1e-6) a camera of the
+/// outlier test ends 13% off in focal length, with 60 (1e-9) within 5%.
+const ADJUST_ITERATIONS: usize = 60;
+
 /// The default height when none is given, metres (as `infer`'s scaling).
 pub const DEFAULT_HEIGHT_M: f64 = 1.7;
 
@@ -71,6 +77,8 @@ pub struct Calibrated {
     pub swapped: Vec<usize>,
     /// Frames in the bundle adjustment.
     pub adjusted_frames: usize,
+    /// Levenberg-Marquardt iterations of the bundle adjustment, all rounds.
+    pub adjust_iterations: usize,
     /// Per view: PnP inlier frames.
     pub pnp_inliers: Vec<usize>,
     pub gauge: Gauge,
@@ -78,6 +86,10 @@ pub struct Calibrated {
     pub notes: Vec<String>,
     /// What frame-by-frame refinement needs (for streaming after a calibration).
     pub refiner: Refiner,
+    /// The last frame's labelling per view (where streaming goes on from).
+    pub last_swapped: Vec<bool>,
+    /// Wall time of the stages, seconds: PnP, bundle adjustment, every frame's refinement.
+    pub seconds: [f64; 3],
 }
 
 impl Calibrated {
@@ -99,12 +111,15 @@ pub struct Refiner {
 }
 
 impl Refiner {
-    /// Refine one frame: `obs` [V] the 2D, `lift` the lifted pose; the world
-    /// joints and each view's labelling, or None when no view has enough keypoints.
+    /// Refine one frame: `obs` [V] the 2D, `lift` the lifted pose, `hint` [V]
+    /// each view's likely labelling (the PnP's, or the previous frame's, as
+    /// swaps come in runs); the world joints and each view's labelling, or
+    /// None when no view has enough keypoints.
     pub fn frame(
         &self,
         obs: &[Option<Keypoints>],
         lift: &[[f32; 3]; J],
+        hint: &[bool],
     ) -> Option<([DVec3; J], Vec<bool>)> {
         let l = points(lift).map(|p| self.rotation * p);
         let lift_w = [l.map(|p| p.as_vec3().to_array())];
@@ -113,28 +128,23 @@ impl Refiner {
             obs: &obs1,
             lift: &lift_w,
         };
-        let mut best: Option<(f64, FrameState)> = None;
-        // Start from both labellings of every view together and from the
-        // better per view; keep the lowest cost.
-        for start in [false, true] {
-            let swapped = vec![start; self.cams.len()];
-            let root = bundle::init_root(&self.cams, &data, 0, &swapped, self.scale)?;
-            let mut st = FrameState {
-                t: 0,
-                x: l.map(|p| root + p * self.scale),
-                log_s: self.scale.ln(),
-                swapped,
-            };
-            let mut cost = 0.0;
-            for _ in 0..2 {
-                bundle::choose_swaps(&self.cams, &data, &mut st, &self.weights);
-                cost = bundle::solve_frame(&self.cams, &data, &mut st, &self.weights, 30);
-            }
-            if best.as_ref().is_none_or(|b| cost < b.0) {
-                best = Some((cost, st));
-            }
+        let swapped: Vec<bool> = (0..self.cams.len())
+            .map(|v| hint.get(v).copied().unwrap_or(false))
+            .collect();
+        let root = bundle::init_root(&self.cams, &data, 0, &swapped, self.scale)?;
+        let mut st = FrameState {
+            t: 0,
+            x: l.map(|p| root + p * self.scale),
+            log_s: self.scale.ln(),
+            swapped,
+        };
+        // Labels, then joints, twice: a view read the wrong way round is an
+        // outlier to the first solve and flips at the second choice.
+        for _ in 0..2 {
+            bundle::choose_swaps(&self.cams, &data, &mut st, &self.weights);
+            bundle::solve_frame(&self.cams, &data, &mut st, &self.weights, 20);
         }
-        best.map(|(_, st)| (st.x, st.swapped))
+        Some((st.x, st.swapped))
     }
 }
 
@@ -208,6 +218,7 @@ pub fn calibrate(
     let mut notes = Vec::new();
     let geo = image_geometry(views, opts, &mut notes);
     let data = Data { obs: views, lift };
+    let clock = std::time::Instant::now();
     // 1. PnP per view.
     let vps: Vec<ViewPose> = (0..views.len())
         .into_par_iter()
@@ -223,6 +234,7 @@ pub fn calibrate(
             )
         })
         .collect::<Result<_>>()?;
+    let t_pnp = clock.elapsed().as_secs_f64();
     // 2. Centres and a start for every frame.
     let rots: Vec<DMat3> = vps.iter().map(|p| p.r).collect();
     let taus: Vec<Vec<Option<DVec3>>> = vps.iter().map(|p| p.tau.clone()).collect();
@@ -282,6 +294,7 @@ pub fn calibrate(
         sigma_prior: opts.prior_sigma,
         cauchy: 3.0,
     };
+    let mut iterations = 0;
     for round in 0..opts.rounds.max(1) {
         for st in frames.iter_mut() {
             bundle::choose_swaps(&cams, &data, st, &w);
@@ -290,8 +303,10 @@ pub fn calibrate(
             let e = errors_px(&cams, &data, &frames);
             w.sigma_px = (median(e) / 1.1774).max(0.5);
         }
-        bundle::adjust(&mut cams, &data, &mut frames, &w, 60);
+        iterations +=
+            bundle::adjust(&mut cams, &data, &mut frames, &w, ADJUST_ITERATIONS).iterations;
     }
+    let t_ba = clock.elapsed().as_secs_f64() - t_pnp;
     // 4. The gauge, from the adjusted frames.
     let poses: Vec<[DVec3; J]> = frames.iter().map(|f| f.x).collect();
     let g = gauge::fix(&poses, DVec3::Z, opts.height_m);
@@ -320,10 +335,20 @@ pub fn calibrate(
             if obs.iter().all(|o| o.is_none()) {
                 return None;
             }
-            refiner.frame(&obs, &lift[t])
+            let hint: Vec<bool> = vps
+                .iter()
+                .map(|p| p.swapped.get(t).copied().unwrap_or(false))
+                .collect();
+            refiner.frame(&obs, &lift[t], &hint)
         })
         .collect();
     let nv = views.len();
+    let last_swapped = refined
+        .iter()
+        .rev()
+        .flatten()
+        .next()
+        .map_or_else(|| vec![false; nv], |r| r.1.clone());
     let mut per_cam: Vec<Vec<f64>> = vec![Vec::new(); nv];
     let mut swapped = vec![0usize; nv];
     for (t, r) in refined.iter().enumerate() {
@@ -352,10 +377,13 @@ pub fn calibrate(
         reprojection_px: per_cam.into_iter().map(median).collect(),
         swapped,
         adjusted_frames: frames.len(),
+        adjust_iterations: iterations,
         pnp_inliers: vps.iter().map(|p| p.inliers).collect(),
         gauge: g,
         notes,
         refiner,
+        last_swapped,
+        seconds: [t_pnp, t_ba, clock.elapsed().as_secs_f64() - t_pnp - t_ba],
     })
 }
 
@@ -397,6 +425,8 @@ pub struct StreamingRefiner {
     lift: Vec<[[f32; 3]; J]>,
     next: usize,
     calibrated: Option<Calibrated>,
+    /// The last refined frame's labelling per view.
+    last_swapped: Vec<bool>,
 }
 
 /// A refined frame: its index and world joints (None: no view saw enough).
@@ -413,6 +443,7 @@ impl StreamingRefiner {
             lift: Vec::new(),
             next: 0,
             calibrated: None,
+            last_swapped: vec![false; views],
         }
     }
 
@@ -442,11 +473,13 @@ impl StreamingRefiner {
         let t = self.next;
         self.next += 1;
         if let Some(c) = &self.calibrated {
-            let pose = if obs.iter().any(|o| o.is_some()) {
-                c.refiner.frame(obs, lift).map(|r| r.0)
-            } else {
-                None
-            };
+            let mut pose = None;
+            if obs.iter().any(|o| o.is_some()) {
+                if let Some((x, sw)) = c.refiner.frame(obs, lift, &self.last_swapped) {
+                    pose = Some(x);
+                    self.last_swapped = sw;
+                }
+            }
             return Ok(vec![(t, pose)]);
         }
         for (b, o) in self.views.iter_mut().zip(obs) {
@@ -473,6 +506,7 @@ impl StreamingRefiner {
     fn run_calibration(&mut self) -> Result<Vec<RefinedFrame>> {
         let c = calibrate(&self.views, &self.lift, &self.opts)?;
         let out = c.poses.iter().enumerate().map(|(t, p)| (t, *p)).collect();
+        self.last_swapped = c.last_swapped.clone();
         self.calibrated = Some(c);
         self.views.iter_mut().for_each(Vec::clear);
         self.lift.clear();
