@@ -16,7 +16,7 @@
 use super::{swap_sides, Keypoints};
 use crate::data::camera::Camera;
 use crate::data::motion::Motion3d;
-use crate::data::rig::{draw_cameras, normalise_3d, RigConfig};
+use crate::data::rig::{draw_cameras, gauss, normalise_3d, sym, RigConfig};
 use crate::data::skeleton::{h36m, J};
 use crate::error::{Error, Result};
 use glam::{DMat3, DVec3};
@@ -70,20 +70,6 @@ impl Scene {
     /// Mean of the true pelvis trajectory.
     pub fn subject_centre(&self) -> DVec3 {
         self.joints.iter().map(|p| p[h36m::PELVIS]).sum::<DVec3>() / self.joints.len().max(1) as f64
-    }
-}
-
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-}
-
-fn sym(rng: &mut ChaCha8Rng, eps: f64) -> f64 {
-    if eps > 0.0 {
-        rng.random_range(-eps..=eps)
-    } else {
-        0.0
     }
 }
 

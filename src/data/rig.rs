@@ -213,13 +213,15 @@ impl RigConfig {
     }
 }
 
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+/// A standard normal draw (Box-Muller); shared with `calib::synth`.
+pub(crate) fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
-fn sym(rng: &mut ChaCha8Rng, eps: f64) -> f64 {
+/// Uniform in [-eps, eps] (0 when eps is 0); shared with `calib::synth`.
+pub(crate) fn sym(rng: &mut ChaCha8Rng, eps: f64) -> f64 {
     if eps > 0.0 {
         rng.random_range(-eps..=eps)
     } else {
