@@ -6,7 +6,7 @@ use crate::data::dataset::{Dataset, Split, SplitConfig};
 use crate::data::motion::{self, JointMap, LoadOptions, Units};
 use crate::data::rig::{self, RigConfig};
 use crate::error::Result;
-use crate::eval::run::{self as ev, Baseline, Condition, Drop, EvalRequest};
+use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::model::registry;
 use crate::train::run::{train, Precision, TrainConfig};
 use clap::Args;
@@ -320,8 +320,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 4, value_parser = at_least(1))]
     pub views: usize,
     /// Which cameras are removed when fewer than the rig's are kept.
-    #[arg(long, value_enum, default_value_t = Drop::Ordered)]
-    pub drop: Drop,
+    #[arg(long, value_enum, default_value_t = ViewDrop::Ordered)]
+    pub drop: ViewDrop,
     /// 2D noise as a fraction of body height (default: the dataset's).
     #[arg(long, value_parser = probability)]
     pub noise: Option<f64>,

@@ -5,7 +5,7 @@
 
 use crate::data::dataset::{Dataset, Split};
 use crate::error::{Error, Result};
-use crate::eval::run::{self, Baseline, Condition, Drop, EvalRequest, Row};
+use crate::eval::run::{self, Baseline, Condition, EvalRequest, Row, ViewDrop};
 use crate::tensor::Device;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -113,7 +113,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         flat
     };
     let mut cams = Vec::new();
-    for drop in [Drop::Ordered, Drop::Random] {
+    for drop in [ViewDrop::Ordered, ViewDrop::Random] {
         for v in [4usize, 3, 2] {
             let c = Condition {
                 views: v,

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
     Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
 )]
 #[serde(rename_all = "lowercase")]
-pub enum Drop {
+pub enum ViewDrop {
     /// Keep views 0..N (the same cameras everywhere).
     Ordered,
     /// Keep N random views per window.
@@ -31,7 +31,7 @@ pub enum Drop {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Condition {
     pub views: usize,
-    pub drop: Drop,
+    pub drop: ViewDrop,
     /// 2D noise as a fraction of body height (None: the dataset's).
     pub noise: Option<f64>,
     pub kp_drop: Option<(usize, usize)>,
@@ -46,7 +46,7 @@ impl Default for Condition {
     fn default() -> Self {
         Condition {
             views: 4,
-            drop: Drop::Ordered,
+            drop: ViewDrop::Ordered,
             noise: None,
             kp_drop: None,
             window: None,
@@ -91,8 +91,8 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
         let m = motion::resample(&m, cfg.fps)?;
         for mut w in rig::clip_windows(&cfg, &m, i)? {
             let keep: Vec<usize> = match cond.drop {
-                Drop::Ordered => (0..cond.views).collect(),
-                Drop::Random => {
+                ViewDrop::Ordered => (0..cond.views).collect(),
+                ViewDrop::Random => {
                     let mut v: Vec<usize> = (0..cfg.views).collect();
                     for k in (1..v.len()).rev() {
                         v.swap(k, rng.random_range(0..=k));
