@@ -6,7 +6,7 @@ mod common;
 
 use sta_tfm::autograd::Tape;
 use sta_tfm::io::tensors;
-use sta_tfm::model::{Dstformer, DstformerConfig};
+use sta_tfm::model::{Dstformer, DstformerConfig, ModelConfig};
 use sta_tfm::nn::{Builder, Fwd, ParamStore};
 use sta_tfm::{Device, Tensor};
 use std::path::Path;
@@ -20,7 +20,7 @@ fn fixture(name: &str) -> std::path::PathBuf {
 fn load(dev: &Device) -> (Dstformer, ParamStore) {
     let path = fixture("dstformer_small_weights.safetensors");
     let file = tensors::read(&path).unwrap();
-    let cfg = DstformerConfig::from_metadata(&file.metadata, "").unwrap();
+    let cfg = <DstformerConfig as ModelConfig>::from_metadata(&file.metadata).unwrap();
     assert_eq!(
         (cfg.dim_feat, cfg.dim_rep, cfg.depth, cfg.num_heads),
         (64, 128, 2, 4)

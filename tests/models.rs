@@ -651,3 +651,44 @@ fn weights_metadata_sizes_are_checked_before_anything_is_allocated() {
         "{e}"
     );
 }
+
+/// Each config field is one metadata entry under its name (a nested config's
+/// under `name.`), written as Rust prints the value: the config read from the
+/// shipped model gives back the file's config entries byte for byte, the
+/// MotionBERT fixture's sizes likewise, and every preset reads back as itself.
+#[test]
+fn config_metadata_is_written_as_the_weights_files_hold_it() {
+    use sta_tfm::io::tensors;
+    use sta_tfm::model::{DstformerConfig, ModelConfig, MplConfig};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped = tensors::read(&root.join("weights/sta-tfm-small.safetensors")).unwrap();
+    let written = StaTfmConfig::from_metadata(&shipped.metadata)
+        .unwrap()
+        .to_metadata();
+    assert_eq!(written.len(), 21, "{written:?}");
+    for (k, v) in &written {
+        assert_eq!(shipped.metadata.get(k), Some(v), "{k}");
+    }
+    let fixture =
+        tensors::read(&root.join("tests/fixtures/dstformer_small_weights.safetensors")).unwrap();
+    let written = DstformerConfig::from_metadata(&fixture.metadata)
+        .unwrap()
+        .to_metadata();
+    let mut shared = 0;
+    for (k, v) in &fixture.metadata {
+        if let Some(w) = written.get(k) {
+            assert_eq!(w, v, "{k}");
+            shared += 1;
+        }
+    }
+    assert_eq!(shared, fixture.metadata.len(), "{:?}", fixture.metadata);
+    fn round_trip<C: ModelConfig + PartialEq + std::fmt::Debug>() {
+        for p in C::PRESETS {
+            let c = C::preset(p).unwrap();
+            assert_eq!(C::from_metadata(&c.to_metadata()).unwrap(), c, "{p}");
+        }
+    }
+    round_trip::<DstformerConfig>();
+    round_trip::<StaTfmConfig>();
+    round_trip::<MplConfig>();
+}

@@ -13,11 +13,165 @@ use crate::data::rig::Window;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::model::batch::{Batch, Input};
-use crate::model::config::{DstformerConfig, TemporalEmbedding};
+use crate::model::config::{limits, metadata_struct, Check, MetaValue};
 use crate::model::interface::{Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{join, Attention, AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
 use crate::nn::params::{ParamId, ParamStore};
 use crate::tensor::{Device, Tensor};
+
+/// How DSTformer's temp_embed [1, maxlen, 1, C] is fitted to T < maxlen frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum TemporalEmbedding {
+    /// The first T rows (MotionBERT's behaviour).
+    Slice,
+    /// Linear interpolation of the maxlen rows down to T (PyTorch's
+    /// `F.interpolate(mode="linear", align_corners=False)` rule), as the
+    /// STA-TFM paper does for 36-frame windows.
+    Interpolate,
+}
+
+/// In metadata: `slice` or `interpolate`.
+impl MetaValue for TemporalEmbedding {
+    fn write(&self, key: &str, m: &mut Meta) {
+        let s = match self {
+            TemporalEmbedding::Slice => "slice",
+            TemporalEmbedding::Interpolate => "interpolate",
+        };
+        m.insert(key.to_string(), s.to_string());
+    }
+    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
+        match m.get(key).map(|s| s.as_str()) {
+            None => Ok(default),
+            Some("slice") => Ok(TemporalEmbedding::Slice),
+            Some("interpolate") => Ok(TemporalEmbedding::Interpolate),
+            Some(o) => Err(Error::Invalid(format!(
+                "weights metadata: {key} = {o:?} (slice or interpolate)"
+            ))),
+        }
+    }
+}
+
+metadata_struct! {
+    /// MotionBERT's DSTformer. In metadata, fields a file leaves out take
+    /// MotionBERT-Lite's values (the shared fixtures carry only the sizes).
+    #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    pub struct DstformerConfig {
+        pub dim_in: usize,
+        pub dim_out: usize,
+        pub dim_feat: usize,
+        pub dim_rep: usize,
+        pub depth: usize,
+        pub num_heads: usize,
+        pub mlp_ratio: f64,
+        pub num_joints: usize,
+        pub maxlen: usize,
+        pub qkv_bias: bool,
+        pub ln_eps: f32,
+        pub temporal_embedding: TemporalEmbedding,
+    }
+}
+
+impl DstformerConfig {
+    /// MotionBERT: dim_feat 512, mlp_ratio 2, depth 5, 8 heads, dim_rep 512 (42,466,317 parameters).
+    pub fn mb() -> Self {
+        DstformerConfig {
+            dim_feat: 512,
+            mlp_ratio: 2.0,
+            ..Self::mb_lite()
+        }
+    }
+    /// MotionBERT-Lite: dim_feat 256, mlp_ratio 4 (16,001,549 parameters).
+    pub fn mb_lite() -> Self {
+        DstformerConfig {
+            dim_in: 3,
+            dim_out: 3,
+            dim_feat: 256,
+            dim_rep: 512,
+            depth: 5,
+            num_heads: 8,
+            mlp_ratio: 4.0,
+            num_joints: 17,
+            maxlen: 243,
+            qkv_bias: true,
+            ln_eps: 1e-6,
+            temporal_embedding: TemporalEmbedding::Slice,
+        }
+    }
+    /// A backbone small enough to train on a 2-core CPU.
+    pub fn small() -> Self {
+        DstformerConfig {
+            dim_feat: 64,
+            dim_rep: 128,
+            depth: 2,
+            num_heads: 4,
+            mlp_ratio: 2.0,
+            maxlen: 243,
+            ..Self::mb_lite()
+        }
+    }
+    /// For tests.
+    pub fn tiny() -> Self {
+        DstformerConfig {
+            dim_feat: 16,
+            dim_rep: 24,
+            depth: 1,
+            num_heads: 2,
+            mlp_ratio: 2.0,
+            maxlen: 243,
+            ..Self::mb_lite()
+        }
+    }
+    /// A preset by name: mb, mb-lite, small, tiny.
+    ///
+    /// # Errors
+    /// For an unknown name.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "mb" => Ok(Self::mb()),
+            "mb-lite" => Ok(Self::mb_lite()),
+            "small" => Ok(Self::small()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(Error::Invalid(format!(
+                "unknown dstformer preset {name:?} (mb, mb-lite, small, tiny)"
+            ))),
+        }
+    }
+    /// Check every size against [`limits`] (keys named with `prefix`, as in metadata).
+    pub(crate) fn check(&self, c: &mut Check, prefix: &str) {
+        use limits::*;
+        let k = |n: &str| format!("{prefix}{n}");
+        c.size(&k("dim_in"), self.dim_in, 1, CHANNELS);
+        c.size(&k("dim_out"), self.dim_out, 1, CHANNELS);
+        c.size(&k("dim_feat"), self.dim_feat, 1, WIDTH);
+        c.size(&k("dim_rep"), self.dim_rep, 1, WIDTH);
+        c.size(&k("depth"), self.depth, 1, DEPTH);
+        c.heads(
+            &k("num_heads"),
+            self.num_heads,
+            &k("dim_feat"),
+            self.dim_feat,
+        );
+        c.ratio(&k("mlp_ratio"), self.mlp_ratio, self.dim_feat);
+        c.size(&k("num_joints"), self.num_joints, 1, JOINTS);
+        c.size(&k("maxlen"), self.maxlen, 1, FRAMES);
+        c.eps(&k("ln_eps"), self.ln_eps);
+    }
+
+    /// Check the sizes against [`limits`] and the heads against the width.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    pub fn validate(&self) -> Result<()> {
+        let mut c = Check::new("dstformer");
+        self.check(&mut c, "");
+        c.finish()
+    }
+
+    /// MLP hidden width, int(dim * mlp_ratio) as in MotionBERT.
+    pub fn mlp_hidden(&self) -> usize {
+        (self.dim_feat as f64 * self.mlp_ratio) as usize
+    }
+}
 
 /// Which sub-block runs first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -255,7 +409,7 @@ impl ModelConfig for DstformerConfig {
         DstformerConfig::preset(name)
     }
     fn from_metadata(m: &Meta) -> Result<Self> {
-        DstformerConfig::from_metadata(m, "")
+        Self::read(m, "", Self::mb_lite())
     }
     fn validate(&self) -> Result<()> {
         DstformerConfig::validate(self)

@@ -14,13 +14,11 @@ use crate::autograd::Var;
 use crate::data::rig::Window;
 use crate::error::Result;
 use crate::model::batch::{Batch, Input};
+pub use crate::model::config::Meta;
+use crate::model::config::MetaValue;
 use crate::nn::{Builder, Fwd, ParamStore};
 use crate::tensor::Device;
 use std::any::Any;
-use std::collections::HashMap;
-
-/// Weights metadata: string keys and values.
-pub type Meta = HashMap<String, String>;
 
 /// What a model takes and gives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -164,7 +162,7 @@ pub trait FrozenBackbone {
 
 /// A model's config: how it is named, made from a preset or from metadata,
 /// and built.
-pub trait ModelConfig: Sized + 'static {
+pub trait ModelConfig: MetaValue + Sized + 'static {
     /// The architecture name.
     const ARCH: &'static str;
     /// Preset names.
@@ -178,11 +176,20 @@ pub trait ModelConfig: Sized + 'static {
     /// For an unknown name.
     fn preset(name: &str) -> Result<Self>;
 
-    /// Read from weights metadata.
+    /// Read from weights metadata (fields a file leaves out take the
+    /// model's documented defaults).
     ///
     /// # Errors
     /// On a value that does not parse.
     fn from_metadata(m: &Meta) -> Result<Self>;
+
+    /// Its weights metadata: `arch` and every field (`config::MetaValue`).
+    fn to_metadata(&self) -> Meta {
+        let mut m = Meta::new();
+        m.insert("arch".into(), Self::ARCH.into());
+        self.write("", &mut m);
+        m
+    }
 
     /// Check every size against the documented limits (`config::limits`)
     /// and the widths against the heads, before anything is built.

@@ -2,9 +2,10 @@
 //! MPL baseline, behind one interface (`interface::PoseModel`), with presets,
 //! batch assembly and self-describing safetensors weights.
 //!
-//! Adding a model: its file here (the layers, `impl PoseModel`, `impl
-//! ModelConfig`), its config in `config.rs`, and one line in
-//! `registry::MODELS` (plus its `pub mod` line below).
+//! Adding a model: its file here (its config, declared with
+//! `config::metadata_struct!`, the layers, `impl PoseModel`, `impl
+//! ModelConfig`), its `pub mod` line below, and one line in
+//! `registry::MODELS`.
 
 pub mod batch;
 pub mod config;
@@ -18,10 +19,9 @@ pub mod run;
 pub mod sta_tfm;
 
 pub use batch::{Batch, Input};
-pub use config::{DstformerConfig, MplConfig, StaTfmConfig, TemporalEmbedding};
-pub use dstformer::{Dstformer, DstformerOut};
+pub use dstformer::{Dstformer, DstformerConfig, DstformerOut, TemporalEmbedding};
 pub use file::LoadedModel;
 pub use interface::{FrozenBackbone, Kind, ModelConfig, PoseModel, TrainSetup};
-pub use mpl::Mpl;
+pub use mpl::{Mpl, MplConfig};
 pub use registry::{default_weights, MODELS};
-pub use sta_tfm::StaTfm;
+pub use sta_tfm::{StaTfm, StaTfmConfig};

@@ -15,11 +15,106 @@ use crate::data::rig::Window;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::model::batch::{Batch, Input};
-use crate::model::config::MplConfig;
+use crate::model::config::{limits, metadata_struct, Check, MetaValue};
 use crate::model::interface::{Kind, Meta, ModelConfig, PoseModel};
 use crate::nn::layers::{AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, TransformerBlock};
 use crate::nn::params::ParamId;
 use crate::tensor::{Device, Tensor};
+
+metadata_struct! {
+    /// MPL (Ghasemzadeh et al. 2024, public code aghasemzadeh/OpenMPL): a
+    /// single-frame multi-view lifter, in the configuration of OpenMPL's published
+    /// configs (confidence as third input channel, one spatial transformer per
+    /// view, learned 3D embedding, Conv1d weighted mean). In metadata, fields
+    /// a file leaves out take OpenMPL's values.
+    #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    pub struct MplConfig {
+        pub views: usize,
+        pub num_joints: usize,
+        /// Per-joint width (OpenMPL's embed_dim_ratio); view tokens have J * dim channels.
+        pub dim: usize,
+        pub depth: usize,
+        pub heads: usize,
+        pub mlp_ratio: f64,
+        /// One spatial transformer per view (OpenMPL's MULTIPLE_SPATIAL_BLOCKS) or one shared.
+        pub per_view_spatial: bool,
+        /// OpenMPL's forward applies the last block of each transformer twice; kept for fidelity.
+        pub repeat_last_block: bool,
+        pub ln_eps: f32,
+    }
+}
+
+impl MplConfig {
+    /// OpenMPL's defaults: width 32, depth 12, 8 heads, MLP ratio 2, 4 views.
+    pub fn openmpl() -> Self {
+        MplConfig {
+            views: 4,
+            num_joints: 17,
+            dim: 32,
+            depth: 12,
+            heads: 8,
+            mlp_ratio: 2.0,
+            per_view_spatial: true,
+            repeat_last_block: true,
+            ln_eps: 1e-6,
+        }
+    }
+    /// Sized for CPU training: 4 blocks instead of 12 (one spatial transformer per view kept).
+    pub fn small() -> Self {
+        MplConfig {
+            depth: 4,
+            ..Self::openmpl()
+        }
+    }
+    /// For tests.
+    pub fn tiny() -> Self {
+        MplConfig {
+            dim: 8,
+            depth: 1,
+            heads: 2,
+            ..Self::openmpl()
+        }
+    }
+    /// A preset by name: openmpl (alias default), tiny.
+    ///
+    /// # Errors
+    /// For an unknown name.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "openmpl" | "default" => Ok(Self::openmpl()),
+            "small" => Ok(Self::small()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(Error::Invalid(format!(
+                "unknown mpl preset {name:?} (openmpl, small, tiny)"
+            ))),
+        }
+    }
+    /// Check the sizes against [`limits`] and the heads against the widths.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    pub fn validate(&self) -> Result<()> {
+        use limits::*;
+        let mut c = Check::new("mpl");
+        c.size("views", self.views, 1, VIEWS);
+        c.size("num_joints", self.num_joints, 1, JOINTS);
+        c.size("dim", self.dim, 1, WIDTH);
+        c.size("depth", self.depth, 1, DEPTH);
+        let view = c.product(
+            "view token width num_joints x dim",
+            self.num_joints,
+            self.dim,
+            WIDTH,
+        );
+        c.heads("heads", self.heads, "dim", self.dim);
+        if let Some(d) = view {
+            c.heads("heads", self.heads, "the view token width", d);
+        }
+        c.ratio("mlp_ratio", self.mlp_ratio, self.dim);
+        c.eps("ln_eps", self.ln_eps);
+        c.finish()
+    }
+}
 
 /// The MPL parameters and config.
 #[derive(Clone, Debug)]
@@ -202,7 +297,7 @@ impl ModelConfig for MplConfig {
         MplConfig::preset(name)
     }
     fn from_metadata(m: &Meta) -> Result<Self> {
-        MplConfig::from_metadata(m)
+        Self::read(m, "", Self::openmpl())
     }
     fn validate(&self) -> Result<()> {
         MplConfig::validate(self)

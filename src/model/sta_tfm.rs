@@ -17,13 +17,129 @@ use crate::autograd::Var;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::model::batch::Input;
-use crate::model::config::StaTfmConfig;
-use crate::model::dstformer::Dstformer;
+use crate::model::config::{limits, metadata_struct, Check, MetaValue};
+use crate::model::dstformer::{Dstformer, DstformerConfig, TemporalEmbedding};
 use crate::model::fusion::MaskedViewMean;
 use crate::model::interface::{FrozenBackbone, Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock};
 use crate::nn::params::{ParamId, ParamStore};
 use crate::tensor::{Device, Tensor};
+
+metadata_struct! {
+    /// STA-TFM: a DSTformer backbone per view, a bottleneck, the Fusion Pose
+    /// Transformer over views with mask-aware attention, a mask-aware weighted
+    /// mean over views and a regression head. In metadata, fields a file
+    /// leaves out take the `paper` values, the backbone's (under `backbone.`)
+    /// MotionBERT-Lite's.
+    #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    pub struct StaTfmConfig {
+        pub backbone: DstformerConfig,
+        /// View slots V (cameras; fewer may be valid in any frame).
+        pub views: usize,
+        /// Bottleneck width C_b per joint; fusion tokens have J * C_b channels.
+        pub bottleneck: usize,
+        pub fusion_depth: usize,
+        pub fusion_heads: usize,
+        pub fusion_mlp_ratio: f64,
+        /// Window length T the model is trained on (inference slides windows of this length).
+        pub frames: usize,
+        /// Keep the backbone frozen (the paper's default).
+        pub freeze_backbone: bool,
+        pub ln_eps: f32,
+    }
+}
+
+impl StaTfmConfig {
+    /// The paper's size: MotionBERT-Lite backbone (16.0M, frozen), C_b = 64
+    /// (tokens of 17*64 = 1088), 4 fusion blocks, 8 heads, MLP ratio 1.75:
+    /// 51,604,373 parameters, 35,602,824 trainable (the paper reports about 51M / 35M).
+    pub fn paper() -> Self {
+        StaTfmConfig {
+            backbone: DstformerConfig {
+                temporal_embedding: TemporalEmbedding::Interpolate,
+                ..DstformerConfig::mb_lite()
+            },
+            views: 4,
+            bottleneck: 64,
+            fusion_depth: 4,
+            fusion_heads: 8,
+            fusion_mlp_ratio: 1.75,
+            frames: 36,
+            freeze_backbone: true,
+            ln_eps: 1e-6,
+        }
+    }
+    /// Sized to train on a 2-core CPU: the `small` backbone, C_b = 16, 2 fusion blocks.
+    pub fn small() -> Self {
+        StaTfmConfig {
+            backbone: DstformerConfig {
+                temporal_embedding: TemporalEmbedding::Interpolate,
+                ..DstformerConfig::small()
+            },
+            bottleneck: 16,
+            fusion_depth: 2,
+            fusion_heads: 4,
+            fusion_mlp_ratio: 2.0,
+            ..Self::paper()
+        }
+    }
+    /// For tests.
+    pub fn tiny() -> Self {
+        StaTfmConfig {
+            backbone: DstformerConfig::tiny(),
+            bottleneck: 4,
+            fusion_depth: 1,
+            fusion_heads: 2,
+            fusion_mlp_ratio: 2.0,
+            frames: 9,
+            ..Self::paper()
+        }
+    }
+    /// A preset by name: paper, small, tiny.
+    ///
+    /// # Errors
+    /// For an unknown name.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "small" => Ok(Self::small()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(Error::Invalid(format!(
+                "unknown sta-tfm preset {name:?} (paper, small, tiny)"
+            ))),
+        }
+    }
+    /// Check the sizes against [`limits`] and the heads against the widths.
+    ///
+    /// # Errors
+    /// Listing every size out of range.
+    pub fn validate(&self) -> Result<()> {
+        use limits::*;
+        let mut c = Check::new("sta-tfm");
+        self.backbone.check(&mut c, "backbone.");
+        c.size("views", self.views, 1, VIEWS);
+        c.size("bottleneck", self.bottleneck, 1, WIDTH);
+        c.size("fusion_depth", self.fusion_depth, 1, DEPTH);
+        let token = c.product(
+            "token width backbone.num_joints x bottleneck",
+            self.backbone.num_joints,
+            self.bottleneck,
+            WIDTH,
+        );
+        if let Some(d) = token {
+            c.heads("fusion_heads", self.fusion_heads, "the token width", d);
+            c.ratio("fusion_mlp_ratio", self.fusion_mlp_ratio, d);
+        }
+        c.size("frames", self.frames, 1, FRAMES);
+        c.eps("ln_eps", self.ln_eps);
+        c.finish()
+    }
+
+    /// Fusion token width J * C_b.
+    pub fn token_dim(&self) -> usize {
+        self.backbone.num_joints * self.bottleneck
+    }
+}
 
 /// Prefix of the backbone's parameters inside STA-TFM.
 pub const BACKBONE: &str = "backbone";
@@ -196,7 +312,12 @@ impl ModelConfig for StaTfmConfig {
         StaTfmConfig::preset(name)
     }
     fn from_metadata(m: &Meta) -> Result<Self> {
-        StaTfmConfig::from_metadata(m)
+        // The backbone's missing fields take MotionBERT-Lite's, as in a backbone's own file.
+        let defaults = StaTfmConfig {
+            backbone: DstformerConfig::mb_lite(),
+            ..Self::paper()
+        };
+        Self::read(m, "", defaults)
     }
     fn validate(&self) -> Result<()> {
         StaTfmConfig::validate(self)
