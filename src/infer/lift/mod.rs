@@ -7,7 +7,17 @@
 //! of any length, each frame handed out once final, memory bounded), and
 //! `Streaming` (live capture: push frames, get each pose once its window is
 //! complete). Joints are indexed by [`Joint`] (`pose[Joint::Head]`).
+//!
+//! This file: the model, its windows and the whole-sequence forms;
+//! `frame.rs`: what comes out ([`PoseFrame`], [`Lifted`]); `streaming.rs`:
+//! [`Streaming`].
 //! Legend: V views, T frames, J = 17 joints (H36M order).
+
+mod frame;
+mod streaming;
+
+pub use frame::{Lifted, Pose, PoseFrame, PoseState, MIN_VISIBLE};
+pub use streaming::Streaming;
 
 use crate::autograd::Tape;
 use crate::data::rig::normalise_2d;
@@ -19,16 +29,11 @@ use crate::infer::source::{FrameSource, SliceSource};
 use crate::model::{Input, Kind, LoadedModel};
 use crate::nn::Fwd;
 use crate::tensor::Device;
+use frame::frame_stats;
 use std::collections::VecDeque;
 use std::path::Path;
 
 pub use crate::infer::source::Frame2d;
-
-/// Fewer visible keypoints than this in a view-frame: the view is masked there.
-pub const MIN_VISIBLE: usize = 6;
-
-/// One pose: (x, y, z) per H36M joint, indexed by [`Joint`] or 0..J.
-pub type Pose = [[f32; 3]; J];
 
 /// A loaded STA-TFM ready to lift.
 #[derive(Debug)]
@@ -37,28 +42,6 @@ pub struct Model {
     /// View slots and window length of the model.
     pub views: usize,
     pub window: usize,
-}
-
-/// Lifted poses for a whole sequence, with the scale to metres.
-#[derive(Clone, Debug)]
-pub struct Lifted {
-    /// poses: [T][J] (x, y, z), root-centred, normalised (largest extent about 1), Z up;
-    /// meaningless in frames where no view had data (`valid_views[t] == 0`).
-    pub poses: Vec<Pose>,
-    /// Metres per normalised unit, for a subject [`Lifted::height_m`] tall (the
-    /// median standing height of the first `scale::HEIGHT_FRAMES` frames with a pose).
-    pub scale: f32,
-    /// The subject height the scale is for (default [`scale::DEFAULT_HEIGHT_M`]; [`Lifted::set_height`]).
-    pub height_m: f32,
-    /// Per frame: mean over view slots of (valid ? mean keypoint confidence : 0).
-    pub confidence: Vec<f32>,
-    /// Per frame and joint: mean over view slots of (valid ? that keypoint's confidence : 0).
-    pub joint_confidence: Vec<[f32; J]>,
-    /// Views with data, per frame.
-    pub valid_views: Vec<usize>,
-    pub window: usize,
-    pub stride: usize,
-    pub warnings: Vec<String>,
 }
 
 /// Sees `(t, frames)`: frame t's 2D in every view.
@@ -206,7 +189,7 @@ impl Model {
     }
 
     /// Run windows starting at `starts` (batched); returns [n][T*J*3].
-    fn run(
+    pub(super) fn run(
         &self,
         frame: &dyn Fn(usize, usize) -> Frame2d,
         n_views: usize,
@@ -473,18 +456,11 @@ impl Model {
                 in_base += 1;
                 let st = frame_stats(fr.iter().copied(), self.views);
                 poor += (st.valid < 2) as usize;
-                emit(PoseFrame {
-                    index: base,
-                    pose: p.map(|q| q.map(|c| c / w.max(1e-12))),
-                    confidence: st.confidence,
-                    joint_confidence: st.joints,
-                    views: st.valid,
-                    state: if st.valid > 0 {
-                        PoseState::Lifted
-                    } else {
-                        PoseState::Missing
-                    },
-                })?;
+                emit(PoseFrame::new(
+                    base,
+                    p.map(|q| q.map(|c| c / w.max(1e-12))),
+                    &st,
+                ))?;
                 base += 1;
             }
             if let Some(p) = hooks.progress.as_mut() {
@@ -508,86 +484,6 @@ fn warnings(poor: usize, counts: &[usize]) -> Vec<String> {
     w
 }
 
-/// One finished output frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PoseFrame {
-    pub index: usize,
-    /// (x, y, z) per H36M joint, root-centred, normalised, Z up; meaningless
-    /// where `state` is [`PoseState::Missing`].
-    pub pose: [[f32; 3]; J],
-    /// Mean over view slots of (valid ? mean keypoint confidence : 0).
-    pub confidence: f32,
-    /// Per joint: mean over view slots of (valid ? that keypoint's confidence : 0).
-    /// 0 for a joint no view saw: the model inferred it from the rest of the body.
-    pub joint_confidence: [f32; J],
-    /// Views with data in this frame.
-    pub views: usize,
-    pub state: PoseState,
-}
-
-/// Where a frame's pose comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PoseState {
-    /// Lifted from at least one view with data.
-    Lifted,
-    /// No view had data in this frame: there is no pose (outputs leave it empty).
-    Missing,
-    /// Missing, then filled by interpolation between the lifted frames around
-    /// a short gap (`--fill-gaps`).
-    Interpolated,
-}
-
-impl PoseState {
-    /// Whether the frame has a pose to write.
-    pub fn has_pose(self) -> bool {
-        self != PoseState::Missing
-    }
-}
-
-impl Lifted {
-    /// Scale for a subject `height_m` tall (by the writer's rule: the median
-    /// standing height of the first `scale::HEIGHT_FRAMES` frames with a pose).
-    pub fn set_height(&mut self, height_m: f32) {
-        let with_pose = (0..self.poses.len())
-            .filter(|&t| self.valid_views[t] > 0)
-            .map(|t| &self.poses[t]);
-        self.scale = scale::sequence_scale(with_pose, height_m);
-        self.height_m = height_m;
-    }
-
-    /// Frame `t`'s pose in metres (root-centred, Z up).
-    ///
-    /// # Panics
-    /// When `t` is out of range.
-    pub fn pose_m(&self, t: usize) -> Pose {
-        self.poses[t].map(|q| q.map(|c| c * self.scale))
-    }
-
-    /// Every pose in metres.
-    pub fn poses_m(&self) -> Vec<Pose> {
-        (0..self.poses.len()).map(|t| self.pose_m(t)).collect()
-    }
-
-    /// Frame `t` as the streaming API hands it out.
-    ///
-    /// # Panics
-    /// When `t` is out of range.
-    pub fn frame(&self, t: usize) -> PoseFrame {
-        PoseFrame {
-            index: t,
-            pose: self.poses[t],
-            confidence: self.confidence[t],
-            joint_confidence: self.joint_confidence[t],
-            views: self.valid_views[t],
-            state: if self.valid_views[t] > 0 {
-                PoseState::Lifted
-            } else {
-                PoseState::Missing
-            },
-        }
-    }
-}
-
 /// The windows a sequence is lifted with.
 #[derive(Clone, Debug)]
 pub struct LiftPlan {
@@ -597,156 +493,4 @@ pub struct LiftPlan {
     /// First frame of each window.
     pub starts: Vec<usize>,
     pub warnings: Vec<String>,
-}
-
-/// What one frame's 2D says about its pose.
-struct FrameStats {
-    /// Mean over the view slots of the valid views' mean keypoint confidence.
-    confidence: f32,
-    /// Per joint: mean over the view slots of the valid views' keypoint confidence.
-    joints: [f32; J],
-    /// Views with at least MIN_VISIBLE keypoints (the model's mask).
-    valid: usize,
-}
-
-fn frame_stats(frames: impl Iterator<Item = Frame2d>, slots: usize) -> FrameStats {
-    let mut st = FrameStats {
-        confidence: 0.0,
-        joints: [0.0; J],
-        valid: 0,
-    };
-    for kp in frames.flatten() {
-        let (s, k) = kp
-            .iter()
-            .filter(|k| k[2] > 0.0)
-            .fold((0.0f32, 0usize), |(s, k), q| (s + q[2], k + 1));
-        if k >= MIN_VISIBLE {
-            st.valid += 1;
-            st.confidence += s / k as f32 / slots as f32;
-            for (j, q) in kp.iter().enumerate() {
-                st.joints[j] += q[2].max(0.0) / slots as f32;
-            }
-        }
-    }
-    st
-}
-
-/// Live capture: push one frame (all views) at a time; every `stride` frames,
-/// once `window` frames have arrived, the newest `stride` frames' poses come
-/// back, as the same [`PoseFrame`]s the whole-sequence forms hand out.
-///
-/// ```
-/// # fn main() -> sta_tfm::Result<()> {
-/// use sta_tfm::infer::{Model, Streaming};
-/// use sta_tfm::model::LoadedModel;
-/// use sta_tfm::Device;
-/// let model = Model::from_loaded(LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0)?)?;
-/// let person = Some(std::array::from_fn(|j| [300.0 + 10.0 * j as f32, 100.0 + 20.0 * j as f32, 0.9]));
-/// let mut stream = Streaming::new(&model, 2, 4);
-/// let mut got = Vec::new();
-/// for _ in 0..40 {
-///     // One frame from each of the two cameras, as it is captured.
-///     got.extend(stream.push(&[person, person])?);
-/// }
-/// got.extend(stream.finish()?); // the last frames, once the input ends
-/// assert_eq!(got.len(), 40);
-/// assert_eq!(got[39].index, 39);
-/// # Ok(())
-/// # }
-/// ```
-#[derive(Debug)]
-pub struct Streaming<'a> {
-    model: &'a Model,
-    /// buf: [V][at most `window`] the latest frames of each view.
-    buf: Vec<VecDeque<Frame2d>>,
-    seen: usize,
-    /// Frames 0..returned have been handed out.
-    returned: usize,
-    pub stride: usize,
-}
-
-impl<'a> Streaming<'a> {
-    /// A stream over `views` cameras, returning poses every `stride` frames
-    /// (1 to the model's window).
-    pub fn new(model: &'a Model, views: usize, stride: usize) -> Streaming<'a> {
-        Streaming {
-            model,
-            buf: vec![VecDeque::new(); views],
-            seen: 0,
-            returned: 0,
-            stride: stride.clamp(1, model.window),
-        }
-    }
-
-    /// Add one frame (one entry per view); returns each frame that became final.
-    ///
-    /// # Errors
-    /// When the frame has the wrong number of views or the model fails.
-    pub fn push(&mut self, frame: &[Frame2d]) -> Result<Vec<PoseFrame>> {
-        if frame.len() != self.buf.len() {
-            return Err(Error::Invalid(format!(
-                "a frame with {} views; the stream has {}",
-                frame.len(),
-                self.buf.len()
-            )));
-        }
-        for (b, f) in self.buf.iter_mut().zip(frame) {
-            b.push_back(*f);
-            if b.len() > self.model.window {
-                b.pop_front();
-            }
-        }
-        self.seen += 1;
-        let full = self.buf[0].len() == self.model.window;
-        if !full || (self.seen - self.model.window) % self.stride != 0 {
-            return Ok(vec![]);
-        }
-        self.run_tail()
-    }
-
-    /// End of the stream: the poses of the frames not returned yet (the last
-    /// window's tail, or every frame of a stream shorter than a window, which
-    /// is padded and masked).
-    ///
-    /// # Errors
-    /// When the model fails.
-    pub fn finish(&mut self) -> Result<Vec<PoseFrame>> {
-        if self.returned == self.seen {
-            return Ok(vec![]);
-        }
-        self.run_tail()
-    }
-
-    /// Run the buffered window and return frames returned..seen.
-    fn run_tail(&mut self) -> Result<Vec<PoseFrame>> {
-        let buf = &self.buf;
-        let out = self
-            .model
-            .run(&|v, t| buf[v].get(t).copied().flatten(), buf.len(), &[0])?
-            .remove(0);
-        let first = self.seen - buf[0].len();
-        let from = self.returned.max(first);
-        self.returned = self.seen;
-        Ok((from..self.seen)
-            .map(|f| {
-                let t = f - first;
-                let st = frame_stats(buf.iter().map(|b| b[t]), self.model.views);
-                PoseFrame {
-                    index: f,
-                    pose: std::array::from_fn(|j| {
-                        let k = (t * J + j) * 3;
-                        [out[k], out[k + 1], out[k + 2]]
-                    }),
-                    confidence: st.confidence,
-                    joint_confidence: st.joints,
-                    views: st.valid,
-                    state: if st.valid > 0 {
-                        PoseState::Lifted
-                    } else {
-                        PoseState::Missing
-                    },
-                }
-            })
-            .collect())
-    }
 }
