@@ -14,17 +14,14 @@
 //!   and AlphaPose), `mediapipe`, `csv`.
 //!
 //! Adding a format: its file (a [`Format`] constant: name, detection rule, an
-//! `open` that returns its entries in file order), and its line in [`FORMATS`].
+//! `open` that returns its entries in file order), and its line in the
+//! `formats!` registry below (which declares the module and lists it in
+//! [`FORMATS`]).
 
-mod coco;
-mod csv;
 mod detect;
 pub mod frame;
 mod json;
 pub mod keypoints;
-mod mediapipe;
-mod mmpose;
-mod openpose;
 pub mod track;
 pub mod view;
 
@@ -36,15 +33,25 @@ use crate::error::{Error, Result};
 use frame::Entries;
 use std::path::Path;
 
-/// Every format, in the order `--help` lists them and detection reports them.
-const FORMATS: &[&Format] = &[
-    &openpose::FORMAT,
-    &mmpose::FOLDER,
-    &mmpose::FILE,
-    &coco::FORMAT,
-    &mediapipe::FORMAT,
-    &csv::FORMAT,
-];
+/// The format registry: one line per format file, naming the [`Format`]
+/// constants it defines. A line declares the file's module and puts its
+/// formats in [`FORMATS`].
+macro_rules! formats {
+    ($($module:ident: [$($format:ident),+])*) => {
+        $(mod $module;)*
+
+        /// Every format, in the order `--help` lists them and detection reports them.
+        const FORMATS: &[&Format] = &[$($(&$module::$format,)+)*];
+    };
+}
+
+formats! {
+    openpose: [FORMAT]
+    mmpose: [FOLDER, FILE]
+    coco: [FORMAT]
+    mediapipe: [FORMAT]
+    csv: [FORMAT]
+}
 
 /// One input format.
 pub(crate) struct Format {
