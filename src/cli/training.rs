@@ -4,7 +4,7 @@
 use super::{at_least, count_range, non_negative, positive, probability, DeviceArgs, Report};
 use crate::data::dataset::{Dataset, Split, SplitConfig};
 use crate::data::motion::{self, JointMap, LoadOptions, Units};
-use crate::data::rig::{self, RigConfig};
+use crate::data::rig::{self, RigConfig, RigPreset};
 use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, Drop, EvalRequest};
 use crate::model::registry;
@@ -85,6 +85,12 @@ pub struct SynthArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub load: LoadArgs,
+    /// The camera rig: wide (real studios: per camera distance 2-8 m, height 0.1-2.5 m aimed at
+    /// the subject, irregular azimuths at least 30 degrees apart or subsets of a ring, webcam,
+    /// phone and machine-vision lenses, portrait and landscape, mixed resolutions) or the
+    /// paper's (cameras evenly around the subject, one distance, height and lens).
+    #[arg(long, value_enum, default_value_t = RigPreset::Wide)]
+    pub rig: RigPreset,
     /// Cameras of the rig, placed around the subject.
     #[arg(long, default_value_t = 4, value_parser = at_least(1).range(1..=rig::MAX_VIEWS as u64))]
     pub views: usize,
@@ -100,18 +106,18 @@ pub struct SynthArgs {
     /// Seed of the cameras, noise and dropout, and of the split.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// 2D noise, a fraction of the body height in pixels (0.01 = 1%).
-    #[arg(long, default_value_t = 0.01, value_parser = probability)]
-    pub noise: f64,
-    /// Keypoints dropped per view and frame, MIN-MAX.
-    #[arg(long, default_value = "0-1", value_name = "MIN-MAX", value_parser = count_range)]
-    pub kp_drop: (usize, usize),
-    /// Probability that a view is dropped from a window.
-    #[arg(long, default_value_t = 0.25, value_parser = probability)]
-    pub view_drop: f64,
-    /// Probability that a view is missing in a single frame (detector flicker).
-    #[arg(long, default_value_t = 0.01, value_parser = probability)]
-    pub flicker: f64,
+    /// 2D noise, a fraction of the body height in pixels (0.01 = 1%) [default: the preset's, 0.01].
+    #[arg(long, value_parser = probability)]
+    pub noise: Option<f64>,
+    /// Keypoints dropped per view and frame, MIN-MAX [default: the preset's, 0-1].
+    #[arg(long, value_name = "MIN-MAX", value_parser = count_range)]
+    pub kp_drop: Option<(usize, usize)>,
+    /// Probability that a view is dropped from a window [default: the preset's, 0.25].
+    #[arg(long, value_parser = probability)]
+    pub view_drop: Option<f64>,
+    /// Probability that a view is missing in a single frame (detector flicker) [default: the preset's, 0.01].
+    #[arg(long, value_parser = probability)]
+    pub flicker: Option<f64>,
     /// Split by subject (clip name before `_`) instead of by clip.
     #[arg(long)]
     pub split_by_subject: bool,
@@ -121,17 +127,18 @@ impl SynthArgs {
     /// # Errors
     /// When a clip cannot be read, the rig's limits are exceeded or the dataset cannot be written.
     pub fn run(self) -> Result<Report> {
+        let preset = self.rig.config();
         let rig = RigConfig {
             views: self.views,
             window: self.window,
             stride: self.stride,
             fps: self.rate,
             seed: self.seed,
-            noise: self.noise,
-            kp_drop: self.kp_drop,
-            view_drop: self.view_drop,
-            flicker: self.flicker,
-            ..Default::default()
+            noise: self.noise.unwrap_or(preset.noise),
+            kp_drop: self.kp_drop.unwrap_or(preset.kp_drop),
+            view_drop: self.view_drop.unwrap_or(preset.view_drop),
+            flicker: self.flicker.unwrap_or(preset.flicker),
+            ..preset
         };
         rig.validate()?;
         let split = SplitConfig {

@@ -17,6 +17,18 @@
 //! were dropped) and per-frame flicker dropout. Finally each view's 2D is
 //! root-centred and scale-normalised, with the confidence as third channel.
 //! World: Z up. Camera: OpenCV (x right, y down, z forward).
+//!
+//! Two presets ([`RigPreset`]): `paper`, the rig above ([`RigConfig::paper`],
+//! also `RigConfig::default()`, and what a manifest without the newer fields
+//! means), and `wide` ([`RigConfig::wide`], the default of `synth`), whose
+//! cameras are drawn independently over the distances, heights, irregular
+//! layouts, lenses and image sizes of real studios ([`cameras`] says how), and
+//! which loses keypoints outside the image (`lose_outside`).
+//!
+//! The 2D normalisation ([`normalise_2d`]) is a translation and one uniform
+//! scale of each view-frame's pixels, so it does not depend on the image's
+//! size, aspect or principal point (tested); only the pixel aspect (fx / fy)
+//! and the perspective (focal length against distance) reach the model.
 //! Legend: V views, T frames, J = 17 joints.
 
 use crate::data::camera::Camera;
@@ -27,8 +39,13 @@ use glam::{DMat3, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Rig and augmentation parameters (defaults: ours where the paper gives no number).
+pub mod cameras;
+pub use cameras::{Subject, WideCameras};
+
+/// Rig and augmentation parameters (defaults: the paper's rig, ours where the
+/// paper gives no number). Fields a manifest lacks take these defaults.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct RigConfig {
     pub views: usize,
     pub window: usize,
@@ -66,6 +83,34 @@ pub struct RigConfig {
     /// Confidence drawn uniformly in this range for visible keypoints.
     pub confidence: (f64, f64),
     pub seed: u64,
+    /// The wide rig's cameras ([`cameras`]); None: the paper's radial rig
+    /// (`distance`, `height`, `image` and `focal` apply only then).
+    pub wide: Option<WideCameras>,
+    /// Keypoints outside their image are lost (confidence 0).
+    pub lose_outside: bool,
+}
+
+/// The rig presets.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum RigPreset {
+    /// The STA-TFM paper's rig: V cameras evenly around the subject, one
+    /// distance and height, one landscape phone camera.
+    Paper,
+    /// Real studios: per camera distance 2-8 m, height 0.1-2.5 m, irregular
+    /// azimuths (neighbours at least 30 degrees apart) or subsets of a ring,
+    /// webcam / phone / machine-vision lenses, portrait and landscape, mixed resolutions.
+    #[default]
+    Wide,
+}
+
+impl RigPreset {
+    /// The preset's configuration.
+    pub fn config(self) -> RigConfig {
+        match self {
+            RigPreset::Paper => RigConfig::paper(),
+            RigPreset::Wide => RigConfig::wide(),
+        }
+    }
 }
 
 impl Default for RigConfig {
@@ -91,6 +136,30 @@ impl Default for RigConfig {
             random_rotation: true,
             confidence: (0.6, 1.0),
             seed: 0,
+            wide: None,
+            lose_outside: false,
+        }
+    }
+}
+
+impl RigConfig {
+    /// The paper's rig (the default).
+    pub fn paper() -> RigConfig {
+        RigConfig::default()
+    }
+
+    /// The wide rig ([`WideCameras::default`]): cameras aimed at the subject
+    /// within 3 degrees, square pixels within 1%, principal points within 4%
+    /// of the image size of the centre, keypoints outside the image lost;
+    /// the detector model as the paper's.
+    pub fn wide() -> RigConfig {
+        RigConfig {
+            wide: Some(WideCameras::default()),
+            angle_noise_deg: 3.0,
+            focal_noise: 0.01,
+            principal_noise: 0.04,
+            lose_outside: true,
+            ..RigConfig::default()
         }
     }
 }
@@ -203,6 +272,9 @@ impl RigConfig {
                 "an empty range (MIN > MAX)",
             );
         }
+        if let Some(w) = &self.wide {
+            w.validate()?;
+        }
         Ok(())
     }
 
@@ -230,15 +302,24 @@ pub(crate) fn sym(rng: &mut ChaCha8Rng, eps: f64) -> f64 {
 }
 
 /// World-to-camera rotation of a camera at `c` looking at the origin, Z up.
-fn look_at(c: DVec3) -> DMat3 {
+pub(crate) fn look_at(c: DVec3) -> DMat3 {
     let z = (-c).normalize(); // forward
     let x = z.cross(DVec3::Z).normalize(); // right (world up is -y in the image)
     let y = z.cross(x); // down
     DMat3::from_cols(x, y, z).transpose()
 }
 
-/// The cameras of one clip.
+/// The cameras of one clip, for a subject of [`Subject::NOMINAL`] size.
 pub fn draw_cameras(cfg: &RigConfig, rng: &mut ChaCha8Rng) -> Vec<Camera> {
+    draw_cameras_for(cfg, &Subject::NOMINAL, rng)
+}
+
+/// The cameras of one clip whose subject is `subject` (used by the wide rig
+/// only: the paper's is in units of the skeleton's extent).
+pub fn draw_cameras_for(cfg: &RigConfig, subject: &Subject, rng: &mut ChaCha8Rng) -> Vec<Camera> {
+    if let Some(w) = &cfg.wide {
+        return cameras::draw_wide(cfg, w, subject, rng);
+    }
     (0..cfg.views)
         .map(|v| {
             let az = 2.0 * std::f64::consts::PI * v as f64 / cfg.views as f64;
@@ -351,7 +432,7 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
             }
         }
     }
-    let cameras = draw_cameras(cfg, rng);
+    let cameras = draw_cameras_for(cfg, &Subject::of(&norm, &metres), rng);
     let eps_view: Vec<f64> = (0..cfg.views)
         .map(|_| cfg.noise * (1.0 + sym(rng, cfg.noise_view_spread)))
         .collect();
@@ -390,6 +471,14 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
             for _ in 0..n_drop {
                 let j = rng.random_range(0..J);
                 noisy[j] = [0.0; 3];
+            }
+            if cfg.lose_outside {
+                let (w, h) = (cam.size.0 as f32, cam.size.1 as f32);
+                for p in noisy.iter_mut() {
+                    if !((0.0..w).contains(&p[0]) && (0.0..h).contains(&p[1])) {
+                        *p = [0.0; 3];
+                    }
+                }
             }
             frames.push(noisy);
             clean_frames.push(clean);
