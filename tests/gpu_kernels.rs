@@ -94,3 +94,39 @@ fn every_shader_belongs_to_one_registered_kernel_named_by_its_stem() {
         assert!(names.contains(&k), "{k} missing from the registry");
     }
 }
+
+#[test]
+fn the_device_picks_kernels_by_adapter_type_and_the_tiled_set_dispatches_its_shaders() {
+    use sta_tfm::gpu::{with_kernel_set, KernelSet};
+    let _serial = common::serial();
+    let Some(dev) = common::gpu() else { return };
+    let gpu = dev.gpu().unwrap();
+    // The suite runs without STA_TFM_KERNELS unless a run asks for one set.
+    let expected = match std::env::var(sta_tfm::gpu::KERNELS_ENV) {
+        Ok(v) if !v.trim().is_empty() => v.parse().unwrap(),
+        _ if gpu.is_cpu_adapter() => KernelSet::Portable,
+        _ => KernelSet::Tiled,
+    };
+    assert_eq!(gpu.kernel_set(), expected, "{}", gpu.describe());
+    // [70, 40] x [40, 90]: two tiles of either size in each direction, K not a
+    // multiple of the tiled kernel's block.
+    let a = common::rand_vec(1, 70 * 40, -1.0, 1.0);
+    let b = common::rand_vec(2, 40 * 90, -1.0, 1.0);
+    let run = |set| {
+        with_kernel_set(set, || {
+            let ta = sta_tfm::Tensor::from_vec(&dev, &[70, 40], common::f32s(&a)).unwrap();
+            let tb = sta_tfm::Tensor::from_vec(&dev, &[40, 90], common::f32s(&b)).unwrap();
+            let c = sta_tfm::ops::matmul::forward(&ta, &tb, None, false, false).unwrap();
+            c.to_vec().unwrap()
+        })
+    };
+    let tiled = run(KernelSet::Tiled);
+    assert!(gpu.compiled_shaders().contains(&"matmul_tiled.wgsl"));
+    let portable = run(KernelSet::Portable);
+    assert!(gpu.compiled_shaders().contains(&"matmul.wgsl"));
+    // Both accumulate the same products in k order: equal up to f32 rounding
+    // of the 40-term sums (TOL_MATMUL's reasoning).
+    let want: Vec<f64> = portable.iter().map(|&v| v as f64).collect();
+    let got: Vec<f64> = tiled.iter().map(|&v| v as f64).collect();
+    common::assert_close("tiled vs portable matmul", &got, &want, 1e-5, 1e-4);
+}

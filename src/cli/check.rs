@@ -28,9 +28,17 @@ impl SelftestArgs {
         let filter = |k: &str| self.kernel.as_deref().is_none_or(|f| k.contains(f));
         let results = selftest::run(&dev, &filter)?;
         let failed = results.iter().filter(|r| !r.ok).count();
+        // The set the device runs by default; kernels with variants are
+        // checked under every set (their tiled cases are labelled so).
+        let kernels = dev.gpu().map(|g| g.kernel_set());
+        let device = match kernels {
+            Some(k) => format!("{}, {k} kernels by default", dev.name()),
+            None => dev.name(),
+        };
         let text = if self.json {
             let obj = serde_json::json!({
                 "device": dev.name(),
+                "kernels": kernels,
                 "results": results,
                 "passed": results.len() - failed,
                 "failed": failed,
@@ -39,7 +47,7 @@ impl SelftestArgs {
                 .map_err(|e| Error::Invalid(format!("selftest --json: {e}")))?
                 + "\n"
         } else {
-            selftest::table(&dev.name(), &results)
+            selftest::table(&device, &results)
         };
         Ok(Report {
             text,

@@ -16,10 +16,12 @@
 mod buffer;
 mod quiet;
 pub mod shaders;
+mod variants;
 
 pub use buffer::GpuBuffer;
 pub use quiet::{set_verbose, verbose};
 pub use shaders::Shader;
+pub use variants::{with_kernel_set, KernelSet, KERNELS_ENV};
 
 use crate::error::{Error, Result};
 use buffer::BufferPool;
@@ -111,6 +113,8 @@ pub struct Gpu {
     max_binding: Mutex<u64>,
     /// Mixed precision: matmuls use f16 arithmetic (matmul_f16.wgsl).
     mixed_precision: std::sync::atomic::AtomicBool,
+    /// The kernel variants launchers pick (see [`KernelSet`]).
+    kernels: KernelSet,
 }
 
 impl std::fmt::Debug for Gpu {
@@ -184,6 +188,8 @@ impl Gpu {
             ))
         })?;
         let info = adapter.get_info();
+        let kernels =
+            KernelSet::choose(info.device_type, std::env::var(KERNELS_ENV).ok().as_deref())?;
         let limits = adapter.limits();
         let features =
             adapter.features() & (wgpu::Features::SHADER_F16 | wgpu::Features::TIMESTAMP_QUERY);
@@ -225,6 +231,7 @@ impl Gpu {
             stats: Mutex::default(),
             max_binding: Mutex::new(max_binding),
             mixed_precision: std::sync::atomic::AtomicBool::new(false),
+            kernels,
         })
     }
 
@@ -246,6 +253,21 @@ impl Gpu {
                 format!("{} {}", self.info.driver, self.info.driver_info)
             }
         )
+    }
+
+    /// The kernel variants dispatches on this thread use: the thread's
+    /// [`with_kernel_set`] override, else the device's choice (its adapter
+    /// type, or `STA_TFM_KERNELS`).
+    pub fn kernel_set(&self) -> KernelSet {
+        variants::thread_override().unwrap_or(self.kernels)
+    }
+
+    /// The shader files compiled on this device so far, sorted (which
+    /// variants the launchers actually dispatched).
+    pub fn compiled_shaders(&self) -> Vec<&'static str> {
+        let mut v: Vec<&'static str> = self.pipelines.lock().unwrap().keys().copied().collect();
+        v.sort_unstable();
+        v
     }
 
     /// True for adapters that run on the host CPU (lavapipe, SwiftShader, WARP).

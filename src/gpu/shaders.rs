@@ -33,6 +33,7 @@ pub const PRELUDES: &[Shader] = &[
     wgsl!("prelude_gelu.wgsl"),
     wgsl!("prelude_index.wgsl"),
     wgsl!("prelude_matmul.wgsl"),
+    wgsl!("prelude_matmul_tiled.wgsl"),
 ];
 
 const INCLUDE: &str = "// #include \"";

@@ -6,6 +6,7 @@
 //! kernels are here, each with its reason; a kernel's own is beside its cases.
 
 use crate::error::Result;
+use crate::gpu::{with_kernel_set, KernelSet};
 use crate::tensor::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -79,6 +80,8 @@ pub struct Checker<'a> {
     kernel: &'static str,
     rng: ChaCha8Rng,
     out: Vec<CaseResult>,
+    /// Prefix of the case labels: the kernel set under test when not the portable one.
+    prefix: &'static str,
 }
 
 impl<'a> Checker<'a> {
@@ -93,11 +96,38 @@ impl<'a> Checker<'a> {
             kernel,
             rng: ChaCha8Rng::seed_from_u64(seed),
             out: Vec::new(),
+            prefix: "",
         }
     }
     /// The device the cases run on.
     pub fn dev(&self) -> &'a Device {
         self.dev
+    }
+    /// Run `cases` once under each kernel set the device has variants for
+    /// (both sets on a GPU, the one CPU implementation on the CPU backend);
+    /// the tiled set's cases are labelled `tiled ...`.
+    ///
+    /// # Errors
+    /// The first device error of `cases`.
+    pub fn each_kernel_set(
+        &mut self,
+        mut cases: impl FnMut(&mut Self) -> Result<()>,
+    ) -> Result<()> {
+        let sets: &[KernelSet] = if self.dev.gpu().is_some() {
+            &KernelSet::ALL
+        } else {
+            &[KernelSet::Portable]
+        };
+        for &set in sets {
+            self.prefix = match set {
+                KernelSet::Portable => "",
+                KernelSet::Tiled => "tiled ",
+            };
+            let r = with_kernel_set(set, || cases(self));
+            self.prefix = "";
+            r?;
+        }
+        Ok(())
     }
     /// The random stream (masks, drop-outs).
     pub fn rng(&mut self) -> &mut ChaCha8Rng {
@@ -134,7 +164,7 @@ impl<'a> Checker<'a> {
         self.out.push(CaseResult {
             kernel: self.kernel,
             pass,
-            shape,
+            shape: format!("{}{shape}", self.prefix),
             max_abs_err,
             max_rel_err,
             ok,

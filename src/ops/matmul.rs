@@ -423,6 +423,10 @@ pub mod cpu {
 
 /// The selftest cases of matmul.wgsl (kernel registry: `ops/mod.rs`).
 pub fn selftest(c: &mut Checker) -> Result<()> {
+    c.each_kernel_set(cases)
+}
+
+fn cases(c: &mut Checker) -> Result<()> {
     // (batch, m, n, k, trans_a, trans_b, bias, b shared over the batch)
     let cases = [
         (1, 1, 1, 1, false, false, false, false),
@@ -432,6 +436,8 @@ pub fn selftest(c: &mut Checker) -> Result<()> {
         (3, 33, 31, 64, true, true, true, true),
         (1, 243, 65, 17, false, true, true, false),
         (4, 17, 17, 16, false, false, false, true),
+        // Whole 64x64 tiles and K blocks of the tiled kernel (no edge handling).
+        (2, 128, 64, 32, true, false, true, true),
         (66000, 2, 2, 3, false, false, false, true), // 66000 tiles: more than 65535 workgroups
     ];
     for (batch, m, n, k, ta, tb, has_bias, batched) in cases {
@@ -512,6 +518,10 @@ pub fn selftest(c: &mut Checker) -> Result<()> {
 /// Mixed precision's matmul (f16 products, f32 accumulation) against the f64
 /// product, on the CPU twin or a GPU with SHADER_F16 (skipped on one without).
 pub fn selftest_f16(c: &mut Checker) -> Result<()> {
+    c.each_kernel_set(cases_f16)
+}
+
+fn cases_f16(c: &mut Checker) -> Result<()> {
     if c.dev().gpu().is_some_and(|g| !g.has_f16()) {
         return Ok(());
     }

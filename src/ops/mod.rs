@@ -33,7 +33,10 @@ use check::{Checker, Pass};
 macro_rules! for_each_kernel {
     ($then:ident) => {
         $then! {
-            matmul [Forward Backward]: matmul::selftest { Matmul = "matmul.wgsl" }
+            matmul [Forward Backward]: matmul::selftest {
+                Matmul = "matmul.wgsl",
+                MatmulTiled = "matmul_tiled.wgsl",
+            }
             binary [Forward Backward]: binary::selftest { Binary = "binary.wgsl" }
             unary [Forward Backward]: unary::selftest {
                 UnaryForward = "unary_forward.wgsl",
@@ -69,7 +72,10 @@ macro_rules! for_each_kernel {
             }
             adamw [Forward]: adamw::selftest { Adamw = "adamw.wgsl" }
             // Mixed precision's matmul: its backward is itself with transposes.
-            matmul_f16 [Forward]: matmul::selftest_f16 { MatmulF16 = "matmul_f16.wgsl" }
+            matmul_f16 [Forward]: matmul::selftest_f16 {
+                MatmulF16 = "matmul_f16.wgsl",
+                MatmulF16Tiled = "matmul_f16_tiled.wgsl",
+            }
         }
     };
 }

@@ -1,10 +1,11 @@
-//! The matmul launcher: one dispatch of matmul.wgsl (or matmul_f16.wgsl), or
+//! The matmul launcher: one dispatch of matmul.wgsl (or matmul_f16.wgsl, or
+//! their `_tiled` variants when the device's [`KernelSet`] is tiled), or
 //! several when an operand is larger than the largest binding the adapter
 //! allows (split over the batch, then rows of M, then K with accumulation).
 
 use super::Geometry;
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer};
+use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer, KernelSet};
 use crate::ops::Kernel;
 use std::sync::Arc;
 
@@ -130,13 +131,16 @@ fn launch_part(
             Some(t) if use_bias => Binding::all(t),
             _ => Binding::range(a, ab, 1),
         };
-        let tiles = p.batch * p.m.div_ceil(32) * n.div_ceil(32);
+        // Portable kernels: 32x32 tiles of C; tiled ones: 64x64.
+        let (kernel, tile) = match (gpu.kernel_set(), p.f16) {
+            (KernelSet::Portable, false) => (Kernel::Matmul, 32),
+            (KernelSet::Portable, true) => (Kernel::MatmulF16, 32),
+            (KernelSet::Tiled, false) => (Kernel::MatmulTiled, 64),
+            (KernelSet::Tiled, true) => (Kernel::MatmulF16Tiled, 64),
+        };
+        let tiles = p.batch * p.m.div_ceil(tile) * n.div_ceil(tile);
         gpu.dispatch(
-            if p.f16 {
-                Kernel::MatmulF16
-            } else {
-                Kernel::Matmul
-            },
+            kernel,
             &[
                 Binding::range(a, ab, al),
                 Binding::range(b, bb, bl),
