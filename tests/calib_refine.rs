@@ -278,3 +278,116 @@ fn estimated_cameras_go_through_calib_toml_unchanged() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Mean joint error (m) of `pose` against `truth` after a similarity alignment.
+fn aligned_error(pose: &[DVec3], truth: &[DVec3]) -> f64 {
+    procrustes::align(pose, truth)
+        .iter()
+        .zip(truth)
+        .map(|(x, y)| (*x - *y).length())
+        .sum::<f64>()
+        / truth.len() as f64
+}
+
+#[test]
+fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_back() {
+    use sta_tfm::data::camera::{triangulate, Camera};
+    use sta_tfm::infer::source::{read_view, Options};
+    let data = sta_tfm::infer::demo_data().expect("examples/data/pose2sim is beside the sources");
+    let dir = std::env::temp_dir().join(format!("sta_tfm_refine_cli_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (poses_path, cams_path) = (dir.join("poses.json"), dir.join("cams.toml"));
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sta-tfm"));
+    cmd.env("STA_TFM_DEVICE", "cpu").arg("infer");
+    for i in 1..=4 {
+        cmd.arg("--view").arg(data.join(format!("cam0{i}_json")));
+    }
+    let out = cmd
+        .args([
+            "--image-size",
+            "1088x1920",
+            "--fps",
+            "60",
+            "--height",
+            "1.7",
+        ])
+        .arg("--refine")
+        .arg("--calib-out")
+        .arg(&cams_path)
+        .arg("--out")
+        .arg(&poses_path)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("floor (the lower ankles) at z = 0")
+            && stdout.contains("camera 4: focal")
+            && stdout.contains("(Pose2Sim Calib.toml)"),
+        "{stdout}"
+    );
+
+    // The cameras read back through the project's reader, one per view, with the image size.
+    let cams = pose2sim::read(&cams_path).unwrap().cams();
+    assert_eq!(cams.len(), 4);
+    assert!(cams.iter().all(|c| c.size == (1088.0, 1920.0)), "{cams:?}");
+
+    // The refined poses against calibrated triangulation of the same 2D
+    // (the Qualisys calibration), each frame under its own similarity.
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&poses_path).unwrap()).unwrap();
+    let frames = json["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 100);
+    let truth = pose2sim::read(&data.join("Calib.toml")).unwrap().cams();
+    let views: Vec<_> = (1..=4)
+        .map(|i| {
+            read_view(&data.join(format!("cam0{i}_json")), &Options::default())
+                .unwrap()
+                .frames
+        })
+        .collect();
+    let mut errs = Vec::new();
+    for (t, f) in frames.iter().enumerate() {
+        let Some(pose) = f["pose"].as_array() else {
+            continue;
+        };
+        let est: Vec<DVec3> = pose
+            .iter()
+            .map(|q| {
+                let c: Vec<f64> = q
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect();
+                DVec3::new(c[0], c[1], c[2])
+            })
+            .collect();
+        let tri: Option<Vec<DVec3>> = (0..J)
+            .map(|j| {
+                let obs: Vec<(Camera, f64, f64, f64)> = views
+                    .iter()
+                    .zip(&truth)
+                    .filter_map(|(seq, cam)| {
+                        let kp = seq.get(t).copied().flatten()?;
+                        Some((*cam, kp[j][0] as f64, kp[j][1] as f64, kp[j][2] as f64))
+                    })
+                    .collect();
+                triangulate(&obs)
+            })
+            .collect();
+        if let Some(tri) = tri {
+            errs.push(aligned_error(&est, &tri));
+        }
+    }
+    assert!(errs.len() >= 90, "{} frames compared", errs.len());
+    let med = sta_tfm::calib::median(errs);
+    // The bound for the refined 3D against calibrated triangulation is
+    // 25 mm (the pure lift is 86 mm); docs/RESULTS.md measures about 11 mm.
+    assert!(med <= 0.025, "median {:.1} mm", 1000.0 * med);
+    let _ = std::fs::remove_dir_all(dir);
+}

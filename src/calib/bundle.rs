@@ -6,7 +6,7 @@
 //! reprojection error of each joint it sees (pixels / sigma_px, Cauchy loss,
 //! weighted by confidence; the view-frame's keypoints read with left and
 //! right exchanged where that fits better), and the lift as a shape prior,
-//! (X_tj - X_t0 - s_t L_tj) / sigma_prior for every joint but the pelvis
+//! ((X_tj - X_t0) / s_t - L_tj) / sigma_prior for every joint but the pelvis
 //! (L_t: the lifted pose, whose frame is the world's until the gauge is fixed).
 //! The prior decides what the views do not (a joint seen by one view), and
 //! fixes the rotation of the world; translation and scale are left to the
@@ -53,7 +53,7 @@ pub struct FrameState {
 pub struct Weights {
     /// Pixel noise scale (residuals are pixels / sigma_px).
     pub sigma_px: f64,
-    /// Shape prior scale, in world units.
+    /// Shape prior scale, in units of the lifted pose (its extent is 1).
     pub sigma_prior: f64,
     /// Cauchy scale, in units of sigma_px.
     pub cauchy: f64,
@@ -212,17 +212,20 @@ fn terms(cams: &[Cam], data: &Data, st: &FrameState, w: &Weights, with_cams: boo
             }
         }
     }
-    // Shape prior: X_j - X_0 - s L_j, for j > 0.
+    // Shape prior: ((X_j - X_0) / s - L_j) / sigma, for j > 0. Measured in the
+    // lift's units (the frame's own scale divides it), the prior is unchanged when
+    // the whole world is scaled: in world units it would shrink with the world,
+    // and the adjustment would lower its cost by collapsing cameras and poses.
     let l = points(&data.lift[st.t]);
-    let s = st.log_s.exp();
-    let ip = 1.0 / w.sigma_prior;
+    let k = (-st.log_s).exp() / w.sigma_prior;
     for j in 1..J {
-        let r = (st.x[j] - st.x[0] - l[j] * s) * ip;
+        let d = st.x[j] - st.x[0];
+        let r = d * k - l[j] / w.sigma_prior;
         tm.cost += 0.5 * r.length_squared();
-        let ds = -l[j] * s * ip;
+        let ds = -d * k;
         for a in 0..3 {
-            // Rows of this residual component: +ip at X_j, -ip at X_0, ds at log s.
-            let cols = [(3 * j + a, ip), (a, -ip), (B - 1, ds[a])];
+            // Rows of this residual component: +k at X_j, -k at X_0, ds at log s.
+            let cols = [(3 * j + a, k), (a, -k), (B - 1, ds[a])];
             for &(ci, vi) in &cols {
                 tm.g[ci] += vi * r[a];
                 for &(cj, vj) in &cols {
@@ -459,8 +462,20 @@ pub fn adjust(
 /// C_v = root_t + s_t c_tv with c_tv = -R_v^T tau_tv (the camera centre
 /// relative to the pelvis in units of frame t's lifted pose), solved by
 /// alternating least squares (C given root and s; root and s per frame given C).
-/// `tau[v][t]`; returns (centres [V], per frame Some((root, s)) where two or more views had tau).
-pub fn centres(r: &[DMat3], tau: &[Vec<Option<DVec3>>]) -> (Vec<DVec3>, Vec<Option<(DVec3, f64)>>) {
+/// `tau[v][t]`.
+#[derive(Clone, Debug)]
+pub struct Centres {
+    /// c: [V] the camera centres (in the lift's frame and units, mean scale 1).
+    pub c: Vec<DVec3>,
+    /// frames: [T] Some((root, s)) where two or more views had tau.
+    pub frames: Vec<Option<(DVec3, f64)>>,
+    /// How well the views agree: the rms of C_v - root_t - s_t c_tv over the
+    /// rms camera distance (0 for exact data); a view whose rotation is wrong
+    /// (the twin of `pnp`) puts its camera somewhere else at every frame.
+    pub disagreement: f64,
+}
+
+pub fn centres(r: &[DMat3], tau: &[Vec<Option<DVec3>>]) -> Centres {
     let nv = r.len();
     let n = tau.iter().map(Vec::len).max().unwrap_or(0);
     // rel[t][v]: the centre of camera v relative to the pelvis, in frame t's units.
@@ -527,10 +542,27 @@ pub fn centres(r: &[DMat3], tau: &[Vec<Option<DVec3>>]) -> (Vec<DVec3>, Vec<Opti
         }
     }
     let mut out = vec![None; n];
+    let (mut res, mut dist, mut k) = (0.0, 0.0, 0.0);
     for &t in &usable {
         out[t] = Some((root[t], scale[t]));
+        for v in 0..nv {
+            if let Some(x) = rel[t][v] {
+                res += (c[v] - root[t] - x * scale[t]).length_squared();
+                dist += (c[v] - root[t]).length_squared();
+                k += 1.0;
+            }
+        }
     }
-    (c, out)
+    let disagreement = if k > 0.0 && dist > 0.0 {
+        (res / dist).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    Centres {
+        c,
+        frames: out,
+        disagreement,
+    }
 }
 
 /// The pelvis position at one frame for known cameras and scale s: the linear

@@ -18,6 +18,9 @@
 //! 3. A nonlinear refine of R, f and every inlier frame's tau: Levenberg-
 //!    Marquardt with the 4 x 4 camera/translation Schur complement, Cauchy
 //!    loss, confidence weights.
+//! 4. The same refit and refine from the twin: the consensus frames with left
+//!    and right exchanged, which a camera on the mirrored side fits almost as
+//!    well; both are returned, for the views together to choose.
 //!
 //! Coordinates inside are normalised: x = (u - cx) / s with s the larger image
 //! side, so f / s is near 1 and the DLT is well conditioned.
@@ -67,6 +70,9 @@ pub struct ViewPose {
     pub median_px: f64,
     /// The inlier threshold used (median error of a frame, pixels).
     pub threshold_px: f64,
+    /// The truncated cost over every frame (squared pixels, each frame at most
+    /// the threshold squared).
+    pub cost: f64,
 }
 
 /// One observed joint: normalised image coordinates, weight (confidence), lifted point.
@@ -284,7 +290,9 @@ fn subject_height_px(obs: &[Option<Keypoints>]) -> f64 {
     median(h)
 }
 
-/// Estimate one view's rotation and focal length over the clip.
+/// Estimate one view's rotation and focal length over the clip: the best
+/// hypothesis and, where one is found, its left/right twin (the camera on the
+/// mirrored side with the labels exchanged), lower cost first.
 ///
 /// `obs`: [T] the view's 2D (pixels); `lift`: [T] lifted poses; `pp`: principal
 /// point; `image_side`: the larger image side (pixels), for normalisation.
@@ -299,7 +307,7 @@ pub fn estimate_view(
     pp: (f64, f64),
     image_side: f64,
     seed: u64,
-) -> Result<ViewPose> {
+) -> Result<Vec<ViewPose>> {
     let s = image_side;
     let n = obs.len().min(lift.len());
     let frames: Vec<FrameObs> = (0..n)
@@ -350,14 +358,63 @@ pub fn estimate_view(
             }
         }
     }
-    let Some((_, mut r, mut f)) = best else {
+    let Some((_, r, f)) = best else {
         return Err(Error::Invalid(format!(
             "calibration: view {}: no camera fits the lifted poses (every DLT sample was degenerate)",
             view + 1
         )));
     };
-    // Refit on the consensus until it stops improving.
-    let (mut cost, mut fits) = score(r, f, &all, s, thr);
+    let ctx = Context {
+        view,
+        n,
+        frames: &all,
+        s,
+        thr,
+    };
+    let first = consensus(&ctx, r, f)?;
+    // The twin: for a roughly symmetric body, the 2D read with left and right
+    // exchanged fits a camera turned to the mirrored side almost as well (exactly
+    // so without perspective), so one view cannot tell the two apart; the views
+    // together can (see `calibrate`). It starts from the DLT of the consensus
+    // frames with their labels exchanged.
+    let (sel, flipped): (Vec<&FrameObs>, Vec<usize>) = all
+        .iter()
+        .filter(|fr| first.tau[fr.t].is_some())
+        .map(|fr| (*fr, 1 - first.swapped[fr.t] as usize))
+        .unzip();
+    let twin = dlt_hypotheses(&sel, &flipped)
+        .into_iter()
+        .map(|(r2, f2)| (score(r2, f2, &all, s, thr).0, r2, f2))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .and_then(|(_, r2, f2)| consensus(&ctx, r2, f2).ok())
+        // A twin that is the same camera again is no alternative.
+        .filter(|t| geom::rotation_angle(t.r * first.r.transpose()) > TWIN_MIN_DEG.to_radians());
+    let mut out = vec![first];
+    out.extend(twin);
+    out.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    Ok(out)
+}
+
+/// A twin closer than this to the first hypothesis (degrees) is the same camera.
+const TWIN_MIN_DEG: f64 = 20.0;
+
+/// What the consensus step of one view needs.
+struct Context<'a> {
+    view: usize,
+    /// Frames in the clip.
+    n: usize,
+    frames: &'a [&'a FrameObs],
+    /// The larger image side (pixels).
+    s: f64,
+    /// Inlier threshold (pixels).
+    thr: f64,
+}
+
+/// From a hypothesis (R, f): refit on the consensus until it stops improving,
+/// refine on the inliers, and read off the view's pose.
+fn consensus(ctx: &Context, mut r: DMat3, mut f: f64) -> Result<ViewPose> {
+    let (all, s, thr) = (ctx.frames, ctx.s, ctx.thr);
+    let (mut cost, mut fits) = score(r, f, all, s, thr);
     for _ in 0..3 {
         let (sel, labels): (Vec<&FrameObs>, Vec<usize>) = all
             .iter()
@@ -370,7 +427,7 @@ pub fn estimate_view(
         let Some((c2, r2, f2, fits2)) = dlt_hypotheses(&sel, &labels)
             .into_iter()
             .map(|(r2, f2)| {
-                let (c2, fits2) = score(r2, f2, &all, s, thr);
+                let (c2, fits2) = score(r2, f2, all, s, thr);
                 (c2, r2, f2, fits2)
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -383,21 +440,20 @@ pub fn estimate_view(
         (r, f, cost, fits) = (r2, f2, c2, fits2);
     }
     // Nonlinear refine on the inliers.
-    let mut inl: Vec<(usize, usize, DVec3)> = all
+    let mut inl: Vec<(usize, usize, DVec3)> = fits
         .iter()
         .enumerate()
-        .filter_map(|(i, _)| {
-            fits[i]
-                .filter(|x| x.median_px < thr)
+        .filter_map(|(i, fit)| {
+            fit.filter(|x| x.median_px < thr)
                 .map(|x| (i, x.label, x.tau))
         })
         .collect();
     if inl.len() >= SAMPLE_FRAMES {
-        refine(&mut r, &mut f, &mut inl, &all, 0.5 * thr / s);
-        fits = score(r, f, &all, s, thr).1;
+        refine(&mut r, &mut f, &mut inl, all, 0.5 * thr / s);
+        (cost, fits) = score(r, f, all, s, thr);
     }
-    let mut tau = vec![None; n];
-    let mut swapped = vec![false; n];
+    let mut tau = vec![None; ctx.n];
+    let mut swapped = vec![false; ctx.n];
     let mut errs = Vec::new();
     let mut inliers = 0;
     for (fr, fit) in all.iter().zip(&fits) {
@@ -412,8 +468,8 @@ pub fn estimate_view(
     if inliers < SAMPLE_FRAMES {
         return Err(Error::Invalid(format!(
             "calibration: view {}: the best camera fits only {inliers} of {} frames within {thr:.1} px (median); the 2D and the lifted poses do not agree",
-            view + 1,
-            frames.len()
+            ctx.view + 1,
+            all.len()
         )));
     }
     Ok(ViewPose {
@@ -424,6 +480,7 @@ pub fn estimate_view(
         inliers,
         median_px: median(errs),
         threshold_px: thr,
+        cost,
     })
 }
 

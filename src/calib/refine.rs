@@ -219,8 +219,8 @@ pub fn calibrate(
     let geo = image_geometry(views, opts, &mut notes);
     let data = Data { obs: views, lift };
     let clock = std::time::Instant::now();
-    // 1. PnP per view.
-    let vps: Vec<ViewPose> = (0..views.len())
+    // 1. PnP per view: each view's best camera and its left/right twin.
+    let cands: Vec<Vec<ViewPose>> = (0..views.len())
         .into_par_iter()
         .map(|v| {
             let (pp, size) = geo[v];
@@ -235,10 +235,10 @@ pub fn calibrate(
         })
         .collect::<Result<_>>()?;
     let t_pnp = clock.elapsed().as_secs_f64();
-    // 2. Centres and a start for every frame.
-    let rots: Vec<DMat3> = vps.iter().map(|p| p.r).collect();
-    let taus: Vec<Vec<Option<DVec3>>> = vps.iter().map(|p| p.tau.clone()).collect();
-    let (centres, roots) = bundle::centres(&rots, &taus);
+    // 2. The views' choice of hypotheses that agrees best on where the cameras
+    // are, the centres, and a start for every frame.
+    let (vps, fit) = choose_hypotheses(cands);
+    let (centres, roots) = (fit.c, fit.frames);
     let mut cams: Vec<Cam> = vps
         .iter()
         .zip(&centres)
@@ -311,9 +311,14 @@ pub fn calibrate(
     let poses: Vec<[DVec3; J]> = frames.iter().map(|f| f.x).collect();
     let g = gauge::fix(&poses, DVec3::Z, opts.height_m);
     notes.push(match g.up {
-        gauge::Up::Floor => "world: Z up normal to the floor of the lower ankles".to_string(),
-        gauge::Up::Line => "world: the ankles follow a line, so Z up is the lift's vertical made perpendicular to it".to_string(),
-        gauge::Up::Lift => "world: the ankles stay in place, so Z up is the lift's vertical".to_string(),
+        gauge::Up::Floor => "world: up is the normal of the floor of the lower ankles".to_string(),
+        gauge::Up::Line => {
+            "world: the ankles follow a line, so up is the lift's vertical made perpendicular to it"
+                .to_string()
+        }
+        gauge::Up::Lift => {
+            "world: the ankles stay in place, so up is the lift's vertical".to_string()
+        }
     });
     let cams: Vec<Cam> = cams.iter().map(|c| g.camera(c)).collect();
     let scale = median(frames.iter().map(|f| f.log_s.exp()).collect()) * g.scale;
@@ -321,10 +326,7 @@ pub fn calibrate(
         cams,
         rotation: g.rotation,
         scale,
-        weights: Weights {
-            sigma_prior: opts.prior_sigma * scale,
-            ..w
-        },
+        weights: w,
     };
     // 5. Every frame.
     let refined: Vec<Option<([DVec3; J], Vec<bool>)>> = (0..n)
@@ -385,6 +387,68 @@ pub fn calibrate(
         last_swapped,
         seconds: [t_pnp, t_ba, clock.elapsed().as_secs_f64() - t_pnp - t_ba],
     })
+}
+
+/// The combinations tried one by one up to this many; beyond, one view at a time.
+const MAX_COMBINATIONS: usize = 64;
+
+/// One hypothesis per view (`cands[v]`: the view's PnP hypotheses, best first):
+/// the combination whose camera centres agree best over the frames
+/// ([`bundle::centres`]'s disagreement), every combination tried where there are
+/// few, else one view changed at a time from the best hypotheses while that helps.
+fn choose_hypotheses(mut cands: Vec<Vec<ViewPose>>) -> (Vec<ViewPose>, bundle::Centres) {
+    let fit = |pick: &[usize]| {
+        let (rots, taus): (Vec<DMat3>, Vec<Vec<Option<DVec3>>>) = cands
+            .iter()
+            .zip(pick)
+            .map(|(c, &k)| (c[k].r, c[k].tau.clone()))
+            .unzip();
+        bundle::centres(&rots, &taus)
+    };
+    let total: usize = cands.iter().map(Vec::len).product();
+    let mut pick = vec![0usize; cands.len()];
+    let mut best = fit(&pick);
+    if total <= MAX_COMBINATIONS {
+        for code in 1..total {
+            let mut k = code;
+            let trial: Vec<usize> = cands
+                .iter()
+                .map(|c| {
+                    let i = k % c.len();
+                    k /= c.len();
+                    i
+                })
+                .collect();
+            let f = fit(&trial);
+            if f.disagreement < best.disagreement {
+                (pick, best) = (trial, f);
+            }
+        }
+    } else {
+        let mut improved = true;
+        while improved {
+            improved = false;
+            for v in 0..cands.len() {
+                for k in 0..cands[v].len() {
+                    if k == pick[v] {
+                        continue;
+                    }
+                    let mut trial = pick.clone();
+                    trial[v] = k;
+                    let f = fit(&trial);
+                    if f.disagreement < best.disagreement {
+                        (pick, best, improved) = (trial, f, true);
+                    }
+                }
+            }
+        }
+    }
+    let chosen = cands
+        .iter_mut()
+        .zip(&pick)
+        .map(|(c, &k)| c.swap_remove(k))
+        .collect();
+    (chosen, best)
 }
 
 /// Pixel errors of every observed joint of the frames.

@@ -94,8 +94,9 @@ pub struct InferArgs {
     #[arg(long, value_parser = super::positive)]
     pub fps: Option<f64>,
     /// Estimate the cameras from the subject (at least two views) and write the 3D
-    /// triangulated with them in their world (floor at z = 0, Z up, metres from --height),
-    /// with the root trajectory; the report gives each camera's reprojection error.
+    /// triangulated with them in their world (floor at z = 0, Z up; in TRC y = 0, Y up;
+    /// metres from --height), with the root trajectory; the report gives each camera's
+    /// reprojection error.
     /// Pass --image-size for the principal point (else the keypoints' centre is assumed).
     #[arg(long)]
     pub refine: bool,

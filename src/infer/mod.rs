@@ -274,9 +274,10 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
     } else {
         format!("the first {} frames with a pose", output::HEIGHT_FRAMES)
     };
-    let up = match out_fmt {
-        output::OutFormat::Trc => "Y up (OpenSim's convention)",
-        _ => "Z up",
+    // TRC turns Z up into Y up (OpenSim's convention), so the floor of --refine is y = 0 there.
+    let (up, floor) = match out_fmt {
+        output::OutFormat::Trc => ("Y up (OpenSim's convention)", "y = 0"),
+        _ => ("Z up", "z = 0"),
     };
     let _ = writeln!(
         report,
@@ -287,7 +288,13 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
         None => {
             let _ = writeln!(report, "poses root-centred (pelvis at the origin), {up}, in metres: scaled by {scale:.4} so the median standing height over {median_over} is {height} m");
         }
-        Some(c) => refine_report(&mut report, c, up, height, req.calib_out.as_deref())?,
+        Some(c) => refine_report(
+            &mut report,
+            c,
+            (up, floor),
+            height,
+            req.calib_out.as_deref(),
+        )?,
     }
     if summary.missing > 0 {
         let _ = writeln!(
@@ -355,12 +362,12 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
 fn refine_report(
     report: &mut String,
     c: &crate::calib::Calibrated,
-    up: &str,
+    (up, floor): (&str, &str),
     height: f32,
     calib_out: Option<&Path>,
 ) -> Result<()> {
     let _ = writeln!(report, "refined: cameras estimated from the subject ({} frames in the bundle adjustment); poses triangulated with them, the lift as a prior", c.adjusted_frames);
-    let _ = writeln!(report, "poses in the cameras' world, {up}, metres: floor (the lower ankles) at z = 0, origin below the pelvis at the first frame, scaled so the median standing height is {height} m; the pelvis gives the root trajectory");
+    let _ = writeln!(report, "poses in the cameras' world, {up}, metres: floor (the lower ankles) at {floor}, origin below the pelvis at the first frame, scaled so the median standing height is {height} m; the pelvis gives the root trajectory");
     for n in &c.notes {
         let _ = writeln!(report, "  {n}");
     }
