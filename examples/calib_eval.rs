@@ -9,8 +9,10 @@
 //!     against the calibrated one, and the run time.
 //! (b) synth: CMU walks (tests/fixtures/mocap) seen by the rig's cameras, the
 //!     rig's detector errors at 1% and 3% noise (and 1% with left/right swaps and
-//!     outliers on top), lifted by the shipped model; camera errors against the
-//!     known cameras, over several seeds.
+//!     outliers on top), lifted by the shipped model (and at 1% with the true
+//!     pose as the lift, which separates what the lift costs from what the 2D
+//!     allow); camera errors against the known cameras over 6 seeds per clip,
+//!     and the worst camera named.
 
 use glam::DVec3;
 use sta_tfm::calib::metrics::{camera_errors, CameraError};
@@ -184,26 +186,34 @@ fn real(model: &Model) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The synthetic clips (tests/fixtures/mocap) and seeds per clip and condition.
+const CLIPS: [&str; 2] = ["02_01.bvh", "12_01.bvh"];
+const SEEDS: u64 = 6;
+
 fn synthetic(model: &Model) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap");
-    let clips: Vec<_> = ["02_01.bvh", "12_01.bvh"]
+    let clips: Vec<_> = CLIPS
         .iter()
         .map(|f| {
             motion::load_file(&root.join(f), &LoadOptions::default())
                 .and_then(|m| motion::resample(&m, 30.0))
         })
         .collect::<Result<_, _>>()?;
-    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model, seeds 0-2");
-    let conditions: [(&str, f64, bool); 3] = [
-        ("1% noise", 0.01, false),
-        ("3% noise", 0.03, false),
-        ("1% noise + swaps + 5% outliers", 0.01, true),
+    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model (or the true pose as the lift), seeds 0-{}", SEEDS - 1);
+    // (name, noise, swaps and outliers, the true pose as the lift)
+    let conditions: [(&str, f64, bool, bool); 4] = [
+        ("1% noise", 0.01, false, false),
+        ("1% noise, the true pose as the lift", 0.01, false, true),
+        ("3% noise", 0.03, false, false),
+        ("1% noise + swaps + 5% outliers", 0.01, true, false),
     ];
-    for (name, noise, extra) in conditions {
+    for (name, noise, extra, true_lift) in conditions {
         let mut all = Vec::new();
+        let mut worst = (0.0, String::new());
+        let mut failed = 0;
         let mut times = Vec::new();
-        for m in &clips {
-            for seed in 0..3u64 {
+        for (k, m) in clips.iter().enumerate() {
+            for seed in 0..SEEDS {
                 let n = m.joints.len();
                 let opts = SceneOptions {
                     rig: RigConfig {
@@ -222,26 +232,56 @@ fn synthetic(model: &Model) -> anyhow::Result<()> {
                     ..SceneOptions::default()
                 };
                 let s = scene(m, &opts)?;
-                let lifted = model.lift(&s.views)?;
+                let lift = if true_lift {
+                    s.lift.clone()
+                } else {
+                    model.lift(&s.views)?.poses
+                };
                 let t0 = Instant::now();
                 let c = calibrate(
                     &s.views,
-                    &lifted.poses,
+                    &lift,
                     &CalibOptions {
                         image_size: Some(s.cameras[0].size),
                         ..CalibOptions::default()
                     },
-                )?;
+                );
                 times.push(t0.elapsed().as_secs_f64());
-                all.extend(camera_errors(&c.cameras, &s.cameras, s.subject_centre()));
+                let Ok(c) = c else {
+                    failed += 1;
+                    continue;
+                };
+                let errs = camera_errors(&c.cameras, &s.cameras, s.subject_centre());
+                for (v, e) in errs.iter().enumerate() {
+                    if e.centre_pct > worst.0 {
+                        let cam = &s.cameras[v];
+                        worst = (
+                            e.centre_pct,
+                            format!(
+                                "clip {}, seed {seed}, camera {}: centre {:.2} %, rotation {:.2} deg, focal {:+.1} %, principal point {:+.0}, {:+.0} px off the image centre",
+                                CLIPS[k],
+                                v + 1,
+                                e.centre_pct,
+                                e.rotation_deg,
+                                e.focal_pct,
+                                cam.cx - 0.5 * cam.size.0,
+                                cam.cy - 0.5 * cam.size.1
+                            ),
+                        );
+                    }
+                }
+                all.extend(errs);
             }
         }
         println!(
-            "{name}: {} cameras: {}; calibration {:.2} s per clip (median)",
+            "{name}: {} cameras: {}; {} cameras over 5 % of distance; calibration {:.2} s per clip (median){}",
             all.len(),
             summary(&all),
-            median(times)
+            all.iter().filter(|e| e.centre_pct > 5.0).count(),
+            median(times),
+            if failed > 0 { format!("; {failed} clips refused") } else { String::new() }
         );
+        println!("  worst centre: {}", worst.1);
     }
     Ok(())
 }

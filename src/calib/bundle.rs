@@ -144,6 +144,44 @@ struct Terms {
     y: Vec<f64>,
 }
 
+impl Terms {
+    /// Add one residual row of view v at joint j: its derivatives by the joint
+    /// (`jx`) and by the camera (`jc`), weight `wt`, residual `res`.
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &mut self,
+        v: usize,
+        j: usize,
+        jx: DVec3,
+        jc: &[f64; C],
+        wt: f64,
+        res: f64,
+        with_cams: bool,
+    ) {
+        let b0 = 3 * j;
+        for a in 0..3 {
+            self.g[b0 + a] += wt * jx[a] * res;
+            for b in 0..3 {
+                self.w[(b0 + a) * B + b0 + b] += wt * jx[a] * jx[b];
+            }
+        }
+        if !with_cams {
+            return;
+        }
+        let u = &mut self.u[v];
+        for a in 0..C {
+            self.gc[v * C + a] += wt * jc[a] * res;
+            for b in 0..C {
+                u[a][b] += wt * jc[a] * jc[b];
+            }
+            let row = (v * C + a) * B + b0;
+            for b in 0..3 {
+                self.y[row + b] += wt * jc[a] * jx[b];
+            }
+        }
+    }
+}
+
 fn terms(cams: &[Cam], data: &Data, st: &FrameState, w: &Weights, with_cams: bool) -> Terms {
     let nv = cams.len();
     let mut tm = Terms {
@@ -177,38 +215,33 @@ fn terms(cams: &[Cam], data: &Data, st: &FrameState, w: &Weights, with_cams: boo
             let (pu, pv) = (cam.f * p.x / p.z, cam.f * p.y / p.z);
             let ru = (pu + cam.pp.0 - u) * inv;
             let rv = (pv + cam.pp.1 - vv) * inv;
-            let (cost, psi) = cauchy(ru * ru + rv * rv, c2);
+            let e2 = ru * ru + rv * rv;
+            let (cost, psi) = cauchy(e2, c2);
             tm.cost += conf * cost;
-            let wt = conf * psi;
             let ju = DVec3::new(cam.f / p.z, 0.0, -cam.f * p.x / (p.z * p.z)) * inv;
             let jv = DVec3::new(0.0, cam.f / p.z, -cam.f * p.y / (p.z * p.z)) * inv;
             let sk = geom::skew(p);
-            for (jp, res, img) in [(ju, ru, pu * inv), (jv, rv, pv * inv)] {
-                // d/dX = jp R; d/dC = -jp R; d/d(delta) = jp (-[p]x); d/dlog f = the projection.
+            // d/dX = jp R; d/dC = -jp R; d/d(delta) = jp (-[p]x); d/dlog f = the projection.
+            let row = |jp: DVec3, img: f64| {
                 let jx = cam.r.transpose() * jp;
-                let b0 = 3 * j;
-                for a in 0..3 {
-                    tm.g[b0 + a] += wt * jx[a] * res;
-                    for b in 0..3 {
-                        tm.w[(b0 + a) * B + b0 + b] += wt * jx[a] * jx[b];
-                    }
-                }
-                if !with_cams {
-                    continue;
-                }
                 let jd = sk * jp;
-                let jc = [jd.x, jd.y, jd.z, -jx.x, -jx.y, -jx.z, img];
-                let u = &mut tm.u[v];
-                for a in 0..C {
-                    tm.gc[v * C + a] += wt * jc[a] * res;
-                    for b in 0..C {
-                        u[a][b] += wt * jc[a] * jc[b];
-                    }
-                    let row = (v * C + a) * B + b0;
-                    for b in 0..3 {
-                        tm.y[row + b] += wt * jc[a] * jx[b];
-                    }
-                }
+                (jx, [jd.x, jd.y, jd.z, -jx.x, -jx.y, -jx.z, img])
+            };
+            let (xu, cu) = row(ju, pu * inv);
+            let (xv, cv) = row(jv, pv * inv);
+            tm.add(v, j, xu, &cu, conf * psi, ru, with_cams);
+            tm.add(v, j, xv, &cv, conf * psi, rv, with_cams);
+            // The loss's own curvature (Triggs' correction, as Ceres applies it):
+            // the Hessian of rho(|r|^2) / 2 is psi J^T J + 2 rho'' (J^T r)(J^T r)^T,
+            // and rho'' = -psi^2 / c^2 for the Cauchy loss. Leaving the second term
+            // out overstates the curvature, which along the flattest direction
+            // (focal length against distance) shortened every step so much that the
+            // adjustment crept for hundreds of iterations. Positive semi-definite
+            // while |r|^2 < c^2; beyond, the first term alone.
+            if e2 < c2 {
+                let gx = xu * ru + xv * rv;
+                let gc: [f64; C] = std::array::from_fn(|a| cu[a] * ru + cv[a] * rv);
+                tm.add(v, j, gx, &gc, -2.0 * conf * psi * psi / c2, 0.0, with_cams);
             }
         }
     }

@@ -42,10 +42,11 @@ pub struct CalibOptions {
     pub seed: u64,
 }
 
-/// Levenberg-Marquardt iterations per round of the bundle adjustment. Its
-/// Cauchy loss converges slowly along the focal length / distance valley:
-/// with 40 a round (stopping at a relative decrease of 1e-6) a camera of the
-/// outlier test ends 13% off in focal length, with 60 (1e-9) within 5%.
+/// The most Levenberg-Marquardt iterations per round of the bundle adjustment.
+/// A round stops at a relative decrease below 1e-9: with the Cauchy loss's own
+/// curvature in the normal equations (see `bundle`) that takes 20-55 iterations
+/// on the synthetic clips and the bundled sample (58 in all three rounds there);
+/// without it every round crept along the focal length / distance valley to the cap.
 const ADJUST_ITERATIONS: usize = 60;
 
 /// The default height when none is given, metres (as `infer`'s scaling).
