@@ -129,4 +129,38 @@ fn the_device_picks_kernels_by_adapter_type_and_the_tiled_set_dispatches_its_sha
     let want: Vec<f64> = portable.iter().map(|&v| v as f64).collect();
     let got: Vec<f64> = tiled.iter().map(|&v| v as f64).collect();
     common::assert_close("tiled vs portable matmul", &got, &want, 1e-5, 1e-4);
+
+    // Attention along a 40-position axis (long enough for the tiled kernels),
+    // forward and backward, under both sets.
+    use sta_tfm::ops::attention::{self, Geometry};
+    let g = Geometry::fused(2, 40, 3, 2, 16).unwrap();
+    let qkv = common::rand_vec(3, g.rows() * 48, -1.5, 1.5);
+    let d_o = common::rand_vec(4, g.rows() * 16, -1.0, 1.0);
+    let run = |set| {
+        with_kernel_set(set, || {
+            let q = sta_tfm::Tensor::from_vec(&dev, &[g.rows(), 48], common::f32s(&qkv)).unwrap();
+            let (o, lse) = attention::forward(&q, None, &g).unwrap();
+            let go = sta_tfm::Tensor::from_vec(&dev, &[g.rows(), 16], common::f32s(&d_o)).unwrap();
+            let dq = attention::backward(&go, &q, None, &o, &lse, &g).unwrap();
+            let f = |t: &sta_tfm::Tensor| -> Vec<f64> {
+                t.to_vec().unwrap().iter().map(|&v| v as f64).collect()
+            };
+            (f(&o), f(&dq))
+        })
+    };
+    let (o_t, dq_t) = run(KernelSet::Tiled);
+    for f in [
+        "attention_forward_tiled.wgsl",
+        "attention_backward_q_tiled.wgsl",
+        "attention_backward_kv_tiled.wgsl",
+    ] {
+        assert!(
+            gpu.compiled_shaders().contains(&f),
+            "{f} was not dispatched"
+        );
+    }
+    let (o_p, dq_p) = run(KernelSet::Portable);
+    // Same sums in the same order; TOL_ATTENTION's margins.
+    common::assert_close("tiled vs portable attention", &o_t, &o_p, 1e-5, 1e-4);
+    common::assert_close("tiled vs portable attention dqkv", &dq_t, &dq_p, 1e-5, 1e-4);
 }

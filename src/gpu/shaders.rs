@@ -30,6 +30,7 @@ pub(crate) use wgsl;
 /// The shared preludes a kernel may include (they include nothing themselves).
 pub const PRELUDES: &[Shader] = &[
     wgsl!("prelude_attention.wgsl"),
+    wgsl!("prelude_attention_tiled.wgsl"),
     wgsl!("prelude_gelu.wgsl"),
     wgsl!("prelude_index.wgsl"),
     wgsl!("prelude_matmul.wgsl"),

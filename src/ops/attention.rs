@@ -152,6 +152,20 @@ fn check(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<()> {
     Ok(())
 }
 
+/// Shortest axis the tiled kernels run on: each of their workgroups owns 64
+/// positions of one sequence, so the joint (17) and view (up to 8) axes would
+/// leave most invocations idle; those keep the portable kernels, whose
+/// invocations each take one (row, head) and whose keys stay in cache.
+pub const TILED_MIN_LEN: usize = 32;
+
+/// Workgroups of the tiled kernels (one per sequence, head and block of 64
+/// positions, see prelude_attention_tiled.wgsl) when the device's kernel set
+/// is tiled and the axis is long enough, else None (the portable kernels).
+fn tiled_groups(gpu: &crate::gpu::Gpu, g: &Geometry) -> Option<u32> {
+    (gpu.kernel_set() == crate::gpu::KernelSet::Tiled && g.len >= TILED_MIN_LEN)
+        .then(|| groups_for(g.outer * g.inner * g.heads * g.len.div_ceil(64), 1))
+}
+
 fn out_shape(qkv: &Tensor, g: &Geometry) -> Vec<usize> {
     let mut s = qkv.shape().to_vec();
     *s.last_mut().unwrap() = g.channels();
@@ -182,8 +196,12 @@ pub fn forward(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<(Ten
             let mask_b = mask
                 .map(|m| Binding::all(m.buf()))
                 .unwrap_or(Binding::range(qkv.buf(), 0, 1));
+            let (kernel, groups) = match tiled_groups(&gpu, g) {
+                Some(n) => (Kernel::AttentionForwardTiled, n),
+                None => (Kernel::AttentionForward, groups_for(rows * g.heads, 64)),
+            };
             gpu.dispatch(
-                Kernel::AttentionForward,
+                kernel,
                 &[
                     Binding::all(qkv.buf()),
                     mask_b,
@@ -191,7 +209,7 @@ pub fn forward(qkv: &Tensor, mask: Option<&Tensor>, g: &Geometry) -> Result<(Ten
                     Binding::all(&lse),
                 ],
                 &g.params(mask.is_some()),
-                groups_for(rows * g.heads, 64),
+                groups,
             );
             Ok((
                 Tensor::from_gpu(&gpu, &out_shape(qkv, g), o),
@@ -268,18 +286,20 @@ pub fn backward(
                 Binding::all(&dqkv),
             ];
             let p = g.params(mask.is_some());
-            gpu.dispatch(
-                Kernel::AttentionBackwardQ,
-                &bind,
-                &p,
-                groups_for(rows * g.heads, 64),
-            );
-            gpu.dispatch(
-                Kernel::AttentionBackwardKv,
-                &bind,
-                &p,
-                groups_for(rows * g.heads, 64),
-            );
+            let (q, kv, groups) = match tiled_groups(&gpu, g) {
+                Some(n) => (
+                    Kernel::AttentionBackwardQTiled,
+                    Kernel::AttentionBackwardKvTiled,
+                    n,
+                ),
+                None => (
+                    Kernel::AttentionBackwardQ,
+                    Kernel::AttentionBackwardKv,
+                    groups_for(rows * g.heads, 64),
+                ),
+            };
+            gpu.dispatch(q, &bind, &p, groups);
+            gpu.dispatch(kv, &bind, &p, groups);
             Ok(Tensor::from_gpu(&gpu, qkv.shape(), dqkv))
         }
     }
@@ -435,10 +455,12 @@ pub mod cpu {
 /// the view axis (masked, with fully masked groups), the joint axis and the
 /// time axis (inner > 1), forward and backward.
 pub fn selftest(c: &mut Checker) -> Result<()> {
-    for axis in ["view", "joint", "time"] {
-        cases(c, axis)?;
-    }
-    Ok(())
+    c.each_kernel_set(|c| {
+        for axis in ["view", "joint", "time"] {
+            cases(c, axis)?;
+        }
+        Ok(())
+    })
 }
 
 fn cases(c: &mut Checker, axis: &str) -> Result<()> {
@@ -458,6 +480,10 @@ fn cases(c: &mut Checker, axis: &str) -> Result<()> {
             (2, 27, 17, 2, 16, false),
             (1, 243, 3, 1, 8, false),
             (2, 5, 3, 2, 6, true),
+            // Long enough for the tiled kernels (TILED_MIN_LEN): two blocks of
+            // 64 queries, partial key blocks, hd = 68 > one 64-wide chunk, and
+            // the first group fully masked.
+            (1, 70, 2, 2, 136, true),
         ],
     };
     for (outer, len, inner, heads, ch, masked) in cases {

@@ -56,6 +56,9 @@ macro_rules! for_each_kernel {
                 AttentionBackwardDot = "attention_backward_dot.wgsl",
                 AttentionBackwardQ = "attention_backward_q.wgsl",
                 AttentionBackwardKv = "attention_backward_kv.wgsl",
+                AttentionForwardTiled = "attention_forward_tiled.wgsl",
+                AttentionBackwardQTiled = "attention_backward_q_tiled.wgsl",
+                AttentionBackwardKvTiled = "attention_backward_kv_tiled.wgsl",
             }
             reduce_chunks [Forward]: reduce::selftest { ReduceChunks = "reduce_chunks.wgsl" }
             reduce_broadcast [Forward]: binary::selftest_reduce_broadcast {
