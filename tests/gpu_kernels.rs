@@ -163,4 +163,58 @@ fn the_device_picks_kernels_by_adapter_type_and_the_tiled_set_dispatches_its_sha
     // Same sums in the same order; TOL_ATTENTION's margins.
     common::assert_close("tiled vs portable attention", &o_t, &o_p, 1e-5, 1e-4);
     common::assert_close("tiled vs portable attention dqkv", &dq_t, &dq_p, 1e-5, 1e-4);
+
+    // Layernorm forward and backward (dx, dgamma, dbeta) under both sets.
+    use sta_tfm::ops::layernorm;
+    let (rows, ch) = (37, 100);
+    let x = common::rand_vec(5, rows * ch, -3.0, 3.0);
+    let dy = common::rand_vec(6, rows * ch, -1.0, 1.0);
+    let run = |set| {
+        with_kernel_set(set, || {
+            let t = |v: &[f64], shape: &[usize]| {
+                sta_tfm::Tensor::from_vec(&dev, shape, common::f32s(v)).unwrap()
+            };
+            let (xt, gm, bt) = (
+                t(&x, &[rows, ch]),
+                t(&[1.25; 100], &[ch]),
+                t(&[0.5; 100], &[ch]),
+            );
+            let (y, saved) = layernorm::forward(&xt, &gm, &bt, 1e-5).unwrap();
+            let (dx, affine) =
+                layernorm::backward(&t(&dy, &[rows, ch]), &xt, &gm, &saved, true, true).unwrap();
+            let (dg, db) = affine.unwrap();
+            [y, dx.unwrap(), dg, db].map(|t| {
+                t.to_vec()
+                    .unwrap()
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect::<Vec<f64>>()
+            })
+        })
+    };
+    let tiled = run(KernelSet::Tiled);
+    for f in [
+        "layernorm_forward_tiled.wgsl",
+        "layernorm_backward_tiled.wgsl",
+        "layernorm_backward_affine_tiled.wgsl",
+    ] {
+        assert!(
+            gpu.compiled_shaders().contains(&f),
+            "{f} was not dispatched"
+        );
+    }
+    let portable = run(KernelSet::Portable);
+    // Sums of up to 100 (rows: 37) terms in another order: TOL_LAYERNORM.
+    for (what, (t, p)) in ["y", "dx", "dgamma", "dbeta"]
+        .iter()
+        .zip(tiled.iter().zip(&portable))
+    {
+        common::assert_close(
+            &format!("tiled vs portable layernorm {what}"),
+            t,
+            p,
+            1e-5,
+            1e-4,
+        );
+    }
 }

@@ -2,7 +2,7 @@
 //! Legend: R rows, C channels.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding};
+use crate::gpu::{groups_for, Binding, KernelSet};
 use crate::ops::check::{Checker, Pass, TOL_LAYERNORM};
 use crate::ops::Kernel;
 use crate::real::Real;
@@ -62,8 +62,13 @@ pub fn forward(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<(T
         }
         Some(gpu) => {
             let (y, mean, rstd) = (gpu.alloc(rows * c), gpu.alloc(rows), gpu.alloc(rows));
+            // Portable: one invocation per row; tiled: one workgroup per row.
+            let (kernel, groups) = match gpu.kernel_set() {
+                KernelSet::Portable => (Kernel::LayernormForward, groups_for(rows, 64)),
+                KernelSet::Tiled => (Kernel::LayernormForwardTiled, groups_for(rows, 1)),
+            };
             gpu.dispatch(
-                Kernel::LayernormForward,
+                kernel,
                 &[
                     Binding::all(x.buf()),
                     Binding::all(gamma.buf()),
@@ -78,7 +83,7 @@ pub fn forward(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<(T
                     eps,
                     _p: 0,
                 },
-                groups_for(rows, 64),
+                groups,
             );
             Ok((
                 Tensor::from_gpu(&gpu, x.shape(), y),
@@ -132,8 +137,12 @@ pub fn backward(
             };
             let dx = need_dx.then(|| {
                 let dx = gpu.alloc(rows * c);
+                let (kernel, groups) = match gpu.kernel_set() {
+                    KernelSet::Portable => (Kernel::LayernormBackward, groups_for(rows, 64)),
+                    KernelSet::Tiled => (Kernel::LayernormBackwardTiled, groups_for(rows, 1)),
+                };
                 gpu.dispatch(
-                    Kernel::LayernormBackward,
+                    kernel,
                     &[
                         Binding::all(x.buf()),
                         Binding::all(gamma.buf()),
@@ -143,14 +152,20 @@ pub fn backward(
                         Binding::all(&dx),
                     ],
                     &p,
-                    groups_for(rows, 64),
+                    groups,
                 );
                 Tensor::from_gpu(&gpu, x.shape(), dx)
             });
             let affine = need_affine.then(|| {
                 let (dg, db) = (gpu.alloc(c), gpu.alloc(c));
+                // Portable: one invocation per channel; tiled: 16 channels per
+                // workgroup, rows split over 16 lanes.
+                let (kernel, groups) = match gpu.kernel_set() {
+                    KernelSet::Portable => (Kernel::LayernormBackwardAffine, groups_for(c, 64)),
+                    KernelSet::Tiled => (Kernel::LayernormBackwardAffineTiled, groups_for(c, 16)),
+                };
                 gpu.dispatch(
-                    Kernel::LayernormBackwardAffine,
+                    kernel,
                     &[
                         Binding::all(x.buf()),
                         Binding::all(saved.mean.buf()),
@@ -160,7 +175,7 @@ pub fn backward(
                         Binding::all(&db),
                     ],
                     &p,
-                    groups_for(c, 64),
+                    groups,
                 );
                 (
                     Tensor::from_gpu(&gpu, &[c], dg),
@@ -243,6 +258,10 @@ pub mod cpu {
 
 /// The selftest cases of the layernorm kernels (kernel registry: `ops/mod.rs`).
 pub fn selftest(c: &mut Checker) -> Result<()> {
+    c.each_kernel_set(cases)
+}
+
+fn cases(c: &mut Checker) -> Result<()> {
     for (rows, ch) in [(1usize, 1usize), (3, 17), (65, 243), (2, 512)] {
         let x = c.rand(rows * ch, -3.0, 3.0);
         let gm = c.rand(ch, 0.5, 1.5);

@@ -50,6 +50,9 @@ macro_rules! for_each_kernel {
                 LayernormForward = "layernorm_forward.wgsl",
                 LayernormBackward = "layernorm_backward.wgsl",
                 LayernormBackwardAffine = "layernorm_backward_affine.wgsl",
+                LayernormForwardTiled = "layernorm_forward_tiled.wgsl",
+                LayernormBackwardTiled = "layernorm_backward_tiled.wgsl",
+                LayernormBackwardAffineTiled = "layernorm_backward_affine_tiled.wgsl",
             }
             attention [Forward Backward]: attention::selftest {
                 AttentionForward = "attention_forward.wgsl",
