@@ -203,6 +203,38 @@ fn demo_writes_poses_angles_and_a_gif() {
 }
 
 #[test]
+fn bench_times_the_attention_cases_and_reports_them_as_json() {
+    let (code, out, err) = run(bin().args([
+        "bench",
+        "--device",
+        "cpu",
+        "--only",
+        "attention",
+        "--seconds",
+        "0.01",
+        "--json",
+    ]));
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["device"].as_str().unwrap().starts_with("cpu"));
+    let rows = v["results"].as_array().unwrap();
+    // Four axes/shapes, forward and forward + backward each, nothing skipped at these sizes.
+    assert_eq!(rows.len(), 8, "{out}");
+    for r in rows {
+        assert_eq!(r["group"], "attention");
+        let (ms, gflop) = (r["ms"].as_f64().unwrap(), r["gflop"].as_f64().unwrap());
+        assert!(
+            ms > 0.0 && gflop > 0.0 && r["reps"].as_u64().unwrap() >= 1,
+            "{r}"
+        );
+    }
+    // A budget that cannot be met is refused with a message.
+    let (code, _, err) = run(bin().args(["bench", "--device", "cpu", "--seconds", "0"]));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--seconds"), "{err}");
+}
+
+#[test]
 fn help_lists_commands_in_order_of_use_and_the_exit_statuses() {
     let (code, out, err) = run(bin().arg("--help"));
     assert_eq!(code, 0, "{err}");
@@ -222,6 +254,7 @@ fn help_lists_commands_in_order_of_use_and_the_exit_statuses() {
         "forward",
         "selftest",
         "devices",
+        "bench",
     ];
     let at: Vec<usize> = order
         .iter()

@@ -7,6 +7,7 @@
 //! infer, batch, compare-triangulation), then data, training and evaluation,
 //! then model files, then the device checks.
 
+mod bench;
 mod check;
 mod data_tools;
 mod lift;
@@ -106,6 +107,8 @@ pub enum Command {
     Selftest(check::SelftestArgs),
     /// List the GPU adapters wgpu can see.
     Devices,
+    /// Time the kernels and models on a device: matmul GFLOP/s, attention per axis, forward and training step.
+    Bench(bench::BenchArgs),
 }
 
 impl Command {
@@ -130,6 +133,7 @@ impl Command {
             Command::Forward(a) => a.run(),
             Command::Selftest(a) => a.run(),
             Command::Devices => Ok(check::devices()),
+            Command::Bench(a) => a.run(),
         }
     }
 }
