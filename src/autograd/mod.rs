@@ -1,16 +1,19 @@
 //! A Wengert-list tape. Each op runs eagerly (recording GPU work into the
-//! pending encoder, or computing on the CPU) and pushes a node; push order is
-//! topological, so backward is a reverse walk with one exhaustive `match` over
-//! [`Op`]: an op without a backward rule does not compile.
+//! pending encoder, or computing on the CPU) and pushes a node holding its
+//! value and its backward rule; push order is topological, so backward is a
+//! reverse walk calling each node's rule.
+//!
+//! An op is one method here: it runs the forward and records, beside it, the
+//! rule that turns the gradient of its output into its inputs' (a closure
+//! over the input vars and what the forward saved, as micrograd's
+//! `_backward`). A node cannot be recorded without its rule, so an op
+//! without a backward does not compile, and forward and backward are read
+//! together.
 //!
 //! Gradients accumulate by addition, so fan-out needs no special case. Nodes
 //! that do not depend on a leaf with `requires_grad` are marked and skipped,
 //! and no gradient is computed for an input that does not require one, so
 //! frozen parameters cost nothing in backward.
-//!
-//! One file though past 600 lines: an op joins the tape with its `Op` variant,
-//! its recording method and its backward arm, written together; kept in one
-//! file, a new differentiable kernel touches one file here.
 
 use crate::error::{Error, Result};
 use crate::ops::attention::Geometry as AttnGeometry;
@@ -23,85 +26,27 @@ use crate::tensor::Tensor;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Var(pub u32);
 
-/// How a node was computed, with what its backward needs.
-#[derive(Clone, Debug)]
-pub enum Op {
-    /// An input or a parameter.
-    Leaf,
-    MatMul {
-        a: Var,
-        b: Var,
-        bias: Option<Var>,
-        trans_a: bool,
-        trans_b: bool,
-    },
-    Binary {
-        a: Var,
-        b: Var,
-        op: BinaryOp,
-    },
-    /// The backward reads x or the node's value, as [`UnaryOp::saves_output`] says.
-    Unary {
-        x: Var,
-        op: UnaryOp,
-    },
-    Mix2 {
-        logits: Var,
-        a: Var,
-        b: Var,
-    },
-    LayerNorm {
-        x: Var,
-        gamma: Var,
-        beta: Var,
-        saved: layernorm::Saved,
-    },
-    Attention {
-        qkv: Var,
-        mask: Option<Tensor>,
-        geom: AttnGeometry,
-        lse: Tensor,
-    },
-    Permute {
-        x: Var,
-        perm: Vec<usize>,
-    },
-    Concat {
-        xs: Vec<Var>,
-        axis: usize,
-    },
-    Slice {
-        x: Var,
-        axis: usize,
-        start: usize,
-    },
-    Reshape {
-        x: Var,
-    },
-    Sum {
-        x: Var,
-    },
-    /// Sum down to a broadcastable shape (the adjoint of broadcasting).
-    SumTo {
-        x: Var,
-    },
-    Mpjpe {
-        pred: Var,
-        target: Var,
-        saved: loss::Saved,
-    },
-    Mpjve {
-        pred: Var,
-        target: Var,
-        saved: loss::Saved,
-    },
-}
+/// A node's backward rule: given the node's own value `y` and the gradient
+/// `g` of the loss with respect to it, add its inputs' gradients.
+type Rule = Box<dyn Fn(&mut Backprop, &Tensor, &Tensor) -> Result<()> + Send + Sync>;
 
-#[derive(Clone, Debug)]
 struct Node {
     value: Tensor,
-    op: Op,
+    /// None for a leaf.
+    rule: Option<Rule>,
+    /// The op's name, for `Debug`.
+    op: &'static str,
     requires_grad: bool,
+}
+
+impl std::fmt::Debug for Node {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.debug_struct("Node")
+            .field("op", &self.op)
+            .field("shape", &self.value.shape())
+            .field("requires_grad", &self.requires_grad)
+            .finish()
+    }
 }
 
 /// The tape.
@@ -129,6 +74,38 @@ impl Grads {
     }
 }
 
+/// What a backward rule works with: the tape's values, which vars need a
+/// gradient, and the gradients accumulated so far.
+struct Backprop<'a> {
+    tape: &'a Tape,
+    grads: &'a mut [Option<Tensor>],
+}
+
+impl Backprop<'_> {
+    /// The value of a var.
+    fn value(&self, v: Var) -> &Tensor {
+        self.tape.value(v)
+    }
+
+    /// Whether `v` needs a gradient.
+    fn needs(&self, v: Var) -> bool {
+        self.tape.rg(v)
+    }
+
+    /// Add `d` to `v`'s gradient.
+    fn add(&mut self, v: Var, d: Tensor) -> Result<()> {
+        accumulate(self.grads, v, d)
+    }
+
+    /// Add `d` to `v`'s gradient, where one was computed.
+    fn add_opt(&mut self, v: Var, d: Option<Tensor>) -> Result<()> {
+        match d {
+            Some(d) => self.add(v, d),
+            None => Ok(()),
+        }
+    }
+}
+
 impl Tape {
     /// An empty tape.
     pub fn new() -> Tape {
@@ -145,12 +122,18 @@ impl Tape {
         self.nodes.is_empty()
     }
 
-    fn push(&mut self, value: Tensor, op: Op, inputs: &[Var]) -> Var {
-        let requires_grad = inputs
-            .iter()
-            .any(|v| self.nodes[v.0 as usize].requires_grad);
+    /// Record `value`, computed by `op` from `inputs`, with its backward rule.
+    fn record(
+        &mut self,
+        op: &'static str,
+        value: Tensor,
+        inputs: &[Var],
+        rule: impl Fn(&mut Backprop, &Tensor, &Tensor) -> Result<()> + Send + Sync + 'static,
+    ) -> Var {
+        let requires_grad = inputs.iter().any(|&v| self.rg(v));
         self.nodes.push(Node {
             value,
+            rule: Some(Box::new(rule)),
             op,
             requires_grad,
         });
@@ -165,7 +148,8 @@ impl Tape {
     pub fn leaf(&mut self, value: Tensor, requires_grad: bool) -> Var {
         self.nodes.push(Node {
             value,
-            op: Op::Leaf,
+            rule: None,
+            op: "leaf",
             requires_grad,
         });
         Var(self.nodes.len() as u32 - 1)
@@ -202,17 +186,24 @@ impl Tape {
         )?;
         let mut ins = vec![a, b];
         ins.extend(bias);
-        Ok(self.push(
-            y,
-            Op::MatMul {
-                a,
-                b,
-                bias,
+        Ok(self.record("matmul", y, &ins, move |bp, _, g| {
+            let need = [bp.needs(a), bp.needs(b), bias.is_some_and(|v| bp.needs(v))];
+            let [da, db, dbias] = matmul::backward(
+                g,
+                bp.value(a),
+                bp.value(b),
+                bias.is_some(),
                 trans_a,
                 trans_b,
-            },
-            &ins,
-        ))
+                need,
+            )?;
+            bp.add_opt(a, da)?;
+            bp.add_opt(b, db)?;
+            if let Some(bv) = bias {
+                bp.add_opt(bv, dbias)?;
+            }
+            Ok(())
+        }))
     }
 
     /// PyTorch's Linear: x: [.., in], weight: [out, in], bias: [out].
@@ -229,7 +220,12 @@ impl Tape {
     /// When b does not broadcast to a.
     pub fn binary(&mut self, a: Var, b: Var, op: BinaryOp) -> Result<Var> {
         let y = binary::forward(self.value(a), self.value(b), op)?;
-        Ok(self.push(y, Op::Binary { a, b, op }, &[a, b]))
+        Ok(self.record("binary", y, &[a, b], move |bp, _, g| {
+            let need = [bp.needs(a), bp.needs(b)];
+            let [da, db] = binary::backward(g, bp.value(a), bp.value(b), op, need)?;
+            bp.add_opt(a, da)?;
+            bp.add_opt(b, db)
+        }))
     }
 
     /// `a + b` (b broadcast).
@@ -248,13 +244,26 @@ impl Tape {
         self.binary(a, b, BinaryOp::Mul)
     }
 
-    /// An elementwise unary op.
+    /// `a / b` (b broadcast; the caller keeps it away from 0).
+    ///
+    /// # Errors
+    /// When b does not broadcast to a.
+    pub fn div(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(a, b, BinaryOp::Div)
+    }
+
+    /// An elementwise unary op; its backward reads x or the output, as
+    /// [`UnaryOp::saves_output`] says.
     ///
     /// # Errors
     /// Propagates kernel errors.
     pub fn unary(&mut self, x: Var, op: UnaryOp) -> Result<Var> {
         let y = unary::forward(self.value(x), op)?;
-        Ok(self.push(y, Op::Unary { x, op }, &[x]))
+        Ok(self.record("unary", y, &[x], move |bp, y, g| {
+            let saved = if op.saves_output() { y } else { bp.value(x) };
+            let dx = unary::backward(g, saved, op)?;
+            bp.add(x, dx)
+        }))
     }
 
     /// Exact GELU.
@@ -287,29 +296,51 @@ impl Tape {
     /// On shape mismatch.
     pub fn mix2(&mut self, logits: Var, a: Var, b: Var) -> Result<Var> {
         let y = mix2::forward(self.value(logits), self.value(a), self.value(b))?;
-        Ok(self.push(y, Op::Mix2 { logits, a, b }, &[logits, a, b]))
+        Ok(self.record("mix2", y, &[logits, a, b], move |bp, _, g| {
+            let [dl, da, db] = mix2::backward(g, bp.value(logits), bp.value(a), bp.value(b))?;
+            for (v, d) in [(logits, dl), (a, da), (b, db)] {
+                if bp.needs(v) {
+                    bp.add(v, d)?;
+                }
+            }
+            Ok(())
+        }))
     }
 
-    /// LayerNorm over the last axis.
+    /// LayerNorm over the last axis (the forward saves mean and rstd).
     ///
     /// # Errors
     /// On shape mismatch.
     pub fn layernorm(&mut self, x: Var, gamma: Var, beta: Var, eps: f32) -> Result<Var> {
         let (y, saved) =
             layernorm::forward(self.value(x), self.value(gamma), self.value(beta), eps)?;
-        Ok(self.push(
-            y,
-            Op::LayerNorm {
-                x,
-                gamma,
-                beta,
-                saved,
-            },
-            &[x, gamma, beta],
-        ))
+        Ok(
+            self.record("layernorm", y, &[x, gamma, beta], move |bp, _, g| {
+                let need_affine = bp.needs(gamma) || bp.needs(beta);
+                let (dx, affine) = layernorm::backward(
+                    g,
+                    bp.value(x),
+                    bp.value(gamma),
+                    &saved,
+                    bp.needs(x),
+                    need_affine,
+                )?;
+                bp.add_opt(x, dx)?;
+                if let Some((dg, db)) = affine {
+                    if bp.needs(gamma) {
+                        bp.add(gamma, dg)?;
+                    }
+                    if bp.needs(beta) {
+                        bp.add(beta, db)?;
+                    }
+                }
+                Ok(())
+            }),
+        )
     }
 
-    /// Masked attention (see [`attention`]); `mask` is data, not differentiated.
+    /// Masked attention (see [`attention`]); `mask` is data, not
+    /// differentiated. The forward saves the log-sum-exp for the backward.
     ///
     /// # Errors
     /// On shape mismatch.
@@ -320,16 +351,11 @@ impl Tape {
         geom: AttnGeometry,
     ) -> Result<Var> {
         let (o, lse) = attention::forward(self.value(qkv), mask, &geom)?;
-        Ok(self.push(
-            o,
-            Op::Attention {
-                qkv,
-                mask: mask.cloned(),
-                geom,
-                lse,
-            },
-            &[qkv],
-        ))
+        let mask = mask.cloned();
+        Ok(self.record("attention", o, &[qkv], move |bp, o, g| {
+            let d = attention::backward(g, bp.value(qkv), mask.as_ref(), o, &lse, &geom)?;
+            bp.add(qkv, d)
+        }))
     }
 
     /// Permute axes.
@@ -338,14 +364,10 @@ impl Tape {
     /// When perm is not a permutation.
     pub fn permute(&mut self, x: Var, perm: &[usize]) -> Result<Var> {
         let y = copy::permute(self.value(x), perm)?;
-        Ok(self.push(
-            y,
-            Op::Permute {
-                x,
-                perm: perm.to_vec(),
-            },
-            &[x],
-        ))
+        let inverse = copy::inverse_perm(perm);
+        Ok(self.record("permute", y, &[x], move |bp, _, g| {
+            bp.add(x, copy::permute(g, &inverse)?)
+        }))
     }
 
     /// Concatenate along an axis.
@@ -355,14 +377,20 @@ impl Tape {
     pub fn concat(&mut self, xs: &[Var], axis: usize) -> Result<Var> {
         let ts: Vec<&Tensor> = xs.iter().map(|&v| self.value(v)).collect();
         let y = copy::concat(&ts, axis)?;
-        Ok(self.push(
-            y,
-            Op::Concat {
-                xs: xs.to_vec(),
-                axis,
-            },
-            xs,
-        ))
+        let parts: Vec<(Var, usize)> = xs
+            .iter()
+            .map(|&v| (v, self.value(v).shape()[axis]))
+            .collect();
+        Ok(self.record("concat", y, xs, move |bp, _, g| {
+            let mut at = 0;
+            for &(v, len) in &parts {
+                if bp.needs(v) {
+                    bp.add(v, copy::slice(g, axis, at, len)?)?;
+                }
+                at += len;
+            }
+            Ok(())
+        }))
     }
 
     /// `x[.., start..start+len, ..]` along `axis`.
@@ -371,7 +399,10 @@ impl Tape {
     /// When the range runs past the axis.
     pub fn slice(&mut self, x: Var, axis: usize, start: usize, len: usize) -> Result<Var> {
         let y = copy::slice(self.value(x), axis, start, len)?;
-        Ok(self.push(y, Op::Slice { x, axis, start }, &[x]))
+        Ok(self.record("slice", y, &[x], move |bp, _, g| {
+            let dx = copy::unslice(g, bp.value(x).shape(), axis, start)?;
+            bp.add(x, dx)
+        }))
     }
 
     /// Same data, new shape.
@@ -380,7 +411,10 @@ impl Tape {
     /// When the element counts differ.
     pub fn reshape(&mut self, x: Var, shape: &[usize]) -> Result<Var> {
         let y = self.value(x).reshape(shape)?;
-        Ok(self.push(y, Op::Reshape { x }, &[x]))
+        Ok(self.record("reshape", y, &[x], move |bp, _, g| {
+            let dx = g.reshape(bp.value(x).shape())?;
+            bp.add(x, dx)
+        }))
     }
 
     /// Sum of all elements, as [1].
@@ -389,24 +423,23 @@ impl Tape {
     /// Propagates kernel errors.
     pub fn sum(&mut self, x: Var) -> Result<Var> {
         let y = reduce::sum(self.value(x))?;
-        Ok(self.push(y, Op::Sum { x }, &[x]))
+        Ok(self.record("sum", y, &[x], move |bp, _, g| {
+            let dx = broadcast_to(g, bp.value(x).shape())?;
+            bp.add(x, dx)
+        }))
     }
 
-    /// Sum `x` down to `shape` (every dim equal to x's or 1), e.g. row sums [R, C] -> [R, 1].
+    /// Sum `x` down to `shape` (every dim equal to x's or 1), e.g. row sums
+    /// [R, C] -> [R, 1]: the adjoint of broadcasting.
     ///
     /// # Errors
     /// When `shape` does not broadcast to x.
     pub fn sum_to(&mut self, x: Var, shape: &[usize]) -> Result<Var> {
         let y = binary::reduce_broadcast(self.value(x), shape)?;
-        Ok(self.push(y, Op::SumTo { x }, &[x]))
-    }
-
-    /// `a / b` (b broadcast; the caller keeps it away from 0).
-    ///
-    /// # Errors
-    /// When b does not broadcast to a.
-    pub fn div(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryOp::Div)
+        Ok(self.record("sum_to", y, &[x], move |bp, _, g| {
+            let dx = broadcast_to(g, bp.value(x).shape())?;
+            bp.add(x, dx)
+        }))
     }
 
     /// MPJPE with optional frame weights [B*T] (host data).
@@ -415,15 +448,10 @@ impl Tape {
     /// On shape mismatch.
     pub fn mpjpe(&mut self, pred: Var, target: Var, weights: Option<&[f32]>) -> Result<Var> {
         let (y, saved) = loss::mpjpe(self.value(pred), self.value(target), weights)?;
-        Ok(self.push(
-            y,
-            Op::Mpjpe {
-                pred,
-                target,
-                saved,
-            },
-            &[pred, target],
-        ))
+        Ok(self.record("mpjpe", y, &[pred, target], move |bp, _, g| {
+            let d = loss::mpjpe_backward(g, bp.value(pred), bp.value(target), &saved)?;
+            loss_grads(bp, pred, target, d)
+        }))
     }
 
     /// MPJVE with optional frame weights [B*T] (host data).
@@ -432,15 +460,10 @@ impl Tape {
     /// On shape mismatch.
     pub fn mpjve(&mut self, pred: Var, target: Var, weights: Option<&[f32]>) -> Result<Var> {
         let (y, saved) = loss::mpjve(self.value(pred), self.value(target), weights)?;
-        Ok(self.push(
-            y,
-            Op::Mpjve {
-                pred,
-                target,
-                saved,
-            },
-            &[pred, target],
-        ))
+        Ok(self.record("mpjve", y, &[pred, target], move |bp, _, g| {
+            let d = loss::mpjve_backward(g, bp.value(pred), bp.value(target), &saved)?;
+            loss_grads(bp, pred, target, d)
+        }))
     }
 
     /// Backward from a scalar ([1]) loss with seed 1.
@@ -481,158 +504,36 @@ impl Tape {
         }
         for i in (0..self.nodes.len()).rev() {
             let node = &self.nodes[i];
-            if !node.requires_grad || matches!(node.op, Op::Leaf) {
+            let Some(rule) = node.rule.as_ref().filter(|_| node.requires_grad) else {
                 continue;
-            }
+            };
             let Some(g) = grads[i].take() else { continue };
-            self.backward_node(node, &g, &mut grads)?;
+            let mut bp = Backprop {
+                tape: self,
+                grads: &mut grads,
+            };
+            rule(&mut bp, &node.value, &g)?;
         }
         Ok(Grads { grads })
     }
+}
 
-    /// The backward rules: one arm per op.
-    fn backward_node(&self, node: &Node, g: &Tensor, grads: &mut [Option<Tensor>]) -> Result<()> {
-        let val = |v: Var| self.value(v);
-        match &node.op {
-            Op::Leaf => {}
-            Op::MatMul {
-                a,
-                b,
-                bias,
-                trans_a,
-                trans_b,
-            } => {
-                let need = [self.rg(*a), self.rg(*b), bias.is_some_and(|v| self.rg(v))];
-                let [da, db, dbias] = matmul::backward(
-                    g,
-                    val(*a),
-                    val(*b),
-                    bias.is_some(),
-                    *trans_a,
-                    *trans_b,
-                    need,
-                )?;
-                acc_opt(grads, *a, da)?;
-                acc_opt(grads, *b, db)?;
-                if let Some(bv) = bias {
-                    acc_opt(grads, *bv, dbias)?;
-                }
-            }
-            Op::Binary { a, b, op } => {
-                let [da, db] =
-                    binary::backward(g, val(*a), val(*b), *op, [self.rg(*a), self.rg(*b)])?;
-                acc_opt(grads, *a, da)?;
-                acc_opt(grads, *b, db)?;
-            }
-            Op::Unary { x, op } => {
-                let saved = if op.saves_output() {
-                    &node.value
-                } else {
-                    val(*x)
-                };
-                accumulate(grads, *x, unary::backward(g, saved, *op)?)?;
-            }
-            Op::Mix2 { logits, a, b } => {
-                let [dl, da, db] = mix2::backward(g, val(*logits), val(*a), val(*b))?;
-                for (v, d) in [(*logits, dl), (*a, da), (*b, db)] {
-                    if self.rg(v) {
-                        accumulate(grads, v, d)?;
-                    }
-                }
-            }
-            Op::LayerNorm {
-                x,
-                gamma,
-                beta,
-                saved,
-            } => {
-                let need_affine = self.rg(*gamma) || self.rg(*beta);
-                let (dx, affine) =
-                    layernorm::backward(g, val(*x), val(*gamma), saved, self.rg(*x), need_affine)?;
-                acc_opt(grads, *x, dx)?;
-                if let Some((dg, db)) = affine {
-                    if self.rg(*gamma) {
-                        accumulate(grads, *gamma, dg)?;
-                    }
-                    if self.rg(*beta) {
-                        accumulate(grads, *beta, db)?;
-                    }
-                }
-            }
-            Op::Attention {
-                qkv,
-                mask,
-                geom,
-                lse,
-            } => {
-                let d = attention::backward(g, val(*qkv), mask.as_ref(), &node.value, lse, geom)?;
-                accumulate(grads, *qkv, d)?;
-            }
-            Op::Permute { x, perm } => {
-                accumulate(grads, *x, copy::permute(g, &copy::inverse_perm(perm))?)?;
-            }
-            Op::Concat { xs, axis } => {
-                let mut at = 0;
-                for v in xs {
-                    let len = val(*v).shape()[*axis];
-                    if self.rg(*v) {
-                        accumulate(grads, *v, copy::slice(g, *axis, at, len)?)?;
-                    }
-                    at += len;
-                }
-            }
-            Op::Slice { x, axis, start } => {
-                accumulate(grads, *x, copy::unslice(g, val(*x).shape(), *axis, *start)?)?;
-            }
-            Op::Reshape { x } => {
-                accumulate(grads, *x, g.reshape(val(*x).shape())?)?;
-            }
-            Op::SumTo { x } => {
-                let zeros = Tensor::zeros(&g.device(), val(*x).shape());
-                accumulate(grads, *x, binary::forward(&zeros, g, BinaryOp::Add)?)?;
-            }
-            Op::Sum { x } => {
-                let zeros = Tensor::zeros(&g.device(), val(*x).shape());
-                accumulate(grads, *x, binary::forward(&zeros, g, BinaryOp::Add)?)?;
-            }
-            Op::Mpjpe {
-                pred,
-                target,
-                saved,
-            } => {
-                if self.rg(*pred) {
-                    accumulate(
-                        grads,
-                        *pred,
-                        loss::mpjpe_backward(g, val(*pred), val(*target), saved)?,
-                    )?;
-                }
-                if self.rg(*target) {
-                    // d/dtarget = -d/dpred.
-                    let d = loss::mpjpe_backward(g, val(*pred), val(*target), saved)?;
-                    accumulate(grads, *target, unary::forward(&d, UnaryOp::Scale(-1.0))?)?;
-                }
-            }
-            Op::Mpjve {
-                pred,
-                target,
-                saved,
-            } => {
-                if self.rg(*pred) {
-                    accumulate(
-                        grads,
-                        *pred,
-                        loss::mpjve_backward(g, val(*pred), val(*target), saved)?,
-                    )?;
-                }
-                if self.rg(*target) {
-                    let d = loss::mpjve_backward(g, val(*pred), val(*target), saved)?;
-                    accumulate(grads, *target, unary::forward(&d, UnaryOp::Scale(-1.0))?)?;
-                }
-            }
-        }
-        Ok(())
+/// `g` broadcast to `shape` (the backward of a sum).
+fn broadcast_to(g: &Tensor, shape: &[usize]) -> Result<Tensor> {
+    let zeros = Tensor::zeros(&g.device(), shape);
+    binary::forward(&zeros, g, BinaryOp::Add)
+}
+
+/// A loss's gradients: `d` for the prediction and its negation for the
+/// target (the losses depend on pred - target), each where needed.
+fn loss_grads(bp: &mut Backprop, pred: Var, target: Var, d: Tensor) -> Result<()> {
+    if bp.needs(target) {
+        bp.add(target, unary::forward(&d, UnaryOp::Scale(-1.0))?)?;
     }
+    if bp.needs(pred) {
+        bp.add(pred, d)?;
+    }
+    Ok(())
 }
 
 fn accumulate(grads: &mut [Option<Tensor>], v: Var, d: Tensor) -> Result<()> {
@@ -642,11 +543,4 @@ fn accumulate(grads: &mut [Option<Tensor>], v: Var, d: Tensor) -> Result<()> {
         Some(prev) => binary::forward(&prev, &d, BinaryOp::Add)?,
     });
     Ok(())
-}
-
-fn acc_opt(grads: &mut [Option<Tensor>], v: Var, d: Option<Tensor>) -> Result<()> {
-    match d {
-        Some(d) => accumulate(grads, v, d),
-        None => Ok(()),
-    }
 }
