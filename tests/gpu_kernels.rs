@@ -51,8 +51,10 @@ fn run_kernel(dev: &Device, kernel: &str) {
 
 // One GPU test and one CPU-backend test per line of the kernel registry.
 macro_rules! kernel_tests {
-    ($($name:ident [$($pass:ident)*]: $cases:path { $($variant:ident = $file:literal),+ $(,)? })*) => {
-        mod gpu { $(
+    ($($module:ident {
+        $($name:ident [$($pass:ident)*]: $cases:ident { $($variant:ident = $file:literal),+ $(,)? })+
+    })*) => {
+        mod gpu { $($(
             #[test]
             fn $name() {
                 let _serial = super::common::serial();
@@ -60,11 +62,11 @@ macro_rules! kernel_tests {
                     super::run_kernel(&dev, stringify!($name));
                 }
             }
-        )* }
-        mod cpu_backend { $(
+        )+)* }
+        mod cpu_backend { $($(
             #[test]
             fn $name() { super::run_kernel(&sta_tfm::Device::Cpu, stringify!($name)); }
-        )* }
+        )+)* }
     };
 }
 

@@ -3,73 +3,85 @@
 //! against, forward and backward), its backward, and its selftest cases.
 //! Public functions dispatch on the inputs' device.
 //!
-//! The kernel registry below is the one list of kernels: it makes the
-//! [`Kernel`] enum the launchers dispatch, the shader table, the cases
-//! `sta-tfm selftest` runs (under the registry's names) and, through
-//! [`for_each_kernel`], one GPU and one CPU-backend test per kernel in
-//! `tests/gpu_kernels.rs`.
+//! The kernel registry below is the one list of kernels: it declares each
+//! kernel file's module and makes the [`Kernel`] enum the launchers
+//! dispatch, the shader table, the cases `sta-tfm selftest` runs (under the
+//! registry's names) and, through [`for_each_kernel`], one GPU and one
+//! CPU-backend test per kernel in `tests/gpu_kernels.rs`.
 
-pub mod adamw;
-pub mod attention;
-pub mod binary;
 pub mod check;
-pub mod copy;
 pub mod fast;
-pub mod layernorm;
-pub mod loss;
-pub mod matmul;
-pub mod mix2;
-pub mod reduce;
-pub mod unary;
 
 use crate::gpu::shaders::{wgsl, Shader};
 use check::{Checker, Pass};
 
-/// The kernel registry: one line per kernel. A line is the kernel's name (the
-/// stem its shader files share), the passes its cases check, the function in
-/// `ops/<op>.rs` that runs its cases, and its shaders (`Kernel` variant = file
-/// in `shaders/`). `for_each_kernel!(m)` hands the list to the macro `m`.
+/// The kernel registry: one line per kernel, grouped by the file in `src/ops/`
+/// that holds them (a group declares that module). A line is the kernel's
+/// name (the stem its shader files share), the passes its cases check, the
+/// function in its file that runs its cases, and its shaders (`Kernel`
+/// variant = file in `shaders/`). `for_each_kernel!(m)` hands the list to the
+/// macro `m`.
 #[macro_export]
 macro_rules! for_each_kernel {
     ($then:ident) => {
         $then! {
-            matmul [Forward Backward]: matmul::selftest { Matmul = "matmul.wgsl" }
-            binary [Forward Backward]: binary::selftest { Binary = "binary.wgsl" }
-            unary [Forward Backward]: unary::selftest {
-                UnaryForward = "unary_forward.wgsl",
-                UnaryBackward = "unary_backward.wgsl",
+            matmul {
+                matmul [Forward Backward]: selftest { Matmul = "matmul.wgsl" }
+                // Mixed precision's matmul: its backward is itself with transposes.
+                matmul_f16 [Forward]: selftest_f16 { MatmulF16 = "matmul_f16.wgsl" }
             }
-            mix2 [Forward Backward]: mix2::selftest {
-                Mix2Forward = "mix2_forward.wgsl",
-                Mix2Backward = "mix2_backward.wgsl",
+            binary {
+                binary [Forward Backward]: selftest { Binary = "binary.wgsl" }
+                reduce_broadcast [Forward]: selftest_reduce_broadcast {
+                    ReduceBroadcast = "reduce_broadcast.wgsl",
+                }
             }
-            layernorm [Forward Backward]: layernorm::selftest {
-                LayernormForward = "layernorm_forward.wgsl",
-                LayernormBackward = "layernorm_backward.wgsl",
-                LayernormBackwardAffine = "layernorm_backward_affine.wgsl",
+            unary {
+                unary [Forward Backward]: selftest {
+                    UnaryForward = "unary_forward.wgsl",
+                    UnaryBackward = "unary_backward.wgsl",
+                }
             }
-            attention [Forward Backward]: attention::selftest {
-                AttentionForward = "attention_forward.wgsl",
-                AttentionBackwardDot = "attention_backward_dot.wgsl",
-                AttentionBackwardQ = "attention_backward_q.wgsl",
-                AttentionBackwardKv = "attention_backward_kv.wgsl",
+            mix2 {
+                mix2 [Forward Backward]: selftest {
+                    Mix2Forward = "mix2_forward.wgsl",
+                    Mix2Backward = "mix2_backward.wgsl",
+                }
             }
-            reduce_chunks [Forward]: reduce::selftest { ReduceChunks = "reduce_chunks.wgsl" }
-            reduce_broadcast [Forward]: binary::selftest_reduce_broadcast {
-                ReduceBroadcast = "reduce_broadcast.wgsl",
+            layernorm {
+                layernorm [Forward Backward]: selftest {
+                    LayernormForward = "layernorm_forward.wgsl",
+                    LayernormBackward = "layernorm_backward.wgsl",
+                    LayernormBackwardAffine = "layernorm_backward_affine.wgsl",
+                }
             }
-            strided_copy [Forward Backward]: copy::selftest { StridedCopy = "strided_copy.wgsl" }
-            mpjpe [Forward Backward]: loss::selftest_mpjpe {
-                MpjpeForward = "mpjpe_forward.wgsl",
-                MpjpeBackward = "mpjpe_backward.wgsl",
+            attention {
+                attention [Forward Backward]: selftest {
+                    AttentionForward = "attention_forward.wgsl",
+                    AttentionBackwardDot = "attention_backward_dot.wgsl",
+                    AttentionBackwardQ = "attention_backward_q.wgsl",
+                    AttentionBackwardKv = "attention_backward_kv.wgsl",
+                }
             }
-            mpjve [Forward Backward]: loss::selftest_mpjve {
-                MpjveForward = "mpjve_forward.wgsl",
-                MpjveBackward = "mpjve_backward.wgsl",
+            reduce {
+                reduce_chunks [Forward]: selftest { ReduceChunks = "reduce_chunks.wgsl" }
             }
-            adamw [Forward]: adamw::selftest { Adamw = "adamw.wgsl" }
-            // Mixed precision's matmul: its backward is itself with transposes.
-            matmul_f16 [Forward]: matmul::selftest_f16 { MatmulF16 = "matmul_f16.wgsl" }
+            copy {
+                strided_copy [Forward Backward]: selftest { StridedCopy = "strided_copy.wgsl" }
+            }
+            loss {
+                mpjpe [Forward Backward]: selftest_mpjpe {
+                    MpjpeForward = "mpjpe_forward.wgsl",
+                    MpjpeBackward = "mpjpe_backward.wgsl",
+                }
+                mpjve [Forward Backward]: selftest_mpjve {
+                    MpjveForward = "mpjve_forward.wgsl",
+                    MpjveBackward = "mpjve_backward.wgsl",
+                }
+            }
+            adamw {
+                adamw [Forward]: selftest { Adamw = "adamw.wgsl" }
+            }
         }
     };
 }
@@ -88,37 +100,41 @@ pub struct KernelEntry {
 }
 
 macro_rules! define_kernels {
-    ($($name:ident [$($pass:ident)*]: $cases:path {
-        $($variant:ident = $file:literal),+ $(,)?
+    ($($module:ident {
+        $($name:ident [$($pass:ident)*]: $cases:ident {
+            $($variant:ident = $file:literal),+ $(,)?
+        })+
     })*) => {
+        $(pub mod $module;)*
+
         /// One compute shader (one `.wgsl` file under `shaders/`, entry point `main`).
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
         pub enum Kernel {
-            $($($variant,)+)*
+            $($($($variant,)+)+)*
         }
 
         impl Kernel {
             /// Every shader, in registry order.
-            pub const ALL: &'static [Kernel] = &[$($(Kernel::$variant,)+)*];
+            pub const ALL: &'static [Kernel] = &[$($($(Kernel::$variant,)+)+)*];
 
             /// Its WGSL source.
             pub fn shader(self) -> &'static Shader {
                 match self {
-                    $($(Kernel::$variant => {
+                    $($($(Kernel::$variant => {
                         const S: Shader = wgsl!($file);
                         &S
-                    })+)*
+                    })+)+)*
                 }
             }
         }
 
         /// The registered kernels, in the order `sta-tfm selftest` runs them.
-        pub const KERNELS: &[KernelEntry] = &[$(KernelEntry {
+        pub const KERNELS: &[KernelEntry] = &[$($(KernelEntry {
             name: stringify!($name),
             passes: &[$(Pass::$pass),*],
-            cases: $cases,
+            cases: $module::$cases,
             shaders: &[$(Kernel::$variant),+],
-        }),*];
+        },)+)*];
     };
 }
 
