@@ -1,4 +1,8 @@
 //! Motion readers and skeleton mappings on hand-written and real files.
+//!
+//! One file though past 600 lines: every file under tests/ is its own test
+//! binary, linked against the whole library, so each file more adds a link
+//! to every build of the suite; the tests of one area share one file.
 
 use sta_tfm::data::motion::{self, LoadOptions, Units};
 use sta_tfm::data::skeleton::{h36m, Format2d, BONES, J};

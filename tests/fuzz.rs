@@ -7,6 +7,10 @@
 //! heap past 1 GiB (the process then aborts and the test fails), and each row
 //! must stay within 256 MiB above where it started.
 //!
+//! One file though past 600 lines: every file under tests/ is its own test
+//! binary, linked against the whole library, so each file more adds a link
+//! to every build of the suite; the tests of one area share one file.
+//!
 //! Adding a parser is one row in `fuzz_rows!` below (named as its `cargo
 //! fuzz` target with a `fuzz_` prefix; `STA_TFM_FUZZ_SEEDS=DIR` writes the
 //! seeds to DIR/<target>/ as a starting corpus). `STA_TFM_FUZZ_CASES`

@@ -1,4 +1,8 @@
 //! Inference on real OpenPose files and on bad input; outputs; the streaming API.
+//!
+//! One file though past 600 lines: every file under tests/ is its own test
+//! binary, linked against the whole library, so each file more adds a link
+//! to every build of the suite; the tests of one area share one file.
 
 use sta_tfm::data::skeleton::J;
 use sta_tfm::infer::lift::{Frame2d, Model, Streaming};

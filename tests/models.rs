@@ -2,6 +2,10 @@
 //! gradients against finite differences, masked views never leak, a tiny model
 //! overfits one batch on each backend, weights files round-trip, and loading
 //! errors name what is wrong.
+//!
+//! One file though past 600 lines: every file under tests/ is its own test
+//! binary, linked against the whole library, so each file more adds a link
+//! to every build of the suite; the tests of one area share one file.
 
 mod common;
 
