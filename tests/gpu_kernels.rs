@@ -51,8 +51,10 @@ fn run_kernel(dev: &Device, kernel: &str) {
 
 // One GPU test and one CPU-backend test per line of the kernel registry.
 macro_rules! kernel_tests {
-    ($($name:ident [$($pass:ident)*]: $cases:path { $($variant:ident = $file:literal),+ $(,)? })*) => {
-        mod gpu { $(
+    ($($module:ident {
+        $($name:ident [$($pass:ident)*]: $cases:ident { $($variant:ident = $file:literal),+ $(,)? })+
+    })*) => {
+        mod gpu { $($(
             #[test]
             fn $name() {
                 let _serial = super::common::serial();
@@ -60,11 +62,11 @@ macro_rules! kernel_tests {
                     super::run_kernel(&dev, stringify!($name));
                 }
             }
-        )* }
-        mod cpu_backend { $(
+        )+)* }
+        mod cpu_backend { $($(
             #[test]
             fn $name() { super::run_kernel(&sta_tfm::Device::Cpu, stringify!($name)); }
-        )* }
+        )+)* }
     };
 }
 
@@ -129,4 +131,92 @@ fn the_device_picks_kernels_by_adapter_type_and_the_tiled_set_dispatches_its_sha
     let want: Vec<f64> = portable.iter().map(|&v| v as f64).collect();
     let got: Vec<f64> = tiled.iter().map(|&v| v as f64).collect();
     common::assert_close("tiled vs portable matmul", &got, &want, 1e-5, 1e-4);
+
+    // Attention along a 40-position axis (long enough for the tiled kernels),
+    // forward and backward, under both sets.
+    use sta_tfm::ops::attention::{self, Geometry};
+    let g = Geometry::fused(2, 40, 3, 2, 16).unwrap();
+    let qkv = common::rand_vec(3, g.rows() * 48, -1.5, 1.5);
+    let d_o = common::rand_vec(4, g.rows() * 16, -1.0, 1.0);
+    let run = |set| {
+        with_kernel_set(set, || {
+            let q = sta_tfm::Tensor::from_vec(&dev, &[g.rows(), 48], common::f32s(&qkv)).unwrap();
+            let (o, lse) = attention::forward(&q, None, &g).unwrap();
+            let go = sta_tfm::Tensor::from_vec(&dev, &[g.rows(), 16], common::f32s(&d_o)).unwrap();
+            let dq = attention::backward(&go, &q, None, &o, &lse, &g).unwrap();
+            let f = |t: &sta_tfm::Tensor| -> Vec<f64> {
+                t.to_vec().unwrap().iter().map(|&v| v as f64).collect()
+            };
+            (f(&o), f(&dq))
+        })
+    };
+    let (o_t, dq_t) = run(KernelSet::Tiled);
+    for f in [
+        "attention_forward_tiled.wgsl",
+        "attention_backward_q_tiled.wgsl",
+        "attention_backward_kv_tiled.wgsl",
+    ] {
+        assert!(
+            gpu.compiled_shaders().contains(&f),
+            "{f} was not dispatched"
+        );
+    }
+    let (o_p, dq_p) = run(KernelSet::Portable);
+    // Same sums in the same order; TOL_ATTENTION's margins.
+    common::assert_close("tiled vs portable attention", &o_t, &o_p, 1e-5, 1e-4);
+    common::assert_close("tiled vs portable attention dqkv", &dq_t, &dq_p, 1e-5, 1e-4);
+
+    // Layernorm forward and backward (dx, dgamma, dbeta) under both sets.
+    use sta_tfm::ops::layernorm;
+    let (rows, ch) = (37, 100);
+    let x = common::rand_vec(5, rows * ch, -3.0, 3.0);
+    let dy = common::rand_vec(6, rows * ch, -1.0, 1.0);
+    let run = |set| {
+        with_kernel_set(set, || {
+            let t = |v: &[f64], shape: &[usize]| {
+                sta_tfm::Tensor::from_vec(&dev, shape, common::f32s(v)).unwrap()
+            };
+            let (xt, gm, bt) = (
+                t(&x, &[rows, ch]),
+                t(&[1.25; 100], &[ch]),
+                t(&[0.5; 100], &[ch]),
+            );
+            let (y, saved) = layernorm::forward(&xt, &gm, &bt, 1e-5).unwrap();
+            let (dx, affine) =
+                layernorm::backward(&t(&dy, &[rows, ch]), &xt, &gm, &saved, true, true).unwrap();
+            let (dg, db) = affine.unwrap();
+            [y, dx.unwrap(), dg, db].map(|t| {
+                t.to_vec()
+                    .unwrap()
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect::<Vec<f64>>()
+            })
+        })
+    };
+    let tiled = run(KernelSet::Tiled);
+    for f in [
+        "layernorm_forward_tiled.wgsl",
+        "layernorm_backward_tiled.wgsl",
+        "layernorm_backward_affine_tiled.wgsl",
+    ] {
+        assert!(
+            gpu.compiled_shaders().contains(&f),
+            "{f} was not dispatched"
+        );
+    }
+    let portable = run(KernelSet::Portable);
+    // Sums of up to 100 (rows: 37) terms in another order: TOL_LAYERNORM.
+    for (what, (t, p)) in ["y", "dx", "dgamma", "dbeta"]
+        .iter()
+        .zip(tiled.iter().zip(&portable))
+    {
+        common::assert_close(
+            &format!("tiled vs portable layernorm {what}"),
+            t,
+            p,
+            1e-5,
+            1e-4,
+        );
+    }
 }
