@@ -8,7 +8,7 @@ use crate::data::rig::{self, RigConfig, RigPreset};
 use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::model::registry;
-use crate::train::run::{train, Precision, TrainConfig};
+use crate::train::run::{train, Precision, TrainConfig, ViewOrder};
 use clap::Args;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -255,6 +255,12 @@ pub struct TrainArgs {
     /// The arithmetic of training.
     #[arg(long, value_enum, default_value_t = Precision::F32)]
     pub precision: Precision,
+    /// The order each training window's views are given to the model in: shuffle (any
+    /// permutation, so the model does not depend on the order cameras are listed in), ring
+    /// (around the rig from a random start and direction) or given (the dataset's order, the
+    /// paper's). Recorded in the checkpoint's config.
+    #[arg(long, value_enum, default_value_t = ViewOrder::Shuffle)]
+    pub view_order: ViewOrder,
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
@@ -286,6 +292,7 @@ impl TrainArgs {
             precision: self.precision,
             loss_scale: self.loss_scale,
             init: self.init,
+            view_order: self.view_order,
             ..Default::default()
         };
         eprintln!(

@@ -40,7 +40,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 pub mod cameras;
+pub mod order;
 pub use cameras::{Subject, WideCameras};
+pub use order::ViewOrder;
 
 /// Rig and augmentation parameters (defaults: the paper's rig, ours where the
 /// paper gives no number). Fields a manifest lacks take these defaults.

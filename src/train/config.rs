@@ -2,6 +2,7 @@
 //! paper's recipe) and its [`Precision`]. Written into every checkpoint, so a
 //! resumed run continues with the same settings.
 
+pub use crate::data::rig::ViewOrder;
 use std::path::PathBuf;
 
 /// What to train and how (defaults: the paper's recipe).
@@ -45,6 +46,11 @@ pub struct TrainConfig {
     /// backbone of a trained STA-TFM.
     #[serde(default)]
     pub init: Option<PathBuf>,
+    /// The order each training window's views are handed to the model in
+    /// (`data::rig::order`): shuffled for new runs, so the model cannot depend
+    /// on an order the user cannot know; checkpoints without it were `given`.
+    #[serde(default)]
+    pub view_order: ViewOrder,
 }
 
 /// Arithmetic of the training run.
@@ -98,6 +104,7 @@ impl Default for TrainConfig {
             precision: Precision::F32,
             loss_scale: default_loss_scale(),
             init: None,
+            view_order: ViewOrder::Shuffle,
         }
     }
 }

@@ -7,6 +7,7 @@
 
 use crate::autograd::{Tape, Var};
 use crate::data::dataset::{Dataset, Split};
+use crate::data::rig::order::permute_blocks;
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
 use crate::model::{Batch, LoadedModel, TrainSetup};
@@ -27,7 +28,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 // The CLI's and the tests' paths to the run's settings.
-pub use crate::train::config::{Precision, TrainConfig};
+pub use crate::train::config::{Precision, TrainConfig, ViewOrder};
 
 /// Where the run's files are.
 #[derive(Clone, Debug)]
@@ -296,16 +297,46 @@ pub fn train(
             "steps",
         );
         let (mut loss_sum, mut seen) = (0.0f64, 0usize);
+        let mut view_rng = ChaCha8Rng::seed_from_u64(
+            (cfg.seed ^ 0x5649_4557)
+                .wrapping_mul(1_000_003)
+                .wrapping_add(epoch as u64),
+        );
         for (k, idx) in order.chunks(cfg.batch).enumerate() {
-            let ws: Vec<&Window> = idx.iter().map(|&i| &train_ws[i]).collect();
+            // Each window's views in the run's view order, its cached backbone output with them.
+            let perms: Vec<Vec<usize>> = idx
+                .iter()
+                .map(|_| cfg.view_order.draw(views, &mut view_rng))
+                .collect();
+            let reordered: Vec<Window> = match cfg.view_order {
+                ViewOrder::Given => vec![],
+                _ => idx
+                    .iter()
+                    .zip(&perms)
+                    .map(|(&i, p)| train_ws[i].with_view_order(p))
+                    .collect(),
+            };
+            let ws: Vec<&Window> = match cfg.view_order {
+                ViewOrder::Given => idx.iter().map(|&i| &train_ws[i]).collect(),
+                _ => reordered.iter().collect(),
+            };
             let b = model.model.batch(&ws, views, frames);
             if b.rows() == 0 {
                 continue;
             }
             opt.cfg.lr = sched.at(opt.step);
-            let rep: Option<Vec<&Vec<f32>>> = train_cache
-                .as_ref()
-                .map(|c| idx.iter().map(|&i| &c[i]).collect());
+            let reordered_rep: Vec<Vec<f32>> = match (&train_cache, cfg.view_order) {
+                (Some(c), ViewOrder::Ring | ViewOrder::Shuffle) => idx
+                    .iter()
+                    .zip(&perms)
+                    .map(|(&i, p)| permute_blocks(&c[i], p))
+                    .collect(),
+                _ => vec![],
+            };
+            let rep: Option<Vec<&Vec<f32>>> = train_cache.as_ref().map(|c| match cfg.view_order {
+                ViewOrder::Given => idx.iter().map(|&i| &c[i]).collect(),
+                _ => reordered_rep.iter().collect(),
+            });
             let (tape, loss, _, vars) =
                 forward_loss(&model, &b, rep.as_deref(), cfg.lambda, device)?;
             let scaling = mixed.then_some(&mut scaler);
