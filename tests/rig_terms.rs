@@ -309,3 +309,404 @@ fn the_paper_preset_is_the_default_rig_and_the_wide_one_validates() {
     let back: RigConfig = serde_json::from_value(old).unwrap();
     assert_eq!(back, RigConfig::default());
 }
+
+// ---- The detector terms (data::rig::detector), each measured on generated data. ----
+
+use sta_tfm::data::rig::detector::{swap_sides, POSE2SIM_JOINT_SCALE};
+use sta_tfm::data::rig::{DetectorErrors, RiggedClip};
+
+/// The paper's rig with only the given detector terms, no dropped keypoints, `clips` clips of the walk.
+fn rigged(noise: f64, det: DetectorErrors, clips: u64) -> (RigConfig, Vec<RiggedClip>) {
+    let cfg = RigConfig {
+        noise,
+        kp_drop: (0, 0),
+        detector: det,
+        ..RigConfig::paper()
+    };
+    let m = walk();
+    let rcs = (0..clips)
+        .map(|s| rig::rig_clip(&cfg, &m, &mut ChaCha8Rng::seed_from_u64(100 + s)).unwrap())
+        .collect();
+    (cfg, rcs)
+}
+
+/// Body height in pixels of a clean view-frame, as the rig measures it.
+fn body_px(clean: &[[f32; 3]; J]) -> f64 {
+    (clean.iter().map(|p| p[1]).fold(f32::MIN, f32::max)
+        - clean.iter().map(|p| p[1]).fold(f32::MAX, f32::min)) as f64
+}
+
+/// Every keypoint's error in units of eps_v h_t (the paper's sigma): per clip, view, frame, joint.
+fn unit_errors(rc: &RiggedClip) -> Vec<Vec<Vec<[f64; 2]>>> {
+    (0..rc.px.len())
+        .map(|v| {
+            rc.px[v]
+                .iter()
+                .zip(&rc.px_clean[v])
+                .map(|(n, c)| {
+                    let s = rc.eps_view[v] * body_px(c);
+                    (0..J)
+                        .map(|j| {
+                            [
+                                (n[j][0] - c[j][0]) as f64 / s,
+                                (n[j][1] - c[j][1]) as f64 / s,
+                            ]
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn per_joint_noise_scales_are_what_is_configured() {
+    let det = DetectorErrors {
+        joint_scale: Some(POSE2SIM_JOINT_SCALE),
+        ..Default::default()
+    };
+    let (_, rcs) = rigged(0.02, det, 10);
+    let (mut ss, mut n) = ([0.0f64; J], 0usize);
+    for rc in &rcs {
+        for view in unit_errors(rc) {
+            for frame in view {
+                for j in 0..J {
+                    ss[j] += frame[j][0].powi(2) + frame[j][1].powi(2);
+                }
+                n += 2;
+            }
+        }
+    }
+    for j in 0..J {
+        let measured = (ss[j] / n as f64).sqrt();
+        // ~7,000 draws per joint: the sd's standard error is 1/sqrt(2n) ~ 0.85%; allow 4%.
+        assert!(
+            (measured / POSE2SIM_JOINT_SCALE[j] - 1.0).abs() < 0.04,
+            "joint {j}: measured {measured:.3}, configured {}",
+            POSE2SIM_JOINT_SCALE[j]
+        );
+    }
+}
+
+#[test]
+fn jitter_has_the_configured_lag_one_autocorrelation_and_unchanged_spread() {
+    let rho = 0.6;
+    let det = DetectorErrors {
+        jitter_corr: rho,
+        ..Default::default()
+    };
+    let (_, rcs) = rigged(0.02, det, 10);
+    let (mut lag, mut sq, mut n) = (0.0f64, 0.0f64, 0usize);
+    for rc in &rcs {
+        for view in unit_errors(rc) {
+            for t in 1..view.len() {
+                for j in 0..J {
+                    for k in 0..2 {
+                        lag += view[t][j][k] * view[t - 1][j][k];
+                        sq += view[t][j][k].powi(2);
+                        n += 1;
+                    }
+                }
+            }
+        }
+    }
+    let (measured, sd) = (lag / sq, (sq / n as f64).sqrt());
+    // ~120,000 pairs, but correlated over ~(1 + rho) / (1 - rho) = 4 frames: the estimate's
+    // standard error is ~0.005; allow 0.03. The spread stays 1 (stationary AR(1)): 3%.
+    assert!(
+        (measured - rho).abs() < 0.03,
+        "lag-1 autocorrelation {measured:.3}, configured {rho}"
+    );
+    assert!(
+        (sd - 1.0).abs() < 0.03,
+        "noise sd {sd:.3} of the configured"
+    );
+}
+
+#[test]
+fn outliers_come_at_the_configured_rate_and_size() {
+    let det = DetectorErrors {
+        outlier_rate: 0.05,
+        outlier_scale: 0.3,
+        ..Default::default()
+    };
+    let (_, rcs) = rigged(0.01, det, 10);
+    let (mut out, mut all, mut sq) = (0usize, 0usize, 0.0f64);
+    for rc in &rcs {
+        for (v, view) in rc.px.iter().enumerate() {
+            for (noisy, clean) in view.iter().zip(&rc.px_clean[v]) {
+                let h = body_px(clean);
+                for j in 0..J {
+                    let e = [
+                        (noisy[j][0] - clean[j][0]) as f64 / h,
+                        (noisy[j][1] - clean[j][1]) as f64 / h,
+                    ];
+                    all += 1;
+                    // Beyond 6 sigma of the base noise (eps_v <= 1.5%): a Gaussian never gets there;
+                    // an outlier (0.3 per coordinate) almost always does (P = exp(-0.09^2 / 0.18) ~ 0.96).
+                    if (e[0] * e[0] + e[1] * e[1]).sqrt() > 6.0 * rc.eps_view[v] {
+                        out += 1;
+                        sq += (e[0] * e[0] + e[1] * e[1]) / 2.0;
+                    }
+                }
+            }
+        }
+    }
+    let rate = out as f64 / all as f64;
+    let size = (sq / out as f64).sqrt();
+    // 60,000 keypoints: the rate's sd ~0.0009; 0.05 x ~0.96 seen: allow 0.047 +- 0.006.
+    assert!(
+        (rate - 0.047).abs() < 0.006,
+        "outlier rate {rate:.4}, configured 0.05"
+    );
+    // ~2,800 outliers: the rms's error ~1.3%, slightly raised by missing the smallest: 6%.
+    assert!(
+        (size / 0.3 - 1.0).abs() < 0.06,
+        "outlier size {size:.3}, configured 0.3"
+    );
+}
+
+#[test]
+fn confidence_falls_with_the_error_by_the_configured_weight() {
+    let w = 0.6;
+    let det = DetectorErrors {
+        confidence_error: w,
+        outlier_rate: 0.05,
+        outlier_scale: 0.1,
+        ..Default::default()
+    };
+    let (cfg, rcs) = rigged(0.02, det, 10);
+    let (lo, hi) = cfg.confidence;
+    let (mut gs, mut cs) = (Vec::new(), Vec::new());
+    for rc in &rcs {
+        for (v, view) in unit_errors(rc).into_iter().enumerate() {
+            for (t, frame) in view.into_iter().enumerate() {
+                for j in 0..J {
+                    let e2 = frame[j][0].powi(2) + frame[j][1].powi(2);
+                    gs.push(1.0 - (-e2 / 8.0).exp());
+                    cs.push(rc.px[v][t][j][2] as f64);
+                }
+            }
+        }
+    }
+    let n = gs.len() as f64;
+    let (mg, mc) = (gs.iter().sum::<f64>() / n, cs.iter().sum::<f64>() / n);
+    let cov: f64 = gs.iter().zip(&cs).map(|(g, c)| (g - mg) * (c - mc)).sum();
+    let var: f64 = gs.iter().map(|g| (g - mg).powi(2)).sum();
+    let measured = -(cov / var) / (hi - lo);
+    // Confidence is linear in g with slope -(hi - lo) w plus independent uniform noise: over
+    // 60,000 keypoints the slope's error is ~0.005; allow 0.03 (f32 rounding of pixels aside).
+    assert!(
+        (measured - w).abs() < 0.03,
+        "confidence weight {measured:.3}, configured {w}"
+    );
+    assert!(cs.iter().all(|c| (lo - 1e-6..=hi + 1e-6).contains(c)));
+}
+
+/// Runs of `true` in a sequence: (lengths of the runs, frames outside runs that could start
+/// one); a run cut short by the sequence's end is left out of the lengths.
+fn runs(seq: &[bool]) -> (Vec<usize>, usize) {
+    let (mut lens, mut free, mut cur) = (Vec::new(), 0usize, 0usize);
+    for &x in seq {
+        if x {
+            cur += 1;
+        } else {
+            if cur > 0 {
+                lens.push(cur);
+            }
+            cur = 0;
+            free += 1;
+        }
+    }
+    (lens, free + (cur > 0) as usize)
+}
+
+#[test]
+fn missed_joints_come_in_runs_of_the_configured_rate_and_length() {
+    let det = DetectorErrors {
+        miss_rate: 0.01,
+        miss_frames: (2, 6),
+        ..Default::default()
+    };
+    let (_, rcs) = rigged(0.01, det, 20);
+    let (mut lens, mut free) = (Vec::new(), 0usize);
+    for rc in &rcs {
+        for view in &rc.px {
+            for j in 0..J {
+                let missed: Vec<bool> = view.iter().map(|f| f[j][2] == 0.0).collect();
+                let (l, f) = runs(&missed);
+                lens.extend(l);
+                free += f;
+            }
+        }
+    }
+    let mean = lens.iter().sum::<usize>() as f64 / lens.len() as f64;
+    let rate = lens.len() as f64 / (free + lens.len()) as f64;
+    // ~1,100 runs: mean length 4 (sd 1.4, error ~0.05), merged when one starts right after
+    // another (p = 0.01): allow 5%; the start rate's error ~3%: 10%.
+    assert!(
+        (mean / 4.0 - 1.0).abs() < 0.05,
+        "miss runs of {mean:.2} frames, configured 2-6"
+    );
+    assert!(
+        (rate / 0.01 - 1.0).abs() < 0.1,
+        "miss start rate {rate:.4}, configured 0.01"
+    );
+    assert!(
+        lens.iter().all(|&l| l >= 2),
+        "a miss run shorter than 2 frames"
+    );
+}
+
+#[test]
+fn whole_views_swap_left_and_right_in_runs_of_the_configured_rate_and_length() {
+    let det = DetectorErrors {
+        swap_rate: 0.02,
+        swap_frames: (5, 15),
+        ..Default::default()
+    };
+    // Noise 0: a swapped view-frame is exactly the mirrored projection.
+    let (_, rcs) = rigged(0.0, det, 40);
+    let (mut lens, mut free, mut swapped, mut frames) = (Vec::new(), 0usize, 0usize, 0usize);
+    for rc in &rcs {
+        for (v, view) in rc.px.iter().enumerate() {
+            let flags: Vec<bool> = view
+                .iter()
+                .zip(&rc.px_clean[v])
+                .map(|(n, c)| {
+                    let pos = |k: &[[f32; 3]; J]| k.map(|p| [p[0], p[1]]);
+                    let is_swapped = pos(n) == pos(&swap_sides(c));
+                    assert!(is_swapped || pos(n) == pos(c), "neither swapped nor clean");
+                    is_swapped
+                })
+                .collect();
+            swapped += flags.iter().filter(|&&s| s).count();
+            frames += flags.len();
+            let (l, f) = runs(&flags);
+            lens.extend(l);
+            free += f;
+        }
+    }
+    let mean = lens.iter().sum::<usize>() as f64 / lens.len() as f64;
+    let rate = lens.len() as f64 / (free + lens.len()) as f64;
+    let fraction = swapped as f64 / frames as f64;
+    // Stationary fraction p L / (p L + 1 - p) = 0.2 / 1.18 = 0.169 for p = 0.02, L = 10.
+    // ~200 runs over 14,000 view-frames: run length error ~0.25 frames, and long runs are the
+    // likelier to be cut by the clip's end (88 frames) and left out: allow 15%; fraction and
+    // rate 20%.
+    assert!(
+        (mean / 10.0 - 1.0).abs() < 0.15,
+        "swap runs of {mean:.2} frames, configured 5-15"
+    );
+    assert!(
+        (rate / 0.02 - 1.0).abs() < 0.2,
+        "swap start rate {rate:.4}, configured 0.02"
+    );
+    assert!(
+        (fraction / 0.169 - 1.0).abs() < 0.2,
+        "swapped fraction {fraction:.3}"
+    );
+}
+
+#[test]
+fn detector_terms_are_validated_with_the_term_named() {
+    RigConfig {
+        detector: DetectorErrors::measured(),
+        ..RigConfig::wide()
+    }
+    .validate()
+    .unwrap();
+    for (det, needle) in [
+        (
+            DetectorErrors {
+                jitter_corr: 1.0,
+                ..Default::default()
+            },
+            "jitter_corr",
+        ),
+        (
+            DetectorErrors {
+                miss_frames: (0, 3),
+                ..Default::default()
+            },
+            "miss_frames",
+        ),
+        (
+            DetectorErrors {
+                joint_scale: Some([f64::NAN; J]),
+                ..Default::default()
+            },
+            "joint_scale",
+        ),
+    ] {
+        let cfg = RigConfig {
+            detector: det,
+            ..RigConfig::paper()
+        };
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains(needle), "{needle}: {e}");
+    }
+}
+
+#[test]
+fn synth_flags_choose_the_rig_and_detector_and_land_in_the_manifest() {
+    let bin = env!("CARGO_BIN_EXE_sta-tfm");
+    let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
+    let out = std::env::temp_dir().join(format!("sta-synth-rig-{}", std::process::id()));
+    let synth = |extra: &[&str]| {
+        let _ = std::fs::remove_dir_all(&out);
+        let o = std::process::Command::new(bin)
+            .args([
+                "synth",
+                clip.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let manifest = || -> RigConfig {
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).unwrap())
+                .unwrap();
+        serde_json::from_value(m["rig"].clone()).unwrap()
+    };
+    let (code, err) = synth(&["--rig", "paper", "--detector", "none"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(manifest(), RigConfig::paper());
+    let (code, err) = synth(&[]);
+    assert_eq!(code, Some(0), "{err}");
+    let m = manifest();
+    assert_eq!(m.wide, RigConfig::wide().wide);
+    assert_eq!(m.detector, DetectorErrors::measured());
+    let (code, err) = synth(&[
+        "--swap-rate",
+        "0.1",
+        "--swap-frames",
+        "3-4",
+        "--joint-scale",
+        "uniform",
+        "--confidence",
+        "0.2-0.9",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let m = manifest();
+    assert_eq!(
+        (m.detector.swap_rate, m.detector.swap_frames),
+        (0.1, (3, 4))
+    );
+    assert_eq!((m.detector.joint_scale, m.confidence), (None, (0.2, 0.9)));
+    assert_eq!(
+        m.detector.outlier_rate,
+        DetectorErrors::measured().outlier_rate
+    );
+    let (code, err) = synth(&["--joint-scale", "1,2,3"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--joint-scale") && err.contains("17"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}

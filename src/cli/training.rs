@@ -4,7 +4,7 @@
 use super::{at_least, count_range, non_negative, positive, probability, DeviceArgs, Report};
 use crate::data::dataset::{Dataset, Split, SplitConfig};
 use crate::data::motion::{self, JointMap, LoadOptions, Units};
-use crate::data::rig::{self, RigConfig, RigPreset};
+use crate::data::rig::{self, detector, DetectorErrors, DetectorPreset, RigConfig, RigPreset};
 use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::model::registry;
@@ -75,6 +75,43 @@ impl MotionsArgs {
     }
 }
 
+/// `synth`'s detector model: a preset and one flag per term.
+#[derive(Args, Debug)]
+pub struct DetectorArgs {
+    /// Detector-like 2D errors on top of the noise: measured (the bundled real sample's, see
+    /// docs/RESULTS.md) or none (the paper's). The flags below change one term each.
+    #[arg(long, value_enum, default_value_t = DetectorPreset::Measured)]
+    pub detector: DetectorPreset,
+    /// Noise multiplier per joint: uniform, measured (OpenPose on the bundled sample) or 17
+    /// comma-separated numbers in H36M order.
+    #[arg(long, value_name = "SCALES", value_parser = joint_scale)]
+    pub joint_scale: Option<JointScale>,
+    /// AR(1) coefficient of each keypoint's noise from frame to frame (temporally correlated jitter).
+    #[arg(long, value_name = "RHO", value_parser = probability)]
+    pub jitter_corr: Option<f64>,
+    /// Probability that a keypoint is an outlier (heavy tails).
+    #[arg(long, value_name = "P", value_parser = probability)]
+    pub outlier_rate: Option<f64>,
+    /// An outlier's error per coordinate, a fraction of the body height.
+    #[arg(long, value_name = "FRACTION", value_parser = non_negative)]
+    pub outlier_scale: Option<f64>,
+    /// Weight in [0, 1] of a keypoint's error in its confidence (confidence falls as the error grows).
+    #[arg(long, value_name = "W", value_parser = probability)]
+    pub confidence_error: Option<f64>,
+    /// Probability per view, joint and frame that a run of missed keypoints (confidence 0) starts.
+    #[arg(long, value_name = "P", value_parser = probability)]
+    pub miss_rate: Option<f64>,
+    /// Frames a run of misses lasts, MIN-MAX.
+    #[arg(long, value_name = "MIN-MAX", value_parser = count_range)]
+    pub miss_frames: Option<(usize, usize)>,
+    /// Probability per view and frame that a run of left/right label swaps of the whole view starts.
+    #[arg(long, value_name = "P", value_parser = probability)]
+    pub swap_rate: Option<f64>,
+    /// Frames a run of swaps lasts, MIN-MAX.
+    #[arg(long, value_name = "MIN-MAX", value_parser = count_range)]
+    pub swap_frames: Option<(usize, usize)>,
+}
+
 #[derive(Args, Debug)]
 pub struct SynthArgs {
     /// Motion files (.bvh, .amc, DeepMimic .txt, .csv, .safetensors) or folders (searched recursively for .bvh, .amc, .txt).
@@ -118,9 +155,81 @@ pub struct SynthArgs {
     /// Probability that a view is missing in a single frame (detector flicker) [default: the preset's, 0.01].
     #[arg(long, value_parser = probability)]
     pub flicker: Option<f64>,
+    /// Confidence range of visible keypoints, MIN-MAX [default: the preset's, wide 0.3-1, paper 0.6-1].
+    #[arg(long, value_name = "MIN-MAX", value_parser = unit_range)]
+    pub confidence: Option<(f64, f64)>,
+    #[command(flatten)]
+    pub detector: Box<DetectorArgs>,
     /// Split by subject (clip name before `_`) instead of by clip.
     #[arg(long)]
     pub split_by_subject: bool,
+}
+
+/// `--joint-scale`: a named set or 17 numbers.
+#[derive(Clone, Debug)]
+pub enum JointScale {
+    Uniform,
+    Measured,
+    Each([f64; crate::data::skeleton::J]),
+}
+
+fn joint_scale(s: &str) -> std::result::Result<JointScale, String> {
+    use crate::data::skeleton::J;
+    match s {
+        "uniform" => return Ok(JointScale::Uniform),
+        "measured" => return Ok(JointScale::Measured),
+        _ => {}
+    }
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| format!("{s:?}: expected uniform, measured or {J} comma-separated numbers"))?;
+    let a: [f64; J] = v.clone().try_into().map_err(|_| {
+        format!(
+            "{s:?}: {} numbers, expected {J} (one per H36M joint)",
+            v.len()
+        )
+    })?;
+    if let Some(x) = a.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
+        return Err(format!("{s:?}: {x} is not a multiplier of at least 0"));
+    }
+    Ok(JointScale::Each(a))
+}
+
+/// `MIN-MAX` of two numbers in [0, 1], MIN <= MAX.
+fn unit_range(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once('-')
+        .ok_or_else(|| format!("{s:?}: expected MIN-MAX, two numbers in [0, 1]"))?;
+    let (a, b) = (probability(a.trim())?, probability(b.trim())?);
+    if a > b {
+        return Err(format!("{s:?}: MIN is larger than MAX"));
+    }
+    Ok((a, b))
+}
+
+impl DetectorArgs {
+    /// The detector preset with the flags' terms on top.
+    fn errors(&self) -> DetectorErrors {
+        let p = self.detector.errors();
+        DetectorErrors {
+            joint_scale: match &self.joint_scale {
+                None => p.joint_scale,
+                Some(JointScale::Uniform) => None,
+                Some(JointScale::Measured) => Some(detector::POSE2SIM_JOINT_SCALE),
+                Some(JointScale::Each(a)) => Some(*a),
+            },
+            jitter_corr: self.jitter_corr.unwrap_or(p.jitter_corr),
+            outlier_rate: self.outlier_rate.unwrap_or(p.outlier_rate),
+            outlier_scale: self.outlier_scale.unwrap_or(p.outlier_scale),
+            confidence_error: self.confidence_error.unwrap_or(p.confidence_error),
+            miss_rate: self.miss_rate.unwrap_or(p.miss_rate),
+            miss_frames: self.miss_frames.unwrap_or(p.miss_frames),
+            swap_rate: self.swap_rate.unwrap_or(p.swap_rate),
+            swap_frames: self.swap_frames.unwrap_or(p.swap_frames),
+        }
+    }
 }
 
 impl SynthArgs {
@@ -138,6 +247,8 @@ impl SynthArgs {
             kp_drop: self.kp_drop.unwrap_or(preset.kp_drop),
             view_drop: self.view_drop.unwrap_or(preset.view_drop),
             flicker: self.flicker.unwrap_or(preset.flicker),
+            confidence: self.confidence.unwrap_or(preset.confidence),
+            detector: self.detector.errors(),
             ..preset
         };
         rig.validate()?;

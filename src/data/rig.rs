@@ -23,7 +23,12 @@
 //! means), and `wide` ([`RigConfig::wide`], the default of `synth`), whose
 //! cameras are drawn independently over the distances, heights, irregular
 //! layouts, lenses and image sizes of real studios ([`cameras`] says how), and
-//! which loses keypoints outside the image (`lose_outside`).
+//! which loses keypoints outside the image (`lose_outside`). On top of either,
+//! detector-like 2D errors ([`detector`]: per-joint noise scales, correlated
+//! jitter, outliers, confidence that falls with the error, runs of missed
+//! joints and of left/right swaps of a whole view), each a term of
+//! [`DetectorErrors`], off unless asked for (`synth --detector measured`, the
+//! default of `synth`, uses the bundled real sample's values).
 //!
 //! The 2D normalisation ([`normalise_2d`]) is a translation and one uniform
 //! scale of each view-frame's pixels, so it does not depend on the image's
@@ -40,8 +45,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 pub mod cameras;
+pub mod detector;
 pub mod order;
 pub use cameras::{Subject, WideCameras};
+pub use detector::{DetectorErrors, DetectorPreset};
 pub use order::ViewOrder;
 
 /// Rig and augmentation parameters (defaults: the paper's rig, ours where the
@@ -90,6 +97,8 @@ pub struct RigConfig {
     pub wide: Option<WideCameras>,
     /// Keypoints outside their image are lost (confidence 0).
     pub lose_outside: bool,
+    /// Detector-like 2D errors on top of the paper's noise ([`detector`]; default: none).
+    pub detector: DetectorErrors,
 }
 
 /// The rig presets.
@@ -140,6 +149,7 @@ impl Default for RigConfig {
             seed: 0,
             wide: None,
             lose_outside: false,
+            detector: DetectorErrors::default(),
         }
     }
 }
@@ -153,7 +163,9 @@ impl RigConfig {
     /// The wide rig ([`WideCameras::default`]): cameras aimed at the subject
     /// within 3 degrees, square pixels within 1%, principal points within 4%
     /// of the image size of the centre, keypoints outside the image lost;
-    /// the detector model as the paper's.
+    /// confidences over 0.3-1.0 (detectors differ in their scale: OpenPose's
+    /// on the bundled sample are 0.44-0.72); the paper's detector terms (the
+    /// detector-like ones are chosen apart: `synth --detector`).
     pub fn wide() -> RigConfig {
         RigConfig {
             wide: Some(WideCameras::default()),
@@ -161,6 +173,7 @@ impl RigConfig {
             focal_noise: 0.01,
             principal_noise: 0.04,
             lose_outside: true,
+            confidence: (0.3, 1.0),
             ..RigConfig::default()
         }
     }
@@ -277,6 +290,7 @@ impl RigConfig {
         if let Some(w) = &self.wide {
             w.validate()?;
         }
+        self.detector.validate()?;
         Ok(())
     }
 
@@ -441,7 +455,6 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
     let mut px = Vec::with_capacity(cfg.views);
     let mut px_clean = Vec::with_capacity(cfg.views);
     for (v, cam) in cameras.iter().enumerate() {
-        let mut frames = Vec::with_capacity(norm.len());
         let mut clean_frames = Vec::with_capacity(norm.len());
         for (t, f) in norm.iter().enumerate() {
             let mut clean = [[0.0f32; 3]; J];
@@ -455,37 +468,9 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
                 }
                 clean[j] = [u as f32, w as f32, 1.0];
             }
-            let h = clean.iter().map(|p| p[1]).fold(f32::MIN, f32::max)
-                - clean.iter().map(|p| p[1]).fold(f32::MAX, f32::min);
-            let sigma = eps_view[v] * h as f64;
-            let mut noisy = clean;
-            for p in noisy.iter_mut() {
-                p[0] += (sigma * gauss(rng)) as f32;
-                p[1] += (sigma * gauss(rng)) as f32;
-                p[2] = rng.random_range(cfg.confidence.0..=cfg.confidence.1) as f32;
-            }
-            let (lo, hi) = cfg.kp_drop;
-            let n_drop = if hi > 0 {
-                rng.random_range(lo.min(hi)..=hi).min(J)
-            } else {
-                0
-            };
-            for _ in 0..n_drop {
-                let j = rng.random_range(0..J);
-                noisy[j] = [0.0; 3];
-            }
-            if cfg.lose_outside {
-                let (w, h) = (cam.size.0 as f32, cam.size.1 as f32);
-                for p in noisy.iter_mut() {
-                    if !((0.0..w).contains(&p[0]) && (0.0..h).contains(&p[1])) {
-                        *p = [0.0; 3];
-                    }
-                }
-            }
-            frames.push(noisy);
             clean_frames.push(clean);
         }
-        px.push(frames);
+        px.push(detector::detect(cfg, cam, &clean_frames, eps_view[v], rng));
         px_clean.push(clean_frames);
     }
     Ok(RiggedClip {
