@@ -517,7 +517,7 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
         mpl_weights: None,
         baselines: vec![sta_tfm::eval::run::Baseline::Triangulation],
         condition: Condition::default(),
-        split: sta_tfm::data::dataset::Split::Test,
+        split: sta_tfm::data::dataset::SplitChoice::Test,
     };
     let rows = evaluate_with(&ds, &req, &Device::Cpu, Some(&png)).unwrap();
     assert_eq!(

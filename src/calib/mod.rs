@@ -30,7 +30,7 @@ pub mod synth;
 pub use refine::{calibrate, CalibOptions, Calibrated, StreamingRefiner};
 
 use crate::data::camera::Camera;
-use crate::data::skeleton::{J, LEFT_RIGHT};
+use crate::data::skeleton::J;
 use glam::{DMat3, DVec3};
 
 /// One view-frame of 2D keypoints: (x, y, confidence) per joint in pixels
@@ -87,18 +87,7 @@ impl Cam {
     }
 }
 
-/// The joint that takes joint j's place when left and right are swapped.
-pub fn mirror_joint(j: usize) -> usize {
-    for &(l, r) in &LEFT_RIGHT {
-        if j == l {
-            return r;
-        }
-        if j == r {
-            return l;
-        }
-    }
-    j
-}
+pub use crate::data::skeleton::mirror_joint;
 
 /// Keypoints with left and right exchanged (a detector's whole-body swap).
 pub fn swap_sides(kp: &Keypoints) -> Keypoints {

@@ -2,6 +2,7 @@
 //! summaries, dataset synthesis with progress, and a picture of one sample.
 //! Beside the other commands, above data and viz, which it uses.
 
+use crate::data::augment::AugmentConfig;
 use crate::data::dataset::{self, Dataset, Split, SplitConfig};
 use crate::data::motion::{self, LoadOptions, Motion3d};
 use crate::data::rig::{RigConfig, Window};
@@ -92,7 +93,9 @@ pub fn summary(clips: &[Motion3d]) -> String {
     s
 }
 
-/// Load clips, rig them and write the dataset, with a progress line.
+/// Load clips, drop takes found twice ([`dataset::drop_duplicate_takes`]),
+/// augment the training clips, rig them and write the dataset, with a progress line; returns the manifest
+/// and a line per dropped clip.
 ///
 /// # Errors
 /// When a clip cannot be read or the dataset cannot be written.
@@ -101,9 +104,10 @@ pub fn synth(
     load: &LoadOptions,
     rig: &RigConfig,
     split: &SplitConfig,
+    augment: &AugmentConfig,
     out: &Path,
-) -> Result<dataset::Manifest> {
-    let clips = motion::load_paths(paths, load)?;
+) -> Result<(dataset::Manifest, Vec<String>)> {
+    let (clips, dropped) = dataset::drop_duplicate_takes(motion::load_paths(paths, load)?);
     if clips.is_empty() {
         return Err(Error::Invalid(format!(
             "no motion files (.bvh, .amc) found under {}",
@@ -114,8 +118,39 @@ pub fn synth(
                 .join(", ")
         )));
     }
-    let mut p = Progress::new("synth", clips.len(), "clips");
-    dataset::write(out, &clips, rig, split, &mut |d, _| p.set(d))
+    // The total (clips and copies) is known once the clips are split.
+    let mut p: Option<Progress> = None;
+    let m = dataset::write_augmented(out, &clips, rig, split, augment, &mut |d, total| {
+        p.get_or_insert_with(|| Progress::new("synth", total, "clips"))
+            .set(d)
+    })?;
+    Ok((m, dropped))
+}
+
+/// Per split: its windows and clips, and its subjects when split by subject.
+pub fn split_summary(m: &dataset::Manifest) -> String {
+    let mut s = String::new();
+    for (split, n) in &m.windows {
+        let clips: Vec<&dataset::ClipInfo> = m.clips.iter().filter(|c| c.split == *split).collect();
+        let copies = clips.iter().filter(|c| c.augment.is_some()).count();
+        let _ = write!(
+            s,
+            "{:>5}: {n} windows, {} clips",
+            split.name(),
+            clips.len() - copies
+        );
+        if copies > 0 {
+            let _ = write!(s, " + {copies} augmented copies");
+        }
+        if m.split.by_subject {
+            let mut subjects: Vec<&str> = clips.iter().map(|c| c.subject.as_str()).collect();
+            subjects.sort_unstable();
+            subjects.dedup();
+            let _ = write!(s, ", subjects {}", subjects.join(" "));
+        }
+        s.push('\n');
+    }
+    s
 }
 
 fn kp_at(w: &Window, window: usize, v: usize, t: usize, px: bool) -> [[f32; 3]; J] {

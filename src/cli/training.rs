@@ -2,7 +2,8 @@
 //! `train`, `eval`, `experiments`.
 
 use super::{at_least, count_range, non_negative, positive, probability, DeviceArgs, Report};
-use crate::data::dataset::{Dataset, Split, SplitConfig};
+use crate::data::augment::{self, AugmentConfig, Rotation};
+use crate::data::dataset::{Dataset, Split, SplitBy, SplitChoice, SplitConfig};
 use crate::data::motion::{self, JointMap, LoadOptions, Units};
 use crate::data::rig::{self, detector, DetectorErrors, DetectorPreset, RigConfig, RigPreset};
 use crate::error::Result;
@@ -160,9 +161,47 @@ pub struct SynthArgs {
     pub confidence: Option<(f64, f64)>,
     #[command(flatten)]
     pub detector: Box<DetectorArgs>,
-    /// Split by subject (clip name before `_`) instead of by clip.
-    #[arg(long)]
+    /// What the train / val / test split keeps apart: subject (the default: no person in two
+    /// splits, so validation and test are on people never trained on; CMU's subject is the number
+    /// before `_` in `02_01`, every DeepMimic clip is one retargeted subject, other names the
+    /// text before their first `_`) or clip (the paper's split).
+    #[arg(long, value_enum, default_value_t = SplitBy::Subject)]
+    pub split_by: SplitBy,
+    /// The same as `--split-by subject` (the default).
+    #[arg(long, conflicts_with = "split_by")]
     pub split_by_subject: bool,
+    /// Augmented copies of each training clip beside the clip itself, each mirrored with
+    /// probability --mirror, played at a speed from --speed, and seen by cameras and from a
+    /// heading of its own (validation and test clips are never augmented).
+    #[arg(long, default_value_t = 1, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
+    pub copies: usize,
+    /// Probability that a copy is mirrored left/right (the world reflected, left and right joints exchanged).
+    #[arg(long, default_value_t = 0.5, value_parser = probability)]
+    pub mirror: f64,
+    /// A copy's speed factor, log-uniform in MIN-MAX (time resampling: 1.25 = a quarter faster).
+    #[arg(long, default_value = "0.8-1.25", value_name = "MIN-MAX", value_parser = speed_range)]
+    pub speed: (f64, f64),
+    /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
+    #[arg(long, value_enum, default_value_t = Rotation::Random)]
+    pub rotation: Rotation,
+}
+
+/// MIN-MAX speed factors within [`augment::SPEED_RANGE`].
+fn speed_range(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once('-')
+        .ok_or_else(|| format!("{s:?}: MIN-MAX, e.g. 0.8-1.25"))?;
+    let num = |x: &str| {
+        x.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{x:?} is not a number"))
+    };
+    let (lo, hi) = (num(a)?, num(b)?);
+    let (min, max) = augment::SPEED_RANGE;
+    if !(min <= lo && lo <= hi && hi <= max) {
+        return Err(format!("{s}: MIN <= MAX, both in [{min}, {max}]"));
+    }
+    Ok((lo, hi))
 }
 
 /// `--joint-scale`: a named set or 17 numbers.
@@ -249,26 +288,42 @@ impl SynthArgs {
             flicker: self.flicker.unwrap_or(preset.flicker),
             confidence: self.confidence.unwrap_or(preset.confidence),
             detector: self.detector.errors(),
+            random_rotation: self.rotation == Rotation::Random,
             ..preset
         };
         rig.validate()?;
+        let aug = AugmentConfig {
+            copies: self.copies,
+            mirror: self.mirror,
+            speed: self.speed,
+            seed: self.seed,
+        };
+        aug.validate()?;
         let split = SplitConfig {
-            by_subject: self.split_by_subject,
+            by_subject: self.split_by_subject || self.split_by == SplitBy::Subject,
             seed: self.seed,
             ..Default::default()
         };
-        let m =
-            super::data_tools::synth(&self.paths, &self.load.options()?, &rig, &split, &self.out)?;
+        let (m, dropped) = super::data_tools::synth(
+            &self.paths,
+            &self.load.options()?,
+            &rig,
+            &split,
+            &aug,
+            &self.out,
+        )?;
         let mut text = String::new();
-        for (s, n) in &m.windows {
-            let _ = writeln!(
-                text,
-                "{:>5}: {n} windows of {} frames x {} views",
-                s.name(),
-                self.window,
-                self.views
-            );
+        for d in &dropped {
+            let _ = writeln!(text, "dropped {d}");
         }
+        let _ = writeln!(
+            text,
+            "windows of {} frames x {} views, split by {}:",
+            self.window,
+            self.views,
+            if split.by_subject { "subject" } else { "clip" }
+        );
+        text.push_str(&super::data_tools::split_summary(&m));
         let _ = writeln!(
             text,
             "wrote {} ({} clips)",
@@ -465,9 +520,10 @@ pub struct EvalArgs {
     /// Evaluate at most this many windows, evenly spaced (default: all).
     #[arg(long, value_parser = at_least(1))]
     pub max_windows: Option<usize>,
-    /// The part of the dataset to evaluate on.
-    #[arg(long, value_enum, default_value_t = Split::Test)]
-    pub split: Split,
+    /// The part of the dataset to evaluate on; `all`: every clip, for a held-out collection
+    /// written by `synth` only to be evaluated.
+    #[arg(long, value_enum, default_value_t = SplitChoice::Test)]
+    pub split: SplitChoice,
     /// Print the table as JSON (mean and std of every metric per method).
     #[arg(long)]
     pub json: bool,

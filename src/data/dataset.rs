@@ -10,6 +10,7 @@
 //! frame_weight [N,T], target [N,T,J,3], target_m [N,T,J,3], cameras [N,V,18],
 //! clip [N], start [N] (as f32).
 
+use crate::data::augment::{AugmentConfig, Augmentation};
 use crate::data::motion::Motion3d;
 use crate::data::rig::{self, RigConfig, Window};
 use crate::data::skeleton::J;
@@ -52,6 +53,60 @@ impl Split {
     }
 }
 
+/// Which clips an evaluation reads: one split, or every clip of the dataset
+/// (for a held-out collection that was not meant to be split).
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum SplitChoice {
+    Train,
+    Val,
+    Test,
+    /// Every clip, whatever its split (augmented copies excepted: they repeat a clip).
+    All,
+}
+
+impl SplitChoice {
+    /// Whether a clip of `split` is read.
+    pub fn includes(self, split: Split) -> bool {
+        match self {
+            SplitChoice::Train => split == Split::Train,
+            SplitChoice::Val => split == Split::Val,
+            SplitChoice::Test => split == Split::Test,
+            SplitChoice::All => true,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SplitChoice::All => "all",
+            SplitChoice::Train => "train",
+            SplitChoice::Val => "val",
+            SplitChoice::Test => "test",
+        }
+    }
+}
+
+impl From<Split> for SplitChoice {
+    fn from(s: Split) -> SplitChoice {
+        match s {
+            Split::Train => SplitChoice::Train,
+            Split::Val => SplitChoice::Val,
+            Split::Test => SplitChoice::Test,
+        }
+    }
+}
+
+/// What a split keeps apart.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitBy {
+    /// No subject in two splits ([`subject_of`]): held-out numbers are for people never seen.
+    Subject,
+    /// Clips shuffled one by one (the paper's split): a subject's other takes may be in training.
+    Clip,
+}
+
 /// How clips are split.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SplitConfig {
@@ -59,7 +114,8 @@ pub struct SplitConfig {
     pub test: f64,
     /// Fraction of the rest for validation (the paper: 20%).
     pub val: f64,
-    /// Split by subject (the clip name before the first `_`, e.g. `02` of `02_01`) instead of by clip.
+    /// Split by subject ([`subject_of`]) instead of by clip, so no subject is
+    /// seen in training and tested (`synth`'s default; the paper splits by clip).
     pub by_subject: bool,
     pub seed: u64,
 }
@@ -75,24 +131,40 @@ impl Default for SplitConfig {
     }
 }
 
-/// The subject key of a clip name.
-pub fn subject_of(name: &str) -> &str {
-    name.split('_').next().unwrap_or(name)
+/// The subject of a clip, from its name and its reader (`Motion3d::source`):
+/// - DeepMimic clips (`source` from the `deepmimic` reader) are one subject,
+///   `deepmimic`: every clip is retargeted onto one humanoid, and which
+///   CMU/SFU subjects the motion came from is not documented, so no finer
+///   split can be shown disjoint;
+/// - any other name gives the text before its first `_`: CMU's `02_01`
+///   (subject, trial: ASF/AMC and both BVH conversions name takes so) gives
+///   `02`, `S1_walking` gives `S1`; a name without `_` is its own subject.
+pub fn subject_of(name: &str, source: &str) -> String {
+    if source.starts_with("deepmimic") {
+        return "deepmimic".into();
+    }
+    let head = name.split('_').next().unwrap_or(name);
+    head.to_string()
 }
 
-/// Assign each clip a split, deterministically.
+/// Assign each clip a split by its name alone (subjects by [`subject_of`]
+/// with no reader known), deterministically.
 pub fn split_clips(names: &[String], cfg: &SplitConfig) -> Vec<Split> {
-    let keys: Vec<String> = names
-        .iter()
-        .map(|n| {
-            if cfg.by_subject {
-                subject_of(n).to_string()
-            } else {
-                n.clone()
-            }
-        })
-        .collect();
-    let mut uniq: Vec<String> = keys.clone();
+    let subjects: Vec<String> = names.iter().map(|n| subject_of(n, "")).collect();
+    split_keys(names, &subjects, cfg)
+}
+
+/// Assign each clip (`names[i]`, of subject `subjects[i]`) a split,
+/// deterministically: the clips, or with `cfg.by_subject` the subjects, are
+/// shuffled by the seed and the first `test` fraction is test, then `val` of
+/// the rest is validation. Clips of one name share a split either way.
+pub fn split_keys(names: &[String], subjects: &[String], cfg: &SplitConfig) -> Vec<Split> {
+    let keys: Vec<&String> = if cfg.by_subject {
+        subjects.iter().collect()
+    } else {
+        names.iter().collect()
+    };
+    let mut uniq: Vec<&String> = keys.clone();
     uniq.sort();
     uniq.dedup();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5_9117);
@@ -103,7 +175,7 @@ pub fn split_clips(names: &[String], cfg: &SplitConfig) -> Vec<Split> {
     let of: HashMap<&String, Split> = uniq
         .iter()
         .enumerate()
-        .map(|(i, k)| {
+        .map(|(i, &k)| {
             (
                 k,
                 if i < n_test {
@@ -116,7 +188,78 @@ pub fn split_clips(names: &[String], cfg: &SplitConfig) -> Vec<Split> {
             )
         })
         .collect();
-    keys.iter().map(|k| of[k]).collect()
+    keys.iter().map(|&k| of[k]).collect()
+}
+
+/// How far apart (metres, mean over frames) the pelvis paths of two clips of
+/// one name may be for them to count as one take: the ASF/AMC and BVH
+/// conversions of a CMU take have the same root channels, so their paths
+/// agree to rounding; two different motions are metres apart.
+pub const SAME_TAKE_PELVIS_M: f64 = 0.05;
+
+/// Clips that are one take twice (the same name, frame rates within 0.1% (a
+/// BVH header's `.0083333` s is 120.0005 Hz), frame counts
+/// within 1%, pelvis paths within [`SAME_TAKE_PELVIS_M`]: CMU's subjects 02 and
+/// 03 come as ASF/AMC and as MotionBuilder BVH): of each such group the clip in
+/// the original format is kept (ASF/AMC, then BVH, then the rest; the first in
+/// path order among equals) and the others are dropped, so a take is not
+/// weighted twice. Returns the kept clips in their order and one line per
+/// dropped clip.
+pub fn drop_duplicate_takes(clips: Vec<Motion3d>) -> (Vec<Motion3d>, Vec<String>) {
+    let rank = |c: &Motion3d| match c.source.split(',').next().unwrap_or("") {
+        "asf/amc" => 0,
+        "bvh" => 1,
+        _ => 2,
+    };
+    let same = |a: &Motion3d, b: &Motion3d| {
+        let (na, nb) = (a.joints.len(), b.joints.len());
+        if a.name != b.name
+            || (a.fps - b.fps).abs() > 1e-3 * a.fps
+            || na.abs_diff(nb) * 100 > na.max(nb)
+        {
+            return false;
+        }
+        let n = na.min(nb).max(1);
+        let d: f64 = a
+            .joints
+            .iter()
+            .zip(&b.joints)
+            .map(|(p, q)| {
+                let (p, q) = (p[0], q[0]);
+                (0..3)
+                    .map(|k| f64::from(p[k] - q[k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .sum();
+        d / n as f64 <= SAME_TAKE_PELVIS_M
+    };
+    let mut drop = vec![false; clips.len()];
+    let mut notes = Vec::new();
+    for i in 0..clips.len() {
+        for k in i + 1..clips.len() {
+            if drop[i] || drop[k] || !same(&clips[i], &clips[k]) {
+                continue;
+            }
+            let (keep, gone) = if rank(&clips[k]) < rank(&clips[i]) {
+                (k, i)
+            } else {
+                (i, k)
+            };
+            drop[gone] = true;
+            notes.push(format!(
+                "{}: the same take as {}, which is kept",
+                clips[gone].path.display(),
+                clips[keep].path.display()
+            ));
+        }
+    }
+    let kept = clips
+        .into_iter()
+        .zip(drop)
+        .filter_map(|(c, d)| (!d).then_some(c))
+        .collect();
+    (kept, notes)
 }
 
 /// One clip as recorded in the manifest.
@@ -125,11 +268,17 @@ pub struct ClipInfo {
     pub name: String,
     pub path: String,
     pub source: String,
+    /// [`subject_of`] the clip (empty in manifests written before it was recorded).
+    #[serde(default)]
+    pub subject: String,
     pub split: Split,
     pub frames: usize,
     pub fps: f64,
     pub windows: usize,
     pub notes: Vec<String>,
+    /// For an augmented copy: of which clip, and what was done ([`Augmentation::apply`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<Augmentation>,
 }
 
 /// The manifest.
@@ -138,6 +287,10 @@ pub struct Manifest {
     pub format: String,
     pub rig: RigConfig,
     pub split: SplitConfig,
+    /// How training clips were augmented (none in manifests written before augmentation).
+    #[serde(default)]
+    pub augment: AugmentConfig,
+    /// The clips, then the augmented copies of the training clips.
     pub clips: Vec<ClipInfo>,
     /// Shard file names per split.
     pub shards: BTreeMap<Split, Vec<String>>,
@@ -167,7 +320,7 @@ impl SplitConfig {
     }
 }
 
-/// Generate and write a dataset; `progress(done, total)` is called per clip.
+/// Generate and write a dataset without augmentation; `progress(done, total)` is called per clip.
 ///
 /// # Errors
 /// On rig errors or write failures.
@@ -178,19 +331,62 @@ pub fn write(
     split_cfg: &SplitConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Manifest> {
+    write_augmented(
+        out,
+        clips,
+        rig_cfg,
+        split_cfg,
+        &AugmentConfig::default(),
+        progress,
+    )
+}
+
+/// Generate and write a dataset: the clips, split, then `augment.copies`
+/// augmented copies of each training clip (after all the clips, so a clip's
+/// windows do not depend on the augmentation); `progress(done, total)` is
+/// called per clip or copy.
+///
+/// # Errors
+/// On invalid settings, rig errors or write failures.
+pub fn write_augmented(
+    out: &Path,
+    clips: &[Motion3d],
+    rig_cfg: &RigConfig,
+    split_cfg: &SplitConfig,
+    augment: &AugmentConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Manifest> {
     rig_cfg.validate()?;
     split_cfg.validate()?;
+    augment.validate()?;
     std::fs::create_dir_all(out).map_err(|err| Error::Io {
         path: out.to_path_buf(),
         err,
     })?;
     let names: Vec<String> = clips.iter().map(|c| c.name.clone()).collect();
-    let splits = split_clips(&names, split_cfg);
+    let subjects: Vec<String> = clips
+        .iter()
+        .map(|c| subject_of(&c.name, &c.source))
+        .collect();
+    let splits = split_keys(&names, &subjects, split_cfg);
     let mut per_split: BTreeMap<Split, Vec<Window>> = BTreeMap::new();
     let mut infos = Vec::new();
     let mut held = 0usize;
-    for (i, c) in clips.iter().enumerate() {
-        let c = crate::data::motion::resample(c, rig_cfg.fps)?;
+    // The clips, then the copies of the training clips: (source index, augmentation).
+    let copies: Vec<Augmentation> = (0..clips.len())
+        .filter(|&i| splits[i] == Split::Train)
+        .flat_map(|i| (0..augment.copies).map(move |k| augment.draw(i, k)))
+        .collect();
+    let total = clips.len() + copies.len();
+    let jobs = (0..clips.len())
+        .map(|i| (i, None))
+        .chain(copies.into_iter().map(|a| (a.of, Some(a))));
+    for (i, (src, aug)) in jobs.enumerate() {
+        let c = match &aug {
+            Some(a) => a.apply(&clips[src])?,
+            None => clips[src].clone(),
+        };
+        let c = crate::data::motion::resample(&c, rig_cfg.fps)?;
         let n_ws = rig::window_starts(c.joints.len(), rig_cfg.window, rig_cfg.stride).len();
         held = held.saturating_add(n_ws.saturating_mul(rig_cfg.window_bytes()));
         if held > MAX_DATASET_BYTES {
@@ -209,14 +405,16 @@ pub fn write(
             name: c.name.clone(),
             path: c.path.display().to_string(),
             source: c.source.clone(),
-            split: splits[i],
+            subject: subjects[src].clone(),
+            split: splits[src],
             frames: c.joints.len(),
             fps: c.fps,
             windows: ws.len(),
             notes: c.notes.clone(),
+            augment: aug,
         });
-        per_split.entry(splits[i]).or_default().extend(ws);
-        progress(i + 1, clips.len());
+        per_split.entry(splits[src]).or_default().extend(ws);
+        progress(i + 1, total);
     }
     let mut shards = BTreeMap::new();
     let mut windows = BTreeMap::new();
@@ -235,6 +433,7 @@ pub fn write(
         format: "sta-tfm-dataset-1".into(),
         rig: rig_cfg.clone(),
         split: split_cfg.clone(),
+        augment: augment.clone(),
         clips: infos,
         shards,
         windows,
@@ -308,6 +507,30 @@ impl Dataset {
         };
         manifest.rig.validate().map_err(|e| invalid("rig", e))?;
         manifest.split.validate().map_err(|e| invalid("split", e))?;
+        manifest
+            .augment
+            .validate()
+            .map_err(|e| invalid("augment", e))?;
+        let n_clips = manifest.clips.len();
+        for (i, c) in manifest.clips.iter().enumerate() {
+            if let Some(a) = &c.augment {
+                if a.of >= n_clips || manifest.clips[a.of].augment.is_some() || a.of == i {
+                    return Err(invalid(
+                        &format!("clips[{i}].augment"),
+                        Error::Invalid(format!(
+                            "a copy of clip {}, which is not a clip of the manifest ({n_clips})",
+                            a.of
+                        )),
+                    ));
+                }
+                if !(a.speed.is_finite() && a.speed > 0.0) {
+                    return Err(invalid(
+                        &format!("clips[{i}].augment"),
+                        Error::Invalid(format!("speed {}: a positive factor", a.speed)),
+                    ));
+                }
+            }
+        }
         for name in manifest.shards.values().flatten() {
             let plain = Path::new(name)
                 .file_name()

@@ -162,6 +162,19 @@ pub const BONES: [(usize, usize); 16] = [
 /// (left, right) joint pairs, for mirroring.
 pub const LEFT_RIGHT: [(usize, usize); 6] = [(4, 1), (5, 2), (6, 3), (11, 14), (12, 15), (13, 16)];
 
+/// The joint that takes joint j's place when left and right are swapped.
+pub fn mirror_joint(j: usize) -> usize {
+    for &(l, r) in &LEFT_RIGHT {
+        if j == l {
+            return r;
+        }
+        if j == r {
+            return l;
+        }
+    }
+    j
+}
+
 /// A 2D keypoint layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Format2d {

@@ -3,7 +3,7 @@
 //! {"data": "DATASET", "sta_tfm": "W", "sta_tfm_mpjpe_only": "W", "sta_tfm_composite": "W", "mpl": "W",
 //!  "dstformer": "W", "windows": {"81": "W", "54": "W"}}; missing entries skip their rows.
 
-use crate::data::dataset::{Dataset, Split};
+use crate::data::dataset::{Dataset, SplitChoice};
 use crate::error::{Error, Result};
 use crate::eval::run::{self, Baseline, Condition, EvalRequest, Row, ViewDrop};
 use crate::tensor::Device;
@@ -57,7 +57,7 @@ impl Grid<'_> {
             mpl_weights: mpl.map(Path::to_path_buf),
             baselines,
             condition,
-            split: Split::Test,
+            split: SplitChoice::Test,
         };
         run::evaluate(self.ds, &req, self.dev)
     }

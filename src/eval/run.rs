@@ -3,7 +3,7 @@
 //! 2D noise, keypoint dropout, window length), then every requested method
 //! scored with the paper's metrics.
 
-use crate::data::dataset::{Dataset, Split};
+use crate::data::dataset::{Dataset, Split, SplitChoice};
 use crate::data::motion::{self, LoadOptions};
 use crate::data::rig::{self, RigConfig, Window};
 use crate::data::skeleton::J;
@@ -62,7 +62,11 @@ impl Default for Condition {
 ///
 /// # Errors
 /// When the dataset's clips cannot be re-read.
-pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfig, Vec<Window>)> {
+pub fn windows(
+    ds: &Dataset,
+    split: SplitChoice,
+    cond: &Condition,
+) -> Result<(RigConfig, Vec<Window>)> {
     let base = &ds.manifest.rig;
     let cfg = RigConfig {
         noise: cond.noise.unwrap_or(base.noise),
@@ -84,10 +88,15 @@ pub fn windows(ds: &Dataset, split: Split, cond: &Condition) -> Result<(RigConfi
     let mut out = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(cond.seed);
     for (i, c) in ds.manifest.clips.iter().enumerate() {
-        if c.split != split {
+        // `all` is every clip once: an augmented copy repeats its clip.
+        if !split.includes(c.split) || (split == SplitChoice::All && c.augment.is_some()) {
             continue;
         }
         let m = motion::load_file(&PathBuf::from(&c.path), &LoadOptions::default())?;
+        let m = match &c.augment {
+            Some(a) => a.apply(&m)?,
+            None => m,
+        };
         let m = motion::resample(&m, cfg.fps)?;
         for mut w in rig::clip_windows(&cfg, &m, i)? {
             let keep: Vec<usize> = match cond.drop {
@@ -246,7 +255,7 @@ pub struct EvalRequest {
     pub mpl_weights: Option<PathBuf>,
     pub baselines: Vec<Baseline>,
     pub condition: Condition,
-    pub split: Split,
+    pub split: SplitChoice,
 }
 
 /// Evaluate the requested methods under the condition.

@@ -1,0 +1,385 @@
+//! Motion collections as `synth` reads them: subjects and the subject-disjoint
+//! split over the shared collections' naming, takes found twice, and the 3D
+//! augmentations (mirroring, rotation about the vertical, speed), each measured
+//! on generated data.
+
+use sta_tfm::data::dataset::{self, Split, SplitConfig};
+use sta_tfm::data::motion::{self, LoadOptions, Motion3d};
+use std::path::Path;
+
+fn fixture(name: &str) -> Motion3d {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/mocap")
+        .join(name);
+    motion::load_file(&p, &LoadOptions::default()).unwrap()
+}
+
+#[test]
+fn subjects_follow_each_collections_naming() {
+    // CMU in all three conversions: the number before `_`.
+    for (name, source) in [
+        ("02_01", "asf/amc, map cmu-asf"),
+        ("02_01", "bvh, map cmu-bvh-motionbuilder"),
+        ("13_32", "bvh, map cmu-bvh-daz"),
+    ] {
+        let s = dataset::subject_of(name, source);
+        assert_eq!(s, &name[..2], "{name} from {source}");
+    }
+    // DeepMimic: one retargeted humanoid, whatever the file is called.
+    let dm = "deepmimic, map guessed from the joint names";
+    for name in [
+        "humanoid3d_walk",
+        "humanoid3d_spinkick",
+        "turn_left0",
+        "0walk_forward",
+    ] {
+        assert_eq!(dataset::subject_of(name, dm), "deepmimic", "{name}");
+    }
+    // Others: the text before the first `_`, or the whole name.
+    assert_eq!(dataset::subject_of("S1_walking", "csv"), "S1");
+    assert_eq!(
+        dataset::subject_of("Walking", "bvh, map guessed"),
+        "Walking"
+    );
+}
+
+/// The shared pack's clips as names and readers: CMU subjects 01-09 (BVH; 02
+/// and 03 also as ASF/AMC), 12-14 (Daz BVH) and the 20 DeepMimic clips.
+fn shared_like() -> (Vec<String>, Vec<String>) {
+    let mut names = Vec::new();
+    let mut sources = Vec::new();
+    for s in [1, 2, 3, 5, 6, 7, 8, 9, 12, 13, 14] {
+        for t in 1..=6 {
+            names.push(format!("{s:02}_{t:02}"));
+            sources.push("bvh, map cmu-bvh-motionbuilder".to_string());
+            if s == 2 || s == 3 {
+                names.push(format!("{s:02}_{t:02}"));
+                sources.push("asf/amc, map cmu-asf".to_string());
+            }
+        }
+    }
+    for n in [
+        "humanoid3d_walk",
+        "humanoid3d_run",
+        "turn_left0",
+        "turn_right1",
+        "0walk_forward",
+    ] {
+        names.push(n.to_string());
+        sources.push("deepmimic, map guessed from the joint names".to_string());
+    }
+    (names, sources)
+}
+
+#[test]
+fn the_subject_split_keeps_every_subject_in_one_split() {
+    let (names, sources) = shared_like();
+    let subjects: Vec<String> = names
+        .iter()
+        .zip(&sources)
+        .map(|(n, s)| dataset::subject_of(n, s))
+        .collect();
+    for seed in 0..8 {
+        let cfg = SplitConfig {
+            by_subject: true,
+            seed,
+            ..Default::default()
+        };
+        let split = dataset::split_keys(&names, &subjects, &cfg);
+        let mut of = std::collections::HashMap::new();
+        for (s, sp) in subjects.iter().zip(&split) {
+            assert_eq!(
+                *of.entry(s.clone()).or_insert(*sp),
+                *sp,
+                "seed {seed}: subject {s} in two splits"
+            );
+        }
+        // 12 subjects (11 CMU + DeepMimic): round(0.3 * 12) = 4 test, round(0.2 * 8) = 2 val.
+        let count = |x: Split| of.values().filter(|&&y| y == x).count();
+        assert_eq!(
+            (count(Split::Test), count(Split::Val), count(Split::Train)),
+            (4, 2, 6),
+            "seed {seed}"
+        );
+    }
+    // By clip, a take's two conversions still share a split (they share a name).
+    let split = dataset::split_keys(&names, &subjects, &SplitConfig::default());
+    for i in 0..names.len() {
+        for k in 0..names.len() {
+            if names[i] == names[k] {
+                assert_eq!(split[i], split[k], "{} split apart from itself", names[i]);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_take_read_twice_is_kept_once_in_its_original_format() {
+    // 02_01 as CMU's ASF/AMC and as cgspeed's BVH: the same take.
+    let (amc, bvh) = (fixture("02_01.amc"), fixture("02_01.bvh"));
+    let daz = fixture("12_01.bvh");
+    let (kept, notes) = dataset::drop_duplicate_takes(vec![bvh.clone(), daz.clone(), amc.clone()]);
+    let kept_paths: Vec<_> = kept.iter().map(|c| c.path.clone()).collect();
+    assert_eq!(kept_paths, vec![daz.path.clone(), amc.path.clone()]);
+    assert_eq!(notes.len(), 1);
+    assert!(
+        notes[0].contains("02_01.bvh") && notes[0].contains("02_01.amc"),
+        "{}",
+        notes[0]
+    );
+    // Another motion that happens to share the name is not a duplicate: the
+    // same take moved 1 m (its pelvis path 1 m from the other's).
+    let mut moved = bvh.clone();
+    for f in &mut moved.joints {
+        for p in f.iter_mut() {
+            p[0] += 1.0;
+        }
+    }
+    let (kept, notes) = dataset::drop_duplicate_takes(vec![amc.clone(), moved]);
+    assert_eq!((kept.len(), notes.len()), (2, 0));
+    // Nor is a clip of another length (more than 1% apart).
+    let mut short = bvh;
+    short.joints.truncate(short.joints.len() * 9 / 10);
+    let (kept, _) = dataset::drop_duplicate_takes(vec![amc, short]);
+    assert_eq!(kept.len(), 2);
+}
+
+use sta_tfm::data::augment::{self, AugmentConfig};
+use sta_tfm::data::dataset::Dataset;
+use sta_tfm::data::rig::{self, RigConfig, Window};
+use sta_tfm::data::skeleton::{h36m, mirror_joint, BONES, J};
+
+/// Eight clips of the fixture walk at 30 Hz (subjects 00-07), all training clips,
+/// written with `aug`; returns the dataset and the clips as given.
+fn augmented_dataset(tag: &str, aug: &AugmentConfig, rotation: bool) -> (Dataset, Vec<Motion3d>) {
+    let walk = motion::resample(&fixture("02_01.amc"), 30.0).unwrap();
+    let clips: Vec<Motion3d> = (0..8)
+        .map(|i| {
+            let mut c = walk.clone();
+            c.name = format!("{i:02}_01");
+            c
+        })
+        .collect();
+    let rig = RigConfig {
+        window: 36,
+        stride: 36,
+        random_rotation: rotation,
+        view_drop: 0.0,
+        flicker: 0.0,
+        ..Default::default()
+    };
+    let split = SplitConfig {
+        test: 0.0,
+        val: 0.0,
+        ..Default::default()
+    };
+    let dir = std::env::temp_dir().join(format!("sta-aug-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dataset::write_augmented(&dir, &clips, &rig, &split, aug, &mut |_, _| {}).unwrap();
+    (Dataset::open(&dir).unwrap(), clips)
+}
+
+fn first_window_of(ws: &[Window], clip: usize) -> &Window {
+    ws.iter().find(|w| w.clip == clip && w.start == 0).unwrap()
+}
+
+fn at(w: &Window, t: usize, j: usize) -> [f32; 3] {
+    let b = (t * J + j) * 3;
+    [w.target[b], w.target[b + 1], w.target[b + 2]]
+}
+
+#[test]
+fn mirrored_copies_are_the_reflected_motion_with_left_and_right_exchanged() {
+    let aug = AugmentConfig {
+        copies: 32,
+        mirror: 0.5,
+        speed: (1.0, 1.0),
+        seed: 4,
+    };
+    let (ds, clips) = augmented_dataset("mirror", &aug, false);
+    let ws = ds.load(Split::Train).unwrap();
+    let copies: Vec<(usize, &augment::Augmentation)> = ds
+        .manifest
+        .clips
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.augment.as_ref().map(|a| (i, a)))
+        .collect();
+    assert_eq!(copies.len(), 8 * 32);
+    // The mirrored fraction: 256 draws with p = 0.5 have a standard deviation of
+    // 0.031; 4 of them is 0.125.
+    let mirrored = copies.iter().filter(|(_, a)| a.mirrored).count() as f64 / copies.len() as f64;
+    assert!(
+        (mirrored - 0.5).abs() <= 0.125,
+        "mirrored fraction {mirrored}"
+    );
+    // On the generated 3D targets (no heading drawn, speed 1): a mirrored copy's
+    // joint j is its clip's mirror joint reflected in x = 0; an unmirrored copy is
+    // its clip. Normalisation (root, largest extent) commutes with both, so they
+    // agree to f32 rounding (1e-6 of the unit extent).
+    let bone =
+        |p: [f32; 3], q: [f32; 3]| ((0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>()).sqrt();
+    for (i, a) in &copies {
+        let (w, o) = (first_window_of(&ws, *i), first_window_of(&ws, a.of));
+        for t in 0..36 {
+            for j in 0..J {
+                let (p, q) = (
+                    at(w, t, j),
+                    at(o, t, if a.mirrored { mirror_joint(j) } else { j }),
+                );
+                let want = if a.mirrored { [-q[0], q[1], q[2]] } else { q };
+                for k in 0..3 {
+                    assert!(
+                        (p[k] - want[k]).abs() <= 1e-6,
+                        "copy {i} frame {t} joint {j}: {p:?} vs {want:?}"
+                    );
+                }
+            }
+            for &(x, y) in &BONES {
+                let (lw, lo) = (
+                    bone(at(w, t, x), at(w, t, y)),
+                    bone(at(o, t, x), at(o, t, y)),
+                );
+                let lo_m = bone(at(o, t, mirror_joint(x)), at(o, t, mirror_joint(y)));
+                assert!((lw - if a.mirrored { lo_m } else { lo }).abs() <= 1e-6);
+            }
+        }
+    }
+    // And a mirrored walk is no longer the walk: the left wrist takes the right's path.
+    let m = augment::mirror(&clips[0]);
+    let f = clips[0].joints[10];
+    assert_eq!(
+        m.joints[10][h36m::L_WRIST],
+        [
+            -f[h36m::R_WRIST][0],
+            f[h36m::R_WRIST][1],
+            f[h36m::R_WRIST][2]
+        ]
+    );
+}
+
+/// Mean speed of the pelvis over a clip, metres per second.
+fn pelvis_speed(m: &Motion3d) -> f64 {
+    let d: f64 = m
+        .joints
+        .windows(2)
+        .map(|w| {
+            (0..3)
+                .map(|k| f64::from(w[1][0][k] - w[0][0][k]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .sum();
+    d * m.fps / (m.joints.len() - 1) as f64
+}
+
+#[test]
+fn speed_copies_move_that_much_faster_and_draw_log_uniform_factors() {
+    let aug = AugmentConfig {
+        copies: 32,
+        mirror: 0.0,
+        speed: (0.8, 1.25),
+        seed: 1,
+    };
+    let (ds, clips) = augmented_dataset("speed", &aug, true);
+    let copies: Vec<&dataset::ClipInfo> = ds
+        .manifest
+        .clips
+        .iter()
+        .filter(|c| c.augment.is_some())
+        .collect();
+    let logs: Vec<f64> = copies
+        .iter()
+        .map(|c| c.augment.as_ref().unwrap().speed.ln())
+        .collect();
+    // ln(s) uniform on [ln 0.8, ln 1.25] = [-0.223, 0.223]: mean 0, standard deviation
+    // 0.129, so the mean of 256 draws has a standard deviation of 0.008 (4 of them: 0.032).
+    assert!(
+        logs.iter().all(|l| (-0.2232..=0.2232).contains(l)),
+        "{logs:?}"
+    );
+    let mean = logs.iter().sum::<f64>() / logs.len() as f64;
+    assert!(mean.abs() <= 0.032, "mean ln(speed) {mean}");
+    let n = clips[0].joints.len();
+    let base = pelvis_speed(&clips[0]);
+    for c in &copies {
+        let s = c.augment.as_ref().unwrap().speed;
+        // Frames at the rig's 30 Hz: the clip's duration over s.
+        let want = ((n - 1) as f64 / s).floor() as usize + 1;
+        assert!(
+            c.frames.abs_diff(want) <= 1,
+            "speed {s}: {} frames, want {want}",
+            c.frames
+        );
+        // Measured on the generated copy (resampled to 30 Hz as the dataset is):
+        // the pelvis moves s times as fast. Linear interpolation cuts corners of
+        // the path between the 30 Hz samples; within 2%.
+        let copy =
+            motion::resample(&c.augment.as_ref().unwrap().apply(&clips[0]).unwrap(), 30.0).unwrap();
+        let ratio = pelvis_speed(&copy) / base;
+        assert!(
+            (ratio / s - 1.0).abs() <= 0.02,
+            "speed {s}: the pelvis moved {ratio:.3} times as fast"
+        );
+    }
+}
+
+/// Heading of the hips (left minus right) in the floor plane, radians.
+fn heading(p: [f32; 3], q: [f32; 3]) -> f64 {
+    f64::from(p[1] - q[1]).atan2(f64::from(p[0] - q[0]))
+}
+
+#[test]
+fn every_copy_is_seen_from_a_heading_of_its_own() {
+    let aug = AugmentConfig {
+        copies: 32,
+        mirror: 0.0,
+        speed: (1.0, 1.0),
+        seed: 2,
+    };
+    for rotation in [true, false] {
+        let (ds, clips) = augmented_dataset(&format!("rot{rotation}"), &aug, rotation);
+        let ws = ds.load(Split::Train).unwrap();
+        let recorded = rig::normalise_3d(&clips[0].joints).0[0];
+        let h0 = heading(
+            recorded[h36m::L_HIP].as_vec3().to_array(),
+            recorded[h36m::R_HIP].as_vec3().to_array(),
+        );
+        let yaws: Vec<f64> = (0..ds.manifest.clips.len())
+            .map(|i| {
+                let w = first_window_of(&ws, i);
+                heading(at(w, 0, h36m::L_HIP), at(w, 0, h36m::R_HIP)) - h0
+            })
+            .collect();
+        if !rotation {
+            assert!(
+                yaws.iter().all(|y| y.sin().abs() < 1e-5 && y.cos() > 0.0),
+                "{yaws:?}"
+            );
+            continue;
+        }
+        // Uniform on the circle: the mean resultant length of n = 264 headings is
+        // about 1/sqrt(n) = 0.06; P(R > 0.2) = exp(-n 0.2^2) < 3e-5 (Rayleigh).
+        let n = yaws.len() as f64;
+        let (c, s) = (
+            yaws.iter().map(|y| y.cos()).sum::<f64>() / n,
+            yaws.iter().map(|y| y.sin()).sum::<f64>() / n,
+        );
+        assert!(
+            (c * c + s * s).sqrt() < 0.2,
+            "headings not spread: R = {}",
+            (c * c + s * s).sqrt()
+        );
+        // Every quadrant: 66 expected, standard deviation 7; within 4 of them.
+        for q in 0..4 {
+            let k = yaws
+                .iter()
+                .filter(|y| {
+                    (y.rem_euclid(std::f64::consts::TAU) / std::f64::consts::FRAC_PI_2) as usize
+                        == q
+                })
+                .count();
+            assert!((38..=94).contains(&k), "quadrant {q}: {k} of {n}");
+        }
+    }
+}
