@@ -383,3 +383,37 @@ fn every_copy_is_seen_from_a_heading_of_its_own() {
         }
     }
 }
+
+#[test]
+fn eval_split_all_reads_every_clip_once() {
+    use sta_tfm::data::dataset::SplitChoice;
+    use sta_tfm::eval::run::{windows, Condition};
+    let aug = AugmentConfig {
+        copies: 2,
+        mirror: 0.5,
+        speed: (0.8, 1.25),
+        seed: 0,
+    };
+    let (ds, clips) = augmented_dataset("all", &aug, true);
+    let cond = Condition::default();
+    // Eval cuts non-overlapping windows (stride = window = 36) of each clip.
+    let per_clip = rig::window_starts(clips[0].joints.len(), 36, 36).len();
+    let (_, all) = windows(&ds, SplitChoice::All, &cond).unwrap();
+    assert_eq!(
+        all.len(),
+        8 * per_clip,
+        "every clip once, the copies left out"
+    );
+    assert!(all
+        .iter()
+        .all(|w| ds.manifest.clips[w.clip].augment.is_none()));
+    // The training split holds the copies too, remade from their clips.
+    let (_, train) = windows(&ds, SplitChoice::Train, &cond).unwrap();
+    let copies: usize = ds.manifest.clips[8..]
+        .iter()
+        .map(|c| rig::window_starts(c.frames, 36, 36).len())
+        .sum();
+    assert_eq!(train.len(), 8 * per_clip + copies);
+    let (_, test) = windows(&ds, SplitChoice::Test, &cond).unwrap();
+    assert!(test.is_empty());
+}

@@ -8,8 +8,10 @@ use crate::data::motion::{self, JointMap, LoadOptions, Units};
 use crate::data::rig::{self, detector, DetectorErrors, DetectorPreset, RigConfig, RigPreset};
 use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
+use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
-use crate::train::run::{train, Precision, TrainConfig, ViewOrder};
+use crate::train::run::{train_with_checks, Precision, TrainConfig, ViewOrder};
+use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -372,7 +374,8 @@ pub struct TrainArgs {
     /// A dataset folder made by `synth`.
     #[arg(long)]
     pub data: PathBuf,
-    /// Output folder: best.safetensors, latest.safetensors, log.jsonl, steps.csv, loss_curve.png.
+    /// Output folder: best.safetensors, latest.safetensors, log.jsonl, steps.csv, epochs.csv,
+    /// loss_curve.png, val_curve.png.
     #[arg(long)]
     pub out: PathBuf,
     /// Passes over the training windows.
@@ -430,6 +433,27 @@ pub struct TrainArgs {
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
+    /// A real calibrated multi-view sample to measure the model on after every epoch, beside
+    /// the synthetic validation: the median error (mm, Procrustes-aligned, as
+    /// compare-triangulation) of its lift against calibrated triangulation of the same 2D. DIR
+    /// holds one 2D keypoint folder or file per camera, in camera order by name, and the
+    /// calibration (Calib.toml, or the one .toml / .qca.txt), or name it as DIR:CALIB.
+    /// Repeatable; the bundled sample (examples/data/pose2sim) is always measured too.
+    /// Multi-view sequence models only (sta-tfm).
+    #[arg(long = "real-val", value_name = "DIR[:CALIB]")]
+    pub real_val: Vec<SampleSpec>,
+    /// No real-data validation, not even the bundled sample.
+    #[arg(long, conflicts_with = "real_val")]
+    pub no_real_val: bool,
+    /// Frames of each real sample lifted per epoch (the first ones; the bundled sample has 100).
+    #[arg(long, default_value_t = validation::DEFAULT_MAX_FRAMES, value_parser = at_least(1))]
+    pub real_val_frames: usize,
+    /// What best.safetensors is chosen by: synthetic (validation P-MPJPE), real (the mean over
+    /// real samples of their median error against triangulation) or both (the mean of the two,
+    /// mm); without real samples (--no-real-val, or a model they do not apply to) all three
+    /// are the synthetic validation.
+    #[arg(long, value_enum, default_value_t = SelectBy::Both)]
+    pub select_by: SelectBy,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -459,8 +483,31 @@ impl TrainArgs {
             loss_scale: self.loss_scale,
             init: self.init,
             view_order: self.view_order,
+            select_by: self.select_by,
             ..Default::default()
         };
+        let mut samples = Vec::new();
+        if !self.no_real_val {
+            if let Some(s) = RealSample::bundled(self.real_val_frames) {
+                samples.push(s?);
+            }
+            for spec in &self.real_val {
+                samples.push(RealSample::open(spec, self.real_val_frames)?);
+            }
+        }
+        // Each sample's column needs a name of its own: pose2sim, pose2sim-2, ...
+        let mut checks: Vec<Box<dyn EpochCheck>> = Vec::new();
+        let mut names: Vec<String> = Vec::new();
+        for mut s in samples {
+            let base = s.name.clone();
+            let mut k = 1;
+            while names.contains(&s.name) {
+                k += 1;
+                s.name = format!("{base}-{k}");
+            }
+            names.push(s.name.clone());
+            checks.push(Box::new(s));
+        }
         eprintln!(
             "training {} ({}) on {} with {}",
             cfg.arch,
@@ -468,14 +515,26 @@ impl TrainArgs {
             self.data.display(),
             dev.name()
         );
-        let r = train(&cfg, &ds, &self.out, &dev, self.resume.as_deref(), None)?;
+        let r = train_with_checks(
+            &cfg,
+            &ds,
+            &self.out,
+            &dev,
+            self.resume.as_deref(),
+            None,
+            &mut checks,
+        )?;
         let mut text = String::new();
         if let Some(l) = r.log.last() {
-            let _ = writeln!(
+            let _ = write!(
                 text,
                 "final: train loss {:.4}, val P-MPJPE {:.1} mm",
                 l.train_loss, l.val_p_mpjpe_mm
             );
+            for c in &l.checks {
+                let _ = write!(text, ", {} {:.1} mm vs triangulation", c.name, c.mm);
+            }
+            text.push('\n');
         }
         let _ = writeln!(
             text,

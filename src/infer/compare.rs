@@ -149,15 +149,23 @@ fn bone_cv(poses: &[Vec<DVec3>]) -> Vec<(String, f64)> {
         .collect()
 }
 
-/// Compare triangulation with the cameras against STA-TFM poses for the same views.
-pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -> Comparison {
-    let n = sta.len();
-    let mut tri: Vec<Vec<DVec3>> = Vec::new();
-    let mut used = Vec::new();
-    let mut reproj = Vec::new();
+/// Calibrated triangulation of a clip's 2D: the frames in which every joint
+/// was seen by at least two cameras, their poses (metres, the calibration's
+/// world) and the reprojection errors of every observation used (pixels).
+#[derive(Clone, Debug, Default)]
+pub struct Triangulated {
+    pub frames: Vec<usize>,
+    /// poses: [frames][J].
+    pub poses: Vec<Vec<DVec3>>,
+    pub reprojection_px: Vec<f64>,
+}
+
+/// Triangulate frames `0..n` of `views` (one sequence per camera of `cams`).
+pub fn triangulate_clip(cams: &[Camera], views: &[Vec<Frame2d>], n: usize) -> Triangulated {
+    let mut out = Triangulated::default();
     for t in 0..n {
         let mut pose = Vec::with_capacity(J);
-        let mut ok = true;
+        let mut reproj = Vec::new();
         for j in 0..J {
             let obs: Vec<(Camera, f64, f64, f64)> = views
                 .iter()
@@ -169,28 +177,62 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
                         .map(|kp| (*cam, kp[j][0] as f64, kp[j][1] as f64, kp[j][2] as f64))
                 })
                 .collect();
-            match triangulate(&obs) {
-                Some(x) => {
-                    for (cam, u, v, w) in &obs {
-                        if *w > 0.0 {
-                            let (pu, pv, _) = cam.project(x);
-                            reproj.push(((pu - u).powi(2) + (pv - v).powi(2)).sqrt());
-                        }
-                    }
-                    pose.push(x);
-                }
-                None => {
-                    ok = false;
-                    break;
+            let Some(x) = triangulate(&obs) else {
+                break;
+            };
+            for (cam, u, v, w) in &obs {
+                if *w > 0.0 {
+                    let (pu, pv, _) = cam.project(x);
+                    reproj.push(((pu - u).powi(2) + (pv - v).powi(2)).sqrt());
                 }
             }
+            pose.push(x);
         }
-        if ok {
-            tri.push(pose);
-            used.push(t);
+        if pose.len() == J {
+            out.frames.push(t);
+            out.poses.push(pose);
+            out.reprojection_px.extend(reproj);
         }
     }
-    let sta_used: Vec<Vec<DVec3>> = used
+    out
+}
+
+/// Per triangulated frame: the mean joint distance (mm) between `poses[t]`
+/// after similarity (Procrustes) alignment and the triangulation.
+pub fn aligned_errors_mm(tri: &Triangulated, poses: &[[[f32; 3]; J]]) -> Vec<f64> {
+    tri.frames
+        .iter()
+        .zip(&tri.poses)
+        .filter_map(|(&t, g)| {
+            let p: Vec<DVec3> = poses
+                .get(t)?
+                .iter()
+                .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+                .collect();
+            let a = procrustes::align(&p, g);
+            Some(
+                1000.0
+                    * a.iter()
+                        .zip(g)
+                        .map(|(x, y)| (*x - *y).length())
+                        .sum::<f64>()
+                    / J as f64,
+            )
+        })
+        .collect()
+}
+
+/// The median of `v` (NaN when empty).
+pub fn median(v: Vec<f64>) -> f64 {
+    pct(v, 0.5)
+}
+
+/// Compare triangulation with the cameras against STA-TFM poses for the same views.
+pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -> Comparison {
+    let tri = triangulate_clip(cams, views, sta.len());
+    let diffs = aligned_errors_mm(&tri, sta);
+    let sta_used: Vec<Vec<DVec3>> = tri
+        .frames
         .iter()
         .map(|&t| {
             sta[t]
@@ -199,28 +241,19 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
                 .collect()
         })
         .collect();
-    let diffs: Vec<f64> = sta_used
+    let heights: Vec<f64> = tri
+        .poses
         .iter()
-        .zip(&tri)
-        .map(|(p, g)| {
-            let a = procrustes::align(p, g);
-            1000.0
-                * a.iter()
-                    .zip(g)
-                    .map(|(x, y)| (*x - *y).length())
-                    .sum::<f64>()
-                / J as f64
-        })
+        .map(|p| p[10].z - p[3].z.min(p[6].z))
         .collect();
-    let heights: Vec<f64> = tri.iter().map(|p| p[10].z - p[3].z.min(p[6].z)).collect();
     Comparison {
-        frames: tri.len(),
+        frames: tri.poses.len(),
         aligned_diff_mm_mean: diffs.iter().sum::<f64>() / diffs.len().max(1) as f64,
         aligned_diff_mm_median: pct(diffs, 0.5),
-        bone_cv_triangulation: bone_cv(&tri),
+        bone_cv_triangulation: bone_cv(&tri.poses),
         bone_cv_sta_tfm: bone_cv(&sta_used),
-        reprojection_px_median: pct(reproj.clone(), 0.5),
-        reprojection_px_p90: pct(reproj, 0.9),
+        reprojection_px_median: pct(tri.reprojection_px.clone(), 0.5),
+        reprojection_px_p90: pct(tri.reprojection_px, 0.9),
         triangulated_height_m: pct(heights, 0.5),
     }
 }

@@ -10,6 +10,7 @@ pub mod post;
 pub mod render;
 pub mod scale;
 pub mod source;
+pub mod validation;
 
 pub use lift::{Joint, LiftHooks, Lifted, Model, Pose, PoseFrame, PoseState, Streaming};
 

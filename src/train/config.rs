@@ -3,6 +3,7 @@
 //! resumed run continues with the same settings.
 
 pub use crate::data::rig::ViewOrder;
+use crate::train::select::SelectBy;
 use std::path::PathBuf;
 
 /// What to train and how (defaults: the paper's recipe).
@@ -51,6 +52,10 @@ pub struct TrainConfig {
     /// on an order the user cannot know; checkpoints without it were `given`.
     #[serde(default)]
     pub view_order: ViewOrder,
+    /// What `best.safetensors` is chosen by (checkpoints from before it: both,
+    /// which is the synthetic validation when a run has no other check).
+    #[serde(default)]
+    pub select_by: SelectBy,
 }
 
 /// Arithmetic of the training run.
@@ -105,6 +110,7 @@ impl Default for TrainConfig {
             loss_scale: default_loss_scale(),
             init: None,
             view_order: ViewOrder::Shuffle,
+            select_by: SelectBy::default(),
         }
     }
 }

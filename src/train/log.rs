@@ -1,9 +1,13 @@
 //! A run's logs in its output folder: `steps.csv` (one row per optimizer
-//! step), `log.jsonl` (one [`EpochLog`] per epoch, rewritten atomically) and
-//! `loss_curve.png` drawn from both. On resume both logs are cut back to the
+//! step), `log.jsonl` (one [`EpochLog`] per epoch, rewritten atomically),
+//! `epochs.csv` (the same per epoch as a table: losses, the synthetic
+//! validation, each check's score, the selection score, which was best),
+//! `loss_curve.png` drawn from steps and epochs and `val_curve.png` (the
+//! synthetic validation and each check, mm, per epoch). On resume both logs are cut back to the
 //! checkpoint, so rows a stopped run wrote after it are not repeated.
 
 use crate::error::{Error, Result};
+use crate::train::select::{self, CheckScore};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -19,6 +23,16 @@ pub struct EpochLog {
     pub lr: f32,
     pub seconds: f64,
     pub windows_per_second: f64,
+    /// The checks beside the synthetic validation (the real samples).
+    #[serde(default)]
+    pub checks: Vec<CheckScore>,
+    /// What `best` is chosen by, this epoch ([`select::score`]; None when
+    /// there was nothing to score: no validation windows and no checks).
+    #[serde(default)]
+    pub score_mm: Option<f64>,
+    /// Whether this epoch's model became `best.safetensors`.
+    #[serde(default)]
+    pub best: bool,
 }
 
 /// `steps.csv`: step, epoch (from 1), loss, learning rate.
@@ -95,8 +109,104 @@ pub fn write_epochs(dir: &Path, log: &[EpochLog]) -> Result<()> {
         .map(|l| serde_json::to_string(l).unwrap() + "\n")
         .collect();
     crate::io::write_atomic(&dir.join("log.jsonl"), lines.as_bytes())?;
+    crate::io::write_atomic(&dir.join("epochs.csv"), epochs_csv(log).as_bytes())?;
     let _ = plot_losses(dir);
+    let _ = plot_errors(dir, log);
     Ok(())
+}
+
+/// `epochs.csv`: one row per epoch; a column per check, named by the checks of the first epoch.
+fn epochs_csv(log: &[EpochLog]) -> String {
+    let names: Vec<&str> = log
+        .first()
+        .map(|l| l.checks.iter().map(|c| c.name.as_str()).collect())
+        .unwrap_or_default();
+    let mut s = String::from("epoch,step,train_loss,val_loss,val_p_mpjpe_mm,val_mpjpe_mm");
+    for n in &names {
+        s.push_str(&format!(",{n}_mm"));
+    }
+    s.push_str(",score_mm,best,seconds\n");
+    for l in log {
+        s.push_str(&format!(
+            "{},{},{},{},{},{}",
+            l.epoch + 1,
+            l.step,
+            l.train_loss,
+            l.val_loss,
+            l.val_p_mpjpe_mm,
+            l.val_mpjpe_mm
+        ));
+        for n in &names {
+            let v = l
+                .checks
+                .iter()
+                .find(|c| c.name == *n)
+                .map_or(f64::NAN, |c| c.mm);
+            s.push_str(&format!(",{v}"));
+        }
+        s.push_str(&format!(
+            ",{},{},{}\n",
+            l.score_mm.unwrap_or(f64::NAN),
+            u8::from(l.best),
+            l.seconds
+        ));
+    }
+    s
+}
+
+/// Draw `val_curve.png`: the synthetic validation P-MPJPE and each check per epoch (mm).
+///
+/// # Errors
+/// When the picture cannot be written.
+pub fn plot_errors(dir: &Path, log: &[EpochLog]) -> Result<()> {
+    let colours = [
+        crate::viz::ORANGE,
+        crate::viz::BLUE,
+        crate::viz::GREEN,
+        crate::viz::RED,
+        crate::viz::GREY,
+    ];
+    let mut names: Vec<&str> = Vec::new();
+    for c in log.iter().flat_map(|l| &l.checks) {
+        if !names.contains(&c.name.as_str()) {
+            names.push(&c.name);
+        }
+    }
+    let labels: Vec<String> = names
+        .iter()
+        .map(|n| format!("{n} vs triangulation"))
+        .collect();
+    let mut series: Vec<crate::viz::Series> = vec![(
+        "synthetic val P-MPJPE",
+        colours[0],
+        log.iter()
+            .map(|l| ((l.epoch + 1) as f64, l.val_p_mpjpe_mm))
+            .collect(),
+    )];
+    for (k, (n, label)) in names.iter().zip(&labels).enumerate() {
+        let pts = log
+            .iter()
+            .filter_map(|l| {
+                let c = l.checks.iter().find(|c| c.name == *n)?;
+                Some(((l.epoch + 1) as f64, c.mm))
+            })
+            .collect();
+        series.push((label, colours[(k + 1) % colours.len()], pts));
+    }
+    crate::viz::line_plot(&series, 900, 500, "VALIDATION ERROR PER EPOCH (MM)", false)
+        .save_png(&dir.join("val_curve.png"))
+}
+
+/// The best score among `log`'s epochs (infinity when none): each epoch's
+/// recorded score, or for logs written before scores were, its score under `by`.
+pub fn best_score(log: &[EpochLog], by: select::SelectBy) -> f64 {
+    log.iter()
+        .map(|l| {
+            l.score_mm
+                .unwrap_or_else(|| select::score(by, l.val_p_mpjpe_mm, &l.checks))
+        })
+        .filter(|s| s.is_finite())
+        .fold(f64::INFINITY, f64::min)
 }
 
 fn read_log(path: &Path) -> Vec<EpochLog> {

@@ -1,6 +1,7 @@
 //! The training loop: the paper's recipe (AdamW, cosine annealing, gradient
 //! clipping at 1, batch 16, loss MPJPE + lambda MPJVE), validation every epoch
-//! with P-MPJPE, the best and the latest checkpoint kept, bit-for-bit resume.
+//! with P-MPJPE and any further checks (select.rs: the real samples), the best
+//! (by `TrainConfig::select_by`) and the latest checkpoint kept, bit-for-bit resume.
 //! The concerns it calls live beside it: config.rs (what to train),
 //! precision.rs (mixed precision, loss scaling), cache.rs (the frozen
 //! backbone's output), checkpoint.rs, log.rs (steps.csv, log.jsonl, the plot).
@@ -20,6 +21,7 @@ use crate::train::checkpoint::{load_checkpoint, save_checkpoint, Checkpoint};
 use crate::train::log::{self, EpochLog, StepLog};
 use crate::train::precision::{backward_and_step, LossScaler, MixedGuard};
 use crate::train::schedule::Cosine;
+use crate::train::select::{self, CheckScore, EpochCheck};
 use crate::train::AdamW;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -222,6 +224,23 @@ pub fn train(
     resume: Option<&Path>,
     stop_after: Option<usize>,
 ) -> Result<TrainResult> {
+    train_with_checks(cfg, ds, out, device, resume, stop_after, &mut [])
+}
+
+/// [`train`] with `checks` run on the model after every epoch's validation,
+/// logged beside it and used by `select_by` to choose `best`.
+///
+/// # Errors
+/// As [`train`], and when a check fails.
+pub fn train_with_checks(
+    cfg: &TrainConfig,
+    ds: &Dataset,
+    out: &Path,
+    device: &Device,
+    resume: Option<&Path>,
+    stop_after: Option<usize>,
+    checks: &mut [Box<dyn EpochCheck>],
+) -> Result<TrainResult> {
     std::fs::create_dir_all(out).map_err(|err| Error::Io {
         path: out.to_path_buf(),
         err,
@@ -261,10 +280,7 @@ pub fn train(
     };
     let (best, latest) = (out.join("best.safetensors"), out.join("latest.safetensors"));
     let mut log = log::epochs_before(out, start_epoch);
-    let mut best_val = log
-        .iter()
-        .map(|l| l.val_p_mpjpe_mm)
-        .fold(f64::INFINITY, f64::min);
+    let mut best_val = log::best_score(&log, cfg.select_by);
     let mut steps_csv = StepLog::open(&out.join("steps.csv"), resume.map(|_| opt.step))?;
     let val_refs: Vec<&Window> = val_ws.iter().collect();
     let train_refs: Vec<&Window> = train_ws.iter().collect();
@@ -372,6 +388,27 @@ pub fn train(
                 cfg.lambda,
             )?
         };
+        let mut scores = Vec::new();
+        for c in checks.iter_mut() {
+            let t = std::time::Instant::now();
+            let (m, r) = c.measure(model);
+            model = m;
+            if let Some(mm) = r? {
+                scores.push(CheckScore {
+                    name: c.name().to_string(),
+                    mm,
+                    seconds: t.elapsed().as_secs_f64(),
+                });
+            }
+        }
+        // No validation windows: nothing synthetic to select by.
+        let synthetic = if val_refs.is_empty() {
+            f64::NAN
+        } else {
+            summary.p_mpjpe.mean
+        };
+        let score_mm = select::score(cfg.select_by, synthetic, &scores);
+        let is_best = score_mm < best_val || !best.exists();
         let entry = EpochLog {
             epoch,
             step: opt.step,
@@ -382,19 +419,30 @@ pub fn train(
             lr: opt.cfg.lr,
             seconds: t0.elapsed().as_secs_f64(),
             windows_per_second: seen as f64 / train_secs,
+            checks: scores,
+            score_mm: score_mm.is_finite().then_some(score_mm),
+            best: is_best,
         };
+        let real: String = entry
+            .checks
+            .iter()
+            .map(|c| format!(", {} {:.1} mm ({:.1} s)", c.name, c.mm, c.seconds))
+            .collect();
         eprintln!(
-            "epoch {}: train loss {:.4}, val loss {:.4}, val P-MPJPE {:.1} mm, val MPJPE {:.1} mm ({:.0} s)",
+            "epoch {}: train loss {:.4}, val loss {:.4}, val P-MPJPE {:.1} mm, val MPJPE {:.1} mm{real} ({:.0} s){}",
             epoch + 1,
             entry.train_loss,
             entry.val_loss,
             entry.val_p_mpjpe_mm,
             entry.val_mpjpe_mm,
-            entry.seconds
+            entry.seconds,
+            if is_best { ", best" } else { "" }
         );
         save_checkpoint(&latest, &model, &opt, epoch + 1, &cfg, &scaler)?;
-        if entry.val_p_mpjpe_mm < best_val || !best.exists() {
-            best_val = entry.val_p_mpjpe_mm.min(best_val);
+        if is_best {
+            if score_mm.is_finite() {
+                best_val = score_mm.min(best_val);
+            }
             save_checkpoint(&best, &model, &opt, epoch + 1, &cfg, &scaler)?;
         }
         log.push(entry);
