@@ -101,7 +101,7 @@ impl From<Split> for SplitChoice {
 /// What a split keeps apart.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SplitBy {
-    /// No subject in two splits ([`subject_of`]): held-out numbers are for people never seen.
+    /// No subject in two splits (named by `subject_of`): held-out numbers are for people never seen.
     Subject,
     /// Clips shuffled one by one (the paper's split): a subject's other takes may be in training.
     Clip,

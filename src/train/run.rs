@@ -393,12 +393,18 @@ pub fn train_with_checks(
             let t = std::time::Instant::now();
             let (m, r) = c.measure(model);
             model = m;
-            if let Some(mm) = r? {
-                scores.push(CheckScore {
+            match r? {
+                Some(mm) => scores.push(CheckScore {
                     name: c.name().to_string(),
                     mm,
                     seconds: t.elapsed().as_secs_f64(),
-                });
+                }),
+                None if epoch == start_epoch => eprintln!(
+                    "note: the check {} does not apply to a {} model: not measured",
+                    c.name(),
+                    cfg.arch
+                ),
+                None => {}
             }
         }
         // No validation windows: nothing synthetic to select by.
