@@ -2,13 +2,16 @@
 //! `train`, `eval`, `experiments`.
 
 use super::{at_least, count_range, non_negative, positive, probability, DeviceArgs, Report};
-use crate::data::dataset::{Dataset, Split, SplitConfig};
+use crate::data::augment::{self, AugmentConfig, Rotation};
+use crate::data::dataset::{Dataset, Split, SplitBy, SplitChoice, SplitConfig};
 use crate::data::motion::{self, JointMap, LoadOptions, Units};
 use crate::data::rig::{self, detector, DetectorErrors, DetectorPreset, RigConfig, RigPreset};
 use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
+use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
-use crate::train::run::{train, Precision, TrainConfig, ViewOrder};
+use crate::train::run::{train_with_checks, Precision, TrainConfig, ViewOrder};
+use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -160,9 +163,47 @@ pub struct SynthArgs {
     pub confidence: Option<(f64, f64)>,
     #[command(flatten)]
     pub detector: Box<DetectorArgs>,
-    /// Split by subject (clip name before `_`) instead of by clip.
-    #[arg(long)]
+    /// What the train / val / test split keeps apart: subject (the default: no person in two
+    /// splits, so validation and test are on people never trained on; CMU's subject is the number
+    /// before `_` in `02_01`, every DeepMimic clip is one retargeted subject, other names the
+    /// text before their first `_`) or clip (the paper's split).
+    #[arg(long, value_enum, default_value_t = SplitBy::Subject)]
+    pub split_by: SplitBy,
+    /// The same as `--split-by subject` (the default).
+    #[arg(long, conflicts_with = "split_by")]
     pub split_by_subject: bool,
+    /// Augmented copies of each training clip beside the clip itself, each mirrored with
+    /// probability --mirror, played at a speed from --speed, and seen by cameras and from a
+    /// heading of its own (validation and test clips are never augmented).
+    #[arg(long, default_value_t = 1, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
+    pub copies: usize,
+    /// Probability that a copy is mirrored left/right (the world reflected, left and right joints exchanged).
+    #[arg(long, default_value_t = 0.5, value_parser = probability)]
+    pub mirror: f64,
+    /// A copy's speed factor, log-uniform in MIN-MAX (time resampling: 1.25 = a quarter faster).
+    #[arg(long, default_value = "0.8-1.25", value_name = "MIN-MAX", value_parser = speed_range)]
+    pub speed: (f64, f64),
+    /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
+    #[arg(long, value_enum, default_value_t = Rotation::Random)]
+    pub rotation: Rotation,
+}
+
+/// MIN-MAX speed factors within [`augment::SPEED_RANGE`].
+fn speed_range(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once('-')
+        .ok_or_else(|| format!("{s:?}: MIN-MAX, e.g. 0.8-1.25"))?;
+    let num = |x: &str| {
+        x.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{x:?} is not a number"))
+    };
+    let (lo, hi) = (num(a)?, num(b)?);
+    let (min, max) = augment::SPEED_RANGE;
+    if !(min <= lo && lo <= hi && hi <= max) {
+        return Err(format!("{s}: MIN <= MAX, both in [{min}, {max}]"));
+    }
+    Ok((lo, hi))
 }
 
 /// `--joint-scale`: a named set or 17 numbers.
@@ -249,26 +290,42 @@ impl SynthArgs {
             flicker: self.flicker.unwrap_or(preset.flicker),
             confidence: self.confidence.unwrap_or(preset.confidence),
             detector: self.detector.errors(),
+            random_rotation: self.rotation == Rotation::Random,
             ..preset
         };
         rig.validate()?;
+        let aug = AugmentConfig {
+            copies: self.copies,
+            mirror: self.mirror,
+            speed: self.speed,
+            seed: self.seed,
+        };
+        aug.validate()?;
         let split = SplitConfig {
-            by_subject: self.split_by_subject,
+            by_subject: self.split_by_subject || self.split_by == SplitBy::Subject,
             seed: self.seed,
             ..Default::default()
         };
-        let m =
-            super::data_tools::synth(&self.paths, &self.load.options()?, &rig, &split, &self.out)?;
+        let (m, dropped) = super::data_tools::synth(
+            &self.paths,
+            &self.load.options()?,
+            &rig,
+            &split,
+            &aug,
+            &self.out,
+        )?;
         let mut text = String::new();
-        for (s, n) in &m.windows {
-            let _ = writeln!(
-                text,
-                "{:>5}: {n} windows of {} frames x {} views",
-                s.name(),
-                self.window,
-                self.views
-            );
+        for d in &dropped {
+            let _ = writeln!(text, "dropped {d}");
         }
+        let _ = writeln!(
+            text,
+            "windows of {} frames x {} views, split by {}:",
+            self.window,
+            self.views,
+            if split.by_subject { "subject" } else { "clip" }
+        );
+        text.push_str(&super::data_tools::split_summary(&m));
         let _ = writeln!(
             text,
             "wrote {} ({} clips)",
@@ -317,7 +374,8 @@ pub struct TrainArgs {
     /// A dataset folder made by `synth`.
     #[arg(long)]
     pub data: PathBuf,
-    /// Output folder: best.safetensors, latest.safetensors, log.jsonl, steps.csv, loss_curve.png.
+    /// Output folder: best.safetensors, latest.safetensors, log.jsonl, steps.csv, epochs.csv,
+    /// loss_curve.png, val_curve.png.
     #[arg(long)]
     pub out: PathBuf,
     /// Passes over the training windows.
@@ -375,6 +433,27 @@ pub struct TrainArgs {
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
+    /// A real calibrated multi-view sample to measure the model on after every epoch, beside
+    /// the synthetic validation: the median error (mm, Procrustes-aligned, as
+    /// compare-triangulation) of its lift against calibrated triangulation of the same 2D. DIR
+    /// holds one 2D keypoint folder or file per camera, in camera order by name, and the
+    /// calibration (Calib.toml, or the one .toml / .qca.txt), or name it as DIR:CALIB.
+    /// Repeatable; the bundled sample (examples/data/pose2sim) is always measured too.
+    /// Multi-view sequence models only (sta-tfm).
+    #[arg(long = "real-val", value_name = "DIR[:CALIB]")]
+    pub real_val: Vec<SampleSpec>,
+    /// No real-data validation, not even the bundled sample.
+    #[arg(long, conflicts_with = "real_val")]
+    pub no_real_val: bool,
+    /// Frames of each real sample lifted per epoch (the first ones; the bundled sample has 100).
+    #[arg(long, default_value_t = validation::DEFAULT_MAX_FRAMES, value_parser = at_least(1))]
+    pub real_val_frames: usize,
+    /// What best.safetensors is chosen by: synthetic (validation P-MPJPE), real (the mean over
+    /// real samples of their median error against triangulation) or both (the mean of the two,
+    /// mm); without real samples (--no-real-val, or a model they do not apply to) all three
+    /// are the synthetic validation.
+    #[arg(long, value_enum, default_value_t = SelectBy::Both)]
+    pub select_by: SelectBy,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -404,8 +483,31 @@ impl TrainArgs {
             loss_scale: self.loss_scale,
             init: self.init,
             view_order: self.view_order,
+            select_by: self.select_by,
             ..Default::default()
         };
+        let mut samples = Vec::new();
+        if !self.no_real_val {
+            if let Some(s) = RealSample::bundled(self.real_val_frames) {
+                samples.push(s?);
+            }
+            for spec in &self.real_val {
+                samples.push(RealSample::open(spec, self.real_val_frames)?);
+            }
+        }
+        // Each sample's column needs a name of its own: pose2sim, pose2sim-2, ...
+        let mut checks: Vec<Box<dyn EpochCheck>> = Vec::new();
+        let mut names: Vec<String> = Vec::new();
+        for mut s in samples {
+            let base = s.name.clone();
+            let mut k = 1;
+            while names.contains(&s.name) {
+                k += 1;
+                s.name = format!("{base}-{k}");
+            }
+            names.push(s.name.clone());
+            checks.push(Box::new(s));
+        }
         eprintln!(
             "training {} ({}) on {} with {}",
             cfg.arch,
@@ -413,14 +515,26 @@ impl TrainArgs {
             self.data.display(),
             dev.name()
         );
-        let r = train(&cfg, &ds, &self.out, &dev, self.resume.as_deref(), None)?;
+        let r = train_with_checks(
+            &cfg,
+            &ds,
+            &self.out,
+            &dev,
+            self.resume.as_deref(),
+            None,
+            &mut checks,
+        )?;
         let mut text = String::new();
         if let Some(l) = r.log.last() {
-            let _ = writeln!(
+            let _ = write!(
                 text,
                 "final: train loss {:.4}, val P-MPJPE {:.1} mm",
                 l.train_loss, l.val_p_mpjpe_mm
             );
+            for c in &l.checks {
+                let _ = write!(text, ", {} {:.1} mm vs triangulation", c.name, c.mm);
+            }
+            text.push('\n');
         }
         let _ = writeln!(
             text,
@@ -465,9 +579,10 @@ pub struct EvalArgs {
     /// Evaluate at most this many windows, evenly spaced (default: all).
     #[arg(long, value_parser = at_least(1))]
     pub max_windows: Option<usize>,
-    /// The part of the dataset to evaluate on.
-    #[arg(long, value_enum, default_value_t = Split::Test)]
-    pub split: Split,
+    /// The part of the dataset to evaluate on; `all`: every clip, for a held-out collection
+    /// written by `synth` only to be evaluated.
+    #[arg(long, value_enum, default_value_t = SplitChoice::Test)]
+    pub split: SplitChoice,
     /// Print the table as JSON (mean and std of every metric per method).
     #[arg(long)]
     pub json: bool,
