@@ -10,6 +10,7 @@ use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::eval::metrics::{Accumulator, Summary};
 use crate::eval::{predict, savgol, triangulation};
+use crate::model::batch::to_anchored_frame;
 use crate::model::{LoadedModel, ModelConfig, MplConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -144,11 +145,14 @@ pub struct Row {
     pub summary: Summary,
 }
 
-/// Score predictions [T, J, 3] per window against the windows' ground truth.
+/// Score multi-view predictions [T, J, 3] per window against the windows'
+/// ground truth in their anchored frame (`model::batch::to_anchored_frame`,
+/// the frame the multi-view models predict in).
 pub fn score(ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
     let mut acc = Accumulator::default();
     for (w, p) in ws.iter().zip(preds) {
-        acc.add(w.clip, p, &w.target_m, &w.frame_weight);
+        let gt = to_anchored_frame(&w.target_m, w);
+        acc.add(w.clip, p, &gt, &w.frame_weight);
     }
     acc.summary()
 }
@@ -169,10 +173,14 @@ pub fn score_model(monocular: bool, ws: &[&Window], preds: &[Vec<f32>], frames: 
     acc.summary()
 }
 
-/// Triangulation of every window.
+/// Triangulation of every window, turned from the world into the window's
+/// anchored frame so it is scored like the learned models.
 pub fn triangulate_all(ws: &[&Window], views: usize, frames: usize) -> Vec<Vec<f32>> {
     ws.iter()
-        .map(|w| triangulation::triangulate_window(w, views, frames))
+        .map(|w| {
+            let world = triangulation::triangulate_window(w, views, frames);
+            to_anchored_frame(&world, w)
+        })
         .collect()
 }
 

@@ -6,6 +6,18 @@
 //! assembled by the model (`PoseModel::batch`), since what a row is differs
 //! (a window for the multi-view models, one valid view of a window for a
 //! monocular one). Legend: N rows, V views, T frames, J joints.
+//!
+//! The frame of a multi-view target. A dataset stores its 3D in the rig's world
+//! (Z up, the subject turned at random), and nothing in the 2D says where that
+//! world's X axis points once the cameras stand anywhere around the subject and
+//! arrive in any order. So a multi-view model predicts, and is scored, in the
+//! *anchored* frame ([`to_anchored_frame`]): the world turned about Z until the
+//! first view that sees the subject in the window (its anchor, [`anchor_view`])
+//! has its camera centre on +X. That camera is the only one the model can tell
+//! apart from the others (its slot), and its azimuth relative to the subject is
+//! visible in its 2D. On the paper's rig, whose first camera stands at azimuth 0,
+//! the anchored frame is the world up to that camera's jitter. Inference returns
+//! poses in this frame: Z up, the first listed camera with data on +X.
 
 use crate::data::camera::Camera;
 use crate::data::rig::Window;
@@ -95,12 +107,16 @@ impl Batch {
         self.input.n
     }
 
-    /// The multi-view batch: every window a row, targets [N, T, J, 3] in the world frame.
+    /// The multi-view batch: every window a row, targets [N, T, J, 3] in each
+    /// window's anchored frame (see the module's documentation).
     pub fn windows(ws: &[&Window], views: usize, frames: usize) -> Batch {
         Batch {
             input: Input::from_windows(ws, views, frames),
             target_shape: vec![ws.len(), frames, J, 3],
-            target: ws.iter().flat_map(|w| w.target.iter().copied()).collect(),
+            target: ws
+                .iter()
+                .flat_map(|w| to_anchored_frame(&w.target, w))
+                .collect(),
             weights: ws
                 .iter()
                 .flat_map(|w| w.frame_weight.iter().copied())
@@ -155,4 +171,165 @@ pub fn to_camera_frame(points: &[f32], w: &Window, v: usize, frames: usize) -> V
             [q.x as f32, q.y as f32, q.z as f32]
         })
         .collect()
+}
+
+/// The view whose camera anchors a multi-view window's frame: the first (in the
+/// window's view order) with a valid frame; view 0 when none has one.
+pub fn anchor_view(w: &Window) -> usize {
+    let views = w.cameras.len() / 18;
+    let frames = w.mask.len() / views.max(1);
+    (0..views)
+        .find(|&v| {
+            w.mask[v * frames..(v + 1) * frames]
+                .iter()
+                .any(|&m| m > 0.0)
+        })
+        .unwrap_or(0)
+}
+
+/// Root-centred world points [T, J, 3] of a window (its `target` or `target_m`,
+/// or a prediction in the world frame such as triangulation's) turned about Z
+/// so the anchor view's camera centre lies on +X: the multi-view target frame.
+pub fn to_anchored_frame(points: &[f32], w: &Window) -> Vec<f32> {
+    let v = anchor_view(w);
+    let c = Camera::from_array(&w.cameras[v * 18..(v + 1) * 18]).centre();
+    // Turning by -azimuth; a camera straight above the origin has no azimuth (no turn).
+    let az = if c.x.hypot(c.y) > 1e-9 {
+        c.y.atan2(c.x)
+    } else {
+        0.0
+    };
+    let (s, k) = az.sin_cos();
+    points
+        .chunks(3)
+        .flat_map(|p| {
+            let (x, y) = (p[0] as f64, p[1] as f64);
+            [(k * x + s * y) as f32, (-s * x + k * y) as f32, p[2]]
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::rig::look_at;
+    use glam::DMat3;
+
+    const T: usize = 2;
+
+    /// A window of `azimuths.len()` cameras 3 units away at those azimuths
+    /// (degrees) and 1 unit up, every view valid except those in `masked`.
+    fn window(azimuths: &[f64], masked: &[usize], target: Vec<f32>) -> Window {
+        let v_n = azimuths.len();
+        let cams: Vec<f32> = azimuths
+            .iter()
+            .flat_map(|&a| {
+                let a = a.to_radians();
+                let c = DVec3::new(3.0 * a.cos(), 3.0 * a.sin(), 1.0);
+                let r = look_at(c);
+                let cam = Camera {
+                    fx: 1000.0,
+                    fy: 1000.0,
+                    cx: 960.0,
+                    cy: 540.0,
+                    r,
+                    t: -(r * c),
+                    size: (1920.0, 1080.0),
+                };
+                cam.to_array()
+            })
+            .collect();
+        let mask = (0..v_n * T)
+            .map(|i| if masked.contains(&(i / T)) { 0.0 } else { 1.0 })
+            .collect();
+        Window {
+            x2d: vec![0.0; v_n * T * J * 3],
+            x2d_px: vec![0.0; v_n * T * J * 3],
+            mask,
+            frame_weight: vec![1.0; T],
+            target_m: target.clone(),
+            target,
+            cameras: cams,
+            clip: 0,
+            start: 0,
+        }
+    }
+
+    fn pose() -> Vec<f32> {
+        (0..T * J * 3)
+            .map(|i| ((i * 7919) % 101) as f32 / 50.0 - 1.0)
+            .collect()
+    }
+
+    /// The same scene with the whole world (subject and cameras) turned about Z by `deg`.
+    fn turned(w: &Window, deg: f64) -> Window {
+        let rz = DMat3::from_rotation_z(deg.to_radians());
+        let turn = |p: &[f32]| -> Vec<f32> {
+            p.chunks(3)
+                .flat_map(|q| {
+                    let r = rz * DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+                    [r.x as f32, r.y as f32, r.z as f32]
+                })
+                .collect()
+        };
+        let cameras = w
+            .cameras
+            .chunks(18)
+            .flat_map(|a| {
+                let mut c = Camera::from_array(a);
+                // x_cam = R x + t for world x; with x = Rzᵀ x', R' = R Rzᵀ and t stays.
+                c.r *= rz.transpose();
+                c.to_array()
+            })
+            .collect();
+        Window {
+            target: turn(&w.target),
+            target_m: turn(&w.target_m),
+            cameras,
+            ..w.clone()
+        }
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn the_anchored_target_does_not_depend_on_where_the_world_x_axis_points() {
+        // Irregular cameras, as the wide rig draws them.
+        let w = window(&[17.0, 80.0, 200.0, 311.0], &[], pose());
+        let a = to_anchored_frame(&w.target, &w);
+        for deg in [33.0, 90.0, 181.0, 270.5] {
+            let b = to_anchored_frame(&turned(&w, deg).target, &turned(&w, deg));
+            // f32 storage of the cameras and points: a few ulps of values below 2.
+            assert!(
+                max_diff(&a, &b) < 1e-5,
+                "turned by {deg} deg: {}",
+                max_diff(&a, &b)
+            );
+        }
+        // ... while the world-frame target itself does move.
+        assert!(max_diff(&w.target, &turned(&w, 90.0).target) > 0.5);
+    }
+
+    #[test]
+    fn the_first_view_with_data_anchors_and_lands_on_plus_x() {
+        let w = window(&[40.0, 130.0, 250.0], &[0], pose());
+        assert_eq!(anchor_view(&w), 1);
+        let c = Camera::from_array(&w.cameras[18..36]).centre();
+        let p = to_anchored_frame(&[c.x as f32, c.y as f32, c.z as f32], &w);
+        assert!(
+            (p[0] - 3.0).abs() < 1e-5 && p[1].abs() < 1e-5 && (p[2] - 1.0).abs() < 1e-6,
+            "{p:?}"
+        );
+        // A camera at azimuth 0 (the paper rig's first) leaves the world as it is.
+        let w0 = window(&[0.0, 90.0, 180.0, 270.0], &[], pose());
+        assert!(max_diff(&to_anchored_frame(&w0.target, &w0), &w0.target) < 1e-5);
+        // The batch's targets are in that frame.
+        let b = Batch::windows(&[&w], 3, T);
+        assert_eq!(b.target, to_anchored_frame(&w.target, &w));
+    }
 }
