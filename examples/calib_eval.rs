@@ -1,6 +1,6 @@
 //! Calibration from the subject, measured (docs/RESULTS.md, "Calibration from the subject").
 //!
-//!     cargo run --release --example calib_eval [-- real|synth]
+//!     cargo run --release --example calib_eval [-- real|synth [seeds=N] [diag]]
 //!
 //! (a) real: the bundled Pose2Sim sample (4 OpenPose views, 100 frames) lifted
 //!     with the shipped model; the cameras estimated from the lift against the
@@ -20,7 +20,7 @@ use sta_tfm::calib::synth::{scene, SceneOptions};
 use sta_tfm::calib::{calibrate, median, CalibOptions};
 use sta_tfm::data::camera::{triangulate, Camera};
 use sta_tfm::data::motion::{self, LoadOptions};
-use sta_tfm::data::rig::RigConfig;
+use sta_tfm::data::rig::{DetectorErrors, RigConfig};
 use sta_tfm::data::skeleton::J;
 use sta_tfm::eval::procrustes;
 use sta_tfm::infer::source::{read_view, Options};
@@ -30,17 +30,28 @@ use std::path::Path;
 use std::time::Instant;
 
 fn main() -> anyhow::Result<()> {
-    let which = std::env::args().nth(1).unwrap_or_else(|| "all".into());
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let which = args.first().cloned().unwrap_or_else(|| "all".into());
+    let seeds = args
+        .iter()
+        .find_map(|a| a.strip_prefix("seeds="))
+        .map(str::parse)
+        .transpose()?
+        .unwrap_or(SEEDS);
+    let diag = args.iter().any(|a| a == "diag");
     let (device, _) = Device::default_compute_device();
     let model = Model::load_default(&device)?;
     if which == "all" || which == "real" {
         real(&model)?;
     }
     if which == "all" || which == "synth" {
-        synthetic(&model)?;
+        synthetic(&model, seeds, diag)?;
     }
     Ok(())
 }
+
+/// Seeds per clip unless `seeds=N` is given.
+const SEEDS: u64 = 10;
 
 fn summary(errs: &[CameraError]) -> String {
     let range = |f: &dyn Fn(&CameraError) -> f64| {
@@ -186,11 +197,86 @@ fn real(model: &Model) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The synthetic clips (tests/fixtures/mocap) and seeds per clip and condition.
+/// The synthetic clips (tests/fixtures/mocap).
 const CLIPS: [&str; 2] = ["02_01.bvh", "12_01.bvh"];
-const SEEDS: u64 = 6;
 
-fn synthetic(model: &Model) -> anyhow::Result<()> {
+/// What a synthetic condition varies.
+#[derive(Clone, Copy)]
+struct Condition {
+    name: &'static str,
+    /// 2D noise, a fraction of the body height.
+    noise: f64,
+    /// The rig's detector-like errors (`DetectorErrors::measured`).
+    detector: bool,
+    /// Swap runs (view 2 over a quarter of the clip, view 4 over its first sixth) and 5% outliers.
+    extra: bool,
+    /// The true pose as the lift (else the shipped model's lift of the 2D).
+    true_lift: bool,
+    /// The true principal points given (else the image centre).
+    pp_given: bool,
+}
+
+const fn cond(name: &'static str, noise: f64, detector: bool, extra: bool) -> Condition {
+    Condition {
+        name,
+        noise,
+        detector,
+        extra,
+        true_lift: false,
+        pp_given: false,
+    }
+}
+
+/// Each view's PnP hypotheses against the true camera: rotation error (the
+/// lift's frame brought onto the true lift's by Horn over every joint), focal
+/// error, inliers, cost, swapped frames found / true.
+fn pnp_report(s: &sta_tfm::calib::synth::Scene, lift: &[[[f32; 3]; J]]) {
+    use sta_tfm::calib::geom;
+    let pts = |l: &[[[f32; 3]; J]]| -> Vec<DVec3> {
+        l.iter()
+            .flat_map(|p| {
+                p.iter()
+                    .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+            })
+            .collect()
+    };
+    let (_, q, _) = procrustes::similarity(&pts(lift), &pts(&s.lift));
+    let yaw = glam::DMat3::from_rotation_z(30f64.to_radians());
+    for (v, cam) in s.cameras.iter().enumerate() {
+        let hyps = match sta_tfm::calib::pnp::estimate_view(
+            v,
+            &s.views[v],
+            lift,
+            (0.5 * cam.size.0, 0.5 * cam.size.1),
+            cam.size.0.max(cam.size.1),
+            0,
+        ) {
+            Ok(h) => h,
+            Err(e) => {
+                println!("    view {}: {e}", v + 1);
+                continue;
+            }
+        };
+        let line: Vec<String> = hyps
+            .iter()
+            .map(|h| {
+                let err = geom::rotation_angle(h.r * q.transpose() * yaw * cam.r.transpose())
+                    .to_degrees();
+                format!(
+                    "[rot {err:.1} deg, focal {:+.1} %, {} inliers, cost {:.3e}, {} swapped]",
+                    100.0 * (h.f - cam.fx) / cam.fx,
+                    h.inliers,
+                    h.cost,
+                    h.swapped.iter().filter(|x| **x).count()
+                )
+            })
+            .collect();
+        println!("    view {}: {}", v + 1, line.join(" "));
+    }
+}
+
+fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
+    let show_pnp = std::env::args().any(|a| a == "pnp");
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap");
     let clips: Vec<_> = CLIPS
         .iter()
@@ -199,85 +285,185 @@ fn synthetic(model: &Model) -> anyhow::Result<()> {
                 .and_then(|m| motion::resample(&m, 30.0))
         })
         .collect::<Result<_, _>>()?;
-    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model (or the true pose as the lift), seeds 0-{}", SEEDS - 1);
-    // (name, noise, swaps and outliers, the true pose as the lift)
-    let conditions: [(&str, f64, bool, bool); 4] = [
-        ("1% noise", 0.01, false, false),
-        ("1% noise, the true pose as the lift", 0.01, false, true),
-        ("3% noise", 0.03, false, false),
-        ("1% noise + swaps + 5% outliers", 0.01, true, false),
-    ];
-    for (name, noise, extra, true_lift) in conditions {
-        let mut all = Vec::new();
-        let mut worst = (0.0, String::new());
-        let mut failed = 0;
-        let mut times = Vec::new();
+    println!("## (b) synthetic: the rig's cameras (4 views, 1920x1080, focal 1400 px +-5%, principal point +-2%), CMU 02_01 and 12_01 at 30 fps, lifted by the shipped model (or the true pose as the lift), seeds 0-{}", seeds - 1);
+    let conditions: Vec<Condition> = if diag {
+        // What the centre error comes from: the principal point, the lift, the noise, one at a time.
+        let base = cond("", 0.01, false, false);
+        let mut v = Vec::new();
+        for (name, noise, true_lift, pp_given) in [
+            ("1% noise", 0.01, false, false),
+            ("1% noise, principal points given", 0.01, false, true),
+            ("1% noise, the true pose as the lift", 0.01, true, false),
+            (
+                "1% noise, the true pose as the lift, principal points given",
+                0.01,
+                true,
+                true,
+            ),
+            ("no noise, the true pose as the lift", 0.0, true, false),
+            (
+                "no noise, the true pose as the lift, principal points given",
+                0.0,
+                true,
+                true,
+            ),
+        ] {
+            v.push(Condition {
+                name,
+                noise,
+                true_lift,
+                pp_given,
+                ..base
+            });
+        }
+        v
+    } else {
+        vec![
+            cond("1% noise", 0.01, false, false),
+            Condition {
+                true_lift: true,
+                ..cond("1% noise, the true pose as the lift", 0.01, false, false)
+            },
+            cond(
+                "1% noise + the rig's detector-like errors",
+                0.01,
+                true,
+                false,
+            ),
+            cond("3% noise", 0.03, false, false),
+            cond(
+                "3% noise + the rig's detector-like errors",
+                0.03,
+                true,
+                false,
+            ),
+            cond("1% noise + swaps + 5% outliers", 0.01, false, true),
+        ]
+    };
+    // `only=TEXT`: the conditions whose name contains TEXT.
+    let conditions: Vec<Condition> =
+        match std::env::args().find_map(|a| a.strip_prefix("only=").map(String::from)) {
+            Some(text) => conditions
+                .into_iter()
+                .filter(|c| c.name.contains(&text))
+                .collect(),
+            None => conditions,
+        };
+    // Scenes and the model's lifts, made once per (noise, detector, extra).
+    type Made = Vec<(usize, u64, sta_tfm::calib::synth::Scene, Vec<[[f32; 3]; J]>)>;
+    let mut made: Vec<((u64, bool, bool), Made)> = Vec::new();
+    for c in &conditions {
+        let key = ((c.noise * 1e6) as u64, c.detector, c.extra);
+        if made.iter().any(|(k, _)| *k == key) {
+            continue;
+        }
+        let mut list = Vec::new();
         for (k, m) in clips.iter().enumerate() {
-            for seed in 0..SEEDS {
+            for seed in 0..seeds {
                 let n = m.joints.len();
                 let opts = SceneOptions {
                     rig: RigConfig {
-                        noise,
+                        noise: c.noise,
                         kp_drop: (0, 1),
                         flicker: 0.01,
                         seed,
+                        detector: if c.detector {
+                            DetectorErrors::measured()
+                        } else {
+                            DetectorErrors::default()
+                        },
                         ..RigConfig::default()
                     },
-                    swap_runs: if extra {
+                    swap_runs: if c.extra {
                         vec![(1, n / 4, n / 4), (3, 0, n / 6)]
                     } else {
                         vec![]
                     },
-                    outliers: if extra { 0.05 } else { 0.0 },
+                    outliers: if c.extra { 0.05 } else { 0.0 },
                     ..SceneOptions::default()
                 };
                 let s = scene(m, &opts)?;
-                let lift = if true_lift {
+                let lift = if conditions.iter().all(|c| c.true_lift) {
                     s.lift.clone()
                 } else {
                     model.lift(&s.views)?.poses
                 };
-                let t0 = Instant::now();
-                let c = calibrate(
-                    &s.views,
-                    &lift,
-                    &CalibOptions {
-                        image_size: Some(s.cameras[0].size),
-                        ..CalibOptions::default()
-                    },
-                );
-                times.push(t0.elapsed().as_secs_f64());
-                let Ok(c) = c else {
-                    failed += 1;
-                    continue;
-                };
-                let errs = camera_errors(&c.cameras, &s.cameras, s.subject_centre());
-                for (v, e) in errs.iter().enumerate() {
-                    if e.centre_pct > worst.0 {
-                        let cam = &s.cameras[v];
-                        worst = (
-                            e.centre_pct,
-                            format!(
-                                "clip {}, seed {seed}, camera {}: centre {:.2} %, rotation {:.2} deg, focal {:+.1} %, principal point {:+.0}, {:+.0} px off the image centre",
-                                CLIPS[k],
-                                v + 1,
-                                e.centre_pct,
-                                e.rotation_deg,
-                                e.focal_pct,
-                                cam.cx - 0.5 * cam.size.0,
-                                cam.cy - 0.5 * cam.size.1
-                            ),
-                        );
-                    }
-                }
-                all.extend(errs);
+                list.push((k, seed, s, lift));
             }
         }
+        made.push((key, list));
+    }
+    for c in conditions {
+        let key = ((c.noise * 1e6) as u64, c.detector, c.extra);
+        let list = &made.iter().find(|(k, _)| *k == key).unwrap().1;
+        let mut all = Vec::new();
+        let mut worst = (0.0, String::new());
+        let mut failed = 0;
+        let mut times = Vec::new();
+        for (k, seed, s, model_lift) in list {
+            let lift = if c.true_lift { &s.lift } else { model_lift };
+            let t0 = Instant::now();
+            let res = calibrate(
+                &s.views,
+                lift,
+                &CalibOptions {
+                    image_size: Some(s.cameras[0].size),
+                    principal_points: c
+                        .pp_given
+                        .then(|| s.cameras.iter().map(|c| (c.cx, c.cy)).collect()),
+                    ..CalibOptions::default()
+                },
+            );
+            times.push(t0.elapsed().as_secs_f64());
+            let Ok(res) = res else {
+                failed += 1;
+                if show_pnp {
+                    println!(
+                        "  clip {}, seed {seed}: refused: {}",
+                        CLIPS[*k],
+                        res.unwrap_err()
+                    );
+                }
+                continue;
+            };
+            let errs = camera_errors(&res.cameras, &s.cameras, s.subject_centre());
+            if show_pnp {
+                let worst = errs.iter().map(|e| e.centre_pct).fold(0.0, f64::max);
+                println!(
+                    "  clip {}, seed {seed}: worst centre {worst:.2} %, rotations {:?}, swapped {:?}",
+                    CLIPS[*k],
+                    errs.iter().map(|e| (e.rotation_deg * 100.0).round() / 100.0).collect::<Vec<_>>(),
+                    res.swapped
+                );
+                pnp_report(s, lift);
+            }
+            for (v, e) in errs.iter().enumerate() {
+                if e.centre_pct > worst.0 {
+                    let cam = &s.cameras[v];
+                    worst = (
+                        e.centre_pct,
+                        format!(
+                            "clip {}, seed {seed}, camera {}: centre {:.2} %, rotation {:.2} deg, focal {:+.1} %, principal point {:+.0}, {:+.0} px off the image centre",
+                            CLIPS[*k],
+                            v + 1,
+                            e.centre_pct,
+                            e.rotation_deg,
+                            e.focal_pct,
+                            cam.cx - 0.5 * cam.size.0,
+                            cam.cy - 0.5 * cam.size.1
+                        ),
+                    );
+                }
+            }
+            all.extend(errs);
+        }
         println!(
-            "{name}: {} cameras: {}; {} cameras over 5 % of distance; calibration {:.2} s per clip (median){}",
+            "{}: {} cameras: {}; {} cameras over 5 % of distance, {} over 2 deg; calibration {:.2} s per clip (median){}",
+            c.name,
             all.len(),
             summary(&all),
             all.iter().filter(|e| e.centre_pct > 5.0).count(),
+            all.iter().filter(|e| e.rotation_deg > 2.0).count(),
             median(times),
             if failed > 0 { format!("; {failed} clips refused") } else { String::new() }
         );

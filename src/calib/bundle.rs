@@ -26,7 +26,7 @@
 //! Legend: V views, T frames, J = 17 joints, B = 52 unknowns per frame.
 
 use super::{geom, mirror_joint, points, Cam, Keypoints};
-use crate::data::skeleton::J;
+use crate::data::skeleton::{BONES, J};
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
@@ -51,12 +51,19 @@ pub struct FrameState {
 /// Weights of the terms.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights {
-    /// Pixel noise scale (residuals are pixels / sigma_px).
+    /// Pixel noise scale (residuals are pixels / sigma_px), one for every view:
+    /// a scale per view (each view's median error) was measured worse, on the
+    /// bundled sample and on the synthetic scenes (docs/RESULTS.md).
     pub sigma_px: f64,
     /// Shape prior scale, in units of the lifted pose (its extent is 1).
     pub sigma_prior: f64,
     /// Cauchy scale, in units of sigma_px.
     pub cauchy: f64,
+    /// bones: [16] the subject's bone lengths ([`BONES`] order, world units),
+    /// held the same in every frame; None: no bone-length term.
+    pub bones: Option<[f64; BONES.len()]>,
+    /// Standard deviation of a frame's bone length about `bones`, as a fraction of it.
+    pub sigma_bone: f64,
 }
 
 /// The data: `obs[v][t]` 2D per view and frame, `lift[t]` the lifted poses.
@@ -121,6 +128,19 @@ pub fn view_cost(
             Some(conf * cauchy(e2, c2).0)
         })
         .sum()
+}
+
+/// bones: [16] the median length of every bone over the frames.
+pub fn bone_lengths(frames: &[FrameState]) -> [f64; BONES.len()] {
+    std::array::from_fn(|k| {
+        let (a, b) = BONES[k];
+        super::median(
+            frames
+                .iter()
+                .map(|st| (st.x[a] - st.x[b]).length())
+                .collect(),
+        )
+    })
 }
 
 /// Pick each view's labelling at one frame by the lower reprojection cost.
@@ -263,6 +283,33 @@ fn terms(cams: &[Cam], data: &Data, st: &FrameState, w: &Weights, with_cams: boo
                 tm.g[ci] += vi * r[a];
                 for &(cj, vj) in &cols {
                     tm.w[ci * B + cj] += vi * vj;
+                }
+            }
+        }
+    }
+    // Bone lengths: (|X_a - X_b| - l_k) / (sigma_bone l_k) for every bone k. The
+    // subject does not change size, so each frame's joints are held to one set of
+    // lengths; with them a camera's images of the subject near and far tell its
+    // focal length from its distance, which a shape prior with a free scale per
+    // frame leaves to the noise.
+    if let Some(bones) = &w.bones {
+        for (k, &(a, b)) in BONES.iter().enumerate() {
+            let d = st.x[a] - st.x[b];
+            let len = d.length();
+            let sig = w.sigma_bone * bones[k];
+            if len < 1e-12 || sig.is_nan() || sig <= 0.0 {
+                continue;
+            }
+            let r = (len - bones[k]) / sig;
+            tm.cost += 0.5 * r * r;
+            let jd = d / (len * sig);
+            for i in 0..3 {
+                let cols = [(3 * a + i, jd[i]), (3 * b + i, -jd[i])];
+                for &(ci, vi) in &cols {
+                    tm.g[ci] += vi * r;
+                    for &(cj, vj) in &cols {
+                        tm.w[ci * B + cj] += vi * vj;
+                    }
                 }
             }
         }

@@ -28,6 +28,9 @@ pub struct CalibOptions {
     /// point is its centre. None: each view's principal point is the centre
     /// of its keypoints' extent over the clip (said in the notes).
     pub image_size: Option<(f64, f64)>,
+    /// principal_points: [V] each view's principal point (pixels), where it is
+    /// known (from a calibration of the intrinsics); None: the image centre.
+    pub principal_points: Option<Vec<(f64, f64)>>,
     /// The subject's height in metres (the world's scale).
     pub height_m: f64,
     /// Frames the bundle adjustment uses at most (evenly spaced; the rest are
@@ -37,6 +40,13 @@ pub struct CalibOptions {
     /// lifted pose's extent (about the subject's height): 0.05 is 85 mm for
     /// 1.7 m, the lift's error against calibrated triangulation on real data.
     pub prior_sigma: f64,
+    /// In the bundle adjustment after its first round, how much a frame's bone
+    /// lengths may differ from the clip's (their median), as a fraction of
+    /// each; 0 (the default): no bone-length term. Off because at 0.05 it
+    /// moved the bundled sample's focal lengths 5-8% short and its refined
+    /// poses further from calibrated triangulation, for a worst synthetic
+    /// camera 0.8 points closer (docs/RESULTS.md).
+    pub bone_sigma: f64,
     /// Rounds of (labelling, noise scale, adjustment).
     pub rounds: usize,
     pub seed: u64,
@@ -56,9 +66,11 @@ impl Default for CalibOptions {
     fn default() -> Self {
         CalibOptions {
             image_size: None,
+            principal_points: None,
             height_m: DEFAULT_HEIGHT_M,
             max_frames: 300,
             prior_sigma: 0.05,
+            bone_sigma: 0.0,
             rounds: 3,
             seed: 0,
         }
@@ -159,8 +171,12 @@ fn image_geometry(
         .iter()
         .enumerate()
         .map(|(v, seq)| {
+            let given = opts.principal_points.as_ref().and_then(|p| p.get(v).copied());
             if let Some((w, h)) = opts.image_size {
-                return ((0.5 * w, 0.5 * h), (w, h));
+                return (given.unwrap_or((0.5 * w, 0.5 * h)), (w, h));
+            }
+            if let Some(c) = given {
+                return (c, (2.0 * c.0, 2.0 * c.1));
             }
             let (mut lo, mut hi) = (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN));
             for kp in seq.iter().flatten() {
@@ -215,6 +231,15 @@ pub fn calibrate(
             "calibration: height {} m: expected a positive height",
             opts.height_m
         )));
+    }
+    if let Some(p) = &opts.principal_points {
+        if p.len() != views.len() || p.iter().any(|c| !(c.0.is_finite() && c.1.is_finite())) {
+            return Err(Error::Invalid(format!(
+                "calibration: {} principal points given for {} views: expected one finite (x, y) per view",
+                p.len(),
+                views.len()
+            )));
+        }
     }
     let mut notes = Vec::new();
     let geo = image_geometry(views, opts, &mut notes);
@@ -289,11 +314,15 @@ pub fn calibrate(
         ));
     }
     // 3. Bundle adjustment rounds.
-    let pnp_px = median(vps.iter().map(|p| p.median_px).collect());
+    // The noise scale: the median error over 1.1774 (the median length of a 2D
+    // Gaussian error of unit sigma per coordinate).
+    let to_sigma = |median_px: f64| (median_px / 1.1774).max(0.5);
     let mut w = Weights {
-        sigma_px: (pnp_px / 1.1774).max(0.5),
+        sigma_px: to_sigma(median(vps.iter().map(|p| p.median_px).collect())),
         sigma_prior: opts.prior_sigma,
         cauchy: 3.0,
+        bones: None,
+        sigma_bone: opts.bone_sigma,
     };
     let mut iterations = 0;
     for round in 0..opts.rounds.max(1) {
@@ -301,8 +330,12 @@ pub fn calibrate(
             bundle::choose_swaps(&cams, &data, st, &w);
         }
         if round > 0 {
-            let e = errors_px(&cams, &data, &frames);
-            w.sigma_px = (median(e) / 1.1774).max(0.5);
+            w.sigma_px = to_sigma(median(errors_px(&cams, &data, &frames).concat()));
+            // The bone lengths of the adjusted frames, held from now on (the first
+            // round's start is too rough to take them from).
+            if opts.bone_sigma > 0.0 {
+                w.bones = Some(bundle::bone_lengths(&frames));
+            }
         }
         iterations +=
             bundle::adjust(&mut cams, &data, &mut frames, &w, ADJUST_ITERATIONS).iterations;
@@ -323,6 +356,10 @@ pub fn calibrate(
     });
     let cams: Vec<Cam> = cams.iter().map(|c| g.camera(c)).collect();
     let scale = median(frames.iter().map(|f| f.log_s.exp()).collect()) * g.scale;
+    // Every frame's refinement holds its joints to the lift's shape only: held to
+    // the clip's bone lengths as well, the bundled sample's refined poses moved
+    // from 10.5 to 15.3 mm from calibrated triangulation (docs/RESULTS.md).
+    w.bones = None;
     let refiner = Refiner {
         cams,
         rotation: g.rotation,
@@ -452,9 +489,9 @@ fn choose_hypotheses(mut cands: Vec<Vec<ViewPose>>) -> (Vec<ViewPose>, bundle::C
     (chosen, best)
 }
 
-/// Pixel errors of every observed joint of the frames.
-fn errors_px(cams: &[Cam], data: &Data, frames: &[FrameState]) -> Vec<f64> {
-    let mut e = Vec::new();
+/// e: [V] the pixel errors of every joint each view observes in the frames.
+fn errors_px(cams: &[Cam], data: &Data, frames: &[FrameState]) -> Vec<Vec<f64>> {
+    let mut e = vec![Vec::new(); cams.len()];
     for st in frames {
         for (v, cam) in cams.iter().enumerate() {
             let Some(kp) = data.obs[v].get(st.t).copied().flatten() else {
@@ -470,7 +507,9 @@ fn errors_px(cams: &[Cam], data: &Data, frames: &[FrameState]) -> Vec<f64> {
                     continue;
                 }
                 if let Some((u, vv)) = cam.project(st.x[j]) {
-                    e.push(((u - kp[j][0] as f64).powi(2) + (vv - kp[j][1] as f64).powi(2)).sqrt());
+                    e[v].push(
+                        ((u - kp[j][0] as f64).powi(2) + (vv - kp[j][1] as f64).powi(2)).sqrt(),
+                    );
                 }
             }
         }

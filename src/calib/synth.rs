@@ -5,8 +5,12 @@
 //! trajectory's radius, and the rig's detector model on the projections:
 //! 2D noise of `noise` times the subject's height in pixels, varying by view;
 //! keypoints dropped per view-frame; confidences; view-frames flickering out;
-//! keypoints outside the image lost. On top, errors the rig does not make:
-//! left/right swaps over runs of frames and outlier keypoints.
+//! keypoints outside the image lost. With the rig's detector-like terms on
+//! (`rig.detector`, e.g. [`crate::data::rig::DetectorErrors::measured`]: per-joint
+//! noise, jitter correlated over frames, outliers, confidence that falls with
+//! the error, runs of misses and of left/right swaps) the 2D is drawn by the
+//! rig's own [`crate::data::rig::detector::detect`] instead. On top, errors
+//! chosen per scene: left/right swaps over given runs of frames and outlier keypoints.
 //!
 //! The "lift" is the true pose as the lifter returns it (root-centred at the
 //! mid-hips, scaled to extent 1 per frame), turned about Z by `lift_yaw_deg`
@@ -16,6 +20,7 @@
 use super::{swap_sides, Keypoints};
 use crate::data::camera::Camera;
 use crate::data::motion::Motion3d;
+use crate::data::rig::detector::detect;
 use crate::data::rig::{draw_cameras, gauss, normalise_3d, sym, RigConfig};
 use crate::data::skeleton::{h36m, J};
 use crate::error::{Error, Result};
@@ -134,6 +139,33 @@ pub fn scene(m: &Motion3d, opts: &SceneOptions) -> Result<Scene> {
     let mut views = Vec::with_capacity(cfg.views);
     for (v, cam) in cameras.iter().enumerate() {
         let mut seq = Vec::with_capacity(joints.len());
+        if cfg.detector.active() {
+            // The rig's detector model, detector-like terms included.
+            let clean = project_all(m, cam, &joints)?;
+            let det = detect(cfg, cam, &clean, eps[v], &mut rng);
+            for (t, mut kp) in det.into_iter().enumerate() {
+                for q in kp.iter_mut() {
+                    let inside = (0.0..cam.size.0 as f32).contains(&q[0])
+                        && (0.0..cam.size.1 as f32).contains(&q[1]);
+                    if !inside {
+                        *q = [0.0; 3];
+                    } else if q[2] > 0.0
+                        && opts.outliers > 0.0
+                        && rng.random_bool(opts.outliers.clamp(0.0, 1.0))
+                    {
+                        q[0] = rng.random_range(0.0..cam.size.0) as f32;
+                        q[1] = rng.random_range(0.0..cam.size.1) as f32;
+                    }
+                }
+                if in_swap_run(opts, v, t) {
+                    kp = swap_sides(&kp);
+                }
+                let flick = cfg.flicker > 0.0 && rng.random_bool(cfg.flicker.clamp(0.0, 1.0));
+                seq.push((!flick).then_some(kp));
+            }
+            views.push(seq);
+            continue;
+        }
         for (t, p) in joints.iter().enumerate() {
             let mut kp = [[0.0f32; 3]; J];
             let mut ys = (f64::MAX, f64::MIN);
@@ -166,11 +198,7 @@ pub fn scene(m: &Motion3d, opts: &SceneOptions) -> Result<Scene> {
             for _ in 0..rng.random_range(lo..=hi) {
                 kp[rng.random_range(0..J)] = [0.0; 3];
             }
-            let swap = opts
-                .swap_runs
-                .iter()
-                .any(|&(sv, start, len)| sv == v && (start..start + len).contains(&t));
-            if swap {
+            if in_swap_run(opts, v, t) {
                 kp = swap_sides(&kp);
             }
             let flick = cfg.flicker > 0.0 && rng.random_bool(cfg.flicker.clamp(0.0, 1.0));
@@ -198,4 +226,33 @@ pub fn scene(m: &Motion3d, opts: &SceneOptions) -> Result<Scene> {
         views,
         lift,
     })
+}
+
+/// Whether view v's keypoints at frame t are in one of the scene's swap runs.
+fn in_swap_run(opts: &SceneOptions, v: usize, t: usize) -> bool {
+    opts.swap_runs
+        .iter()
+        .any(|&(sv, start, len)| sv == v && (start..start + len).contains(&t))
+}
+
+/// clean: [T][J] the noise-free pixels of every joint in camera `cam` (confidence 1).
+fn project_all(m: &Motion3d, cam: &Camera, joints: &[[DVec3; J]]) -> Result<Vec<[[f32; 3]; J]>> {
+    joints
+        .iter()
+        .enumerate()
+        .map(|(t, p)| {
+            let mut kp = [[0.0f32; 3]; J];
+            for j in 0..J {
+                let (u, w, z) = cam.project(p[j]);
+                if z <= 1e-3 {
+                    return Err(Error::Invalid(format!(
+                        "{}: frame {t}, joint {j} is behind the camera",
+                        m.name
+                    )));
+                }
+                kp[j] = [u as f32, w as f32, 1.0];
+            }
+            Ok(kp)
+        })
+        .collect()
 }
