@@ -10,7 +10,9 @@
 //! 4 sequences x 36 frames and 1 x 243; the `paper` STA-TFM forward at B = 1
 //! and 16 (V = 4, T = 36); one training step of `small` (forward, backward,
 //! AdamW; frozen backbone run every step, B = 16). Each case runs `--warmup`
-//! untimed calls, then `--reps` timed ones; it prints the best and the median.
+//! untimed calls, then `--reps` timed ones; it prints the best and the median
+//! wall time, and the least process CPU time (all threads) of a call, which
+//! other load on the machine disturbs far less than the wall time.
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -45,6 +47,23 @@ fn input(shape: &[usize]) -> Result<Tensor> {
         .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
         .collect();
     Ok(Tensor::from_vec(&Device::Cpu, shape, data)?)
+}
+
+/// CPU time used by this process so far (every thread), in seconds.
+#[cfg(unix)]
+fn process_cpu_seconds() -> Option<f64> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+}
+
+#[cfg(not(unix))]
+fn process_cpu_seconds() -> Option<f64> {
+    None
 }
 
 /// One timed unit of work.
@@ -241,14 +260,23 @@ fn main() -> Result<()> {
             work()?;
         }
         let mut ms = Vec::with_capacity(reps);
+        let mut cpu_ms = f64::INFINITY;
         for _ in 0..reps {
-            let t0 = Instant::now();
+            let (t0, c0) = (Instant::now(), process_cpu_seconds());
             work()?;
             ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            if let (Some(c0), Some(c1)) = (c0, process_cpu_seconds()) {
+                cpu_ms = cpu_ms.min((c1 - c0) * 1e3);
+            }
         }
         ms.sort_by(f64::total_cmp);
+        let cpu = if cpu_ms.is_finite() {
+            format!("{cpu_ms:.2}")
+        } else {
+            "null".into()
+        };
         println!(
-            "{{\"case\": \"{case}\", \"best_ms\": {:.2}, \"median_ms\": {:.2}, \"reps\": {reps}, \"threads\": {threads}}}",
+            "{{\"case\": \"{case}\", \"best_ms\": {:.2}, \"median_ms\": {:.2}, \"cpu_ms\": {cpu}, \"reps\": {reps}, \"threads\": {threads}}}",
             ms[0],
             ms[ms.len() / 2]
         );

@@ -278,9 +278,30 @@ fn broadcast_batch(x: &Tensor, batch: usize) -> Result<Tensor> {
 /// CPU reference (the specification of matmul.wgsl).
 pub mod cpu {
     use super::*;
+    use rayon::prelude::*;
+
+    /// Largest right-hand side (K x N values, 256 KiB of f32) for which
+    /// [`matmul`] splits a tall product into row blocks itself.
+    pub const ROW_SPLIT_MAX_RHS: usize = 64 * 1024;
+    /// Fewest rows in one of those blocks.
+    const ROW_BLOCK_MIN: usize = 64;
+    /// Most rows in one block (a 512-row block of C with N <= 256 is <= 512 KiB, L2-sized).
+    const ROW_BLOCK_MAX: usize = 512;
+    /// Products below this many multiply-adds run on one thread.
+    const PARALLEL_MIN_WORK: usize = 1 << 18;
 
     /// `c = op(a) @ op(b) + bias` (`+ c` when accumulate), over g.batch matrices.
     /// Uses the `gemm` crate (tuned, multithreaded) for f32 and f64.
+    ///
+    /// How the work is split over the rayon pool: a tall product with a small
+    /// right-hand side (the model's Linear layers on thousands of token rows,
+    /// K x N <= [`ROW_SPLIT_MAX_RHS`]) is cut into row blocks, each a
+    /// single-threaded gemm followed by its bias while the block is in cache,
+    /// and the blocks run in parallel (work stealing balances them; B's
+    /// packing repeats per block, a few percent of the block's work). Other
+    /// large products use gemm's own threading; many small ones (a batch of
+    /// per-row products) run in parallel over the batch. The bias is added
+    /// in parallel row blocks.
     pub fn matmul<R: Real>(
         g: &Geometry,
         a: &[R],
@@ -289,53 +310,129 @@ pub mod cpu {
         c: &mut [R],
         accumulate: bool,
     ) {
-        let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, c_bs] = g.strides();
-        let flops = g.batch * g.m * g.n * g.k;
-        let par = if flops >= 1 << 18 {
+        let strides = g.strides();
+        let [a_rs, _, _, _, a_bs, b_bs, c_bs] = strides;
+        let threads = rayon::current_num_threads();
+        let work = g.m * g.n * g.k;
+        let c = &mut c[..g.batch * c_bs];
+        if g.m * g.n == 0 {
+            return;
+        }
+        if threads > 1
+            && g.batch == 1
+            && g.k * g.n <= ROW_SPLIT_MAX_RHS
+            && work >= PARALLEL_MIN_WORK
+            && g.m >= 2 * ROW_BLOCK_MIN
+        {
+            let rows = (g.m / (4 * threads))
+                .clamp(ROW_BLOCK_MIN, ROW_BLOCK_MAX)
+                .next_multiple_of(16);
+            c.par_chunks_mut(rows * g.n)
+                .enumerate()
+                .for_each(|(blk, cb)| {
+                    let r0 = blk * rows;
+                    let m = cb.len() / g.n;
+                    // Row r of op(A) starts at r * a_rs whether or not A is transposed.
+                    one((m, g.n, g.k), strides, &a[r0 * a_rs..], b, cb, accumulate, false);
+                    if let Some(bias) = bias {
+                        add_bias(cb, bias);
+                    }
+                });
+            return;
+        }
+        let parallel = threads > 1 && g.batch * work >= PARALLEL_MIN_WORK;
+        if parallel && g.batch > 1 && work < PARALLEL_MIN_WORK {
+            c.par_chunks_mut(c_bs).enumerate().for_each(|(bt, cp)| {
+                let (a, b) = (&a[bt * a_bs..], &b[bt * b_bs..]);
+                one((g.m, g.n, g.k), strides, a, b, cp, accumulate, false);
+                if let Some(bias) = bias {
+                    add_bias(cp, bias);
+                }
+            });
+            return;
+        }
+        for (bt, cp) in c.chunks_mut(c_bs).enumerate() {
+            one(
+                (g.m, g.n, g.k),
+                strides,
+                &a[bt * a_bs..],
+                &b[bt * b_bs..],
+                cp,
+                accumulate,
+                work >= PARALLEL_MIN_WORK,
+            );
+        }
+        if let Some(bias) = bias {
+            let rows = (PARALLEL_MIN_WORK / g.n).max(1);
+            if parallel {
+                c.par_chunks_mut(rows * g.n)
+                    .for_each(|cb| add_bias(cb, bias));
+            } else {
+                add_bias(c, bias);
+            }
+        }
+    }
+
+    /// `c += bias` on each row of c.
+    fn add_bias<R: Real>(c: &mut [R], bias: &[R]) {
+        for row in c.chunks_mut(bias.len()) {
+            for (v, bv) in row.iter_mut().zip(bias) {
+                *v += *bv;
+            }
+        }
+    }
+
+    /// One [m, n] block: c = op(a) op(b) (+ c), with the element strides of
+    /// [`Geometry::strides`], a and b starting at this block's first row and
+    /// matrix; on gemm's threads when `parallel`.
+    fn one<R: Real>(
+        (m, n, k): (usize, usize, usize),
+        [a_rs, a_cs, b_rs, b_cs, ..]: [usize; 7],
+        a: &[R],
+        b: &[R],
+        c: &mut [R],
+        accumulate: bool,
+        parallel: bool,
+    ) {
+        let cp = &mut c[..m * n];
+        if k == 0 {
+            if !accumulate {
+                cp.iter_mut().for_each(|v| *v = R::ZERO);
+            }
+            return;
+        }
+        let last_a = (m - 1) * a_rs + (k - 1) * a_cs;
+        let last_b = (k - 1) * b_rs + (n - 1) * b_cs;
+        assert!(last_a < a.len() && last_b < b.len(), "matmul operand out of range");
+        let par = if parallel {
             gemm::Parallelism::Rayon(0)
         } else {
             gemm::Parallelism::None
         };
-        for bt in 0..g.batch {
-            let cp = &mut c[bt * c_bs..bt * c_bs + g.m * g.n];
-            if g.k == 0 {
-                if !accumulate {
-                    cp.iter_mut().for_each(|v| *v = R::ZERO);
-                }
-            } else {
-                // SAFETY: pointers and strides describe in-bounds views of the
-                // slices above (checked by `geometry`), and c does not alias a or b.
-                unsafe {
-                    gemm::gemm(
-                        g.m,
-                        g.n,
-                        g.k,
-                        cp.as_mut_ptr(),
-                        1,
-                        g.n as isize,
-                        accumulate,
-                        a[bt * a_bs..].as_ptr(),
-                        a_cs as isize,
-                        a_rs as isize,
-                        b[bt * b_bs..].as_ptr(),
-                        b_cs as isize,
-                        b_rs as isize,
-                        R::ONE,
-                        R::ONE,
-                        false,
-                        false,
-                        false,
-                        par,
-                    );
-                }
-            }
-            if let Some(bias) = bias {
-                for row in cp.chunks_mut(g.n) {
-                    for (v, bv) in row.iter_mut().zip(bias) {
-                        *v += *bv;
-                    }
-                }
-            }
+        // SAFETY: the last elements the strides reach lie in the slices (asserted
+        // above), and c does not alias a or b (distinct borrows).
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                cp.as_mut_ptr(),
+                1,
+                n as isize,
+                accumulate,
+                a.as_ptr(),
+                a_cs as isize,
+                a_rs as isize,
+                b.as_ptr(),
+                b_cs as isize,
+                b_rs as isize,
+                R::ONE,
+                R::ONE,
+                false,
+                false,
+                false,
+                par,
+            );
         }
     }
 
@@ -558,4 +655,53 @@ fn cases_f16(c: &mut Checker) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every way [`cpu::matmul`] splits its work (row blocks with either
+    /// operand transposed and a short last block, gemm's own threads, a
+    /// batch of small products in parallel) against the triple loop, on a
+    /// two-thread pool so the parallel paths are taken.
+    #[test]
+    fn every_work_split_matches_the_triple_loop() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        // (batch, m, n, k, trans_a, trans_b, b shared)
+        let cases = [
+            (1, 1000, 64, 64, false, true, false), // row blocks of 128, last one short
+            (1, 700, 48, 40, true, false, false),  // row blocks, A transposed
+            (1, 300, 512, 256, false, true, false), // B too large for row blocks: gemm's threads
+            (2000, 1, 40, 4, false, false, true),  // a batch of small products
+        ];
+        for (batch, m, n, k, ta, tb, batched) in cases {
+            let a_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }
+                .into_iter()
+                .chain(if ta { [k, m] } else { [m, k] })
+                .collect();
+            let b_shape: Vec<usize> = if batched { vec![batch] } else { vec![] }
+                .into_iter()
+                .chain(if tb { [n, k] } else { [k, n] })
+                .collect();
+            let val = |i: usize, s: usize| ((i * s) % 97) as f32 / 48.0 - 1.0;
+            let a: Vec<f32> = (0..a_shape.iter().product()).map(|i| val(i, 31)).collect();
+            let b: Vec<f32> = (0..b_shape.iter().product()).map(|i| val(i, 17)).collect();
+            let bias: Vec<f32> = (0..n).map(|i| val(i, 7)).collect();
+            let (g, _) = geometry(&a_shape, &b_shape, ta, tb).unwrap();
+            let want = cpu::matmul_naive(&g, &a, &b, Some(&bias));
+            let mut got = vec![f32::NAN; want.len()];
+            pool.install(|| cpu::matmul(&g, &a, &b, Some(&bias), &mut got, false));
+            for (i, (&x, &y)) in got.iter().zip(&want).enumerate() {
+                // TOL_MATMUL, as the selftest: sums of K <= 256 products of values in [-1, 1].
+                assert!(
+                    (x - y).abs() <= 1e-5 + 1e-4 * y.abs(),
+                    "{a_shape:?} x {b_shape:?}: element {i} is {x}, want {y}"
+                );
+            }
+        }
+    }
 }

@@ -18,7 +18,7 @@ pub fn unary(x: &[f32], op: UnaryOp) -> Vec<f32> {
         .zip(x.par_chunks(CHUNK))
         .for_each(|(y, x)| match op {
             UnaryOp::Gelu => vmath::gelu_slice(x, y),
-            UnaryOp::Tanh => y.iter_mut().zip(x).for_each(|(o, &v)| *o = v.tanh()),
+            UnaryOp::Tanh => vmath::tanh_slice(x, y),
             UnaryOp::Scale(s) => y.iter_mut().zip(x).for_each(|(o, &v)| *o = s * v),
             UnaryOp::Exp => y.iter_mut().zip(x).for_each(|(o, &v)| *o = v.exp()),
         });
