@@ -1,7 +1,10 @@
 //! A progress bar on stderr for long work: a bar, the count in its unit, the
 //! rate, the time spent and the time left, redrawn at most 10 times a second.
-//! Shown only when stderr is a terminal (logs and pipes get nothing; the
-//! commands print their results either way).
+//! On a terminal the bar is redrawn in place. When stderr is a log or a pipe
+//! (a run under `nohup`, CI), long work still reports: one plain line a minute
+//! ([`LOG_EVERY`]), and a last line at the end when any was written, so a log
+//! of a multi-hour run says how far it got; work shorter than a minute writes
+//! nothing there (the commands print their results either way).
 //!
 //! Rates are shown once there is something to measure (a second of work and
 //! one finished step): before that a rate of a few microseconds' work says
@@ -26,6 +29,8 @@ pub struct Progress {
 
 /// The least work measured before a rate and a time left are shown.
 const MIN_MEASURED: Duration = Duration::from_secs(1);
+/// How often progress is written as a plain line when stderr is not a terminal.
+pub const LOG_EVERY: Duration = Duration::from_secs(60);
 
 impl Progress {
     /// Start counting `total` steps of `unit` (a plural noun: "frames").
@@ -45,11 +50,19 @@ impl Progress {
     /// Report `done` steps (the bar ends its line when `done` reaches the total).
     pub fn set(&mut self, done: usize) {
         self.done = done;
-        if !self.tty {
-            return;
-        }
         let now = Instant::now();
         let finished = done >= self.total;
+        if !self.tty {
+            if log_line_due(self.start, self.last, now, finished) {
+                self.last = Some(now);
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "{}",
+                    self.line(now.duration_since(self.start))
+                );
+            }
+            return;
+        }
         if self
             .last
             .is_some_and(|l| now.duration_since(l) < Duration::from_millis(100))
@@ -100,6 +113,13 @@ impl Progress {
     }
 }
 
+/// Whether a log (not a terminal) gets a line now: a minute after the start or
+/// the last line, and at the end when an earlier line was written.
+fn log_line_due(start: Instant, last: Option<Instant>, now: Instant, finished: bool) -> bool {
+    let since = now.duration_since(last.unwrap_or(start));
+    since >= LOG_EVERY || (finished && last.is_some())
+}
+
 /// `m:ss`, or `h:mm:ss` from an hour.
 fn clock(secs: f64) -> String {
     let t = secs.max(0.0).round() as u64;
@@ -119,6 +139,21 @@ mod tests {
         let mut p = Progress::new("lift", total, unit);
         p.done = done;
         p
+    }
+
+    #[test]
+    fn logs_get_a_line_a_minute_and_a_last_one_only_after_another() {
+        let t0 = Instant::now();
+        let s = |secs: u64| t0 + Duration::from_secs(secs);
+        // Short work: nothing, not even at the end.
+        assert!(!log_line_due(t0, None, s(5), false));
+        assert!(!log_line_due(t0, None, s(59), true));
+        // A minute in, a line; the next a minute after that one.
+        assert!(log_line_due(t0, None, s(60), false));
+        assert!(!log_line_due(t0, Some(s(61)), s(100), false));
+        assert!(log_line_due(t0, Some(s(61)), s(121), false));
+        // The end of work that has written lines gets its final line at once.
+        assert!(log_line_due(t0, Some(s(61)), s(62), true));
     }
 
     #[test]
