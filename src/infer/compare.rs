@@ -116,6 +116,14 @@ pub struct Comparison {
     /// Procrustes-aligned mean joint distance between the two 3D results (mm): mean and median over frames.
     pub aligned_diff_mm_mean: f64,
     pub aligned_diff_mm_median: f64,
+    /// Each joint's distance between the two after alignment (mm): median over frames, in
+    /// H36M order. Joints far above the rest point at a definition the two skeletons do not
+    /// share (a detector's "head" or "hip" is not a mocap marker's) more than at a bad pose.
+    pub joint_diff_mm_median: Vec<(String, f64)>,
+    /// Each bone's median length over the clip (mm), per method, STA-TFM after the alignment
+    /// (so in the triangulation's scale).
+    pub bone_mm_triangulation: Vec<(String, f64)>,
+    pub bone_mm_sta_tfm: Vec<(String, f64)>,
     /// Coefficient of variation of each bone's length over the clip (percent), per method.
     pub bone_cv_triangulation: Vec<(String, f64)>,
     pub bone_cv_sta_tfm: Vec<(String, f64)>,
@@ -197,9 +205,12 @@ pub fn triangulate_clip(cams: &[Camera], views: &[Vec<Frame2d>], n: usize) -> Tr
     out
 }
 
-/// Per triangulated frame: the mean joint distance (mm) between `poses[t]`
-/// after similarity (Procrustes) alignment and the triangulation.
-pub fn aligned_errors_mm(tri: &Triangulated, poses: &[[[f32; 3]; J]]) -> Vec<f64> {
+/// Per triangulated frame that `poses` covers: `poses[t]` after similarity
+/// (Procrustes) alignment to the triangulation, and that triangulated pose.
+fn aligned_pairs<'a>(
+    tri: &'a Triangulated,
+    poses: &[[[f32; 3]; J]],
+) -> Vec<(Vec<DVec3>, &'a Vec<DVec3>)> {
     tri.frames
         .iter()
         .zip(&tri.poses)
@@ -209,15 +220,37 @@ pub fn aligned_errors_mm(tri: &Triangulated, poses: &[[[f32; 3]; J]]) -> Vec<f64
                 .iter()
                 .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
                 .collect();
-            let a = procrustes::align(&p, g);
-            Some(
-                1000.0
-                    * a.iter()
-                        .zip(g)
-                        .map(|(x, y)| (*x - *y).length())
-                        .sum::<f64>()
-                    / J as f64,
-            )
+            Some((procrustes::align(&p, g), g))
+        })
+        .collect()
+}
+
+/// Per triangulated frame: the mean joint distance (mm) between `poses[t]`
+/// after similarity (Procrustes) alignment and the triangulation.
+pub fn aligned_errors_mm(tri: &Triangulated, poses: &[[[f32; 3]; J]]) -> Vec<f64> {
+    aligned_pairs(tri, poses)
+        .iter()
+        .map(|(a, g)| {
+            1000.0
+                * a.iter()
+                    .zip(*g)
+                    .map(|(x, y)| (*x - *y).length())
+                    .sum::<f64>()
+                / J as f64
+        })
+        .collect()
+}
+
+/// Each bone's median length (mm) over `poses`.
+fn bone_mm(poses: &[&Vec<DVec3>]) -> Vec<(String, f64)> {
+    BONES
+        .iter()
+        .map(|&(a, b)| {
+            let l = poses
+                .iter()
+                .map(|p| 1000.0 * (p[a] - p[b]).length())
+                .collect();
+            (format!("{}-{}", H36M_NAMES[a], H36M_NAMES[b]), pct(l, 0.5))
         })
         .collect()
 }
@@ -225,6 +258,26 @@ pub fn aligned_errors_mm(tri: &Triangulated, poses: &[[[f32; 3]; J]]) -> Vec<f64
 /// The median of `v` (NaN when empty).
 pub fn median(v: Vec<f64>) -> f64 {
     pct(v, 0.5)
+}
+
+type Named = Vec<(String, f64)>;
+
+/// Per joint the median aligned distance (mm), and per bone the median length (mm)
+/// of the triangulation and of the aligned `sta` poses, over the triangulated frames.
+fn joints_and_bones(tri: &Triangulated, sta: &[[[f32; 3]; J]]) -> (Named, Named, Named) {
+    let pairs = aligned_pairs(tri, sta);
+    let joints = (0..J)
+        .map(|j| {
+            let d = pairs
+                .iter()
+                .map(|(a, g)| 1000.0 * (a[j] - g[j]).length())
+                .collect();
+            (H36M_NAMES[j].to_string(), pct(d, 0.5))
+        })
+        .collect();
+    let tri_poses: Vec<&Vec<DVec3>> = pairs.iter().map(|p| p.1).collect();
+    let sta_poses: Vec<&Vec<DVec3>> = pairs.iter().map(|p| &p.0).collect();
+    (joints, bone_mm(&tri_poses), bone_mm(&sta_poses))
 }
 
 /// Compare triangulation with the cameras against STA-TFM poses for the same views.
@@ -246,8 +299,13 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
         .iter()
         .map(|p| p[10].z - p[3].z.min(p[6].z))
         .collect();
+    let (joint_diff_mm_median, bone_mm_triangulation, bone_mm_sta_tfm) =
+        joints_and_bones(&tri, sta);
     Comparison {
         frames: tri.poses.len(),
+        joint_diff_mm_median,
+        bone_mm_triangulation,
+        bone_mm_sta_tfm,
         aligned_diff_mm_mean: diffs.iter().sum::<f64>() / diffs.len().max(1) as f64,
         aligned_diff_mm_median: pct(diffs, 0.5),
         bone_cv_triangulation: bone_cv(&tri.poses),
@@ -271,19 +329,87 @@ pub fn report(c: &Comparison) -> String {
     );
     let _ = writeln!(
         s,
-        "bone length coefficient of variation over the clip (%):\n  {:<30} {:>13} {:>8}",
-        "bone", "triangulation", "sta-tfm"
+        "per joint, median over frames of the aligned distance (mm):"
     );
-    for ((b, a), (_, p)) in c.bone_cv_triangulation.iter().zip(&c.bone_cv_sta_tfm) {
-        let _ = writeln!(s, "  {b:<30} {a:>13.1} {p:>8.1}");
+    for (name, d) in &c.joint_diff_mm_median {
+        let _ = writeln!(s, "  {name:<14} {d:>6.1}");
+    }
+    let _ = writeln!(
+        s,
+        "bones: median length (mm; STA-TFM aligned to the triangulation's scale) and coefficient of variation over the clip (%):\n  {:<30} {:>13} {:>8} {:>13} {:>8}",
+        "bone", "triangulation", "sta-tfm", "triangulation", "sta-tfm"
+    );
+    let rows = c.bone_mm_triangulation.iter().zip(&c.bone_mm_sta_tfm);
+    for (((b, lt), (_, ls)), ((_, a), (_, p))) in
+        rows.zip(c.bone_cv_triangulation.iter().zip(&c.bone_cv_sta_tfm))
+    {
+        let _ = writeln!(s, "  {b:<30} {lt:>13.0} {ls:>8.0} {a:>13.1} {p:>8.1}");
     }
     let mean = |v: &[(String, f64)]| v.iter().map(|x| x.1).sum::<f64>() / v.len().max(1) as f64;
     let _ = writeln!(
         s,
-        "  {:<30} {:>13.1} {:>8.1}",
+        "  {:<30} {:>13} {:>8} {:>13.1} {:>8.1}",
         "mean",
+        "",
+        "",
         mean(&c.bone_cv_triangulation),
         mean(&c.bone_cv_sta_tfm)
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pose whose every bone has a different length (metres).
+    fn pose(t: usize) -> Vec<DVec3> {
+        (0..J)
+            .map(|j| {
+                DVec3::new(
+                    0.1 * j as f64,
+                    0.03 * (j * j % 7) as f64,
+                    0.05 * t as f64 + 0.02 * (j % 3) as f64,
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_turned_scaled_copy_has_no_joint_difference_and_the_same_bones() {
+        let tri = Triangulated {
+            frames: vec![0, 1, 2],
+            poses: (0..3).map(pose).collect(),
+            reprojection_px: vec![],
+        };
+        // The lift in its own frame: turned 40 degrees about Z, half the size, moved.
+        let r = glam::DMat3::from_rotation_z(0.7);
+        let sta: Vec<[[f32; 3]; J]> = tri
+            .poses
+            .iter()
+            .map(|p| {
+                let mut f = [[0.0f32; 3]; J];
+                for (j, q) in p.iter().enumerate() {
+                    let x = r * (*q * 0.5) + DVec3::new(1.0, 2.0, 3.0);
+                    f[j] = [x.x as f32, x.y as f32, x.z as f32];
+                }
+                f
+            })
+            .collect();
+        let (joints, bt, bs) = joints_and_bones(&tri, &sta);
+        // f32 coordinates of a few metres round at about 0.5 micrometres; 0.01 mm is far above that.
+        assert!(joints.iter().all(|(_, d)| *d < 0.01), "{joints:?}");
+        for ((name, a), (_, b)) in bt.iter().zip(&bs) {
+            assert!((a - b).abs() < 0.01, "{name}: {a} vs {b}");
+        }
+        // And the lengths are the triangulation's: pelvis (0) to right hip (1) is 100 mm.
+        assert!((bt[0].1 - (pose(0)[1] - pose(0)[0]).length() * 1000.0).abs() < 1e-9);
+        // A displaced joint shows up on that joint alone.
+        let mut moved = sta.clone();
+        for f in &mut moved {
+            f[15][2] += 0.05; // 50 mm in the lift's scale: 100 mm in the triangulation's
+        }
+        let (joints, _, _) = joints_and_bones(&tri, &moved);
+        assert!(joints[15].1 > 50.0, "{joints:?}");
+    }
 }
