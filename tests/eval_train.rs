@@ -540,6 +540,59 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
             j["rows"][0]
         );
     }
+    // The views in a shuffled order per window: the same windows with their views permuted
+    // (each camera's mask and 2D moving together), and triangulation, which does not care about
+    // the order, scores the same up to summation order (the anchored frame turns its output and
+    // the ground truth alike; MPJPE is within 1e-6 mm of itself reordered).
+    let shuffled = Condition {
+        view_order: sta_tfm::data::rig::ViewOrder::Shuffle,
+        ..Condition::default()
+    };
+    let (_, given_ws) = sta_tfm::eval::run::windows(&ds, req.split, &Condition::default()).unwrap();
+    let (_, shuf_ws) = sta_tfm::eval::run::windows(&ds, req.split, &shuffled).unwrap();
+    assert_eq!(given_ws.len(), shuf_ws.len());
+    let moved = given_ws
+        .iter()
+        .zip(&shuf_ws)
+        .filter(|(a, b)| a.cameras != b.cameras)
+        .count();
+    assert!(moved > 0, "no window's views were reordered");
+    for (a, b) in given_ws.iter().zip(&shuf_ws) {
+        let mut ca: Vec<Vec<u32>> = a
+            .cameras
+            .chunks(18)
+            .map(|c| c.iter().map(|x| x.to_bits()).collect())
+            .collect();
+        let mut cb: Vec<Vec<u32>> = b
+            .cameras
+            .chunks(18)
+            .map(|c| c.iter().map(|x| x.to_bits()).collect())
+            .collect();
+        ca.sort();
+        cb.sort();
+        assert_eq!(ca, cb, "a shuffled window holds other cameras");
+        assert_eq!(a.target_m, b.target_m);
+    }
+    let tri_req = EvalRequest {
+        weights: None,
+        mpl_weights: None,
+        baselines: vec![sta_tfm::eval::run::Baseline::Triangulation],
+        condition: shuffled,
+        split: sta_tfm::data::dataset::SplitChoice::Test,
+    };
+    let tri_rows = evaluate_with(&ds, &tri_req, &Device::Cpu, None).unwrap();
+    let (given_tri, shuf_tri) = (&rows[1].summary, &tri_rows[0].summary);
+    assert!(
+        (given_tri.mpjpe.mean - shuf_tri.mpjpe.mean).abs()
+            < 1e-6 * given_tri.mpjpe.mean.max(1.0) + 1e-6,
+        "{} vs {}",
+        given_tri.mpjpe.mean,
+        shuf_tri.mpjpe.mean
+    );
+    assert!(
+        (given_tri.p_mpjpe.mean - shuf_tri.p_mpjpe.mean).abs()
+            < 1e-6 * given_tri.p_mpjpe.mean.max(1.0) + 1e-6
+    );
     // The picture: ground truth plus one column per method, two 200 px rows per sample window.
     let d = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()))
         .read_info()

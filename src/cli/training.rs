@@ -579,6 +579,12 @@ pub struct EvalArgs {
     /// Evaluate at most this many windows, evenly spaced (default: all).
     #[arg(long, value_parser = at_least(1))]
     pub max_windows: Option<usize>,
+    /// The order each window's views are given to the models in: given (the dataset's: around
+    /// the subject from the rig's first camera, what a model trained with `--view-order given`
+    /// expects), ring (a random start and direction per window) or shuffle (any permutation per
+    /// window): how much a model depends on the order cameras are listed in.
+    #[arg(long, value_enum, default_value_t = ViewOrder::Given)]
+    pub view_order: ViewOrder,
     /// The part of the dataset to evaluate on; `all`: every clip, for a held-out collection
     /// written by `synth` only to be evaluated.
     #[arg(long, value_enum, default_value_t = SplitChoice::Test)]
@@ -611,6 +617,7 @@ impl EvalArgs {
             kp_drop: self.kp_drop,
             window: self.window,
             max_windows: self.max_windows,
+            view_order: self.view_order,
             ..Default::default()
         };
         let req = EvalRequest {

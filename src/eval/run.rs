@@ -5,7 +5,7 @@
 
 use crate::data::dataset::{Dataset, Split, SplitChoice};
 use crate::data::motion::{self, LoadOptions};
-use crate::data::rig::{self, RigConfig, Window};
+use crate::data::rig::{self, RigConfig, ViewOrder, Window};
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::eval::metrics::{Accumulator, Summary};
@@ -40,6 +40,10 @@ pub struct Condition {
     pub window: Option<usize>,
     /// Evaluate at most this many windows, evenly spaced over the split (None: all).
     pub max_windows: Option<usize>,
+    /// The order each window's views reach the models in (after the cameras
+    /// are dropped): `Given` is the rig's (around the subject from its first
+    /// camera), `Ring` and `Shuffle` draw one per window, as training does.
+    pub view_order: ViewOrder,
     pub seed: u64,
 }
 
@@ -52,6 +56,7 @@ impl Default for Condition {
             kp_drop: None,
             window: None,
             max_windows: None,
+            view_order: ViewOrder::Given,
             seed: 1234,
         }
     }
@@ -88,6 +93,8 @@ pub fn windows(
     }
     let mut out = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(cond.seed);
+    // Its own stream, so the cameras a Random drop keeps do not change with the order.
+    let mut order_rng = ChaCha8Rng::seed_from_u64(cond.seed ^ 0x4f52_4445_52);
     for (i, c) in ds.manifest.clips.iter().enumerate() {
         // `all` is every clip once: an augmented copy repeats its clip.
         if !split.includes(c.split) || (split == SplitChoice::All && c.augment.is_some()) {
@@ -123,6 +130,9 @@ pub fn windows(
                         .iter_mut()
                         .for_each(|x| *x = 0.0);
                 }
+            }
+            if cond.view_order != ViewOrder::Given {
+                w = w.with_view_order(&cond.view_order.draw(cfg.views, &mut order_rng));
             }
             out.push(w);
         }
