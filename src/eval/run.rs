@@ -94,7 +94,7 @@ pub fn windows(
     let mut out = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(cond.seed);
     // Its own stream, so the cameras a Random drop keeps do not change with the order.
-    let mut order_rng = ChaCha8Rng::seed_from_u64(cond.seed ^ 0x4f52_4445_52);
+    let mut order_rng = ChaCha8Rng::seed_from_u64(cond.seed ^ 0x004f_5244_4552);
     for (i, c) in ds.manifest.clips.iter().enumerate() {
         // `all` is every clip once: an augmented copy repeats its clip.
         if !split.includes(c.split) || (split == SplitChoice::All && c.augment.is_some()) {
