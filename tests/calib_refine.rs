@@ -6,7 +6,7 @@ use sta_tfm::calib::gauge::{self, Up};
 use sta_tfm::calib::metrics::camera_errors;
 use sta_tfm::calib::pose2sim::{self, Calibration};
 use sta_tfm::calib::synth::{scene, Scene, SceneOptions};
-use sta_tfm::calib::{calibrate, CalibOptions, StreamingRefiner};
+use sta_tfm::calib::{calibrate, pnp, swap_sides, CalibOptions, StreamingRefiner};
 use sta_tfm::data::motion::{self, LoadOptions, Motion3d};
 use sta_tfm::data::rig::RigConfig;
 use sta_tfm::data::skeleton::{h36m, height_proxy, J};
@@ -135,6 +135,154 @@ fn outliers_and_swapped_views_are_tolerated() {
         "{}",
         pose_error(&s, &c.poses)
     );
+}
+
+#[test]
+fn exact_data_with_the_principal_points_given_gives_the_exact_cameras() {
+    // The rig's principal points, up to 2% of the image off its centre; given,
+    // the solution is exact again (taken at the centre instead, a camera is
+    // off by about the angle the offset subtends: 1.6 degrees for 38 px at 1400 px).
+    let mut o = exact_options();
+    o.rig.principal_noise = 0.02;
+    let s = scene(&walk(), &o).unwrap();
+    let off = s
+        .cameras
+        .iter()
+        .map(|c| {
+            (c.cx - 0.5 * c.size.0)
+                .abs()
+                .max((c.cy - 0.5 * c.size.1).abs())
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        off > 10.0,
+        "the scene's principal points are {off} px off at most"
+    );
+    let mut opts = options(&s);
+    opts.principal_points = Some(s.cameras.iter().map(|c| (c.cx, c.cy)).collect());
+    let c = calibrate(&s.views, &s.lift, &opts).unwrap();
+    // As in exact_data_gives_the_exact_cameras_and_poses: the solver's convergence only.
+    for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            e.rotation_deg < 1e-3 && e.centre_pct < 1e-3 && e.focal_pct.abs() < 1e-3,
+            "camera {v}: {e:?}"
+        );
+        assert_eq!(
+            (c.cameras[v].cx, c.cameras[v].cy),
+            (s.cameras[v].cx, s.cameras[v].cy)
+        );
+    }
+    opts.principal_points = Some(vec![(960.0, 540.0); 3]);
+    let e = calibrate(&s.views, &s.lift, &opts).unwrap_err().to_string();
+    assert!(e.contains("3 principal points given for 4 views"), "{e}");
+}
+
+/// Rotation error (degrees) of a PnP rotation (lift frame to camera) against the
+/// true camera: the scene's lift is the world turned by `lift_yaw_deg` about Z.
+fn pnp_rotation_error(r: DMat3, cam: &sta_tfm::data::camera::Camera, yaw_deg: f64) -> f64 {
+    let yaw = DMat3::from_rotation_z(yaw_deg.to_radians());
+    sta_tfm::calib::geom::rotation_angle(r * yaw * cam.r.transpose()).to_degrees()
+}
+
+#[test]
+fn pnp_finds_each_camera_and_its_twin_whichever_way_the_view_is_labelled() {
+    // 3% noise and a lift with 3% noise per joint: the level at which the PnP
+    // used to return only the mirrored camera (every frame read swapped, 175-180
+    // degrees off) for some views, which no later step recovers from.
+    let mut o = exact_options();
+    o.rig.noise = 0.03;
+    o.rig.kp_drop = (0, 1);
+    o.lift_noise = 0.03;
+    let s = scene(&walk(), &o).unwrap();
+    let n = s.lift.len();
+    for (v, cam) in s.cameras.iter().enumerate() {
+        for swapped in [false, true] {
+            let view: Vec<_> = s.views[v]
+                .iter()
+                .map(|k| k.map(|k| if swapped { swap_sides(&k) } else { k }))
+                .collect();
+            let hyps = pnp::estimate_view(
+                v,
+                &view,
+                &s.lift,
+                (0.5 * cam.size.0, 0.5 * cam.size.1),
+                cam.size.0.max(cam.size.1),
+                0,
+            )
+            .unwrap();
+            let errs: Vec<f64> = hyps
+                .iter()
+                .map(|h| pnp_rotation_error(h.r, cam, o.lift_yaw_deg))
+                .collect();
+            // The true camera among the hypotheses: within 6 degrees (what 3% noise
+            // on the 2D and on the lift leave of one view alone: see the measured
+            // errors in the message), with the frames read the way they were labelled.
+            let Some(k) = (0..hyps.len()).find(|&k| errs[k] < 6.0) else {
+                panic!(
+                    "view {v}, swapped {swapped}: no hypothesis near the camera: {errs:?} degrees"
+                );
+            };
+            let read_swapped = hyps[k].swapped.iter().filter(|x| **x).count();
+            let expected = if swapped { n } else { 0 };
+            assert!(
+                read_swapped.abs_diff(expected) <= n / 10,
+                "view {v}, swapped {swapped}: {read_swapped} of {n} frames read swapped"
+            );
+            // And the twin, for the views together to rule out.
+            assert!(
+                errs.iter().any(|e| *e > 150.0),
+                "view {v}, swapped {swapped}: no twin: {errs:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn three_percent_noise_with_swaps_and_outliers_flips_no_camera() {
+    // The 3% condition of docs/RESULTS.md on the short test clip, with the true
+    // pose plus 3% noise per joint as the lift: every camera is found, none turned
+    // to its mirrored side. 3% noise leaves the centres noise-limited (3 times the
+    // 1% errors), so the bounds are looser than the 1% targets: rotation 4 degrees,
+    // centre 20% of the distance, focal 25%; a flipped camera is 170-180 degrees
+    // and 50-120% off.
+    let mut o = exact_options();
+    o.rig.noise = 0.03;
+    o.rig.kp_drop = (0, 1);
+    o.lift_noise = 0.03;
+    o.outliers = 0.03;
+    let n = walk().joints.len();
+    o.swap_runs = vec![(1, 0, n), (3, n / 3, n / 4)];
+    let s = scene(&walk(), &o).unwrap();
+    let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+    for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            e.rotation_deg <= 4.0 && e.centre_pct <= 20.0 && e.focal_pct.abs() <= 25.0,
+            "camera {v}: {e:?}"
+        );
+    }
+    assert!(c.swapped[1] >= n * 9 / 10, "{:?}", c.swapped);
+}
+
+#[test]
+fn focal_lengths_are_bounded_by_the_image_size() {
+    // Inside the range nothing; beyond it a penalty that grows on both sides.
+    let (lo, hi) = pnp::FOCAL_RANGE_OF_SIDE;
+    for f in [lo, 0.5, 0.8, 2.5, hi] {
+        assert_eq!(pnp::focal_bound(f.ln()), (0.0, 0.0, 0.0), "{f}");
+    }
+    let (c1, g1, _) = pnp::focal_bound((hi * 1.2).ln());
+    let (c2, g2, _) = pnp::focal_bound((hi * 1.5).ln());
+    assert!(c2 > c1 && c1 > 0.0 && g2 > g1 && g1 > 0.0);
+    let (c3, g3, _) = pnp::focal_bound((lo / 1.2).ln());
+    assert!(c3 > 0.0 && g3 < 0.0);
+    // 20% past the bound costs (ln 1.2 / 0.05)^2 / 2 = 6.6, as a residual of 3.6.
+    assert!((c1 - 0.5 * (1.2f64.ln() / pnp::FOCAL_BOUND_LOG_SIGMA).powi(2)).abs() < 1e-9);
 }
 
 #[test]

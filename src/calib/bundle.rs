@@ -335,12 +335,19 @@ fn apply_frame(st: &FrameState, dx: &[f64]) -> FrameState {
     n
 }
 
-/// Total cost of the frames (reprojection and prior).
+/// Total cost of the frames (reprojection and prior) and of the cameras' focal bounds.
 pub fn total_cost(cams: &[Cam], data: &Data, frames: &[FrameState], w: &Weights) -> f64 {
     frames
         .par_iter()
         .map(|st| terms(cams, data, st, w, false).cost)
-        .sum()
+        .sum::<f64>()
+        + cams.iter().map(|c| focal_bound(c).0).sum::<f64>()
+}
+
+/// The focal-length bound of one camera ([`super::pnp::focal_bound`], in
+/// log f over the larger image side): (cost, derivative, second derivative) by log f.
+fn focal_bound(cam: &Cam) -> (f64, f64, f64) {
+    super::pnp::focal_bound((cam.f / cam.size.0.max(cam.size.1).max(1.0)).ln())
 }
 
 /// Levenberg-Marquardt on one frame with the cameras fixed (triangulation
@@ -427,7 +434,8 @@ pub fn adjust(
             .collect()
     };
     let mut tms = eval(cams, frames);
-    let mut cost: f64 = tms.iter().map(|t| t.cost).sum();
+    let bound_cost = |cams: &[Cam]| cams.iter().map(|c| focal_bound(c).0).sum::<f64>();
+    let mut cost: f64 = tms.iter().map(|t| t.cost).sum::<f64>() + bound_cost(cams);
     let initial = cost;
     let mut it = 0;
     while it < iters {
@@ -441,7 +449,7 @@ pub fn adjust(
             continue;
         };
         // S = U - sum Y W'^-1 Y^T, b = -gc + sum Y W'^-1 g.
-        let (mut s, b) = tms
+        let (mut s, mut b) = tms
             .par_iter()
             .zip(&red)
             .map(|(tm, rd)| {
@@ -484,6 +492,13 @@ pub fn adjust(
             .collect();
         for i in 0..nc {
             s[i * nc + i] += lambda * udiag[i] + 1e-9;
+        }
+        // The focal bounds (on each camera's log f, the last of its unknowns).
+        for (v, cam) in cams.iter().enumerate() {
+            let (_, g, h) = focal_bound(cam);
+            let i = v * C + C - 1;
+            s[i * nc + i] += h;
+            b[i] -= g;
         }
         let Some(dc) = geom::solve_spd(s, nc, &b) else {
             lambda *= 10.0;

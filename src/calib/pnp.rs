@@ -11,16 +11,18 @@
 //! Steps:
 //! 1. A linear start: the DLT of M = diag(f, f, 1) R over several frames at
 //!    once, each frame's tau eliminated (a 9 x 9 eigenproblem per sample).
-//! 2. RANSAC over frames: samples of three frames; each hypothesis (R, f)
-//!    scored on the frames by a truncated quadratic (MSAC) of the pixel
-//!    error, each frame under both left/right labellings (a detector's
-//!    whole-body swap), the better one kept; refits on the consensus.
+//! 2. RANSAC over frames: samples of three frames, all read as given or all
+//!    with left and right exchanged (a detector's whole-body swap); each
+//!    hypothesis (R, f) scored on the frames by a truncated quadratic (MSAC)
+//!    of the pixel error with every frame read its sample's way, the best of
+//!    each way kept; refits on the consensus, read the same way.
 //! 3. A nonlinear refine of R, f and every inlier frame's tau: Levenberg-
 //!    Marquardt with the 4 x 4 camera/translation Schur complement, Cauchy
-//!    loss, confidence weights.
-//! 4. The same refit and refine from the twin: the consensus frames with left
-//!    and right exchanged, which a camera on the mirrored side fits almost as
-//!    well; both are returned, for the views together to choose.
+//!    loss, confidence weights, a weak focal prior and a bound on the focal
+//!    length from the image size ([`FOCAL_RANGE_OF_SIDE`]).
+//! 4. Both results, the camera and its twin (a camera on the mirrored side
+//!    fits the swapped reading almost as well), are returned, each frame's
+//!    labelling then chosen by the lower error, for the views together to choose.
 //!
 //! Coordinates inside are normalised: x = (u - cx) / s with s the larger image
 //! side, so f / s is near 1 and the DLT is well conditioned.
@@ -52,6 +54,27 @@ pub const THRESHOLD_OF_HEIGHT: f64 = 0.1;
 pub const FOCAL_GUESS_OF_SIDE: f64 = 0.8;
 /// Standard deviation of that prior on log f.
 const FOCAL_PRIOR_LOG_SIGMA: f64 = std::f64::consts::LN_2;
+/// The focal lengths a camera may have, as fractions of the larger image
+/// side: 0.25 is a 9 mm-equivalent fisheye-like lens, 4 a 145 mm-equivalent
+/// telephoto, beyond the range real capture cameras use (the rig draws 0.5-2.5:
+/// webcams and action cameras to machine-vision lenses). Outside it a focal
+/// length is the one-view ambiguity running off (to the weak-perspective
+/// limit, or towards the subject), not a camera; the PnP and the bundle
+/// adjustment are held inside by a steep penalty.
+pub const FOCAL_RANGE_OF_SIDE: (f64, f64) = (0.25, 4.0);
+/// Scale of that penalty on log f beyond the range (0.05: 5% past the bound costs as a residual of 1).
+pub const FOCAL_BOUND_LOG_SIGMA: f64 = 0.05;
+
+/// The focal bound's penalty at log(f / side) = `lf`: (cost, derivative, second derivative).
+pub fn focal_bound(lf: f64) -> (f64, f64, f64) {
+    let (lo, hi) = (FOCAL_RANGE_OF_SIDE.0.ln(), FOCAL_RANGE_OF_SIDE.1.ln());
+    let out = (lf - hi).max(0.0) + (lf - lo).min(0.0);
+    if out == 0.0 {
+        return (0.0, 0.0, 0.0);
+    }
+    let ip = 1.0 / (FOCAL_BOUND_LOG_SIGMA * FOCAL_BOUND_LOG_SIGMA);
+    (0.5 * out * out * ip, out * ip, ip)
+}
 
 /// One view's PnP over the clip.
 #[derive(Clone, Debug)]
@@ -180,7 +203,8 @@ fn hypotheses(m: &[f64]) -> Vec<(DMat3, f64)> {
             let r = geom::nearest_rotation(a);
             let along = sign * m3.dot(r.row(2));
             let f = n / along;
-            let perspective = along > 0.9 * m3.length() && (0.2..=5.0).contains(&f);
+            let perspective = along > 0.9 * m3.length()
+                && (FOCAL_RANGE_OF_SIDE.0..=FOCAL_RANGE_OF_SIDE.1).contains(&f);
             (r, if perspective { f } else { FOCAL_GUESS_OF_SIDE })
         })
         .collect()
@@ -232,10 +256,22 @@ fn errors_px(r: DMat3, f: f64, tau: DVec3, obs: &[Ob], s: f64) -> Vec<f64> {
         .collect()
 }
 
-/// Score (R, f) on one frame under both labellings; the better one.
-fn fit_frame(r: DMat3, f: f64, fr: &FrameObs, s: f64, thr: f64) -> Option<FrameFit> {
+/// Score (R, f) on one frame under the labelling `family` (0: as given, 1:
+/// swapped), or under both where None; the better one.
+fn fit_frame(
+    r: DMat3,
+    f: f64,
+    fr: &FrameObs,
+    s: f64,
+    thr: f64,
+    family: Option<usize>,
+) -> Option<FrameFit> {
     let mut best: Option<FrameFit> = None;
-    for label in 0..2 {
+    let labels = match family {
+        Some(l) => l..l + 1,
+        None => 0..2,
+    };
+    for label in labels {
         let obs = &fr.obs[label];
         let Some(tau) = fit_tau(r, f, obs) else {
             continue;
@@ -260,11 +296,19 @@ fn fit_frame(r: DMat3, f: f64, fr: &FrameObs, s: f64, thr: f64) -> Option<FrameF
     best
 }
 
-/// Total truncated cost of (R, f) over `frames` (a frame without a fit costs thr^2).
-fn score(r: DMat3, f: f64, frames: &[&FrameObs], s: f64, thr: f64) -> (f64, Vec<Option<FrameFit>>) {
+/// Total truncated cost of (R, f) over `frames` (a frame without a fit costs
+/// thr^2), every frame under the labelling `family`, or each under the better one where None.
+fn score(
+    r: DMat3,
+    f: f64,
+    frames: &[&FrameObs],
+    s: f64,
+    thr: f64,
+    family: Option<usize>,
+) -> (f64, Vec<Option<FrameFit>>) {
     let fits: Vec<Option<FrameFit>> = frames
         .iter()
-        .map(|fr| fit_frame(r, f, fr, s, thr))
+        .map(|fr| fit_frame(r, f, fr, s, thr, family))
         .collect();
     let total = fits.iter().map(|x| x.map_or(thr * thr, |x| x.cost)).sum();
     (total, fits)
@@ -340,7 +384,9 @@ pub fn estimate_view(
     let all: Vec<&FrameObs> = frames.iter().collect();
     let mut rng =
         ChaCha8Rng::seed_from_u64(seed ^ (view as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let mut best: Option<(f64, DMat3, f64)> = None;
+    // The best hypothesis of each labelling family, scored with every frame read
+    // that way: [0] as given, [1] swapped.
+    let mut best: [Option<(f64, DMat3, f64)>; 2] = [None, None];
     for k in 0..SAMPLES {
         let mut pick: Vec<&FrameObs> = Vec::with_capacity(SAMPLE_FRAMES);
         while pick.len() < SAMPLE_FRAMES {
@@ -350,20 +396,21 @@ pub fn estimate_view(
             }
         }
         // Swaps come in runs, so a sample's frames are labelled alike: as given, or all swapped.
-        let labels = vec![k % 2; SAMPLE_FRAMES];
+        let family = k % 2;
+        let labels = vec![family; SAMPLE_FRAMES];
         for (r, f) in dlt_hypotheses(&pick, &labels) {
-            let (cost, _) = score(r, f, &scored, s, thr);
-            if best.is_none_or(|b| cost < b.0) {
-                best = Some((cost, r, f));
+            let (cost, _) = score(r, f, &scored, s, thr, Some(family));
+            if best[family].is_none_or(|b| cost < b.0) {
+                best[family] = Some((cost, r, f));
             }
         }
     }
-    let Some((_, r, f)) = best else {
+    if best.iter().all(Option::is_none) {
         return Err(Error::Invalid(format!(
             "calibration: view {}: no camera fits the lifted poses (every DLT sample was degenerate)",
             view + 1
         )));
-    };
+    }
     let ctx = Context {
         view,
         n,
@@ -371,26 +418,45 @@ pub fn estimate_view(
         s,
         thr,
     };
-    let first = consensus(&ctx, r, f)?;
     // The twin: for a roughly symmetric body, the 2D read with left and right
     // exchanged fits a camera turned to the mirrored side almost as well (exactly
     // so without perspective), so one view cannot tell the two apart; the views
-    // together can (see `calibrate`). It starts from the DLT of the consensus
-    // frames with their labels exchanged.
-    let (sel, flipped): (Vec<&FrameObs>, Vec<usize>) = all
-        .iter()
-        .filter(|fr| first.tau[fr.t].is_some())
-        .map(|fr| (*fr, 1 - first.swapped[fr.t] as usize))
-        .unzip();
-    let twin = dlt_hypotheses(&sel, &flipped)
-        .into_iter()
-        .map(|(r2, f2)| (score(r2, f2, &all, s, thr).0, r2, f2))
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .and_then(|(_, r2, f2)| consensus(&ctx, r2, f2).ok())
-        // A twin that is the same camera again is no alternative.
-        .filter(|t| geom::rotation_angle(t.r * first.r.transpose()) > TWIN_MIN_DEG.to_radians());
-    let mut out = vec![first];
-    out.extend(twin);
+    // together can (see `calibrate`). Where each frame may pick its labelling, the
+    // better of the two takes every frame its way and the other is never found; so
+    // each family of labellings is searched, fitted and refined with its frames
+    // read its way (a detector's swap runs are its outliers), and only the final
+    // scoring lets each frame pick (which sets the swapped frames and the inliers).
+    let mut out: Vec<ViewPose> = Vec::with_capacity(2);
+    let mut last_err = None;
+    for (family, b) in best.iter().enumerate() {
+        let Some((_, r, f)) = *b else { continue };
+        match consensus(&ctx, r, f, family) {
+            // A twin that is the same camera again is no alternative.
+            Ok(vp) => {
+                if out.iter().all(|o| {
+                    geom::rotation_angle(vp.r * o.r.transpose()) > TWIN_MIN_DEG.to_radians()
+                }) {
+                    out.push(vp);
+                } else if out[0].cost > vp.cost {
+                    out[0] = vp;
+                }
+            }
+            Err(e) => last_err = Some(e),
+        }
+    }
+    // A hypothesis that fits far fewer frames than the other is no twin (the twin
+    // fits the swapped reading of the same frames almost as well); kept, it would
+    // win the views' choice on the few frames it fits (its centres agree on fewer).
+    let most = out.iter().map(|o| o.inliers).max().unwrap_or(0);
+    out.retain(|o| 3 * o.inliers >= 2 * most);
+    if out.is_empty() {
+        return Err(last_err.unwrap_or_else(|| {
+            Error::Invalid(format!(
+                "calibration: view {}: no camera fits the lifted poses",
+                view + 1
+            ))
+        }));
+    }
     out.sort_by(|a, b| a.cost.total_cmp(&b.cost));
     Ok(out)
 }
@@ -410,11 +476,13 @@ struct Context<'a> {
     thr: f64,
 }
 
-/// From a hypothesis (R, f): refit on the consensus until it stops improving,
-/// refine on the inliers, and read off the view's pose.
-fn consensus(ctx: &Context, mut r: DMat3, mut f: f64) -> Result<ViewPose> {
+/// From a hypothesis (R, f) of a labelling family: refit on the consensus
+/// until it stops improving and refine on the inliers, every frame read the
+/// family's way; then read off the view's pose with each frame read the better way.
+fn consensus(ctx: &Context, mut r: DMat3, mut f: f64, family: usize) -> Result<ViewPose> {
     let (all, s, thr) = (ctx.frames, ctx.s, ctx.thr);
-    let (mut cost, mut fits) = score(r, f, all, s, thr);
+    let fam = Some(family);
+    let (mut cost, mut fits) = score(r, f, all, s, thr, fam);
     for _ in 0..3 {
         let (sel, labels): (Vec<&FrameObs>, Vec<usize>) = all
             .iter()
@@ -427,7 +495,7 @@ fn consensus(ctx: &Context, mut r: DMat3, mut f: f64) -> Result<ViewPose> {
         let Some((c2, r2, f2, fits2)) = dlt_hypotheses(&sel, &labels)
             .into_iter()
             .map(|(r2, f2)| {
-                let (c2, fits2) = score(r2, f2, all, s, thr);
+                let (c2, fits2) = score(r2, f2, all, s, thr, fam);
                 (c2, r2, f2, fits2)
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -450,8 +518,8 @@ fn consensus(ctx: &Context, mut r: DMat3, mut f: f64) -> Result<ViewPose> {
         .collect();
     if inl.len() >= SAMPLE_FRAMES {
         refine(&mut r, &mut f, &mut inl, all, 0.5 * thr / s);
-        (cost, fits) = score(r, f, all, s, thr);
     }
+    (cost, fits) = score(r, f, all, s, thr, None);
     let mut tau = vec![None; ctx.n];
     let mut swapped = vec![false; ctx.n];
     let mut errs = Vec::new();
@@ -500,11 +568,12 @@ fn refine(
     let ip = 1.0 / (FOCAL_PRIOR_LOG_SIGMA * FOCAL_PRIOR_LOG_SIGMA);
     let eval = |r: DMat3, f: f64, inl: &[(usize, usize, DVec3)], full: bool| {
         let d = f.ln() - lf0;
-        let mut cost = 0.5 * d * d * ip;
+        let (bc, bg, bh) = focal_bound(f.ln());
+        let mut cost = 0.5 * d * d * ip + bc;
         let mut u = [[0.0f64; 4]; 4];
         let mut gg = [0.0f64; 4];
-        u[3][3] = ip;
-        gg[3] = d * ip;
+        u[3][3] = ip + bh;
+        gg[3] = d * ip + bg;
         let mut blocks = Vec::with_capacity(if full { inl.len() } else { 0 });
         for &(i, label, tau) in inl {
             let mut w3 = DMat3::ZERO;
