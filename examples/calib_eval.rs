@@ -1,6 +1,6 @@
 //! Calibration from the subject, measured (docs/RESULTS.md, "Calibration from the subject").
 //!
-//!     cargo run --release --example calib_eval [-- real|synth [seeds=N] [diag]]
+//!     cargo run --release --example calib_eval [-- real|synth [seeds=N] [only=TEXT] [diag] [pnp]]
 //!
 //! (a) real: the bundled Pose2Sim sample (4 OpenPose views, 100 frames) lifted
 //!     with the shipped model; the cameras estimated from the lift against the
@@ -8,11 +8,15 @@
 //!     3D against calibrated triangulation of the same 2D, the root trajectory
 //!     against the calibrated one, and the run time.
 //! (b) synth: CMU walks (tests/fixtures/mocap) seen by the rig's cameras, the
-//!     rig's detector errors at 1% and 3% noise (and 1% with left/right swaps and
-//!     outliers on top), lifted by the shipped model (and at 1% with the true
-//!     pose as the lift, which separates what the lift costs from what the 2D
-//!     allow); camera errors against the known cameras over 6 seeds per clip,
-//!     and the worst camera named.
+//!     rig's detector model at 1% and 3% noise, with and without the rig's
+//!     detector-like errors (and 1% with left/right swap runs and outliers on
+//!     top), lifted by the shipped model (and at 1% with the true pose as the
+//!     lift, which separates what the lift costs from what the 2D allow); camera
+//!     errors against the known cameras over `seeds` seeds per clip (10 unless
+//!     given), and the worst camera named. `only=TEXT`: the conditions whose name
+//!     contains TEXT. `diag`: at 1% noise, the principal point given or not, the
+//!     model's lift or the true pose, noise or none, one at a time. `pnp`: per
+//!     scene, each view's PnP hypotheses against its true camera.
 
 use glam::DVec3;
 use sta_tfm::calib::metrics::{camera_errors, CameraError};
