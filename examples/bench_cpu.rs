@@ -9,7 +9,10 @@
 //! Cases (`--list`): DSTformer forward (rep + head) of mb-lite / mb at
 //! 4 sequences x 36 frames and 1 x 243; the `paper` STA-TFM forward at B = 1
 //! and 16 (V = 4, T = 36); one training step of `small` (forward, backward,
-//! AdamW; frozen backbone run every step, B = 16). Each case runs `--warmup`
+//! AdamW; frozen backbone run every step, B = 16); one training step of the
+//! `small` DSTformer as backbone pretraining takes it (16 windows x 4 views
+//! as 64 sequences of 36 frames; forward, MPJPE + MPJVE, backward through
+//! every layer, AdamW). Each case runs `--warmup`
 //! untimed calls, then `--reps` timed ones; it prints the best and the median
 //! wall time, and the least process CPU time (all threads) of a call, which
 //! other load on the machine disturbs far less than the wall time.
@@ -38,6 +41,7 @@ const CASES: &[&str] = &[
     "paper-fwd-b1",
     "paper-fwd-b16",
     "small-train-b16",
+    "dst-small-train-b16",
 ];
 
 /// Deterministic inputs in [-1, 1) (keypoints and confidences alike; the values do not change the work).
@@ -134,6 +138,32 @@ fn small_train_case(b: usize) -> Result<Work> {
     }))
 }
 
+/// One step of `train --arch dstformer --preset small` (monocular pretraining):
+/// 16 windows x 4 views as 64 rows of 36 frames, every parameter trained.
+fn dstformer_train_case(windows: usize) -> Result<Work> {
+    let mut m = LoadedModel::init("dstformer", "small", &Device::Cpu, 0)?;
+    let d = m.get::<Dstformer>().context("a dstformer")?.clone();
+    let mut opt = AdamW::new(AdamWConfig::default(), &m.store);
+    let rows = windows * 4;
+    let x = input(&[rows, 36, 17, 3])?;
+    let target = input(&[rows, 36, 17, 3])?;
+    Ok(Box::new(move || {
+        let mut tape = Tape::new();
+        let mut f = Fwd::new(&mut tape, &m.store);
+        let xv = f.tape.leaf(x.clone(), false);
+        let y = d.forward(&mut f, xv)?.out;
+        let tg = f.tape.leaf(target.clone(), false);
+        let l1 = f.tape.mpjpe(y, tg, None)?;
+        let l2 = f.tape.mpjve(y, tg, None)?;
+        let l = f.tape.add(l1, l2)?;
+        let vars = f.param_vars().to_vec();
+        let grads = tape.backward(l)?;
+        opt.step(&mut m.store, &vars, &grads)?;
+        std::hint::black_box(tape.value(l).to_vec()?);
+        Ok(())
+    }))
+}
+
 fn make(case: &str) -> Result<Work> {
     match case {
         "dst-mb-lite-4x36" => dstformer_case("mb-lite", 4, 36),
@@ -143,6 +173,7 @@ fn make(case: &str) -> Result<Work> {
         "paper-fwd-b1" => paper_forward_case(1),
         "paper-fwd-b16" => paper_forward_case(16),
         "small-train-b16" => small_train_case(16),
+        "dst-small-train-b16" => dstformer_train_case(16),
         _ => bail!("unknown case {case:?}; cases: {}", CASES.join(", ")),
     }
 }

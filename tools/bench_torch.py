@@ -17,7 +17,9 @@ What it does:
 3. Times each case alternately: sta-tfm (the bench_cpu example, best of --reps)
    then PyTorch (same), for --rounds rounds, both with --threads threads,
    and prints the best time of each side over all rounds, their ratio
-   (sta-tfm / PyTorch, below 1 is faster) and the load average before and after.
+   (sta-tfm / PyTorch, below 1 is faster), the least process CPU time (all
+   threads) of a call on each side and their ratio (far less disturbed than
+   wall time by other load on the machine), and the load average.
 
 PyTorch runs in float32 on the CPU under torch.inference_mode for forward
 cases; attention is MotionBERT's explicit softmax(q k^T * scale) v (or
@@ -40,6 +42,7 @@ CASES = [
     "paper-fwd-b1",
     "paper-fwd-b16",
     "small-train-b16",
+    "dst-small-train-b16",
 ]
 
 
@@ -354,6 +357,21 @@ def torch_case(modules, case, sdpa):
     def inp(*shape):
         return torch.rand(*shape, generator=gen) * 2 - 1
 
+    if case == "dst-small-train-b16":
+        # Backbone pretraining: 16 windows x 4 views as 64 sequences of 36 frames, all parameters trained.
+        m = Dstformer(dst_config("small")).train()
+        opt = torch.optim.AdamW(m.parameters(), lr=1e-4, weight_decay=0.01, eps=1e-8)
+        x, target = inp(64, 36, 17, 3), inp(64, 36, 17, 3)
+
+        def run():
+            opt.zero_grad(set_to_none=True)
+            loss = losses(m(x)[1], target)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(m.parameters(), 1.0)
+            opt.step()
+            loss.item()
+
+        return run
     if case.startswith("dst-"):
         preset = "mb-lite" if case.startswith("dst-mb-lite") else "mb"
         b, t = (4, 36) if case.endswith("4x36") else (1, 243)
@@ -397,23 +415,27 @@ def torch_case(modules, case, sdpa):
 
 
 def time_torch(modules, case, reps, warmup, sdpa):
+    """(best wall ms, least process CPU ms) of `reps` calls."""
     run = torch_case(modules, case, sdpa)
     for _ in range(warmup):
         run()
-    ms = []
+    ms, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run()
         ms.append((time.perf_counter() - t0) * 1e3)
-    return min(ms)
+        cpu.append((time.process_time() - c0) * 1e3)
+    return min(ms), min(cpu)
 
 
 def time_ours(bench_bin, case, reps, warmup, threads):
+    """(best wall ms, least process CPU ms) from the bench_cpu example."""
     out = subprocess.check_output(
         [bench_bin, "--reps", str(reps), "--warmup", str(warmup), "--threads", str(threads), case],
         text=True,
     )
-    return json.loads(out.strip().splitlines()[-1])["best_ms"]
+    r = json.loads(out.strip().splitlines()[-1])
+    return r["best_ms"], r.get("cpu_ms") or float("nan")
 
 
 def load():
@@ -454,19 +476,27 @@ def main():
     print(f"\ntorch {torch.__version__}, {args.threads} threads each; load before: {load()}", flush=True)
     results = []
     for case in cases:
-        ours, theirs = [], []
+        ours, theirs, ours_cpu, theirs_cpu = [], [], [], []
         for _ in range(args.rounds):
-            ours.append(time_ours(args.bin, case, args.reps, args.warmup, args.threads))
-            theirs.append(time_torch(modules, case, args.reps, args.warmup, args.sdpa))
+            w, c = time_ours(args.bin, case, args.reps, args.warmup, args.threads)
+            ours.append(w)
+            ours_cpu.append(c)
+            w, c = time_torch(modules, case, args.reps, args.warmup, args.sdpa)
+            theirs.append(w)
+            theirs_cpu.append(c)
         r = dict(case=case, sta_tfm_ms=min(ours), torch_ms=min(theirs), ratio=min(ours) / min(theirs),
+                 sta_tfm_cpu_ms=min(ours_cpu), torch_cpu_ms=min(theirs_cpu),
+                 cpu_ratio=min(ours_cpu) / min(theirs_cpu),
                  sta_tfm_rounds=ours, torch_rounds=theirs, load=load())
         results.append(r)
         print(f"  {case:<20} sta-tfm {r['sta_tfm_ms']:9.1f} ms   PyTorch {r['torch_ms']:9.1f} ms   "
-              f"ratio {r['ratio']:.2f}   (load {r['load']})", flush=True)
+              f"ratio {r['ratio']:.2f}   CPU time {r['sta_tfm_cpu_ms']:.0f} / {r['torch_cpu_ms']:.0f} ms "
+              f"= {r['cpu_ratio']:.2f}   (load {r['load']})", flush=True)
     print(f"load after: {load()}")
-    print("\n| case | sta-tfm CPU | PyTorch CPU | ratio |\n|---|---|---|---|")
+    print("\n| case | sta-tfm | PyTorch | ratio | CPU time sta-tfm / PyTorch | CPU ratio |\n|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['case']} | {r['sta_tfm_ms']:.0f} ms | {r['torch_ms']:.0f} ms | {r['ratio']:.2f}x |")
+        print(f"| {r['case']} | {r['sta_tfm_ms']:.0f} ms | {r['torch_ms']:.0f} ms | {r['ratio']:.2f} | "
+              f"{r['sta_tfm_cpu_ms']:.0f} / {r['torch_cpu_ms']:.0f} ms | {r['cpu_ratio']:.2f} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(dict(torch=torch.__version__, threads=args.threads, results=results), f, indent=1)
