@@ -80,6 +80,22 @@ fn apply(op: BinaryOp, x: f32, y: f32) -> f32 {
 
 /// `sa*a (op) sb*b` with b broadcast by `pl` (same meaning as `binary::cpu::binary`).
 pub fn binary(a: &[f32], b: &[f32], pl: &Plan, op: BinaryOp, sa: f32, sb: f32) -> Vec<f32> {
+    // One loop per op, so that each vectorises; unit scales are left out
+    // (1 * x is x exactly, so the values are those of the general form).
+    if sa == 1.0 && sb == 1.0 {
+        match op {
+            BinaryOp::Add => binary_by(a, b, pl, |x, y| x + y),
+            BinaryOp::Sub => binary_by(a, b, pl, |x, y| x - y),
+            BinaryOp::Mul => binary_by(a, b, pl, |x, y| x * y),
+            BinaryOp::Div => binary_by(a, b, pl, |x, y| x / y),
+        }
+    } else {
+        binary_by(a, b, pl, move |x, y| apply(op, sa * x, sb * y))
+    }
+}
+
+/// `f(a, b)` elementwise with b broadcast by `pl`.
+fn binary_by(a: &[f32], b: &[f32], pl: &Plan, f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
     let mut y = pool::take(a.len());
     y.par_chunks_mut(CHUNK).enumerate().for_each(|(ci, yc)| {
         let start = ci * CHUNK;
@@ -87,12 +103,12 @@ pub fn binary(a: &[f32], b: &[f32], pl: &Plan, op: BinaryOp, sa: f32, sb: f32) -
             let (ar, yr) = (&a[i..i + run], &mut yc[i - start..i - start + run]);
             if contiguous {
                 for ((o, &x), &v) in yr.iter_mut().zip(ar).zip(&b[bo..bo + run]) {
-                    *o = apply(op, sa * x, sb * v);
+                    *o = f(x, v);
                 }
             } else {
-                let v = sb * b[bo];
+                let v = b[bo];
                 for (o, &x) in yr.iter_mut().zip(ar) {
-                    *o = apply(op, sa * x, v);
+                    *o = f(x, v);
                 }
             }
         });
