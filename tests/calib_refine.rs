@@ -461,6 +461,9 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
             "1.7",
         ])
         .arg("--refine")
+        // Given once for every view: the image centre, which is also the default,
+        // so the bound below is the one docs/RESULTS.md measures.
+        .args(["--principal-point", "544,960"])
         .arg("--calib-out")
         .arg(&cams_path)
         .arg("--out")
@@ -475,7 +478,8 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
     assert!(
         stdout.contains("floor (the lower ankles) at z = 0")
             && stdout.contains("camera 4: focal")
-            && stdout.contains("(Pose2Sim Calib.toml)"),
+            && stdout.contains("(Pose2Sim Calib.toml)")
+            && stdout.contains("view 4: principal point given, (544.0, 960.0) px"),
         "{stdout}"
     );
 

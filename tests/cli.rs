@@ -170,6 +170,58 @@ fn bad_input_gets_a_message_not_a_panic() {
 }
 
 #[test]
+fn principal_points_are_refused_with_the_flag_and_position_named() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data/pose2sim");
+    let d = tmp("pp");
+    let infer = |extra: &[&str]| {
+        let mut c = bin();
+        c.arg("infer");
+        for i in 1..=2 {
+            c.arg("--view").arg(data.join(format!("cam0{i}_json")));
+        }
+        c.args(["--image-size", "1088x1920"])
+            .args(extra)
+            .arg("--out")
+            .arg(d.join("p.json"));
+        run(&mut c)
+    };
+    // Each case fails before anything is lifted or written, with exit status 3 (bad input).
+    for (extra, expected) in [
+        (
+            &["--refine", "--principal-point", "544,960", "--principal-point", "544;960"][..],
+            "--principal-point 2 of 2 (\"544;960\"): expected CX,CY",
+        ),
+        (
+            &["--refine", "--principal-point", "540,", "--principal-point", "544,960"][..],
+            "--principal-point 1 of 2",
+        ),
+        (
+            &["--refine"]
+                .into_iter()
+                .chain(["--principal-point", "544,960"].repeat(3))
+                .collect::<Vec<_>>()[..],
+            "--principal-point given 3 times for 2 views",
+        ),
+        (
+            &["--refine", "--principal-point", "544,2000"][..],
+            "--principal-point 1 of 1 (544,2000): expected a point in the image, 0 to 1088 by 0 to 1920",
+        ),
+        (
+            &["--principal-point", "544,960"][..],
+            "--principal-point: the principal points are used only with --refine",
+        ),
+    ] {
+        let (code, _, err) = infer(extra);
+        assert_eq!(code, 3, "{extra:?}: {err}");
+        assert!(
+            err.contains(expected) && !err.contains("panicked"),
+            "{extra:?}: {err}"
+        );
+        assert!(!d.join("p.json").exists());
+    }
+}
+
+#[test]
 fn demo_writes_poses_angles_and_a_gif() {
     if sta_tfm::model::default_weights().is_none() {
         panic!("weights/sta-tfm-small.safetensors is missing: the demo has no model to run");

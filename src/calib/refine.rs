@@ -172,6 +172,12 @@ fn image_geometry(
         .enumerate()
         .map(|(v, seq)| {
             let given = opts.principal_points.as_ref().and_then(|p| p.get(v).copied());
+            if let Some((x, y)) = given {
+                notes.push(format!(
+                    "view {}: principal point given, ({x:.1}, {y:.1}) px",
+                    v + 1
+                ));
+            }
             if let Some((w, h)) = opts.image_size {
                 return (given.unwrap_or((0.5 * w, 0.5 * h)), (w, h));
             }

@@ -97,18 +97,54 @@ pub struct InferArgs {
     /// triangulated with them in their world (floor at z = 0, Z up; in TRC y = 0, Y up;
     /// metres from --height), with the root trajectory; the report gives each camera's
     /// reprojection error.
-    /// Pass --image-size for the principal point (else the keypoints' centre is assumed).
+    /// Pass --image-size for the principal point (else the keypoints' centre is assumed),
+    /// or --principal-point where it is known.
     #[arg(long)]
     pub refine: bool,
     /// With --refine: write the estimated cameras as a Pose2Sim Calib.toml.
     #[arg(long, value_name = "FILE")]
     pub calib_out: Option<PathBuf>,
+    /// With --refine: a view's principal point in pixels, e.g. 962.5,538 (from a calibration
+    /// of the intrinsics: a camera matrix's cx, cy); repeat it once per view in --view
+    /// order, or give it once for every view (default: the centre of --image-size).
+    #[arg(
+        long = "principal-point",
+        value_name = "CX,CY",
+        allow_hyphen_values = true
+    )]
+    pub principal_points: Vec<String>,
+}
+
+/// `--principal-point` values as (x, y) pixels.
+///
+/// # Errors
+/// Naming the flag, which of the values and what was expected.
+fn parse_principal_points(given: &[String]) -> Result<Vec<(f64, f64)>> {
+    given
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let number = |v: &str| v.trim().parse::<f64>().ok().filter(|x| x.is_finite());
+            s.split_once(',')
+                .and_then(|(x, y)| Some((number(x)?, number(y)?)))
+                .ok_or_else(|| {
+                    Error::Invalid(format!(
+                        "--principal-point {} of {} ({s:?}): expected CX,CY in pixels, two numbers and a comma, e.g. 962.5,538",
+                        i + 1,
+                        given.len()
+                    ))
+                })
+        })
+        .collect()
 }
 
 impl InferArgs {
     /// The library request these options describe.
-    pub fn request(&self) -> InferRequest {
-        InferRequest {
+    ///
+    /// # Errors
+    /// For a malformed `--principal-point`.
+    pub fn request(&self) -> Result<InferRequest> {
+        Ok(InferRequest {
             views: self.views.clone(),
             source: source::Options {
                 format: self.format,
@@ -127,14 +163,16 @@ impl InferArgs {
             fill_gaps: self.fill_gaps,
             refine: self.refine,
             calib_out: self.calib_out.clone(),
-        }
+            principal_points: parse_principal_points(&self.principal_points)?,
+        })
     }
 
     /// # Errors
     /// On unreadable input, a missing model, or write failures.
     pub fn run(self) -> Result<Report> {
+        let req = self.request()?;
         let dev = self.device.open()?;
-        Ok(infer::run(&self.request(), &dev)?.into())
+        Ok(infer::run(&req, &dev)?.into())
     }
 }
 

@@ -44,6 +44,9 @@ pub struct InferRequest {
     pub refine: bool,
     /// With `refine`: write the estimated cameras here (Pose2Sim's Calib.toml).
     pub calib_out: Option<PathBuf>,
+    /// With `refine`: principal points in pixels (`--principal-point`), one per
+    /// view in view order or one for every view; empty: each image's centre.
+    pub principal_points: Vec<(f64, f64)>,
 }
 
 impl InferRequest {
@@ -65,6 +68,7 @@ impl InferRequest {
             fill_gaps: 0,
             refine: false,
             calib_out: None,
+            principal_points: Vec::new(),
         }
     }
 }
@@ -123,6 +127,7 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             "--calib-out: the cameras are estimated only with --refine".into(),
         ));
     }
+    let principal_points = principal_points(req)?;
     // The readers carry no frame rate yet: --fps or the default.
     let (fps, fps_note) = output::choose_fps(req.fps, None)?;
     req.filter.check(fps)?;
@@ -234,6 +239,7 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
                 .source
                 .image_size
                 .map(|s| (s.width as f64, s.height as f64)),
+            principal_points: principal_points.clone(),
             height_m: height as f64,
             ..Default::default()
         };
@@ -357,6 +363,52 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
         warnings,
         text: report,
     })
+}
+
+/// `req.principal_points` checked and given to every view: [V] or None (the image centres).
+///
+/// # Errors
+/// Without `refine`, for a count other than one or one per view, and for a
+/// point outside `--image-size`; each names `--principal-point`.
+fn principal_points(req: &InferRequest) -> Result<Option<Vec<(f64, f64)>>> {
+    let given = &req.principal_points;
+    if given.is_empty() {
+        return Ok(None);
+    }
+    if !req.refine {
+        return Err(Error::Invalid(
+            "--principal-point: the principal points are used only with --refine".into(),
+        ));
+    }
+    let views = req.views.len();
+    if given.len() != 1 && given.len() != views {
+        return Err(Error::Invalid(format!(
+            "--principal-point given {} times for {views} views: expected once per view (in --view order) or once for every view",
+            given.len()
+        )));
+    }
+    for (i, &(x, y)) in given.iter().enumerate() {
+        let inside = |c: f64, side: f64| c.is_finite() && (0.0..=side).contains(&c);
+        let (w, h) = req.source.image_size.map_or(
+            (
+                f64::from(source::MAX_IMAGE_SIDE),
+                f64::from(source::MAX_IMAGE_SIDE),
+            ),
+            |s| (f64::from(s.width), f64::from(s.height)),
+        );
+        if !(inside(x, w) && inside(y, h)) {
+            return Err(Error::Invalid(format!(
+                "--principal-point {} of {} ({x},{y}): expected a point in the image, 0 to {w} by 0 to {h} pixels",
+                i + 1,
+                given.len()
+            )));
+        }
+    }
+    Ok(Some(if given.len() == 1 {
+        vec![given[0]; views]
+    } else {
+        given.clone()
+    }))
 }
 
 /// The report's lines for `--refine`, and the cameras written to `calib_out`.
