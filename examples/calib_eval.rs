@@ -1,6 +1,7 @@
 //! Calibration from the subject, measured (docs/RESULTS.md, "Calibration from the subject").
 //!
-//!     cargo run --release --example calib_eval [-- real|synth [seeds=N] [only=TEXT] [diag] [pnp]]
+//!     cargo run --release --example calib_eval [-- real|synth [seeds=N] [seed=N] [clip=TEXT]
+//!         [only=TEXT] [terms=LIST] [pp] [diag] [pnp]]
 //!
 //! (a) real: the bundled Pose2Sim sample (4 OpenPose views, 100 frames) lifted
 //!     with the shipped model; the cameras estimated from the lift against the
@@ -16,7 +17,13 @@
 //!     given), and the worst camera named. `only=TEXT`: the conditions whose name
 //!     contains TEXT. `diag`: at 1% noise, the principal point given or not, the
 //!     model's lift or the true pose, noise or none, one at a time. `pnp`: per
-//!     scene, each view's PnP hypotheses against its true camera.
+//!     scene, each view's PnP hypotheses against its true camera. `seed=N`: that
+//!     seed only; `clip=TEXT`: the clips whose name contains TEXT; `pp`: the
+//!     true principal points given in every condition. `terms=LIST`:
+//!     where a condition has the rig's detector-like errors, only these of them
+//!     (comma-separated: scale, jitter, outliers, confidence, misses, swaps; `none`
+//!     draws the 2D through the detector model with no term on, the baseline
+//!     for the others, as that model draws its noise in another order).
 
 use glam::DVec3;
 use sta_tfm::calib::metrics::{camera_errors, CameraError};
@@ -56,6 +63,30 @@ fn main() -> anyhow::Result<()> {
 
 /// Seeds per clip unless `seeds=N` is given.
 const SEEDS: u64 = 10;
+
+/// The detector-like terms of `DetectorErrors::measured` that `terms=LIST` names.
+fn detector_terms(list: &str) -> anyhow::Result<DetectorErrors> {
+    let all = DetectorErrors::measured();
+    // No term, yet drawn by the detector model: unit noise scales.
+    let mut d = DetectorErrors {
+        joint_scale: Some([1.0; J]),
+        ..DetectorErrors::default()
+    };
+    for term in list.split(',').map(str::trim) {
+        match term {
+            "all" => d = all.clone(),
+            "none" => {}
+            "scale" => d.joint_scale = all.joint_scale,
+            "jitter" => d.jitter_corr = all.jitter_corr,
+            "outliers" => (d.outlier_rate, d.outlier_scale) = (all.outlier_rate, all.outlier_scale),
+            "confidence" => d.confidence_error = all.confidence_error,
+            "misses" => (d.miss_rate, d.miss_frames) = (all.miss_rate, all.miss_frames),
+            "swaps" => (d.swap_rate, d.swap_frames) = (all.swap_rate, all.swap_frames),
+            _ => anyhow::bail!("terms={list}: {term:?} is not one of all, none, scale, jitter, outliers, confidence, misses, swaps"),
+        }
+    }
+    Ok(d)
+}
 
 fn summary(errs: &[CameraError]) -> String {
     let range = |f: &dyn Fn(&CameraError) -> f64| {
@@ -281,6 +312,22 @@ fn pnp_report(s: &sta_tfm::calib::synth::Scene, lift: &[[[f32; 3]; J]]) {
 
 fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
     let show_pnp = std::env::args().any(|a| a == "pnp");
+    let arg = |key: &str| std::env::args().find_map(|a| a.strip_prefix(key).map(String::from));
+    let detector = detector_terms(&arg("terms=").unwrap_or_else(|| "all".into()))?;
+    let only_seed: Option<u64> = arg("seed=").map(|s| s.parse()).transpose()?;
+    let only_clip = arg("clip=");
+    // `pp`: every condition with the true principal points given.
+    let pp_all = std::env::args().any(|a| a == "pp");
+    if arg("terms=").is_some() || pp_all {
+        println!(
+            "detector-like terms where on: {detector:?}{}",
+            if pp_all {
+                "; the true principal points given"
+            } else {
+                ""
+            }
+        );
+    }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap");
     let clips: Vec<_> = CLIPS
         .iter()
@@ -363,7 +410,16 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
         }
         let mut list = Vec::new();
         for (k, m) in clips.iter().enumerate() {
+            if only_clip
+                .as_ref()
+                .is_some_and(|c| !CLIPS[k].contains(c.as_str()))
+            {
+                continue;
+            }
             for seed in 0..seeds {
+                if only_seed.is_some_and(|s| s != seed) {
+                    continue;
+                }
                 let n = m.joints.len();
                 let opts = SceneOptions {
                     rig: RigConfig {
@@ -372,7 +428,7 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
                         flicker: 0.01,
                         seed,
                         detector: if c.detector {
-                            DetectorErrors::measured()
+                            detector.clone()
                         } else {
                             DetectorErrors::default()
                         },
@@ -412,8 +468,7 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
                 lift,
                 &CalibOptions {
                     image_size: Some(s.cameras[0].size),
-                    principal_points: c
-                        .pp_given
+                    principal_points: (c.pp_given || pp_all)
                         .then(|| s.cameras.iter().map(|c| (c.cx, c.cy)).collect()),
                     ..CalibOptions::default()
                 },
