@@ -539,3 +539,30 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
     assert!(med <= 0.025, "median {:.1} mm", 1000.0 * med);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn the_lifts_yaw_about_z_is_not_assumed() {
+    // A yaw-free model (train --target-yaw free) states no yaw: its horizontal axes
+    // point anywhere. The calibration estimates every camera from the lift, so the
+    // lift's frame turned about Z by any angle gives the exact cameras and poses all
+    // the same (exact data; bounds as in exact_data_gives_the_exact_cameras_and_poses,
+    // which runs the default 30 degrees).
+    for yaw in [0.0, 137.0, -100.0] {
+        let o = SceneOptions {
+            lift_yaw_deg: yaw,
+            ..exact_options()
+        };
+        let s = scene(&walk(), &o).unwrap();
+        let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+        for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+            .iter()
+            .enumerate()
+        {
+            assert!(
+                e.rotation_deg < 1e-3 && e.centre_pct < 1e-3 && e.focal_pct.abs() < 1e-3,
+                "lift turned {yaw} deg, camera {v}: {e:?}"
+            );
+        }
+        assert!(pose_error(&s, &c.poses) < 1e-5, "lift turned {yaw} deg");
+    }
+}

@@ -637,3 +637,75 @@ fn init_starts_from_a_trained_model() {
         .to_string();
     assert!(e.contains("--init holds a sta-tfm model"), "{e}");
 }
+
+#[test]
+fn a_yaw_free_run_records_its_target_yaw_and_is_scored_after_each_windows_yaw() {
+    use sta_tfm::eval::run::{evaluate, score_yaw, Condition, EvalRequest};
+    use sta_tfm::model::batch::TargetYaw;
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let out = std::env::temp_dir().join(format!("sta-yawfree-{}", std::process::id()));
+    let cfg = TrainConfig {
+        epochs: 1,
+        finetune_backbone: false,
+        target_yaw: TargetYaw::Free,
+        ..quick_cfg("sta-tfm")
+    };
+    let r = run::train(&cfg, &ds, &out, &Device::Cpu, None, None).unwrap();
+    assert!(r.log[0].train_loss.is_finite() && r.log[0].val_p_mpjpe_mm.is_finite());
+    // Recorded in the checkpoint (its own key and the config) and in log.jsonl.
+    let file = sta_tfm::io::tensors::read(&r.best).unwrap();
+    assert_eq!(file.metadata["target_yaw"], "free");
+    assert!(file.metadata["train_config"].contains(r#""target_yaw":"free""#));
+    let log = std::fs::read_to_string(out.join("log.jsonl")).unwrap();
+    assert!(log.contains(r#""target_yaw":"free""#), "{log}");
+    // eval reads it and names the row; the P- metrics do not depend on the yaw scored
+    // in: the same predictions scored both ways agree to rounding (1e-6 mm).
+    let req = EvalRequest {
+        weights: Some(r.best.clone()),
+        mpl_weights: None,
+        baselines: vec![],
+        condition: Condition::default(),
+        split: sta_tfm::data::dataset::SplitChoice::Test,
+    };
+    let rows = evaluate(&ds, &req, &Device::Cpu).unwrap();
+    assert_eq!(rows[0].model, "sta-tfm (yaw-free)");
+    let (_, ws) = sta_tfm::eval::run::windows(&ds, req.split, &req.condition).unwrap();
+    let refs: Vec<_> = ws.iter().collect();
+    let m = sta_tfm::model::LoadedModel::load(&r.best, &Device::Cpu).unwrap();
+    let rig = &ds.manifest.rig;
+    let preds = sta_tfm::eval::predict::predict(&m, &refs, rig.views, rig.window, 16, 0).unwrap();
+    let (free, anchored) = (
+        score_yaw(TargetYaw::Free, &refs, &preds),
+        score_yaw(TargetYaw::Anchored, &refs, &preds),
+    );
+    assert!(
+        (free.p_mpjpe.mean - anchored.p_mpjpe.mean).abs() < 1e-6
+            && (free.p_mpjve.mean - anchored.p_mpjve.mean).abs() < 1e-6,
+        "P-MPJPE {} vs {}, P-MPJVE {} vs {}",
+        free.p_mpjpe.mean,
+        anchored.p_mpjpe.mean,
+        free.p_mpjve.mean,
+        anchored.p_mpjve.mean
+    );
+    assert_eq!(free.p_mpjpe.mean, rows[0].summary.p_mpjpe.mean);
+    // A monocular model has a stated yaw (its camera's frame): refused, saying why.
+    let e = run::train(
+        &TrainConfig {
+            target_yaw: TargetYaw::Free,
+            ..quick_cfg("dstformer")
+        },
+        &ds,
+        &out.join("mono"),
+        &Device::Cpu,
+        None,
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--target-yaw free") && e.contains("monocular"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
-use crate::train::run::{train_with_checks, Precision, TrainConfig, ViewOrder};
+use crate::train::run::{train_with_checks, Precision, TargetYaw, TrainConfig, ViewOrder};
 use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
 use std::fmt::Write;
@@ -430,6 +430,14 @@ pub struct TrainArgs {
     /// paper's). Recorded in the checkpoint's config.
     #[arg(long, value_enum, default_value_t = ViewOrder::Shuffle)]
     pub view_order: ViewOrder,
+    /// The yaw of a multi-view model's target: anchored (the first view with data has its
+    /// camera on +X, so the model must read that camera's azimuth from its 2D) or free (each
+    /// window's target is turned about Z onto the prediction before the loss, so the model
+    /// learns no yaw and its output's horizontal axes point anywhere; docs/OUTPUTS.md).
+    /// Recorded in the checkpoint; eval and validation score a free model after each window's
+    /// best yaw (the P- metrics are the same either way).
+    #[arg(long, value_enum, default_value_t = TargetYaw::Anchored)]
+    pub target_yaw: TargetYaw,
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
@@ -484,6 +492,7 @@ impl TrainArgs {
             init: self.init,
             view_order: self.view_order,
             select_by: self.select_by,
+            target_yaw: self.target_yaw,
             ..Default::default()
         };
         let mut samples = Vec::new();

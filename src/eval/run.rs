@@ -10,7 +10,7 @@ use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::eval::metrics::{Accumulator, Summary};
 use crate::eval::{predict, savgol, triangulation};
-use crate::model::batch::to_anchored_frame;
+use crate::model::batch::{best_yaw, to_anchored_frame, turn_about_z, TargetYaw};
 use crate::model::{LoadedModel, ModelConfig, MplConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -159,9 +159,22 @@ pub struct Row {
 /// ground truth in their anchored frame (`model::batch::to_anchored_frame`,
 /// the frame the multi-view models predict in).
 pub fn score(ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
+    score_yaw(TargetYaw::Anchored, ws, preds)
+}
+
+/// [`score`] for a model trained with target yaw `yaw`: with `free`, each window's
+/// anchored ground truth is first turned about Z onto its prediction
+/// (`model::batch::best_yaw`, frame weights as in training), since such a model
+/// states no yaw. Only MPJPE, PCK and MPJVE can change: the P- metrics align
+/// every frame's rotation anyway.
+pub fn score_yaw(yaw: TargetYaw, ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
     let mut acc = Accumulator::default();
     for (w, p) in ws.iter().zip(preds) {
         let gt = to_anchored_frame(&w.target_m, w);
+        let gt = match yaw {
+            TargetYaw::Anchored => gt,
+            TargetYaw::Free => turn_about_z(&gt, best_yaw(p, &gt, &w.frame_weight)),
+        };
         acc.add(w.clip, p, &gt, &w.frame_weight);
     }
     acc.summary()
@@ -171,8 +184,20 @@ pub fn score(ws: &[&Window], preds: &[Vec<f32>]) -> Summary {
 /// monocular model (its view 0) against view 0's camera-frame ground truth, on the
 /// frames where view 0 sees the subject.
 pub fn score_model(monocular: bool, ws: &[&Window], preds: &[Vec<f32>], frames: usize) -> Summary {
+    score_model_yaw(monocular, TargetYaw::Anchored, ws, preds, frames)
+}
+
+/// [`score_model`] for a model trained with target yaw `yaw` (multi-view models: see
+/// [`score_yaw`]; a monocular model's camera frame has its yaw).
+pub fn score_model_yaw(
+    monocular: bool,
+    yaw: TargetYaw,
+    ws: &[&Window],
+    preds: &[Vec<f32>],
+    frames: usize,
+) -> Summary {
     if !monocular {
-        return score(ws, preds);
+        return score_yaw(yaw, ws, preds);
     }
     let mut acc = Accumulator::default();
     for (w, p) in ws.iter().zip(preds) {
@@ -308,15 +333,19 @@ pub fn evaluate_with(
     // (row label, predictions) for the picture.
     let mut shown: Vec<(String, Vec<Vec<f32>>)> = Vec::new();
     if let Some(p) = &req.weights {
-        let m = LoadedModel::load(p, device)?;
+        let file = crate::io::tensors::read(p)?;
+        let m = LoadedModel::from_file(&file, p, device)?;
+        // A yaw-free model (train --target-yaw free) is scored after each window's best yaw.
+        let yaw = TargetYaw::from_metadata(&file.metadata, p)?;
+        drop(file);
         let mono = m.kind().is_monocular();
-        let name = if mono {
-            format!("{} (1 view)", m.arch())
-        } else {
-            m.arch().to_string()
+        let name = match (mono, yaw) {
+            (true, _) => format!("{} (1 view)", m.arch()),
+            (false, TargetYaw::Free) => format!("{} (yaw-free)", m.arch()),
+            (false, TargetYaw::Anchored) => m.arch().to_string(),
         };
         let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
-        let summary = score_model(mono, &refs, &preds, frames);
+        let summary = score_model_yaw(mono, yaw, &refs, &preds, frames);
         rows.push(Row {
             model: name.clone(),
             views: if mono { 1 } else { req.condition.views },

@@ -18,6 +18,10 @@
 //! visible in its 2D. On the paper's rig, whose first camera stands at azimuth 0,
 //! the anchored frame is the world up to that camera's jitter. Inference returns
 //! poses in this frame: Z up, the first listed camera with data on +X.
+//!
+//! A model trained with a yaw-free target ([`TargetYaw::Free`]) is scored against
+//! its anchored target turned about Z onto its prediction ([`best_yaw`]), so it
+//! learns no yaw and its output's horizontal axes point anywhere (Z up, root-centred).
 
 use crate::data::camera::Camera;
 use crate::data::rig::Window;
@@ -209,6 +213,122 @@ pub fn to_anchored_frame(points: &[f32], w: &Window) -> Vec<f32> {
         .collect()
 }
 
+/// Which yaw (turn about the vertical Z axis) a multi-view model's target has.
+/// Recorded in the training config and in the checkpoint's metadata
+/// ([`TARGET_YAW_KEY`]), so `eval` and validation score a model as it was trained.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetYaw {
+    /// The anchored frame ([`to_anchored_frame`]): the first view with data has its camera
+    /// on +X, so the model must read that camera's azimuth from its 2D.
+    #[default]
+    Anchored,
+    /// Yaw-free: each row's anchored target is first turned about Z by the yaw that best
+    /// aligns it with the prediction ([`best_yaw`], a constant of the step), so no yaw is
+    /// learned; the output's horizontal axes point anywhere (Z up, root-centred).
+    Free,
+}
+
+/// Metadata key of a checkpoint's [`TargetYaw`] (absent: `anchored`, as every file before it).
+pub const TARGET_YAW_KEY: &str = "target_yaw";
+
+impl TargetYaw {
+    /// The name written in configs, metadata and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            TargetYaw::Anchored => "anchored",
+            TargetYaw::Free => "free",
+        }
+    }
+
+    /// The target yaw a weights file's metadata records (`anchored` when it records none).
+    ///
+    /// # Errors
+    /// When the entry is there but is neither `anchored` nor `free`.
+    pub fn from_metadata(
+        meta: &std::collections::HashMap<String, String>,
+        path: &std::path::Path,
+    ) -> crate::error::Result<TargetYaw> {
+        match meta.get(TARGET_YAW_KEY).map(String::as_str) {
+            None | Some("anchored") => Ok(TargetYaw::Anchored),
+            Some("free") => Ok(TargetYaw::Free),
+            Some(other) => Err(crate::error::Error::Parse {
+                path: path.to_path_buf(),
+                position: format!("metadata {TARGET_YAW_KEY}"),
+                msg: format!("{other:?}; expected \"anchored\" or \"free\""),
+            }),
+        }
+    }
+}
+
+/// The yaw θ (radians, counter-clockwise seen from +Z) that turns `target` onto
+/// `pred` best in least squares: the 2-D Procrustes rotation of the horizontal
+/// components, θ = atan2(Σ w (t_x p_y - t_y p_x), Σ w (t_x p_x + t_y p_y)), over
+/// every joint of every frame, frame f weighted by `weights[f]` (as the loss weighs
+/// it; joints equally). Both are root-centred [T, J, 3] with T = weights.len(); the
+/// vertical components do not enter (a turn about Z leaves them as they are).
+/// No weight, or no horizontal extent: 0 (no turn).
+pub fn best_yaw(pred: &[f32], target: &[f32], weights: &[f32]) -> f64 {
+    let (mut dot, mut cross) = (0.0f64, 0.0f64);
+    for (f, &w) in weights.iter().enumerate() {
+        if w == 0.0 {
+            continue;
+        }
+        let span = f * J * 3..(f + 1) * J * 3;
+        for (p, t) in pred[span.clone()].chunks(3).zip(target[span].chunks(3)) {
+            let (px, py, tx, ty) = (p[0] as f64, p[1] as f64, t[0] as f64, t[1] as f64);
+            dot += w as f64 * (tx * px + ty * py);
+            cross += w as f64 * (tx * py - ty * px);
+        }
+    }
+    if dot == 0.0 && cross == 0.0 {
+        0.0
+    } else {
+        cross.atan2(dot)
+    }
+}
+
+/// Points [.., 3] turned about Z by `yaw` radians (counter-clockwise seen from +Z).
+pub fn turn_about_z(points: &[f32], yaw: f64) -> Vec<f32> {
+    let (s, c) = yaw.sin_cos();
+    points
+        .chunks(3)
+        .flat_map(|p| {
+            let (x, y) = (p[0] as f64, p[1] as f64);
+            [(c * x - s * y) as f32, (s * x + c * y) as f32, p[2]]
+        })
+        .collect()
+}
+
+/// Targets [N, T, J, 3] with each row (one yaw for all its frames: the cameras of a
+/// window are static) turned about Z by its [`best_yaw`] onto the prediction
+/// [N, T, J, 3], frame weights [N * T]: the yaw-free target. Values only; the
+/// caller treats the result as a constant.
+pub fn yaw_aligned_targets(
+    pred: &[f32],
+    target: &[f32],
+    weights: &[f32],
+    frames: usize,
+) -> Vec<f32> {
+    let per = frames * J * 3;
+    target
+        .chunks(per)
+        .zip(pred.chunks(per))
+        .zip(weights.chunks(frames))
+        .flat_map(|((t, p), w)| turn_about_z(t, best_yaw(p, t, w)))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,5 +451,72 @@ mod tests {
         // The batch's targets are in that frame.
         let b = Batch::windows(&[&w], 3, T);
         assert_eq!(b.target, to_anchored_frame(&w.target, &w));
+    }
+
+    /// A pose with frames of their own (the test pose is one frame repeated per 2 frames).
+    fn frames_pose(frames: usize) -> Vec<f32> {
+        (0..frames * J * 3)
+            .map(|i| ((i * 7919 + 13) % 101) as f32 / 50.0 - 1.0)
+            .collect()
+    }
+
+    #[test]
+    fn best_yaw_recovers_a_known_turn_and_is_0_on_aligned_data() {
+        let t = frames_pose(3);
+        let w = [1.0, 0.5, 1.0];
+        // Exact data: f32 storage of the turned points (values below 2) leaves the
+        // recovered angle within ~1e-6 rad; 1e-5 is the bound.
+        for deg in [0.0f64, 7.5, -40.0, 90.0, 179.0, -179.0, 250.0] {
+            let p = turn_about_z(&t, deg.to_radians());
+            let got = best_yaw(&p, &t, &w);
+            let want = (deg.to_radians() + std::f64::consts::PI)
+                .rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
+            assert!(
+                (got - want).abs() < 1e-5,
+                "{deg} deg: got {got} rad, want {want}"
+            );
+        }
+        // Already aligned: exactly no turn, and the targets are returned unchanged.
+        assert_eq!(best_yaw(&t, &t, &w), 0.0);
+        assert!(max_diff(&yaw_aligned_targets(&t, &t, &w, 3), &t) < 1e-7);
+        // Frames of weight 0 do not count: a wild frame there changes nothing.
+        let mut p = turn_about_z(&t, 0.3);
+        p[2 * J * 3..].iter_mut().for_each(|x| *x = -*x * 3.0);
+        assert!((best_yaw(&p, &t, &[1.0, 1.0, 0.0]) - 0.3).abs() < 1e-5);
+        // No weight at all: no turn.
+        assert_eq!(best_yaw(&p, &t, &[0.0; 3]), 0.0);
+    }
+
+    #[test]
+    fn yaw_aligned_targets_turn_each_row_by_its_own_yaw() {
+        let (t0, t1) = (frames_pose(2), pose());
+        let target: Vec<f32> = t0.iter().chain(&t1).copied().collect();
+        let pred: Vec<f32> = turn_about_z(&t0, 1.0)
+            .into_iter()
+            .chain(turn_about_z(&t1, -2.5))
+            .collect();
+        let aligned = yaw_aligned_targets(&pred, &target, &[1.0; 4], 2);
+        // Turned targets equal the turned predictions to f32 rounding of sin/cos products.
+        assert!(
+            max_diff(&aligned, &pred) < 1e-5,
+            "{}",
+            max_diff(&aligned, &pred)
+        );
+    }
+
+    #[test]
+    fn target_yaw_reads_from_metadata_and_defaults_to_anchored() {
+        let path = std::path::Path::new("w.safetensors");
+        let mut m = std::collections::HashMap::new();
+        assert_eq!(
+            TargetYaw::from_metadata(&m, path).unwrap(),
+            TargetYaw::Anchored
+        );
+        m.insert(TARGET_YAW_KEY.to_string(), "free".to_string());
+        assert_eq!(TargetYaw::from_metadata(&m, path).unwrap(), TargetYaw::Free);
+        m.insert(TARGET_YAW_KEY.to_string(), "sideways".to_string());
+        let e = TargetYaw::from_metadata(&m, path).unwrap_err().to_string();
+        assert!(e.contains("w.safetensors") && e.contains("sideways"), "{e}");
     }
 }

@@ -6,6 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::io::tensors;
+use crate::model::batch::TARGET_YAW_KEY;
 use crate::model::file::STATE_PREFIX_KEY;
 use crate::model::LoadedModel;
 use crate::ops::adamw::AdamWConfig;
@@ -66,6 +67,8 @@ pub fn save_checkpoint(
         format!("{} {} {}", scaler.scale, scaler.good_steps, scaler.skipped),
     );
     meta.insert("train_config".into(), to_json(cfg)?);
+    // Beside the config, for readers of weights that do not parse it (eval, infer).
+    meta.insert(TARGET_YAW_KEY.into(), cfg.target_yaw.name().into());
     meta.insert("adamw".into(), to_json(&opt.cfg)?);
     tensors::write(path, &refs, &meta)
 }

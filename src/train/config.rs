@@ -3,6 +3,7 @@
 //! resumed run continues with the same settings.
 
 pub use crate::data::rig::ViewOrder;
+pub use crate::model::batch::TargetYaw;
 use crate::train::select::SelectBy;
 use std::path::PathBuf;
 
@@ -56,6 +57,11 @@ pub struct TrainConfig {
     /// which is the synthetic validation when a run has no other check).
     #[serde(default)]
     pub select_by: SelectBy,
+    /// The multi-view target's yaw: `anchored` (the first view's camera on +X; the
+    /// default, and every checkpoint from before it) or `free` (each window's target
+    /// turned about Z onto the prediction before the loss, see `model::batch::best_yaw`).
+    #[serde(default)]
+    pub target_yaw: TargetYaw,
 }
 
 /// Arithmetic of the training run.
@@ -111,6 +117,7 @@ impl Default for TrainConfig {
             init: None,
             view_order: ViewOrder::Shuffle,
             select_by: SelectBy::default(),
+            target_yaw: TargetYaw::Anchored,
         }
     }
 }

@@ -33,6 +33,10 @@ pub struct EpochLog {
     /// Whether this epoch's model became `best.safetensors`.
     #[serde(default)]
     pub best: bool,
+    /// The run's target yaw (`TrainConfig::target_yaw`): with `free`, val_loss and
+    /// val_mpjpe_mm are after each window's best yaw (logs from before it: anchored).
+    #[serde(default)]
+    pub target_yaw: crate::model::batch::TargetYaw,
 }
 
 /// `steps.csv`: step, epoch (from 1), loss, learning rate.

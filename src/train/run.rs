@@ -11,6 +11,7 @@ use crate::data::dataset::{Dataset, Split};
 use crate::data::rig::order::permute_blocks;
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
+use crate::model::batch::yaw_aligned_targets;
 use crate::model::{Batch, LoadedModel, TrainSetup};
 use crate::nn::Fwd;
 use crate::ops::adamw::AdamWConfig;
@@ -30,7 +31,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 // The CLI's and the tests' paths to the run's settings.
-pub use crate::train::config::{Precision, TrainConfig, ViewOrder};
+pub use crate::train::config::{Precision, TargetYaw, TrainConfig, ViewOrder};
 
 /// Where the run's files are.
 #[derive(Clone, Debug)]
@@ -109,6 +110,7 @@ fn forward_loss(
     b: &Batch,
     rep: Option<&[&Vec<f32>]>,
     lambda: f32,
+    yaw: TargetYaw,
     dev: &Device,
 ) -> Result<(Tape, Var, Var, Vec<Var>)> {
     let mut tape = Tape::new();
@@ -125,21 +127,44 @@ fn forward_loss(
     } else {
         f.tape.reshape(y, &b.target_shape)?
     };
-    let tg = f.tape.leaf(
-        Tensor::from_vec(dev, &b.target_shape, b.target.clone())?,
-        false,
-    );
-    let mut loss = f.tape.mpjpe(y, tg, Some(&b.weights))?;
-    if lambda > 0.0 && b.target_shape[1] >= 2 {
-        let ve = f.tape.mpjve(y, tg, Some(&b.weights))?;
-        let ve = f.tape.scale(ve, lambda)?;
-        loss = f.tape.add(loss, ve)?;
-    }
+    let loss = pose_loss(f.tape, y, b, lambda, yaw, dev)?;
     let vars = f.param_vars().to_vec();
     Ok((tape, loss, y, vars))
 }
 
-/// Validation: mean loss and metrics of the model on `ws`.
+/// The loss of the prediction `y` (shaped as `b.target_shape`) against the batch's
+/// target: MPJPE + lambda MPJVE (no velocity term for single frames). With a
+/// yaw-free target each row's target is first turned about Z onto y's current
+/// values (`model::batch::yaw_aligned_targets`, read back from the tape): a
+/// constant of the step, so gradients flow through y alone, as with a fixed target.
+fn pose_loss(
+    tape: &mut Tape,
+    y: Var,
+    b: &Batch,
+    lambda: f32,
+    yaw: TargetYaw,
+    dev: &Device,
+) -> Result<Var> {
+    let target = match yaw {
+        TargetYaw::Anchored => b.target.clone(),
+        TargetYaw::Free => yaw_aligned_targets(
+            &tape.value(y).to_vec()?,
+            &b.target,
+            &b.weights,
+            b.target_shape[1],
+        ),
+    };
+    let tg = tape.leaf(Tensor::from_vec(dev, &b.target_shape, target)?, false);
+    let mut loss = tape.mpjpe(y, tg, Some(&b.weights))?;
+    if lambda > 0.0 && b.target_shape[1] >= 2 {
+        let ve = tape.mpjve(y, tg, Some(&b.weights))?;
+        let ve = tape.scale(ve, lambda)?;
+        loss = tape.add(loss, ve)?;
+    }
+    Ok(loss)
+}
+
+/// Validation: mean loss and metrics of the model on `ws` (an anchored target).
 ///
 /// # Errors
 /// On model errors.
@@ -151,6 +176,36 @@ pub fn validate(
     frames: usize,
     batch_size: usize,
     lambda: f32,
+) -> Result<(f64, crate::eval::metrics::Summary)> {
+    validate_yaw(
+        m,
+        ws,
+        cache,
+        views,
+        frames,
+        batch_size,
+        lambda,
+        TargetYaw::Anchored,
+    )
+}
+
+/// [`validate`] for a run with target yaw `yaw`: with `free` the loss is the
+/// training loss's and the metrics that do not align rotations (MPJPE, PCK, MPJVE)
+/// are taken after each window's best yaw (`eval::run::score_model_yaw`); the P-
+/// metrics are the same either way.
+///
+/// # Errors
+/// On model errors.
+#[allow(clippy::too_many_arguments)]
+pub fn validate_yaw(
+    m: &LoadedModel,
+    ws: &[&Window],
+    cache: Option<&RepCache>,
+    views: usize,
+    frames: usize,
+    batch_size: usize,
+    lambda: f32,
+    yaw: TargetYaw,
 ) -> Result<(f64, crate::eval::metrics::Summary)> {
     let dev = m.device();
     let (mut loss_sum, mut n) = (0.0f64, 0usize);
@@ -165,7 +220,7 @@ pub fn validate(
         }
         let rep: Option<Vec<&Vec<f32>>> =
             cache.map(|c| c[k * batch_size.max(1)..][..chunk.len()].iter().collect());
-        let (tape, loss, y, _) = forward_loss(m, &b, rep.as_deref(), lambda, &dev)?;
+        let (tape, loss, y, _) = forward_loss(m, &b, rep.as_deref(), lambda, yaw, &dev)?;
         loss_sum += tape.value(loss).to_vec()?[0] as f64 * chunk.len() as f64;
         n += chunk.len();
         if !mono {
@@ -180,7 +235,7 @@ pub fn validate(
     if mono {
         preds = crate::eval::predict::predict(m, ws, views, frames, batch_size, 0)?;
     }
-    let summary = crate::eval::run::score_model(mono, ws, &preds, frames);
+    let summary = crate::eval::run::score_model_yaw(mono, yaw, ws, &preds, frames);
     Ok((if n > 0 { loss_sum / n as f64 } else { f64::NAN }, summary))
 }
 
@@ -256,6 +311,12 @@ pub fn train_with_checks(
         Some(p) => load_checkpoint(p, device)?,
         None => fresh_start(cfg, views, frames, device)?,
     };
+    if cfg.target_yaw == TargetYaw::Free && model.kind().is_monocular() {
+        return Err(Error::Invalid(format!(
+            "--target-yaw free: {} is a monocular model, whose target is in its camera's frame (a stated yaw); the option is for multi-view models",
+            cfg.arch
+        )));
+    }
     let _mixed = MixedGuard::new(cfg.precision, device)?;
     let mixed = cfg.precision == Precision::Mixed;
     let mut train_ws = ds.load(Split::Train)?;
@@ -353,8 +414,14 @@ pub fn train_with_checks(
                 ViewOrder::Given => idx.iter().map(|&i| &c[i]).collect(),
                 _ => reordered_rep.iter().collect(),
             });
-            let (tape, loss, _, vars) =
-                forward_loss(&model, &b, rep.as_deref(), cfg.lambda, device)?;
+            let (tape, loss, _, vars) = forward_loss(
+                &model,
+                &b,
+                rep.as_deref(),
+                cfg.lambda,
+                cfg.target_yaw,
+                device,
+            )?;
             let scaling = mixed.then_some(&mut scaler);
             backward_and_step(&tape, loss, &mut opt, &mut model.store, &vars, scaling)?;
             let l = tape.value(loss).to_vec()?[0]; // the one readback per step
@@ -378,7 +445,7 @@ pub fn train_with_checks(
         let (val_loss, summary) = if val_refs.is_empty() {
             (f64::NAN, Default::default())
         } else {
-            validate(
+            validate_yaw(
                 &model,
                 &val_refs,
                 val_cache.as_ref(),
@@ -386,6 +453,7 @@ pub fn train_with_checks(
                 frames,
                 cfg.batch,
                 cfg.lambda,
+                cfg.target_yaw,
             )?
         };
         let mut scores = Vec::new();
@@ -428,6 +496,7 @@ pub fn train_with_checks(
             checks: scores,
             score_mm: score_mm.is_finite().then_some(score_mm),
             best: is_best,
+            target_yaw: cfg.target_yaw,
         };
         let real: String = entry
             .checks
@@ -455,4 +524,132 @@ pub fn train_with_checks(
         log::write_epochs(out, &log)?;
     }
     Ok(TrainResult { best, latest, log })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::skeleton::J;
+    use crate::model::batch::{turn_about_z, Input};
+    use crate::ops::loss;
+
+    const B: usize = 2;
+    const T: usize = 3;
+
+    /// Two windows of T frames: distinct poses, the last frame of window 2 padding.
+    fn batch() -> Batch {
+        let target: Vec<f32> = (0..B * T * J * 3)
+            .map(|i| ((i * 7919 + 5) % 97) as f32 / 48.0 - 1.0)
+            .collect();
+        Batch {
+            input: Input::default(),
+            target_shape: vec![B, T, J, 3],
+            target,
+            weights: vec![1.0, 1.0, 1.0, 1.0, 0.5, 0.0],
+        }
+    }
+
+    /// Each window's target turned about Z by its own angle (radians).
+    fn turned(b: &Batch, yaws: [f64; B]) -> Vec<f32> {
+        b.target
+            .chunks(T * J * 3)
+            .zip(yaws)
+            .flat_map(|(t, a)| turn_about_z(t, a))
+            .collect()
+    }
+
+    /// (loss, dloss/dpred) of `pose_loss` at the prediction `pred`.
+    fn loss_and_grad(b: &Batch, pred: &[f32], yaw: TargetYaw) -> (f32, Vec<f32>) {
+        let dev = Device::Cpu;
+        let mut tape = Tape::new();
+        let y = tape.leaf(
+            Tensor::from_vec(&dev, &b.target_shape, pred.to_vec()).unwrap(),
+            true,
+        );
+        let l = pose_loss(&mut tape, y, b, 1.0, yaw, &dev).unwrap();
+        let g = tape.backward(l).unwrap();
+        (
+            tape.value(l).to_vec().unwrap()[0],
+            g.get(y).unwrap().to_vec().unwrap(),
+        )
+    }
+
+    #[test]
+    fn a_yaw_free_loss_does_not_see_a_turn_about_z() {
+        let b = batch();
+        for yaws in [[0.0, 0.0], [0.4, -2.0], [3.1, 1.6], [-0.7, 0.0]] {
+            let pred = turned(&b, yaws);
+            let (free, _) = loss_and_grad(&b, &pred, TargetYaw::Free);
+            // The recovered yaw is within ~1e-6 rad of the turn (f32 points of
+            // size ~1), so the turned target sits within ~1e-6 of the prediction; the
+            // loss is a mean distance in the target's units (poses span ~2): 1e-5.
+            assert!(free.abs() < 1e-5, "{yaws:?}: yaw-free loss {free}");
+            let (anchored, _) = loss_and_grad(&b, &pred, TargetYaw::Anchored);
+            if yaws != [0.0, 0.0] {
+                assert!(anchored > 0.1, "{yaws:?}: anchored loss {anchored}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_anchored_loss_is_mpjpe_plus_lambda_mpjve_of_the_target_as_given() {
+        let b = batch();
+        let pred = turned(&b, [0.3, -0.2]);
+        let (got, _) = loss_and_grad(&b, &pred, TargetYaw::Anchored);
+        let p = Tensor::from_vec(&Device::Cpu, &b.target_shape, pred).unwrap();
+        let t = Tensor::from_vec(&Device::Cpu, &b.target_shape, b.target.clone()).unwrap();
+        let pe = loss::mpjpe(&p, &t, Some(&b.weights))
+            .unwrap()
+            .0
+            .to_vec()
+            .unwrap()[0];
+        let ve = loss::mpjve(&p, &t, Some(&b.weights))
+            .unwrap()
+            .0
+            .to_vec()
+            .unwrap()[0];
+        // The same ops in the same order: the same bits (today's loss).
+        assert_eq!(got.to_bits(), (pe + ve).to_bits());
+    }
+
+    #[test]
+    fn yaw_free_gradients_match_finite_differences_with_the_yaw_held() {
+        let b = batch();
+        // A prediction that is neither turned nor exact: the target turned, then moved.
+        let pred: Vec<f32> = turned(&b, [0.8, -1.3])
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v + ((i * 31 % 17) as f32 - 8.0) / 40.0)
+            .collect();
+        let (_, analytic) = loss_and_grad(&b, &pred, TargetYaw::Free);
+        // The target the step holds: turned onto this prediction once.
+        let held = yaw_aligned_targets(&pred, &b.target, &b.weights, T);
+        let held64: Vec<f64> = held.iter().map(|&v| v as f64).collect();
+        let w64: Vec<f64> = b.weights.iter().map(|&v| v as f64).collect();
+        let inv_pe = 1.0 / (J as f64 * w64.iter().sum::<f64>());
+        let pairs: f64 = (0..B)
+            .flat_map(|r| (0..T - 1).map(move |t| (r, t)))
+            .map(|(r, t)| w64[r * T + t] * w64[r * T + t + 1])
+            .sum();
+        let inv_ve = 1.0 / (J as f64 * pairs);
+        let f = |p: &[f64]| {
+            loss::cpu::mpjpe(p, &held64, &b.weights, J) * inv_pe
+                + loss::cpu::mpjve(p, &held64, &b.weights, B, T, J) * inv_ve
+        };
+        let p64: Vec<f64> = pred.iter().map(|&v| v as f64).collect();
+        let h = 1e-5;
+        for i in (0..p64.len()).step_by(7) {
+            let (mut plus, mut minus) = (p64.clone(), p64.clone());
+            plus[i] += h;
+            minus[i] -= h;
+            let fd = (f(&plus) - f(&minus)) / (2.0 * h);
+            // f32 analytic gradient of means of ~100 terms against f64 central
+            // differences (truncation ~h^2): the f32 tolerance of tests/finite_diff.rs.
+            let a = analytic[i] as f64;
+            assert!(
+                (a - fd).abs() <= 1e-4 + 1e-3 * fd.abs(),
+                "coordinate {i}: analytic {a}, finite difference {fd}"
+            );
+        }
+    }
 }
