@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::infer::compare::{self, Triangulated};
 use crate::infer::lift::{Frame2d, Model};
 use crate::infer::source;
+use crate::model::batch::TargetYaw;
 use crate::model::{Kind, LoadedModel};
 use crate::train::select::EpochCheck;
 use std::path::{Path, PathBuf};
@@ -64,6 +65,8 @@ pub struct RealSample {
     pub views: Vec<Vec<Frame2d>>,
     /// Calibrated triangulation of `views` (all cameras).
     pub triangulated: Triangulated,
+    /// The yaw of the models it measures (told by the training run).
+    pub target_yaw: TargetYaw,
 }
 
 fn io_err(path: &Path, err: std::io::Error) -> Error {
@@ -186,6 +189,7 @@ impl RealSample {
             name,
             views,
             triangulated,
+            target_yaw: TargetYaw::Anchored,
         })
     }
 
@@ -225,6 +229,10 @@ impl EpochCheck for RealSample {
         &self.name
     }
 
+    fn set_target_yaw(&mut self, yaw: TargetYaw) {
+        self.target_yaw = yaw;
+    }
+
     fn measure(&mut self, model: LoadedModel) -> (LoadedModel, Result<Option<f64>>) {
         // Only models that lift sequences are lifted (not the monocular
         // backbone, not the per-frame MPL).
@@ -235,6 +243,7 @@ impl EpochCheck for RealSample {
             inner: model,
             views,
             window: frames,
+            target_yaw: self.target_yaw,
         };
         let r = self.median_error_mm(&m).map(Some);
         (m.inner, r)

@@ -317,6 +317,9 @@ pub fn train_with_checks(
             cfg.arch
         )));
     }
+    for c in checks.iter_mut() {
+        c.set_target_yaw(cfg.target_yaw);
+    }
     let _mixed = MixedGuard::new(cfg.precision, device)?;
     let mixed = cfg.precision == Precision::Mixed;
     let mut train_ws = ds.load(Split::Train)?;

@@ -54,6 +54,11 @@ pub trait EpochCheck {
     /// # Errors
     /// On model errors (the model is still handed back).
     fn measure(&mut self, model: LoadedModel) -> (LoadedModel, Result<Option<f64>>);
+
+    /// The run's target yaw (`TrainConfig::target_yaw`), told before the first
+    /// measurement, for checks that lift sequences (a yaw-free model's windows are
+    /// joined in one yaw, `infer::Model::target_yaw`). Default: not needed.
+    fn set_target_yaw(&mut self, _yaw: crate::model::batch::TargetYaw) {}
 }
 
 /// The number `best` minimises: `synthetic` is the validation P-MPJPE (NaN

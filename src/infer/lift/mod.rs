@@ -26,6 +26,7 @@ use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::infer::scale;
 use crate::infer::source::{FrameSource, SliceSource};
+use crate::model::batch::{best_yaw, turn_about_z, TargetYaw};
 use crate::model::{Input, Kind, LoadedModel};
 use crate::nn::Fwd;
 use crate::tensor::Device;
@@ -42,6 +43,11 @@ pub struct Model {
     /// View slots and window length of the model.
     pub views: usize,
     pub window: usize,
+    /// The yaw its output has (from the weights' metadata; `anchored` for a model
+    /// given in memory). A yaw-free model's windows are each turned about Z onto
+    /// the poses before them where they overlap ([`chain_yaw`]), so a sequence
+    /// keeps the yaw of its first window.
+    pub target_yaw: TargetYaw,
 }
 
 /// Sees `(t, frames)`: frame t's 2D in every view.
@@ -93,10 +99,14 @@ impl Model {
     /// # Errors
     /// When the file is unreadable or not an STA-TFM.
     pub fn load(path: &Path, device: &Device) -> Result<Model> {
-        Self::wrap(
-            LoadedModel::load(path, device)?,
-            &path.display().to_string(),
-        )
+        let file = crate::io::tensors::read(path)?;
+        Ok(Model {
+            target_yaw: TargetYaw::from_metadata(&file.metadata, path)?,
+            ..Self::wrap(
+                LoadedModel::from_file(&file, path, device)?,
+                &path.display().to_string(),
+            )?
+        })
     }
 
     /// Load from bytes (e.g. `include_bytes!`).
@@ -104,10 +114,12 @@ impl Model {
     /// # Errors
     /// As [`Model::load`].
     pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Model> {
-        Self::wrap(
-            LoadedModel::from_bytes(bytes, "<bytes>", device)?,
-            "<bytes>",
-        )
+        let path = Path::new("<bytes>");
+        let file = crate::io::tensors::parse(path, bytes)?;
+        Ok(Model {
+            target_yaw: TargetYaw::from_metadata(&file.metadata, path)?,
+            ..Self::wrap(LoadedModel::from_file(&file, path, device)?, "<bytes>")?
+        })
     }
 
     /// The shipped model ([`Model::default_weights`]).
@@ -154,6 +166,7 @@ impl Model {
             inner: m,
             views,
             window,
+            target_yaw: TargetYaw::Anchored,
         })
     }
 
@@ -431,7 +444,19 @@ impl Model {
                 }
             };
             let outs = self.run(&frame, n_views, chunk)?;
-            for (&st, out) in chunk.iter().zip(outs) {
+            for (&st, mut out) in chunk.iter().zip(outs) {
+                if self.target_yaw == TargetYaw::Free {
+                    // The blend so far over this window's frames (weight 0 where none yet).
+                    let done: Vec<([[f32; 3]; J], f32)> = (0..t_n.min(n - st))
+                        .map(|t| {
+                            sum.get(st + t - base)
+                                .map_or(([[0.0; 3]; J], 0.0), |(p, w)| {
+                                    (p.map(|q| q.map(|c| c / w.max(1e-12))), *w)
+                                })
+                        })
+                        .collect();
+                    chain_yaw(&mut out, &done);
+                }
                 for t in 0..t_n.min(n - st) {
                     let idx = st + t - base;
                     while sum.len() <= idx {
@@ -472,6 +497,25 @@ impl Model {
     }
 }
 
+/// Turn a yaw-free model's window output `out` [T, J, 3] about Z onto `before`: per
+/// frame of the window, the pose already made for it and its weight (0: none), so the
+/// window joins the sequence in the yaw of the windows before it (the best yaw over
+/// the overlap, `model::batch::best_yaw`). No overlap: left as it is.
+pub(super) fn chain_yaw(out: &mut [f32], before: &[([[f32; 3]; J], f32)]) {
+    let t_n = before.len();
+    let prev: Vec<f32> = before
+        .iter()
+        .flat_map(|(p, _)| p.iter().flatten().copied())
+        .collect();
+    let w: Vec<f32> = before.iter().map(|b| b.1).collect();
+    if w.iter().all(|&x| x == 0.0) {
+        return;
+    }
+    let yaw = best_yaw(&prev, &out[..t_n * J * 3], &w);
+    let turned = turn_about_z(out, yaw);
+    out.copy_from_slice(&turned);
+}
+
 fn warnings(poor: usize, counts: &[usize]) -> Vec<String> {
     let n = counts.iter().copied().max().unwrap_or(0);
     let mut w = Vec::new();
@@ -493,4 +537,71 @@ pub struct LiftPlan {
     /// First frame of each window.
     pub starts: Vec<usize>,
     pub warnings: Vec<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose(t: usize) -> [[f32; 3]; J] {
+        std::array::from_fn(|j| {
+            let k = (t * J + j) as f32;
+            [(k * 0.37).sin(), (k * 0.53).cos(), (k * 0.11).sin() * 0.5]
+        })
+    }
+
+    #[test]
+    fn a_window_is_turned_onto_the_poses_before_it_where_they_overlap() {
+        // Frames 0-3 are done; the window (frames 0-5) is the same motion turned by 0.7 rad.
+        let t_n = 6;
+        let truth: Vec<f32> = (0..t_n).flat_map(|t| pose(t).concat()).collect();
+        let mut out = turn_about_z(&truth, 0.7);
+        let before: Vec<([[f32; 3]; J], f32)> = (0..t_n)
+            .map(|t| {
+                if t < 4 {
+                    (pose(t), 1.0)
+                } else {
+                    ([[0.0; 3]; J], 0.0)
+                }
+            })
+            .collect();
+        chain_yaw(&mut out, &before);
+        // Every frame, the new ones too, back in the sequence's yaw: f32 rounding of
+        // two turns of values below 1.5 (1e-5).
+        let err = out
+            .iter()
+            .zip(&truth)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(err < 1e-5, "{err}");
+        // Nothing before it (the first window): left as it is.
+        let mut first = turn_about_z(&truth, 0.7);
+        chain_yaw(&mut first, &vec![([[0.0; 3]; J], 0.0); t_n]);
+        assert_eq!(first, turn_about_z(&truth, 0.7));
+    }
+
+    #[test]
+    fn the_target_yaw_comes_from_the_weights() {
+        let dir = std::env::temp_dir().join(format!("sta-lift-yaw-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let m = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 0).unwrap();
+        let (plain, free) = (dir.join("plain.safetensors"), dir.join("free.safetensors"));
+        m.save(&plain, &Default::default()).unwrap();
+        let extra = [("target_yaw".to_string(), "free".to_string())].into();
+        m.save(&free, &extra).unwrap();
+        assert_eq!(
+            Model::load(&plain, &Device::Cpu).unwrap().target_yaw,
+            TargetYaw::Anchored
+        );
+        assert_eq!(
+            Model::load(&free, &Device::Cpu).unwrap().target_yaw,
+            TargetYaw::Free
+        );
+        let bytes = std::fs::read(&free).unwrap();
+        assert_eq!(
+            Model::from_bytes(&bytes, &Device::Cpu).unwrap().target_yaw,
+            TargetYaw::Free
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -7,6 +7,7 @@ use super::{Model, PoseFrame};
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::infer::source::Frame2d;
+use crate::model::batch::TargetYaw;
 use std::collections::VecDeque;
 
 /// Live capture: push one frame (all views) at a time; every `stride` frames,
@@ -40,6 +41,9 @@ pub struct Streaming<'a> {
     seen: usize,
     /// Frames 0..returned have been handed out.
     returned: usize,
+    /// A yaw-free model: the poses handed out for the frames now in `buf` (at most
+    /// `window`, ending at frame `returned`), onto which the next window is turned.
+    handed: VecDeque<[[f32; 3]; J]>,
     pub stride: usize,
 }
 
@@ -52,6 +56,7 @@ impl<'a> Streaming<'a> {
             buf: vec![VecDeque::new(); views],
             seen: 0,
             returned: 0,
+            handed: VecDeque::new(),
             stride: stride.clamp(1, model.window),
         }
     }
@@ -102,10 +107,22 @@ impl<'a> Streaming<'a> {
             .model
             .run(&|v, t| buf[v].get(t).copied().flatten(), buf.len(), &[0])?
             .remove(0);
+        let mut out = out;
         let first = self.seen - buf[0].len();
         let from = self.returned.max(first);
+        if self.model.target_yaw == TargetYaw::Free {
+            // The frames of this window already handed out, the latest `handed` ones.
+            let overlap = from - first;
+            let before: Vec<([[f32; 3]; J], f32)> = (0..self.model.window)
+                .map(|t| match t < overlap {
+                    true => (self.handed[self.handed.len() - overlap + t], 1.0),
+                    false => ([[0.0; 3]; J], 0.0),
+                })
+                .collect();
+            super::chain_yaw(&mut out, &before);
+        }
         self.returned = self.seen;
-        Ok((from..self.seen)
+        let frames: Vec<PoseFrame> = (from..self.seen)
             .map(|f| {
                 let t = f - first;
                 let st = frame_stats(buf.iter().map(|b| b[t]), self.model.views);
@@ -115,6 +132,13 @@ impl<'a> Streaming<'a> {
                 });
                 PoseFrame::new(f, pose, &st)
             })
-            .collect())
+            .collect();
+        if self.model.target_yaw == TargetYaw::Free {
+            self.handed.extend(frames.iter().map(|f| f.pose));
+            while self.handed.len() > self.model.window {
+                self.handed.pop_front();
+            }
+        }
+        Ok(frames)
     }
 }
