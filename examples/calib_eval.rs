@@ -1,7 +1,7 @@
 //! Calibration from the subject, measured (docs/RESULTS.md, "Calibration from the subject").
 //!
 //!     cargo run --release --example calib_eval [-- real|synth [seeds=N] [seed=N] [clip=TEXT]
-//!         [only=TEXT] [terms=LIST] [pp] [diag] [pnp]]
+//!         [only=TEXT] [terms=LIST] [pp] [unswap] [truelift] [diag] [pnp]]
 //!
 //! (a) real: the bundled Pose2Sim sample (4 OpenPose views, 100 frames) lifted
 //!     with the shipped model; the cameras estimated from the lift against the
@@ -15,15 +15,20 @@
 //!     lift, which separates what the lift costs from what the 2D allow); camera
 //!     errors against the known cameras over `seeds` seeds per clip (10 unless
 //!     given), and the worst camera named. `only=TEXT`: the conditions whose name
-//!     contains TEXT. `diag`: at 1% noise, the principal point given or not, the
+//!     contains TEXT (`only==NAME`: the one named NAME). `diag`: at 1% noise, the principal point given or not, the
 //!     model's lift or the true pose, noise or none, one at a time. `pnp`: per
-//!     scene, each view's PnP hypotheses against its true camera. `seed=N`: that
+//!     scene, each view's PnP hypotheses against its true camera, the view-frames
+//!     truly swapped and those labelled against the truth, and the lift against
+//!     the true pose. `seed=N`: that
 //!     seed only; `clip=TEXT`: the clips whose name contains TEXT; `pp`: the
 //!     true principal points given in every condition. `terms=LIST`:
 //!     where a condition has the rig's detector-like errors, only these of them
 //!     (comma-separated: scale, jitter, outliers, confidence, misses, swaps; `none`
 //!     draws the 2D through the detector model with no term on, the baseline
 //!     for the others, as that model draws its noise in another order).
+//!     `unswap`: every truly swapped view-frame read back the right way round
+//!     before the lift and the calibration (what the swaps cost); `truelift`:
+//!     the true pose as the lift in every condition.
 
 use glam::DVec3;
 use sta_tfm::calib::metrics::{camera_errors, CameraError};
@@ -262,10 +267,46 @@ const fn cond(name: &'static str, noise: f64, detector: bool, extra: bool) -> Co
     }
 }
 
+/// Which view-frames read left/right swapped against the true cameras and
+/// joints, where the two readings differ: [V][T] Some(swapped), None where the
+/// view has no keypoints or the readings are within 1 px of each other (the
+/// median joint error), e.g. a view of the subject's side.
+fn true_swaps(s: &sta_tfm::calib::synth::Scene) -> Vec<Vec<Option<bool>>> {
+    s.views
+        .iter()
+        .zip(&s.cameras)
+        .map(|(seq, cam)| {
+            seq.iter()
+                .zip(&s.joints)
+                .map(|(kp, x)| {
+                    let kp = kp.as_ref()?;
+                    let err = |kp: &sta_tfm::calib::Keypoints| {
+                        median(
+                            (0..J)
+                                .filter(|&j| kp[j][2] > 0.0)
+                                .map(|j| {
+                                    let (u, v, _) = cam.project(x[j]);
+                                    (u - kp[j][0] as f64).hypot(v - kp[j][1] as f64)
+                                })
+                                .collect(),
+                        )
+                    };
+                    let (a, b) = (err(kp), err(&sta_tfm::calib::swap_sides(kp)));
+                    ((a - b).abs() > 1.0).then_some(b < a)
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Each view's PnP hypotheses against the true camera: rotation error (the
 /// lift's frame brought onto the true lift's by Horn over every joint), focal
 /// error, inliers, cost, swapped frames found / true.
-fn pnp_report(s: &sta_tfm::calib::synth::Scene, lift: &[[[f32; 3]; J]]) {
+fn pnp_report(
+    s: &sta_tfm::calib::synth::Scene,
+    lift: &[[[f32; 3]; J]],
+    truth_swaps: &[Vec<Option<bool>>],
+) {
     use sta_tfm::calib::geom;
     let pts = |l: &[[[f32; 3]; J]]| -> Vec<DVec3> {
         l.iter()
@@ -275,7 +316,79 @@ fn pnp_report(s: &sta_tfm::calib::synth::Scene, lift: &[[[f32; 3]; J]]) {
             })
             .collect()
     };
-    let (_, q, _) = procrustes::similarity(&pts(lift), &pts(&s.lift));
+    let (sc, q, _) = procrustes::similarity(&pts(lift), &pts(&s.lift));
+    // The lift against the truth's under the clip's one similarity, frame by
+    // frame, read as given and with its own left and right exchanged.
+    {
+        let (mut mirrored, mut err_given, mut err_best) = (0, Vec::new(), Vec::new());
+        let mut in_swap = (0, 0);
+        for (t, (l, g)) in lift.iter().zip(&s.lift).enumerate() {
+            let err = |mirror: bool| {
+                (0..J)
+                    .map(|j| {
+                        let k = if mirror {
+                            sta_tfm::calib::mirror_joint(j)
+                        } else {
+                            j
+                        };
+                        let a = DVec3::new(l[k][0] as f64, l[k][1] as f64, l[k][2] as f64);
+                        let b = DVec3::new(g[j][0] as f64, g[j][1] as f64, g[j][2] as f64);
+                        (q * a * sc - b).length()
+                    })
+                    .sum::<f64>()
+                    / J as f64
+            };
+            let (a, b) = (err(false), err(true));
+            err_given.push(a);
+            err_best.push(a.min(b));
+            if b < a {
+                mirrored += 1;
+                let any_swapped = truth_swaps.iter().any(|v| v[t] == Some(true));
+                in_swap.0 += any_swapped as usize;
+            }
+            in_swap.1 += truth_swaps.iter().any(|v| v[t] == Some(true)) as usize;
+        }
+        // Each frame's own rotation of the lift onto the truth's, away from the clip's.
+        let (mut rot_sw, mut rot_ok) = (Vec::new(), Vec::new());
+        for (t, (l, g)) in lift.iter().zip(&s.lift).enumerate() {
+            let a: Vec<DVec3> = l
+                .iter()
+                .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+                .collect();
+            let b: Vec<DVec3> = g
+                .iter()
+                .map(|q| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64))
+                .collect();
+            let (_, qt, _) = procrustes::similarity(&a, &b);
+            let ang = sta_tfm::calib::geom::rotation_angle(qt * q.transpose()).to_degrees();
+            if truth_swaps.iter().any(|v| v[t] == Some(true)) {
+                rot_sw.push(ang);
+            } else {
+                rot_ok.push(ang);
+            }
+        }
+        let p90 = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() * 9 / 10).copied().unwrap_or(f64::NAN)
+        };
+        println!(
+            "    lift's own rotation per frame away from the clip's, degrees: frames with a swapped view median {:.1} (90% {:.1}, {} frames), others median {:.1} (90% {:.1}, {} frames)",
+            median(rot_sw.clone()),
+            p90(rot_sw.clone()),
+            rot_sw.len(),
+            median(rot_ok.clone()),
+            p90(rot_ok.clone()),
+            rot_ok.len()
+        );
+        println!(
+            "    lift vs truth (clip similarity, units of the pose's extent): median {:.3}, {:.3} with each frame's better labelling; {mirrored} of {} frames fit better with the lift's left and right exchanged ({} of them among the {} frames where some view is swapped)",
+            median(err_given),
+            median(err_best),
+            lift.len(),
+            in_swap.0,
+            in_swap.1
+        );
+    }
     let yaw = glam::DMat3::from_rotation_z(30f64.to_radians());
     for (v, cam) in s.cameras.iter().enumerate() {
         let hyps = match sta_tfm::calib::pnp::estimate_view(
@@ -297,8 +410,13 @@ fn pnp_report(s: &sta_tfm::calib::synth::Scene, lift: &[[[f32; 3]; J]]) {
             .map(|h| {
                 let err = geom::rotation_angle(h.r * q.transpose() * yaw * cam.r.transpose())
                     .to_degrees();
+                let wrong = truth_swaps[v]
+                    .iter()
+                    .zip(&h.swapped)
+                    .filter(|(t, h)| t.is_some_and(|t| t != **h))
+                    .count();
                 format!(
-                    "[rot {err:.1} deg, focal {:+.1} %, {} inliers, cost {:.3e}, {} swapped]",
+                    "[rot {err:.1} deg, focal {:+.1} %, {} inliers, cost {:.3e}, {} swapped, {wrong} labelled against the truth]",
                     100.0 * (h.f - cam.fx) / cam.fx,
                     h.inliers,
                     h.cost,
@@ -316,6 +434,11 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
     let detector = detector_terms(&arg("terms=").unwrap_or_else(|| "all".into()))?;
     let only_seed: Option<u64> = arg("seed=").map(|s| s.parse()).transpose()?;
     let only_clip = arg("clip=");
+    // `unswap`: each view-frame's truly swapped 2D read back the right way
+    // round before anything else (a diagnosis: what the swaps cost).
+    let unswap = std::env::args().any(|a| a == "unswap");
+    // `truelift`: the true pose as the lift in every condition.
+    let true_lift = std::env::args().any(|a| a == "truelift");
     // `pp`: every condition with the true principal points given.
     let pp_all = std::env::args().any(|a| a == "pp");
     if arg("terms=").is_some() || pp_all {
@@ -394,9 +517,13 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
     // `only=TEXT`: the conditions whose name contains TEXT.
     let conditions: Vec<Condition> =
         match std::env::args().find_map(|a| a.strip_prefix("only=").map(String::from)) {
+            // `only==NAME`: that condition alone.
             Some(text) => conditions
                 .into_iter()
-                .filter(|c| c.name.contains(&text))
+                .filter(|c| match text.strip_prefix('=') {
+                    Some(name) => c.name == name,
+                    None => c.name.contains(&text),
+                })
                 .collect(),
             None => conditions,
         };
@@ -442,8 +569,20 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
                     outliers: if c.extra { 0.05 } else { 0.0 },
                     ..SceneOptions::default()
                 };
-                let s = scene(m, &opts)?;
-                let lift = if conditions.iter().all(|c| c.true_lift) {
+                let mut s = scene(m, &opts)?;
+                if unswap {
+                    // The truth's labelling restored before the lift (what a perfect
+                    // swap handling could do at best).
+                    let truth = true_swaps(&s);
+                    for (seq, sw) in s.views.iter_mut().zip(&truth) {
+                        for (kp, sw) in seq.iter_mut().zip(sw) {
+                            if let (Some(kp), Some(true)) = (kp.as_mut(), sw) {
+                                *kp = sta_tfm::calib::swap_sides(kp);
+                            }
+                        }
+                    }
+                }
+                let lift = if true_lift || conditions.iter().all(|c| c.true_lift) {
                     s.lift.clone()
                 } else {
                     model.lift(&s.views)?.poses
@@ -461,7 +600,12 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
         let mut failed = 0;
         let mut times = Vec::new();
         for (k, seed, s, model_lift) in list {
-            let lift = if c.true_lift { &s.lift } else { model_lift };
+            let lift = if c.true_lift || true_lift {
+                &s.lift
+            } else {
+                model_lift
+            };
+            let truth_swaps = true_swaps(s);
             let t0 = Instant::now();
             let res = calibrate(
                 &s.views,
@@ -494,7 +638,30 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
                     errs.iter().map(|e| (e.rotation_deg * 100.0).round() / 100.0).collect::<Vec<_>>(),
                     res.swapped
                 );
-                pnp_report(s, lift);
+                println!(
+                    "    truly swapped view-frames (where the readings differ by over 1 px): {:?} of {:?}",
+                    truth_swaps
+                        .iter()
+                        .map(|v| v.iter().filter(|x| **x == Some(true)).count())
+                        .collect::<Vec<_>>(),
+                    truth_swaps
+                        .iter()
+                        .map(|v| v.iter().filter(|x| x.is_some()).count())
+                        .collect::<Vec<_>>()
+                );
+                // The final labelling of every frame (the refinement's choice) against the truth.
+                let nv = s.views.len();
+                let mut wrong = vec![0usize; nv];
+                for t in 0..lift.len() {
+                    let obs: Vec<_> = s.views.iter().map(|v| v[t]).collect();
+                    if let Some((_, sw)) = res.refiner.frame(&obs, &lift[t], &vec![false; nv]) {
+                        for v in 0..nv {
+                            wrong[v] += truth_swaps[v][t].is_some_and(|x| x != sw[v]) as usize;
+                        }
+                    }
+                }
+                println!("    refined labelling against the truth: {wrong:?} view-frames wrong");
+                pnp_report(s, lift, &truth_swaps);
             }
             for (v, e) in errs.iter().enumerate() {
                 if e.centre_pct > worst.0 {
