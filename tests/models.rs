@@ -169,6 +169,77 @@ fn fewer_cameras_than_slots_work() {
     assert!(y.iter().all(|v| v.is_finite()));
 }
 
+/// One run of [`chunked_and_whole`]: output, fusion gradient, backbone gradient.
+type OutAndGrads = (Vec<f32>, Vec<f32>, Option<Vec<f32>>);
+
+/// The tiny model on B = 5 (20 sequences of 9 frames, 153 tokens each: the
+/// frozen backbone runs in a chunk of 16 sequences and one of 4) against the
+/// backbone recorded whole through `forward_from_rep`; L = <w, output>,
+/// backpropagated. Returns the output, and the gradients of a fusion weight
+/// and of a backbone weight (None when it gets none).
+fn chunked_and_whole(m: &LoadedModel) -> [OutAndGrads; 2] {
+    let (b, v, t) = (5usize, 4usize, 9usize);
+    let x = f32s(&rand_vec(11, b * v * t * 51, -1.0, 1.0));
+    let mask: Vec<f32> = (0..b * v * t)
+        .map(|i| if i % 6 == 1 { 0.0 } else { 1.0 })
+        .collect();
+    let w = Tensor::from_vec(
+        &Device::Cpu,
+        &[b, t, 17, 3],
+        f32s(&rand_vec(12, b * t * 51, -1.0, 1.0)),
+    )
+    .unwrap();
+    let s = sta(m);
+    [true, false].map(|chunked| {
+        let mut tape = Tape::new();
+        let mut f = Fwd::new(&mut tape, &m.store);
+        let xv = f.tape.leaf(
+            Tensor::from_vec(&Device::Cpu, &[b, v, t, 17, 3], x.clone()).unwrap(),
+            false,
+        );
+        let y = if chunked {
+            s.forward(&mut f, xv, &mask).unwrap()
+        } else {
+            let xs = f.tape.reshape(xv, &[b * v, t, 17, 3]).unwrap();
+            let rep = s.backbone.representation(&mut f, xs).unwrap();
+            s.forward_from_rep(&mut f, rep, &mask, b).unwrap()
+        };
+        let out = f.tape.value(y).to_vec().unwrap();
+        let vars = f.param_vars().to_vec();
+        let grads = tape.backward_with(&[(y, w.clone())]).unwrap();
+        let grad = |name: &str| {
+            let id = m.store.id(name).unwrap();
+            grads.get(vars[id.0]).map(|g| g.to_vec().unwrap())
+        };
+        (
+            out,
+            grad("fusion.0.attn.qkv.weight").expect("fusion gradient"),
+            grad("backbone.blocks_st.0.attn_t.qkv.weight"),
+        )
+    })
+}
+
+#[test]
+fn a_frozen_backbone_in_chunks_computes_what_the_whole_graph_does() {
+    let mut m = LoadedModel::init("sta-tfm", "tiny", &Device::Cpu, 10).unwrap();
+    // Every op of the backbone works per sequence, and each chunk's products
+    // are the same row-wise products, so the values agree exactly.
+    let [chunked, whole] = chunked_and_whole(&m);
+    assert_eq!(chunked.0, whole.0, "outputs differ");
+    assert_eq!(chunked.1, whole.1, "fusion gradients differ");
+    assert!(
+        chunked.2.is_none() && whole.2.is_none(),
+        "a frozen backbone got a gradient"
+    );
+    // A store that trains the backbone although the config says frozen (as the
+    // finite-difference test sets it): the gradient must still reach it.
+    m.store.set_requires_grad("", true);
+    let [chunked, whole] = chunked_and_whole(&m);
+    assert_eq!(chunked.0, whole.0, "outputs differ");
+    let (gc, gw) = (chunked.2.expect("backbone gradient"), whole.2.unwrap());
+    assert_eq!(gc, gw, "backbone gradients differ");
+}
+
 #[test]
 fn sta_tfm_gradients_match_finite_differences() {
     // L = <w, model(x)>; central differences on the f32 CPU forward with h = 1e-2

@@ -13,7 +13,7 @@
 //!
 //! Legend: B batch, V views, T frames, J joints, R dim_rep, C_b bottleneck.
 
-use crate::autograd::Var;
+use crate::autograd::{Tape, Var};
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::model::batch::Input;
@@ -23,6 +23,7 @@ use crate::model::fusion::MaskedViewMean;
 use crate::model::interface::{FrozenBackbone, Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock};
 use crate::nn::params::{ParamId, ParamStore};
+use crate::ops::copy;
 use crate::tensor::{Device, Tensor};
 
 metadata_struct! {
@@ -144,6 +145,12 @@ impl StaTfmConfig {
 /// Prefix of the backbone's parameters inside STA-TFM.
 pub const BACKBONE: &str = "backbone";
 
+/// Tokens (sequences x frames x joints) per chunk of a frozen backbone's
+/// forward: one `paper` instance, 4 views x 36 frames x 17 joints. Enough
+/// rows for every op to split over the threads, few enough that a chunk's
+/// activations (about 1 GB for MotionBERT-Lite) stay in the CPU buffer pool.
+pub const BACKBONE_CHUNK_TOKENS: usize = 4 * 36 * 17;
+
 /// The STA-TFM parameters and config.
 #[derive(Clone, Debug)]
 pub struct StaTfm {
@@ -242,8 +249,47 @@ impl StaTfm {
         }
         // 1. backbone per view.
         let xv = f.tape.reshape(x, &[b * v, t, j, 3])?;
-        let rep = self.backbone.representation(f, xv)?; // [B*V, T, J, R]
+        let rep = self.backbone_representation(f, xv)?; // [B*V, T, J, R]
         self.forward_from_rep(f, rep, mask, b)
+    }
+
+    /// The backbone on every sequence: x: [N, T, J, 3] -> [N, T, J, R].
+    ///
+    /// A frozen backbone on an input that needs no gradient runs in chunks of
+    /// about [`BACKBONE_CHUNK_TOKENS`] tokens, each on a scratch tape that is
+    /// dropped after its chunk, and only the representation goes on `f`'s
+    /// tape (as a leaf: no gradient flows there anyway). Recorded whole, the
+    /// graph keeps every layer's activations until the forward ends: 16 GB
+    /// for the `paper` model at B = 16, fresh pages that the kernel had to
+    /// zero (a quarter of the CPU time in `perf`); chunk by chunk the same
+    /// buffers come back from the CPU pool. Every op of the backbone works
+    /// per sequence, so the chunks compute what the whole batch would.
+    fn backbone_representation(&self, f: &mut Fwd, x: Var) -> Result<Var> {
+        let s = f.tape.value(x).shape().to_vec();
+        let per_seq = s.iter().skip(1).take(2).product::<usize>().max(1);
+        let chunk = (BACKBONE_CHUNK_TOKENS / per_seq).max(1);
+        let n = s.first().copied().unwrap_or(0);
+        if !self.cfg.freeze_backbone || f.tape.requires_grad(x) || n <= chunk {
+            return self.backbone.representation(f, x);
+        }
+        let xs = f.tape.value(x).clone();
+        let mut parts = Vec::with_capacity(n.div_ceil(chunk));
+        for s0 in (0..n).step_by(chunk) {
+            let mut scratch = Tape::new();
+            let mut g = f.rebind(&mut scratch);
+            let piece = copy::slice(&xs, 0, s0, chunk.min(n - s0))?;
+            let piece = g.tape.leaf(piece, false);
+            let r = self.backbone.representation(&mut g, piece)?;
+            if g.tape.requires_grad(r) {
+                // The store trains a backbone parameter although the config
+                // says frozen: record the whole graph so its gradient flows.
+                return self.backbone.representation(f, x);
+            }
+            parts.push(g.tape.value(r).clone());
+        }
+        let parts: Vec<&Tensor> = parts.iter().collect();
+        let rep = copy::concat(&parts, 0)?;
+        Ok(f.tape.leaf(rep, false))
     }
 
     /// Stages 2-6 from the backbone's representation rep: [B*V, T, J, R]
@@ -429,7 +475,7 @@ impl FrozenBackbone for StaTfm {
             )?,
             false,
         );
-        self.backbone.representation(f, x)
+        self.backbone_representation(f, x)
     }
     fn predict_from_rep(
         &self,

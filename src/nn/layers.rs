@@ -146,6 +146,20 @@ impl<'a> Fwd<'a> {
     pub fn param_vars(&self) -> &[Var] {
         &self.vars
     }
+    /// The same parameters bound to another tape (their values shared, not
+    /// copied; requires_grad as here): for work recorded apart from this
+    /// tape and dropped with it, such as a frozen stage run in pieces.
+    pub fn rebind<'b>(&self, tape: &'b mut Tape) -> Fwd<'b> {
+        let vars = self
+            .vars
+            .iter()
+            .map(|&v| {
+                let rg = self.tape.requires_grad(v);
+                tape.leaf(self.tape.value(v).clone(), rg)
+            })
+            .collect();
+        Fwd { tape, vars }
+    }
 }
 
 /// `y = x W^T + b` (PyTorch's nn.Linear).
