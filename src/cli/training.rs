@@ -10,7 +10,9 @@ use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
-use crate::train::run::{train_with_checks, Precision, TargetYaw, TrainConfig, ViewOrder};
+use crate::train::run::{
+    train_with_checks, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
+};
 use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
 use std::fmt::Write;
@@ -438,6 +440,13 @@ pub struct TrainArgs {
     /// best yaw (the P- metrics are the same either way).
     #[arg(long, value_enum, default_value_t = TargetYaw::Anchored)]
     pub target_yaw: TargetYaw,
+    /// STA-TFM's fusion: per-slot (a learned embedding and mean weight per view slot, the
+    /// preset's) or shared (no per-slot parameters: the model is the same for the views in
+    /// any order; needs --target-yaw free, since it cannot tell which view is first).
+    /// Recorded in the weights (view_slots). Only for a model created fresh: with --init
+    /// or --resume the file's config rules, and a different value is refused.
+    #[arg(long, value_enum)]
+    pub view_slots: Option<ViewSlots>,
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
@@ -493,6 +502,7 @@ impl TrainArgs {
             view_order: self.view_order,
             select_by: self.select_by,
             target_yaw: self.target_yaw,
+            view_slots: self.view_slots,
             ..Default::default()
         };
         let mut samples = Vec::new();

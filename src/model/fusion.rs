@@ -6,30 +6,99 @@
 //! the valid views (a missing camera contributes exactly nothing), and with
 //! all views valid it is a Conv1d with positive weights summing to one.
 //! theta starts at 0: the plain mean over valid views.
+//!
+//! With [`ViewSlots::Shared`] there is no theta: a[r, v] = m[r, v] / sum_v' m[r, v'],
+//! the plain mean over the valid views, the same for every slot, so the mean
+//! does not change when the views are permuted (only the order of the float sum does).
 //! Legend: R = B*T rows, V views, D token channels.
 
 use crate::autograd::Var;
 use crate::error::{Error, Result};
+use crate::model::config::MetaValue;
+use crate::model::interface::Meta;
 use crate::nn::layers::{join, Builder, Fwd, Init};
 use crate::nn::params::ParamId;
 use crate::tensor::Tensor;
 
-/// `weighted_mean.weight` [V] (log-weights theta), `weighted_mean.bias` [1].
+/// Whether the fusion's parameters depend on the view slot a camera is given in.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum ViewSlots {
+    /// A learned embedding per view slot added to the fusion tokens and a learned
+    /// log-weight per slot in the mean over views (the paper's; every checkpoint
+    /// from before this option). The output depends on the order the views come in.
+    #[default]
+    PerSlot,
+    /// No per-slot parameters: no view embedding, and the plain mean over the valid
+    /// views. The model is permutation-equivariant over views by construction, so it
+    /// cannot tell which view is first and needs a yaw-free target (`--target-yaw free`).
+    Shared,
+}
+
+/// Metadata key of [`ViewSlots`] (absent: `per-slot`).
+pub const VIEW_SLOTS_KEY: &str = "view_slots";
+
+impl ViewSlots {
+    /// The name in metadata and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ViewSlots::PerSlot => "per-slot",
+            ViewSlots::Shared => "shared",
+        }
+    }
+}
+
+/// In metadata: `shared`, or nothing for `per-slot`, so a per-slot model's file
+/// holds exactly the entries every file from before the option does.
+impl MetaValue for ViewSlots {
+    fn write(&self, key: &str, m: &mut Meta) {
+        if *self != ViewSlots::PerSlot {
+            m.insert(key.to_string(), self.name().to_string());
+        }
+    }
+    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
+        match m.get(key).map(|s| s.as_str()) {
+            None => Ok(default),
+            Some("per-slot") => Ok(ViewSlots::PerSlot),
+            Some("shared") => Ok(ViewSlots::Shared),
+            Some(o) => Err(Error::Invalid(format!(
+                "weights metadata: {key} = {o:?} (per-slot or shared)"
+            ))),
+        }
+    }
+}
+
+/// `weighted_mean.weight` [V] (log-weights theta; none with shared slots),
+/// `weighted_mean.bias` [1].
 #[derive(Clone, Copy, Debug)]
 pub struct MaskedViewMean {
-    pub weight: ParamId,
+    pub weight: Option<ParamId>,
     pub bias: ParamId,
     pub views: usize,
 }
 
 impl MaskedViewMean {
-    /// Register under `prefix`.
+    /// Register under `prefix`; `slots` says whether there is a theta per slot.
     ///
     /// # Errors
     /// When a name is taken.
-    pub fn new(b: &mut Builder, prefix: &str, views: usize) -> Result<Self> {
+    pub fn new(b: &mut Builder, prefix: &str, views: usize, slots: ViewSlots) -> Result<Self> {
+        let weight = match slots {
+            ViewSlots::PerSlot => Some(b.param(&join(prefix, "weight"), &[views], Init::Zeros)?),
+            ViewSlots::Shared => None,
+        };
         Ok(MaskedViewMean {
-            weight: b.param(&join(prefix, "weight"), &[views], Init::Zeros)?,
+            weight,
             bias: b.param(&join(prefix, "bias"), &[1], Init::Zeros)?,
             views,
         })
@@ -52,10 +121,15 @@ impl MaskedViewMean {
             ));
         }
         let (r, d) = (s[0], s[2]);
-        let theta = f.p(self.weight);
-        let e = f.tape.unary(theta, crate::ops::unary::UnaryOp::Exp)?; // [V]
         let m = f.tape.leaf(mask.clone(), false);
-        let em = f.tape.mul(m, e)?; // [R, V]
+        let em = match self.weight {
+            Some(w) => {
+                let theta = f.p(w);
+                let e = f.tape.unary(theta, crate::ops::unary::UnaryOp::Exp)?; // [V]
+                f.tape.mul(m, e)? // [R, V]
+            }
+            None => m, // [R, V]: every valid view weighs the same
+        };
         let den = f.tape.sum_to(em, &[r, 1])?;
         let tiny = f
             .tape

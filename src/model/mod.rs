@@ -21,6 +21,7 @@ pub mod sta_tfm;
 pub use batch::{Batch, Input};
 pub use dstformer::{Dstformer, DstformerConfig, DstformerOut, TemporalEmbedding};
 pub use file::LoadedModel;
+pub use fusion::ViewSlots;
 pub use interface::{FrozenBackbone, Kind, ModelConfig, PoseModel, TrainSetup};
 pub use mpl::{Mpl, MplConfig};
 pub use registry::{default_weights, MODELS};

@@ -5,7 +5,8 @@
 //! x: [B, V, T, J, 3] with mask [B, V, T]
 //! 1. the shared DSTformer backbone on every view: [B*V, T, J, R] (frozen by default)
 //! 2. bottleneck Linear(R -> C_b) per joint
-//! 3. tokens [B, T, V, J*C_b] + a learned embedding per view slot
+//! 3. tokens [B, T, V, J*C_b] + a learned embedding per view slot (none with
+//!    `view_slots: shared`, which has no per-slot parameters at all)
 //! 4. Fusion Pose Transformer: pre-norm blocks attending over views; invalid
 //!    views are masked keys, so they never contribute
 //! 5. LayerNorm, then the mask-aware weighted mean over views
@@ -19,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::model::batch::Input;
 use crate::model::config::{limits, metadata_struct, Check, MetaValue};
 use crate::model::dstformer::{Dstformer, DstformerConfig, TemporalEmbedding};
-use crate::model::fusion::MaskedViewMean;
+use crate::model::fusion::{MaskedViewMean, ViewSlots};
 use crate::model::interface::{FrozenBackbone, Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp, TransformerBlock};
 use crate::nn::params::{ParamId, ParamStore};
@@ -46,6 +47,11 @@ metadata_struct! {
         /// Keep the backbone frozen (the paper's default).
         pub freeze_backbone: bool,
         pub ln_eps: f32,
+        /// `per-slot` (a view embedding and a mean log-weight per slot; written as
+        /// no entry, as in every file from before it) or `shared` (neither: permutation-equivariant
+        /// over views, for a yaw-free target).
+        #[serde(default)]
+        pub view_slots: ViewSlots,
     }
 }
 
@@ -67,6 +73,7 @@ impl StaTfmConfig {
             frames: 36,
             freeze_backbone: true,
             ln_eps: 1e-6,
+            view_slots: ViewSlots::PerSlot,
         }
     }
     /// Sized to train on a 2-core CPU: the `small` backbone, C_b = 16, 2 fusion blocks.
@@ -150,7 +157,8 @@ pub struct StaTfm {
     pub cfg: StaTfmConfig,
     pub backbone: Dstformer,
     pub bottleneck: Linear,
-    pub view_embed: ParamId,
+    /// [V, D]; none with `view_slots: shared`.
+    pub view_embed: Option<ParamId>,
     pub blocks: Vec<TransformerBlock>,
     pub norm: LayerNorm,
     pub weighted_mean: MaskedViewMean,
@@ -172,7 +180,12 @@ impl StaTfm {
         }
         let backbone = Dstformer::new(b, BACKBONE, &cfg.backbone)?;
         let bottleneck = Linear::new(b, "bottleneck", cfg.backbone.dim_rep, cfg.bottleneck, true)?;
-        let view_embed = b.param("view_embed", &[cfg.views, d], Init::TruncNormal(0.02))?;
+        let view_embed = match cfg.view_slots {
+            ViewSlots::PerSlot => {
+                Some(b.param("view_embed", &[cfg.views, d], Init::TruncNormal(0.02))?)
+            }
+            ViewSlots::Shared => None,
+        };
         let hidden = (d as f64 * cfg.fusion_mlp_ratio) as usize;
         let blocks = (0..cfg.fusion_depth)
             .map(|i| {
@@ -188,7 +201,7 @@ impl StaTfm {
             })
             .collect::<Result<Vec<_>>>()?;
         let norm = LayerNorm::new(b, "norm", d, cfg.ln_eps)?;
-        let weighted_mean = MaskedViewMean::new(b, "weighted_mean", cfg.views)?;
+        let weighted_mean = MaskedViewMean::new(b, "weighted_mean", cfg.views, cfg.view_slots)?;
         let head = Mlp {
             fc1: Linear::new(b, "head.fc1", cfg.bottleneck, cfg.bottleneck, true)?,
             fc2: Linear::new(b, "head.fc2", cfg.bottleneck, 3, true)?,
@@ -284,8 +297,13 @@ impl StaTfm {
                                                   // 3. tokens [B, T, V, J*C_b] + view embedding.
         let z = f.tape.reshape(z, &[b, v, t, d])?;
         let z = f.tape.permute(z, &[0, 2, 1, 3])?;
-        let ve = f.p(self.view_embed);
-        let mut h = f.tape.add(z, ve)?;
+        let mut h = match self.view_embed {
+            Some(ve) => {
+                let ve = f.p(ve);
+                f.tape.add(z, ve)?
+            }
+            None => z,
+        };
         // 4. fusion over views with the validity mask as key mask, token order [B, T, V].
         let mask_btv = permute_mask(mask, b, v, t);
         let mask_t = Tensor::from_vec(&dev, &[b * t * v], mask_btv.clone())?;

@@ -4,6 +4,7 @@
 
 pub use crate::data::rig::ViewOrder;
 pub use crate::model::batch::TargetYaw;
+pub use crate::model::fusion::ViewSlots;
 use crate::train::select::SelectBy;
 use std::path::PathBuf;
 
@@ -62,6 +63,12 @@ pub struct TrainConfig {
     /// turned about Z onto the prediction before the loss, see `model::batch::best_yaw`).
     #[serde(default)]
     pub target_yaw: TargetYaw,
+    /// STA-TFM's fusion parameters per view slot (`model::fusion::ViewSlots`) for a
+    /// model created fresh; `None`: the preset's (`per-slot`). With `init` or a resumed
+    /// checkpoint the weights' config rules, and a different value here is refused.
+    /// `shared` needs `target_yaw: free`.
+    #[serde(default)]
+    pub view_slots: Option<ViewSlots>,
 }
 
 /// Arithmetic of the training run.
@@ -118,6 +125,7 @@ impl Default for TrainConfig {
             view_order: ViewOrder::Shuffle,
             select_by: SelectBy::default(),
             target_yaw: TargetYaw::Anchored,
+            view_slots: None,
         }
     }
 }
@@ -126,10 +134,13 @@ impl TrainConfig {
     /// What a config must hold for the loop to run, as a sentence naming the field.
     ///
     /// # Errors
-    /// For a batch of 0 windows.
+    /// For a batch of 0 windows, and for shared view slots with an anchored target.
     pub fn check(&self) -> std::result::Result<(), String> {
         if self.batch == 0 {
             return Err("batch 0: a batch holds at least 1 window".into());
+        }
+        if self.view_slots == Some(ViewSlots::Shared) && self.target_yaw == TargetYaw::Anchored {
+            return Err("view_slots shared with target_yaw anchored: a shared-slot model cannot tell which view is first, so it cannot learn a target anchored to the first view's camera; use target_yaw free (--target-yaw free)".into());
         }
         Ok(())
     }

@@ -12,7 +12,9 @@ use crate::data::rig::order::permute_blocks;
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
 use crate::model::batch::yaw_aligned_targets;
-use crate::model::{Batch, LoadedModel, TrainSetup};
+use crate::model::config::MetaValue;
+use crate::model::fusion::VIEW_SLOTS_KEY;
+use crate::model::{Batch, LoadedModel, ModelConfig, StaTfmConfig, TrainSetup};
 use crate::nn::Fwd;
 use crate::ops::adamw::AdamWConfig;
 use crate::progress::Progress;
@@ -31,7 +33,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 // The CLI's and the tests' paths to the run's settings.
-pub use crate::train::config::{Precision, TargetYaw, TrainConfig, ViewOrder};
+pub use crate::train::config::{Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots};
 
 /// Where the run's files are.
 #[derive(Clone, Debug)]
@@ -72,9 +74,27 @@ fn model_for(
                 path.display(),
             )));
         }
+        check_view_slots_match(cfg, &m, &path.display().to_string(), "--init")?;
         return Ok(m);
     }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
+    if let Some(slots) = cfg.view_slots {
+        if cfg.arch != StaTfmConfig::ARCH {
+            return Err(Error::Invalid(format!(
+                "--view-slots is an option of sta-tfm's fusion; {} has none",
+                cfg.arch
+            )));
+        }
+        // The preset with the fusion's slots as asked, built from the same seed.
+        let mut sc = StaTfmConfig::from_metadata(&m.model.metadata())?;
+        if sc.view_slots != slots {
+            sc.view_slots = slots;
+            sc.validate()?;
+            let mut store = crate::nn::params::ParamStore::new();
+            let model = sc.build(&mut crate::nn::Builder::new(&mut store, device, cfg.seed))?;
+            m = LoadedModel { model, store };
+        }
+    }
     if let Some(v) = m.kind().views().filter(|&v| v != views) {
         return Err(Error::Invalid(format!(
             "the dataset has {views} views; the {} preset {} has {v}",
@@ -101,6 +121,37 @@ fn model_for(
     }
     m.prepare_training(&setup)?;
     Ok(m)
+}
+
+/// A model's [`ViewSlots`], from its metadata (models without the key, other
+/// archs and every file from before it, are `per-slot`).
+///
+/// # Errors
+/// For a value that is neither.
+pub fn view_slots_of(m: &LoadedModel) -> Result<ViewSlots> {
+    ViewSlots::read(&m.model.metadata(), VIEW_SLOTS_KEY, ViewSlots::PerSlot)
+}
+
+/// `--view-slots` only shapes a model created fresh: a model read from `source`
+/// (`--init`'s or `--resume`'s file) keeps its own, and a different request is refused.
+fn check_view_slots_match(
+    cfg: &TrainConfig,
+    m: &LoadedModel,
+    source: &str,
+    flag: &str,
+) -> Result<()> {
+    let Some(asked) = cfg.view_slots else {
+        return Ok(());
+    };
+    let has = view_slots_of(m)?;
+    if asked != has {
+        return Err(Error::Invalid(format!(
+            "{source}: --view-slots {}, but the {flag} model's fusion is {} (view_slots in its config); the option applies only to a model created fresh, so leave it out or start without {flag}",
+            asked.name(),
+            has.name()
+        )));
+    }
+    Ok(())
 }
 
 /// Forward + loss on one batch, from the cached representations `rep` of its
@@ -301,6 +352,7 @@ pub fn train_with_checks(
         err,
     })?;
     let (views, frames) = (ds.manifest.rig.views, ds.manifest.rig.window);
+    let asked = cfg.clone();
     let Checkpoint {
         mut model,
         mut opt,
@@ -316,6 +368,14 @@ pub fn train_with_checks(
             "--target-yaw free: {} is a monocular model, whose target is in its camera's frame (a stated yaw); the option is for multi-view models",
             cfg.arch
         )));
+    }
+    if let Some(p) = resume {
+        check_view_slots_match(&asked, &model, &p.display().to_string(), "--resume")?;
+    }
+    if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw == TargetYaw::Anchored {
+        return Err(Error::Invalid(
+            "view_slots shared needs --target-yaw free: a shared-slot model has no per-slot parameters, so it cannot tell which view is first, and an anchored target (the first view's camera on +X) cannot be learned by it".into(),
+        ));
     }
     for c in checks.iter_mut() {
         c.set_target_yaw(cfg.target_yaw);
