@@ -1,70 +1,21 @@
 //! Cameras from the subject: the solver on synthetic scenes with known
 //! answers, the gauge, streaming, and the estimated cameras through Calib.toml.
 
+mod common;
+
+use common::calib::{exact_options, exact_scene, options, pose_error, walk_frames, walk_scene};
 use glam::{DMat3, DVec3};
 use sta_tfm::calib::gauge::{self, Up};
 use sta_tfm::calib::metrics::camera_errors;
 use sta_tfm::calib::pose2sim::{self, Calibration};
-use sta_tfm::calib::synth::{scene, Scene, SceneOptions};
-use sta_tfm::calib::{calibrate, pnp, swap_sides, CalibOptions, StreamingRefiner};
-use sta_tfm::data::motion::{self, LoadOptions, Motion3d};
-use sta_tfm::data::rig::RigConfig;
+use sta_tfm::calib::synth::SceneOptions;
+use sta_tfm::calib::{calibrate, pnp, swap_sides, StreamingRefiner};
 use sta_tfm::data::skeleton::{h36m, height_proxy, J};
 use sta_tfm::eval::procrustes;
-use std::path::Path;
-
-/// CMU 02_01 (a walk, 2.9 s) at 20 fps: 57 frames keep each solve well under a second.
-fn walk() -> Motion3d {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.bvh");
-    motion::resample(
-        &motion::load_file(&p, &LoadOptions::default()).unwrap(),
-        20.0,
-    )
-    .unwrap()
-}
-
-fn exact_options() -> SceneOptions {
-    SceneOptions {
-        rig: RigConfig {
-            noise: 0.0,
-            kp_drop: (0, 0),
-            principal_noise: 0.0,
-            flicker: 0.0,
-            seed: 3,
-            ..RigConfig::default()
-        },
-        ..SceneOptions::default()
-    }
-}
-
-fn options(s: &Scene) -> CalibOptions {
-    CalibOptions {
-        image_size: Some(s.cameras[0].size),
-        ..CalibOptions::default()
-    }
-}
-
-/// Mean joint distance (m) of the refined poses to the truth after one
-/// similarity alignment over the whole clip (the world's gauge is arbitrary).
-fn pose_error(s: &Scene, poses: &[Option<[DVec3; J]>]) -> f64 {
-    let (mut est, mut gt) = (Vec::new(), Vec::new());
-    for (p, g) in poses.iter().zip(&s.joints) {
-        if let Some(p) = p {
-            est.extend_from_slice(p);
-            gt.extend_from_slice(g);
-        }
-    }
-    let a = procrustes::align(&est, &gt);
-    a.iter()
-        .zip(&gt)
-        .map(|(x, y)| (*x - *y).length())
-        .sum::<f64>()
-        / gt.len() as f64
-}
 
 #[test]
 fn exact_data_gives_the_exact_cameras_and_poses() {
-    let s = scene(&walk(), &exact_options()).unwrap();
+    let s = exact_scene();
     let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
     // Noise-free projections of a lift that is the true pose: the solution is
     // exact, so what is left is the solver's convergence (its stopping rule is
@@ -99,10 +50,10 @@ fn outliers_and_swapped_views_are_tolerated() {
     o.rig.kp_drop = (0, 1);
     o.outliers = 0.05;
     o.lift_noise = 0.02;
-    let n = walk().joints.len();
+    let n = walk_frames();
     // View 2 swapped throughout, view 0 over a run of a third of the clip.
     o.swap_runs = vec![(2, 0, n), (0, n / 3, n / 3)];
-    let s = scene(&walk(), &o).unwrap();
+    let s = walk_scene(&o);
     let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
     // The done-when targets at 1% noise (rotation <= 2 deg, centre <= 5% of the
     // distance) must hold with these errors on top; focal within 5%.
@@ -144,7 +95,7 @@ fn exact_data_with_the_principal_points_given_gives_the_exact_cameras() {
     // off by about the angle the offset subtends: 1.6 degrees for 38 px at 1400 px).
     let mut o = exact_options();
     o.rig.principal_noise = 0.02;
-    let s = scene(&walk(), &o).unwrap();
+    let s = walk_scene(&o);
     let off = s
         .cameras
         .iter()
@@ -196,7 +147,7 @@ fn pnp_finds_each_camera_and_its_twin_whichever_way_the_view_is_labelled() {
     o.rig.noise = 0.03;
     o.rig.kp_drop = (0, 1);
     o.lift_noise = 0.03;
-    let s = scene(&walk(), &o).unwrap();
+    let s = walk_scene(&o);
     let n = s.lift.len();
     for (v, cam) in s.cameras.iter().enumerate() {
         for swapped in [false, true] {
@@ -253,9 +204,9 @@ fn three_percent_noise_with_swaps_and_outliers_flips_no_camera() {
     o.rig.kp_drop = (0, 1);
     o.lift_noise = 0.03;
     o.outliers = 0.03;
-    let n = walk().joints.len();
+    let n = walk_frames();
     o.swap_runs = vec![(1, 0, n), (3, n / 3, n / 4)];
-    let s = scene(&walk(), &o).unwrap();
+    let s = walk_scene(&o);
     let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
     for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
         .iter()
@@ -287,7 +238,7 @@ fn focal_lengths_are_bounded_by_the_image_size() {
 
 #[test]
 fn calibration_refuses_what_it_cannot_use() {
-    let s = scene(&walk(), &exact_options()).unwrap();
+    let s = exact_scene();
     let e = calibrate(&s.views[..1], &s.lift, &options(&s))
         .unwrap_err()
         .to_string();
@@ -312,7 +263,7 @@ fn calibration_refuses_what_it_cannot_use() {
 
 /// A standing pose (Z up, ankles at z = 0.08 m) moved by `offsets`.
 fn poses_at(offsets: &[DVec3]) -> Vec<[DVec3; J]> {
-    let s = scene(&walk(), &exact_options()).unwrap();
+    let s = exact_scene();
     let p0 = s.joints[0];
     let low = p0[h36m::L_ANKLE].z.min(p0[h36m::R_ANKLE].z);
     offsets
@@ -376,7 +327,7 @@ fn the_gauge_puts_the_floor_at_z_0_with_z_up_and_the_height_in_metres() {
 
 #[test]
 fn streaming_calibrates_on_the_first_frames_then_refines_each_frame() {
-    let s = scene(&walk(), &exact_options()).unwrap();
+    let s = exact_scene();
     let n = s.lift.len();
     let first = 30;
     let mut st = StreamingRefiner::new(4, first, options(&s));
@@ -404,7 +355,7 @@ fn streaming_calibrates_on_the_first_frames_then_refines_each_frame() {
 
 #[test]
 fn estimated_cameras_go_through_calib_toml_unchanged() {
-    let s = scene(&walk(), &exact_options()).unwrap();
+    let s = exact_scene();
     let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
     let cal = Calibration::from_cameras(&c.cameras, 0.5);
     let dir = std::env::temp_dir().join(format!("sta_tfm_calib_est_{}", std::process::id()));
@@ -556,7 +507,7 @@ fn the_lifts_yaw_about_z_is_not_assumed() {
             lift_yaw_deg: yaw,
             ..exact_options()
         };
-        let s = scene(&walk(), &o).unwrap();
+        let s = walk_scene(&o);
         let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
         for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
             .iter()

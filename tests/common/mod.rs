@@ -1,6 +1,8 @@
 //! Shared test helpers.
 #![allow(dead_code)]
 
+pub mod calib;
+
 use sta_tfm::gpu::{DeviceRequest, Gpu};
 use sta_tfm::Device;
 use std::sync::{Arc, OnceLock};
