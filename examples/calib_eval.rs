@@ -29,9 +29,17 @@
 //!     `unswap`: every truly swapped view-frame read back the right way round
 //!     before the lift and the calibration (what the swaps cost); `truelift`:
 //!     the true pose as the lift in every condition.
+//!
+//! As `infer --refine` does, each view's left/right swap runs are found from
+//! the 2D's continuity and read back before the lift (`calib::swaps`), in both
+//! (a) and (b); `noundo` leaves the 2D as drawn (the measurements before that
+//! step), `cams` prints every camera's errors, `vel` predicts each frame by constant velocity, `switch=X` and
+//! `swapcost=X` set `SwapOptions`' costs. Each synthetic condition reports the
+//! view-frames truly swapped in the 2D before and after that step.
 
 use glam::DVec3;
 use sta_tfm::calib::metrics::{camera_errors, CameraError};
+use sta_tfm::calib::swaps::{undo_swaps, SwapOptions};
 use sta_tfm::calib::synth::{scene, SceneOptions};
 use sta_tfm::calib::{calibrate, median, CalibOptions};
 use sta_tfm::data::camera::{triangulate, Camera};
@@ -55,15 +63,36 @@ fn main() -> anyhow::Result<()> {
         .transpose()?
         .unwrap_or(SEEDS);
     let diag = args.iter().any(|a| a == "diag");
+    let swaps = swap_options(&args)?;
     let (device, _) = Device::default_compute_device();
     let model = Model::load_default(&device)?;
     if which == "all" || which == "real" {
-        real(&model)?;
+        real(&model, swaps)?;
     }
     if which == "all" || which == "synth" {
-        synthetic(&model, seeds, diag)?;
+        synthetic(&model, seeds, diag, swaps)?;
     }
     Ok(())
+}
+
+/// `SwapOptions` from the command line; None with `noundo`.
+fn swap_options(args: &[String]) -> anyhow::Result<Option<SwapOptions>> {
+    if args.iter().any(|a| a == "noundo") {
+        return Ok(None);
+    }
+    let mut o = SwapOptions {
+        velocity: args.iter().any(|a| a == "vel"),
+        ..SwapOptions::default()
+    };
+    for a in args {
+        if let Some(x) = a.strip_prefix("switch=") {
+            o.switch_cost = x.parse()?;
+        }
+        if let Some(x) = a.strip_prefix("swapcost=") {
+            o.swapped_cost = x.parse()?;
+        }
+    }
+    Ok(Some(o))
 }
 
 /// Seeds per clip unless `seeds=N` is given.
@@ -108,16 +137,17 @@ fn summary(errs: &[CameraError]) -> String {
     )
 }
 
-fn real(model: &Model) -> anyhow::Result<()> {
+fn real(model: &Model, swaps: Option<SwapOptions>) -> anyhow::Result<()> {
     let data =
         sta_tfm::infer::demo_data().ok_or_else(|| anyhow::anyhow!("bundled sample missing"))?;
-    let views: Vec<Vec<_>> = (1..=4)
+    let mut views: Vec<Vec<_>> = (1..=4)
         .map(|i| {
             read_view(&data.join(format!("cam0{i}_json")), &Options::default()).map(|v| v.frames)
         })
         .collect::<Result<_, _>>()?;
     let truth = sta_tfm::calib::pose2sim::read(&data.join("Calib.toml"))?.cams();
     let t0 = Instant::now();
+    let undone = swaps.map(|o| undo_swaps(&mut views, &o));
     let lifted = model.lift(&views)?;
     let lift_s = t0.elapsed().as_secs_f64();
     let opts = CalibOptions {
@@ -209,6 +239,10 @@ fn real(model: &Model) -> anyhow::Result<()> {
         n,
         both.len()
     );
+    match undone {
+        Some(k) => println!("swap runs read back before the lift, frames per view: {k:?}"),
+        None => println!("swap runs not looked for (noundo)"),
+    }
     println!("estimated vs Qualisys calibration: {}", summary(&errs));
     for (v, e) in errs.iter().enumerate() {
         println!(
@@ -428,8 +462,15 @@ fn pnp_report(
     }
 }
 
-fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
+fn synthetic(
+    model: &Model,
+    seeds: u64,
+    diag: bool,
+    swaps: Option<SwapOptions>,
+) -> anyhow::Result<()> {
     let show_pnp = std::env::args().any(|a| a == "pnp");
+    // `cams`: every camera's errors, one line each.
+    let show_cams = std::env::args().any(|a| a == "cams");
     let arg = |key: &str| std::env::args().find_map(|a| a.strip_prefix(key).map(String::from));
     let detector = detector_terms(&arg("terms=").unwrap_or_else(|| "all".into()))?;
     let only_seed: Option<u64> = arg("seed=").map(|s| s.parse()).transpose()?;
@@ -530,12 +571,23 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
     // Scenes and the model's lifts, made once per (noise, detector, extra).
     type Made = Vec<(usize, u64, sta_tfm::calib::synth::Scene, Vec<[[f32; 3]; J]>)>;
     let mut made: Vec<((u64, bool, bool), Made)> = Vec::new();
+    // Per (noise, detector, extra): view-frames truly swapped in the 2D before
+    // and after the swap runs are read back, and the frames read back.
+    let mut swap_counts: Vec<((u64, bool, bool), [usize; 3])> = Vec::new();
+    let count_swapped = |s: &sta_tfm::calib::synth::Scene| {
+        true_swaps(s)
+            .iter()
+            .flatten()
+            .filter(|x| **x == Some(true))
+            .count()
+    };
     for c in &conditions {
         let key = ((c.noise * 1e6) as u64, c.detector, c.extra);
         if made.iter().any(|(k, _)| *k == key) {
             continue;
         }
         let mut list = Vec::new();
+        let mut counts = [0usize; 3];
         for (k, m) in clips.iter().enumerate() {
             if only_clip
                 .as_ref()
@@ -582,6 +634,62 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
                         }
                     }
                 }
+                counts[0] += count_swapped(&s);
+                if let Some(dir) = arg("dump=") {
+                    // The 2D as drawn and the truth's labelling, for study elsewhere.
+                    let json = serde_json::json!({
+                        "views": s.views,
+                        "truth": true_swaps(&s),
+                    });
+                    let path = Path::new(&dir).join(format!(
+                        "{}_{}_{}_{seed}.json",
+                        (c.noise * 100.0).round(),
+                        c.detector as u8,
+                        CLIPS[k].trim_end_matches(".bvh")
+                    ));
+                    std::fs::write(&path, json.to_string())?;
+                }
+                if show_pnp {
+                    // Per view, frame by frame: the truth ('S' swapped, '.' not, ' '
+                    // where the readings are alike or no keypoints) over the labels found ('S').
+                    let truth = true_swaps(&s);
+                    for (v, seq) in s.views.iter().enumerate() {
+                        let found = swaps
+                            .map(|o| sta_tfm::calib::swaps::find_swaps(seq, &o))
+                            .unwrap_or_default();
+                        let line =
+                            |f: &dyn Fn(usize) -> char| (0..seq.len()).map(f).collect::<String>();
+                        println!(
+                            "    view {} truth: {}",
+                            v + 1,
+                            line(&|t| match truth[v][t] {
+                                Some(true) => 'S',
+                                Some(false) => '.',
+                                None => ' ',
+                            })
+                        );
+                        println!(
+                            "    view {} found: {}",
+                            v + 1,
+                            line(&|t| if found.get(t) == Some(&true) {
+                                'S'
+                            } else {
+                                '.'
+                            })
+                        );
+                    }
+                }
+                if let Some(o) = &swaps {
+                    let undone = undo_swaps(&mut s.views, o);
+                    counts[2] += undone.iter().sum::<usize>();
+                    if show_pnp {
+                        println!(
+                            "  clip {}, seed {seed}: swap runs read back before the lift, frames per view: {undone:?}",
+                            CLIPS[k]
+                        );
+                    }
+                }
+                counts[1] += count_swapped(&s);
                 let lift = if true_lift || conditions.iter().all(|c| c.true_lift) {
                     s.lift.clone()
                 } else {
@@ -591,6 +699,7 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
             }
         }
         made.push((key, list));
+        swap_counts.push((key, counts));
     }
     for c in conditions {
         let key = ((c.noise * 1e6) as u64, c.detector, c.extra);
@@ -663,6 +772,18 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
                 println!("    refined labelling against the truth: {wrong:?} view-frames wrong");
                 pnp_report(s, lift, &truth_swaps);
             }
+            if show_cams {
+                for (v, e) in errs.iter().enumerate() {
+                    println!(
+                        "  clip {}, seed {seed}, camera {}: rotation {:.2} deg, centre {:.2} %, focal {:+.2} %",
+                        CLIPS[*k],
+                        v + 1,
+                        e.rotation_deg,
+                        e.centre_pct,
+                        e.focal_pct
+                    );
+                }
+            }
             for (v, e) in errs.iter().enumerate() {
                 if e.centre_pct > worst.0 {
                     let cam = &s.cameras[v];
@@ -694,6 +815,14 @@ fn synthetic(model: &Model, seeds: u64, diag: bool) -> anyhow::Result<()> {
             if failed > 0 { format!("; {failed} clips refused") } else { String::new() }
         );
         println!("  worst centre: {}", worst.1);
+        let sc = swap_counts.iter().find(|(k, _)| *k == key).unwrap().1;
+        println!(
+            "  view-frames truly swapped in the 2D: {} as drawn, {} after the swap runs were read back ({} view-frames read back){}",
+            sc[0],
+            sc[1],
+            sc[2],
+            if swaps.is_none() { " (noundo)" } else { "" }
+        );
     }
     Ok(())
 }

@@ -521,3 +521,64 @@ fn the_lifts_yaw_about_z_is_not_assumed() {
         assert!(pose_error(&s, &c.poses) < 1e-5, "lift turned {yaw} deg");
     }
 }
+
+/// The walk with its subject turned about the vertical through the pelvis by
+/// `turns` full turns over the clip (left and right cross in every view).
+fn turning_walk(turns: f64) -> sta_tfm::data::motion::Motion3d {
+    let mut m = common::calib::walk().clone();
+    let n = m.joints.len() as f64;
+    for (t, p) in m.joints.iter_mut().enumerate() {
+        let r = DMat3::from_rotation_z(turns * std::f64::consts::TAU * t as f64 / n);
+        let c = DVec3::new(p[0][0] as f64, p[0][1] as f64, 0.0);
+        for q in p.iter_mut() {
+            let x = DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+            *q = (c + r * (x - c)).as_vec3().to_array();
+        }
+    }
+    m
+}
+
+#[test]
+fn a_swap_run_in_the_2d_is_found_and_undone_and_a_turning_subject_is_not_relabelled() {
+    use sta_tfm::calib::swaps::{find_swaps, undo_swaps, SwapOptions};
+    // 1% noise (the done-when's level), a keypoint dropped now and then; view 2
+    // swapped over a run of a quarter of the clip from a third in.
+    let mut o = exact_options();
+    o.rig.noise = 0.01;
+    o.rig.kp_drop = (0, 1);
+    let n = walk_frames();
+    let run = n / 3..n / 3 + n / 4;
+    o.swap_runs = vec![(1, run.start, run.len())];
+    let s = walk_scene(&o);
+    let mut views = s.views.clone();
+    let undone = undo_swaps(&mut views, &SwapOptions::default());
+    // Exactly the run, in that view only: its ends jump by the subject's width,
+    // far above 1% noise.
+    assert_eq!(undone, vec![0, run.len(), 0, 0]);
+    let clean = walk_scene(&SceneOptions {
+        swap_runs: vec![],
+        ..o.clone()
+    });
+    assert_eq!(
+        views, clean.views,
+        "the 2D read back is the 2D drawn without the swaps"
+    );
+
+    // The subject turning round once and then twice over the clip: left and
+    // right cross continuously, so no frame is read back, in any view.
+    for turns in [1.0, 2.0] {
+        let o = SceneOptions {
+            swap_runs: vec![],
+            ..o.clone()
+        };
+        let s = sta_tfm::calib::synth::scene(&turning_walk(turns), &o).unwrap();
+        for (v, seq) in s.views.iter().enumerate() {
+            let found = find_swaps(seq, &SwapOptions::default());
+            assert!(
+                found.iter().all(|x| !x),
+                "{turns} turns, view {v}: frames read back {:?}",
+                (0..n).filter(|&t| found[t]).collect::<Vec<_>>()
+            );
+        }
+    }
+}

@@ -14,6 +14,10 @@
 //! 4. [`refine`]: every frame triangulated with the cameras (the prior where fewer than
 //!    two views see a joint); the library entry point and the streaming form.
 //!
+//! Before the lift (with `infer --refine`), [`swaps`] finds each view's runs of
+//! left/right swapped frames from the 2D's continuity and exchanges them back:
+//! the lifter, given a view read the wrong way round, returns a worse pose.
+//!
 //! [`metrics`] compares cameras with a reference calibration; [`synth`] makes
 //! scenes with known cameras from the project's rig.
 //! Legend: V views, T frames, J = 17 joints (H36M order).
@@ -25,6 +29,7 @@ pub mod metrics;
 pub mod pnp;
 pub mod pose2sim;
 pub mod refine;
+pub mod swaps;
 pub mod synth;
 
 pub use refine::{calibrate, CalibOptions, Calibrated, StreamingRefiner};

@@ -198,10 +198,37 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             .as_ref()
             .is_some_and(|(picks, _)| picks.binary_search(&t).is_ok())
     };
-    let mut refs: Vec<&mut dyn source::FrameSource> = streams
-        .iter_mut()
-        .map(|s| s as &mut dyn source::FrameSource)
+    // With --refine every view's 2D is read first and its left/right swap runs
+    // (found from the 2D's continuity, calib::swaps) read back before the lift:
+    // the lifter, given a view read the wrong way round, returns a worse pose,
+    // which the calibration then holds to.
+    let mut read_2d: Vec<Vec<lift::Frame2d>> = Vec::new();
+    let mut swaps_undone = vec![0usize; streams.len()];
+    if req.refine {
+        for s in streams.iter_mut() {
+            let mut seq = Vec::with_capacity(source::FrameSource::frames(s));
+            while let Some(f) = source::FrameSource::next_frame(s)? {
+                seq.push(f);
+            }
+            read_2d.push(seq);
+        }
+        swaps_undone = crate::calib::swaps::undo_swaps(&mut read_2d, &Default::default());
+    }
+    let mut slices: Vec<source::SliceSource> = read_2d
+        .iter()
+        .map(|v| source::SliceSource::new(v))
         .collect();
+    let mut refs: Vec<&mut dyn source::FrameSource> = if req.refine {
+        slices
+            .iter_mut()
+            .map(|s| s as &mut dyn source::FrameSource)
+            .collect()
+    } else {
+        streams
+            .iter_mut()
+            .map(|s| s as &mut dyn source::FrameSource)
+            .collect()
+    };
     let mut on_input = |t: usize, frame: &[lift::Frame2d]| {
         for (c, f) in with_person.iter_mut().zip(frame) {
             *c += f.is_some() as usize;
@@ -266,6 +293,9 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             with_person[i],
             counts[i]
         );
+        if swaps_undone[i] > 0 {
+            let _ = writeln!(report, "  {} frames read with left and right exchanged back before the lift (runs of swapped labels found from the 2D's continuity)", swaps_undone[i]);
+        }
         if s.multi_person_frames() > 0 {
             let _ = writeln!(report, "  {} frames had several people; the main subject was followed (largest, most confident, then nearest)", s.multi_person_frames());
         }
