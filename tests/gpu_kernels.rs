@@ -220,3 +220,45 @@ fn the_device_picks_kernels_by_adapter_type_and_the_tiled_set_dispatches_its_sha
         );
     }
 }
+
+#[test]
+fn the_tiled_reductions_dispatch_their_shaders_and_agree_with_the_portable_ones() {
+    use sta_tfm::gpu::{with_kernel_set, KernelSet};
+    use sta_tfm::ops::{binary, reduce};
+    let _serial = common::serial();
+    let Some(dev) = common::gpu() else { return };
+    let gpu = dev.gpu().unwrap();
+    // [300, 70]: two passes of reduce_chunks (21 000 terms), and bias
+    // gradients of 70 channels (the last workgroup of 16 partly empty).
+    let (rows, ch) = (300, 70);
+    let x = common::rand_vec(7, rows * ch, -1.0, 1.0);
+    let run = |set| {
+        with_kernel_set(set, || {
+            let t = sta_tfm::Tensor::from_vec(&dev, &[rows, ch], common::f32s(&x)).unwrap();
+            let f = |t: sta_tfm::Tensor| -> Vec<f64> {
+                t.to_vec().unwrap().iter().map(|&v| v as f64).collect()
+            };
+            [
+                f(reduce::sum(&t).unwrap()),
+                f(reduce::sum_sq(&t).unwrap()),
+                f(binary::reduce_broadcast(&t, &[ch]).unwrap()),
+            ]
+        })
+    };
+    let tiled = run(KernelSet::Tiled);
+    for f in ["reduce_chunks_tiled.wgsl", "reduce_broadcast_tiled.wgsl"] {
+        assert!(
+            gpu.compiled_shaders().contains(&f),
+            "{f} was not dispatched"
+        );
+    }
+    let portable = run(KernelSet::Portable);
+    // The same terms added in another order: TOL_REDUCE (sums of up to
+    // 21 000 values of magnitude <= 1).
+    for (what, (t, p)) in ["sum", "sum_sq", "bias gradient"]
+        .iter()
+        .zip(tiled.iter().zip(&portable))
+    {
+        common::assert_close(&format!("tiled vs portable {what}"), t, p, 1e-4, 1e-5);
+    }
+}

@@ -5,7 +5,7 @@
 //! The backward of a broadcast operand is `reduce_broadcast`.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, Binding};
+use crate::gpu::{groups_for, Binding, KernelSet};
 use crate::ops::check::{Checker, Pass, TOL_ELEMENTWISE, TOL_REDUCE};
 use crate::ops::Kernel;
 use crate::real::Real;
@@ -236,11 +236,16 @@ pub fn reduce_broadcast(x: &Tensor, shape: &[usize]) -> Result<Tensor> {
                 n_out: n_out as u32,
                 _p: [0; 3],
             };
+            // Portable: one invocation per output; tiled: a workgroup per 16 outputs.
+            let (kernel, groups) = match gpu.kernel_set() {
+                KernelSet::Portable => (Kernel::ReduceBroadcast, groups_for(n_out, 64)),
+                KernelSet::Tiled => (Kernel::ReduceBroadcastTiled, groups_for(n_out, 16)),
+            };
             gpu.dispatch(
-                Kernel::ReduceBroadcast,
+                kernel,
                 &[Binding::all(x.buf()), Binding::all(&y)],
                 &params,
-                groups_for(n_out, 64),
+                groups,
             );
             Ok(Tensor::from_gpu(&gpu, shape, y))
         }
@@ -279,7 +284,8 @@ pub mod cpu {
             .collect()
     }
 
-    /// Sum over broadcast dims (twin of reduce_broadcast.wgsl; same order of summation).
+    /// Sum over broadcast dims (twin of reduce_broadcast.wgsl; same order of
+    /// summation; reduce_broadcast_tiled.wgsl adds the same terms in a tree).
     pub fn reduce_broadcast<R: Real>(x: &[R], pl: &Plan) -> Vec<R> {
         let e = pl.e();
         let n_out: usize = e.iter().product();
@@ -382,8 +388,14 @@ pub fn selftest(c: &mut Checker) -> Result<()> {
 
 /// The selftest cases of reduce_broadcast.wgsl: row sums, the backward of broadcasting (kernel registry: `ops/mod.rs`).
 pub fn selftest_reduce_broadcast(c: &mut Checker) -> Result<()> {
-    // Row sums (bias gradients) are the backward of broadcasting.
-    for (rows, ch) in [(65usize, 17usize), (1, 3), (243, 1)] {
+    c.each_kernel_set(reduce_broadcast_cases)
+}
+
+fn reduce_broadcast_cases(c: &mut Checker) -> Result<()> {
+    // Row sums (bias gradients) are the backward of broadcasting; 17 and 33
+    // channels leave the tiled kernel's last workgroup of 16 outputs partly
+    // empty, 2448 rows are a MotionBERT-Lite batch's tokens.
+    for (rows, ch) in [(65usize, 17usize), (1, 3), (243, 1), (2448, 33)] {
         let x = c.rand(rows * ch, -1.0, 1.0);
         let want: Vec<f64> = (0..ch)
             .map(|k| (0..rows).map(|r| x[r * ch + k]).sum())
@@ -392,6 +404,29 @@ pub fn selftest_reduce_broadcast(c: &mut Checker) -> Result<()> {
         c.check(
             Pass::Forward,
             format!("sum_rows [{rows},{ch}]"),
+            &got,
+            &want,
+            TOL_REDUCE,
+        )?;
+    }
+    // A kept last dim with a broadcast middle one (temp_embed [T, 1, C]'s
+    // gradient), and sums along the last dim (terms strided across lanes).
+    for (shape, to) in [([5usize, 19, 7], [5usize, 1, 7]), ([40, 3, 65], [1, 3, 1])] {
+        let x = c.rand(shape.iter().product(), -1.0, 1.0);
+        let mut want = vec![0.0f64; to.iter().product()];
+        for i0 in 0..shape[0] {
+            for i1 in 0..shape[1] {
+                for i2 in 0..shape[2] {
+                    let j = |i: usize, k: usize| if to[k] == 1 { 0 } else { i };
+                    let o = (j(i0, 0) * to[1] + j(i1, 1)) * to[2] + j(i2, 2);
+                    want[o] += x[(i0 * shape[1] + i1) * shape[2] + i2];
+                }
+            }
+        }
+        let got = reduce_broadcast(&c.t(&shape, &x)?, &to)?;
+        c.check(
+            Pass::Forward,
+            format!("reduce {shape:?} -> {to:?}"),
             &got,
             &want,
             TOL_REDUCE,

@@ -40,6 +40,7 @@ macro_rules! for_each_kernel {
                 binary [Forward Backward]: selftest { Binary = "binary.wgsl" }
                 reduce_broadcast [Forward]: selftest_reduce_broadcast {
                     ReduceBroadcast = "reduce_broadcast.wgsl",
+                    ReduceBroadcastTiled = "reduce_broadcast_tiled.wgsl",
                 }
             }
             unary {
@@ -76,7 +77,10 @@ macro_rules! for_each_kernel {
                 }
             }
             reduce {
-                reduce_chunks [Forward]: selftest { ReduceChunks = "reduce_chunks.wgsl" }
+                reduce_chunks [Forward]: selftest {
+                    ReduceChunks = "reduce_chunks.wgsl",
+                    ReduceChunksTiled = "reduce_chunks_tiled.wgsl",
+                }
             }
             copy {
                 strided_copy [Forward Backward]: selftest { StridedCopy = "strided_copy.wgsl" }

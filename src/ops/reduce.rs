@@ -1,10 +1,12 @@
 //! Global reductions to a scalar: sum and sum of squares (gradient-norm
-//! clipping). The GPU applies reduce_chunks.wgsl repeatedly (n -> n/256 -> .. -> 1),
-//! so the result stays on the device and the order of summation is fixed.
+//! clipping). The GPU applies reduce_chunks.wgsl (or, in the tiled kernel set,
+//! reduce_chunks_tiled.wgsl: a workgroup per chunk) repeatedly
+//! (n -> n/256 -> .. -> 1), so the result stays on the device and the order
+//! of summation is fixed.
 //! Row sums (bias gradients) are `binary::reduce_broadcast`.
 
 use crate::error::Result;
-use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer};
+use crate::gpu::{groups_for, Binding, Gpu, GpuBuffer, KernelSet};
 use crate::ops::check::{Checker, Pass, TOL_REDUCE};
 use crate::ops::Kernel;
 use crate::real::Real;
@@ -107,6 +109,11 @@ fn reduce_into(
         );
         return;
     }
+    // Portable: one invocation per chunk; tiled: one workgroup of 64 per chunk.
+    let (kernel, per_group) = match gpu.kernel_set() {
+        KernelSet::Portable => (Kernel::ReduceChunks, 64),
+        KernelSet::Tiled => (Kernel::ReduceChunksTiled, 1),
+    };
     let mut cur: Option<GpuBuffer> = None;
     let mut len = n;
     let mut first = true;
@@ -123,10 +130,10 @@ fn reduce_into(
         };
         let dst_ref = dst.as_ref().unwrap_or(out);
         gpu.dispatch(
-            Kernel::ReduceChunks,
+            kernel,
             &[Binding::range(src, 0, len), Binding::all(dst_ref)],
             &p,
-            groups_for(chunks, 64),
+            groups_for(chunks, per_group),
         );
         if last {
             return;
@@ -155,7 +162,8 @@ pub mod cpu {
         level.first().copied().unwrap_or(R::ZERO)
     }
 
-    /// Twin of reduce_chunks.wgsl applied to a sum.
+    /// Twin of reduce_chunks.wgsl applied to a sum (and of
+    /// reduce_chunks_tiled.wgsl, which adds a chunk's terms in a tree).
     pub fn sum<R: Real>(x: &[R]) -> R {
         chunked(x, |v| v)
     }
@@ -166,9 +174,16 @@ pub mod cpu {
     }
 }
 
-/// The selftest cases of reduce_chunks.wgsl: sums and sums of squares (kernel registry: `ops/mod.rs`).
+/// The selftest cases of reduce_chunks.wgsl and its tiled variant: sums and
+/// sums of squares (kernel registry: `ops/mod.rs`).
 pub fn selftest(c: &mut Checker) -> Result<()> {
-    for n in [1usize, 255, 257, 70_001] {
+    c.each_kernel_set(cases)
+}
+
+fn cases(c: &mut Checker) -> Result<()> {
+    // 63 and 65: a chunk shorter than the tiled kernel's 64 lanes and one
+    // that leaves lanes a single extra term; 70 001: three passes.
+    for n in [1usize, 63, 65, 255, 257, 70_001] {
         let x = c.rand(n, -1.0, 1.0);
         let xt = c.t(&[n], &x)?;
         c.check(
