@@ -13,6 +13,12 @@
 
 // #include "prelude_matmul.wgsl"
 
+@group(0) @binding(0) var<storage, read> a: array<f32>;
+@group(0) @binding(1) var<storage, read> b: array<f32>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read_write> c: array<f32>;
+@group(0) @binding(4) var<uniform> p: Params;
+
 // #include "prelude_index.wgsl"
 
 @compute @workgroup_size(8, 8, 1)

@@ -503,7 +503,12 @@ impl Gpu {
                     "{}: binding {i} out of range",
                     shader.file
                 );
-                let size = ((len.max(1) * 4) as u64).div_ceil(4) * 4;
+                // Whole 16-byte units (inside the allocation, which alloc
+                // rounds to 16 bytes): a window may also be bound as vec4
+                // (the tiled matmul's operands), whose minimum binding is 16
+                // bytes. No shader reads arrayLength, so the few extra
+                // elements change nothing.
+                let size = ((len.max(1) * 4) as u64).div_ceil(16) * 16;
                 wgpu::BindGroupEntry {
                     binding: i as u32,
                     resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {

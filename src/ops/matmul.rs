@@ -535,6 +535,14 @@ fn cases(c: &mut Checker) -> Result<()> {
         (4, 17, 17, 16, false, false, false, true),
         // Whole 64x64 tiles and K blocks of the tiled kernel (no edge handling).
         (2, 128, 64, 32, true, false, true, true),
+        // The tiled kernel's vec4 staging (matmul/launch.rs's Vec4Staging,
+        // whose test lists each case's path) on edge tiles in m, n and k:
+        // A and B both along their rows (K 20: a vec4 block past K; N 36),
+        (1, 70, 36, 20, false, false, true, false),
+        // a Linear layer (A along k, the weight [N, K] along k),
+        (2, 67, 100, 44, false, true, true, false),
+        // B along n while K = 30 keeps A scalar.
+        (1, 40, 68, 30, false, false, false, false),
         (66000, 2, 2, 3, false, false, false, true), // 66000 tiles: more than 65535 workgroups
     ];
     for (batch, m, n, k, ta, tb, has_bias, batched) in cases {
@@ -626,6 +634,9 @@ fn cases_f16(c: &mut Checker) -> Result<()> {
         (1, 3, 17, 65, false, false),
         (2, 33, 31, 64, true, true),
         (1, 243, 65, 17, false, true),
+        // The tiled kernel's vec4 staging, as in the f32 cases.
+        (1, 70, 36, 20, false, false),
+        (2, 67, 100, 44, false, true),
     ] {
         let a_shape: Vec<usize> = if batch > 1 { vec![batch] } else { vec![] }
             .into_iter()

@@ -1,5 +1,6 @@
 //! The matmul launcher: one dispatch of matmul.wgsl (or matmul_f16.wgsl, or
-//! their `_tiled` variants when the device's [`KernelSet`] is tiled), or
+//! their `_tiled` variants when the device's [`KernelSet`] is tiled, told
+//! which operands to stage with vec4 loads: [`Vec4Staging`]), or
 //! several when an operand is larger than the largest binding the adapter
 //! allows (split over the batch, then rows of M, then K with accumulation).
 
@@ -63,6 +64,41 @@ pub(super) fn launch_as(
     launch_part(gpu, g, g.strides(), a, b, bias, c, part)
 }
 
+/// Which operands the tiled kernels stage with vec4 loads
+/// (prelude_matmul_tiled.wgsl's flags 4, 8 and 16).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct Vec4Staging {
+    /// A read along k (a_cs = 1).
+    pub a_k: bool,
+    /// B read along k (b_rs = 1: a Linear weight [N, K]).
+    pub b_k: bool,
+    /// B read along n (b_cs = 1: B [K, N] row-major).
+    pub b_n: bool,
+}
+
+impl Vec4Staging {
+    /// For one dispatch: an operand is read as vec4 along its unit-stride
+    /// axis when that axis's length, its other strides (where they are
+    /// used) and its offset inside the bound window are multiples of 4, so
+    /// every vec4 is aligned and wholly inside or outside the operand.
+    /// Everything else (K or N not a multiple of 4, transposed A, strided
+    /// views) keeps the scalar loads.
+    fn of(p: &Part, n: usize, s: [usize; 7], a_rem: usize, b_rem: usize) -> Vec4Staging {
+        let [a_rs, a_cs, b_rs, b_cs, a_bs, b_bs, _] = s;
+        let x4 = |v: usize| v % 4 == 0;
+        let batch_ok = |bs: usize| p.batch == 1 || x4(bs);
+        let a_k = a_cs == 1 && x4(p.k) && (p.m == 1 || x4(a_rs)) && batch_ok(a_bs) && x4(a_rem);
+        let b_ok = batch_ok(b_bs) && x4(b_rem);
+        let b_k = b_rs == 1 && x4(p.k) && (n == 1 || x4(b_cs)) && b_ok;
+        let b_n = !b_k && b_cs == 1 && x4(n) && (p.k == 1 || x4(b_rs)) && b_ok;
+        Vec4Staging { a_k, b_k, b_n }
+    }
+
+    fn flags(self) -> u32 {
+        (self.a_k as u32) << 2 | (self.b_k as u32) << 3 | (self.b_n as u32) << 4
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Part {
     batch: usize,
@@ -108,7 +144,13 @@ fn launch_part(
         let (bb, br, bl) = win(p.b_off, b_span);
         let (cb, cr, cl) = win(p.c_off, c_span);
         let use_bias = p.bias && bias.is_some();
-        let flags = (use_bias as u32) | ((p.accumulate as u32) << 1);
+        let tiled = gpu.kernel_set() == KernelSet::Tiled;
+        let staging = if tiled {
+            Vec4Staging::of(&p, n, s, ar, br)
+        } else {
+            Vec4Staging::default()
+        };
+        let flags = (use_bias as u32) | ((p.accumulate as u32) << 1) | staging.flags();
         let params = Params {
             m: p.m as u32,
             n: n as u32,
@@ -139,17 +181,31 @@ fn launch_part(
             (KernelSet::Tiled, true) => (Kernel::MatmulF16Tiled, 64),
         };
         let tiles = p.batch * p.m.div_ceil(tile) * n.div_ceil(tile);
-        gpu.dispatch(
-            kernel,
-            &[
-                Binding::range(a, ab, al),
-                Binding::range(b, bb, bl),
-                bias_b,
-                Binding::range(c, cb, cl),
-            ],
-            &params,
-            groups_for(tiles, 1),
-        );
+        let (a_win, b_win) = (Binding::range(a, ab, al), Binding::range(b, bb, bl));
+        if tiled {
+            // The tiled kernels also bind each operand's window as vec4 (read
+            // only where `staging` says so).
+            gpu.dispatch(
+                kernel,
+                &[
+                    a_win,
+                    b_win,
+                    Binding::range(a, ab, al),
+                    Binding::range(b, bb, bl),
+                    bias_b,
+                    Binding::range(c, cb, cl),
+                ],
+                &params,
+                groups_for(tiles, 1),
+            );
+        } else {
+            gpu.dispatch(
+                kernel,
+                &[a_win, b_win, bias_b, Binding::range(c, cb, cl)],
+                &params,
+                groups_for(tiles, 1),
+            );
+        }
         return Ok(());
     }
     if p.batch > 1 {
@@ -197,4 +253,63 @@ fn launch_part(
         "matmul {g:?}: an operand needs more than one binding ({} MiB max) and cannot be split along this layout",
         (max * 4) >> 20
     )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The staging each selftest case of the tiled kernels gets, so the
+    /// selftest is known to cover the vec4 paths and the scalar ones
+    /// (non-multiples of 4, transposed and strided operands).
+    #[test]
+    fn vec4_staging_is_chosen_for_aligned_contiguous_operands_only() {
+        let staging = |a: &[usize], b: &[usize], ta: bool, tb: bool| {
+            let (g, _) = super::super::geometry(a, b, ta, tb).unwrap();
+            let p = Part {
+                batch: g.batch,
+                m: g.m,
+                k: g.k,
+                a_off: 0,
+                b_off: 0,
+                c_off: 0,
+                accumulate: false,
+                bias: false,
+                f16: false,
+            };
+            Vec4Staging::of(&p, g.n, g.strides(), 0, 0)
+        };
+        let v = |a_k, b_k, b_n| Vec4Staging { a_k, b_k, b_n };
+        // (A shape, B shape, trans_a, trans_b, expected)
+        let cases = [
+            (vec![70, 20], vec![20, 36], false, false, v(true, false, true)),
+            (vec![2, 67, 44], vec![100, 44], false, true, v(true, true, false)),
+            (vec![40, 30], vec![30, 68], false, false, v(false, false, true)),
+            (vec![4, 17, 16], vec![16, 17], false, false, v(true, false, false)),
+            (vec![3, 64, 33], vec![3, 31, 64], true, true, v(false, true, false)),
+            (vec![2, 32, 128], vec![2, 32, 64], true, false, v(false, false, true)),
+            // K or N not a multiple of 4, transposed A: scalar loads.
+            (vec![3, 65], vec![65, 17], false, false, v(false, false, false)),
+            (vec![243, 17], vec![65, 17], false, true, v(false, false, false)),
+            (vec![17, 65], vec![17, 3], true, false, v(false, false, false)),
+            (vec![1, 1], vec![1, 1], false, false, v(false, false, false)),
+        ];
+        for (a, b, ta, tb, want) in cases {
+            assert_eq!(staging(&a, &b, ta, tb), want, "{a:?} x {b:?} ta={ta} tb={tb}");
+        }
+        // An operand starting 2 elements into its window (a split part) stays scalar.
+        let (g, _) = super::super::geometry(&[8, 16], &[16, 8], false, false).unwrap();
+        let p = Part {
+            batch: 1,
+            m: 8,
+            k: 16,
+            a_off: 2,
+            b_off: 0,
+            c_off: 0,
+            accumulate: false,
+            bias: false,
+            f16: false,
+        };
+        assert_eq!(Vec4Staging::of(&p, 8, g.strides(), 2, 0), v(false, false, true));
+    }
 }
