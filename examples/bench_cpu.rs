@@ -6,13 +6,14 @@
 //! cargo run --release --example bench_cpu -- --threads 2 --reps 5 dst-mb-lite-4x36 small-train-b16
 //! cargo run --release --example bench_cpu -- --export DIR   # weights, inputs and outputs to check PyTorch against
 //! ```
-//! Cases (`--list`): DSTformer forward (rep + head) of mb-lite / mb at
-//! 4 sequences x 36 frames and 1 x 243; the `paper` STA-TFM forward at B = 1
-//! and 16 (V = 4, T = 36); one training step of `small` (forward, backward,
-//! AdamW; frozen backbone run every step, B = 16); one training step of the
-//! `small` DSTformer as backbone pretraining takes it (16 windows x 4 views
-//! as 64 sequences of 36 frames; forward, MPJPE + MPJVE, backward through
-//! every layer, AdamW). Each case runs `--warmup`
+//! Cases (`--list`): the model cases `sta-tfm bench` also times, defined
+//! once in `sta_tfm::cli::bench::cases` (DSTformer forwards of mb-lite / mb
+//! at 4 sequences x 36 frames and 1 x 243, the STA-TFM forward of `small` and
+//! `paper` at B = 1 and 16 (V = 4, T = 36), training steps of `small` and
+//! `paper` (forward with the frozen backbone, backward, AdamW; B = 16) and of
+//! the `small` DSTformer as backbone pretraining takes it (16 windows x 4
+//! views as 64 sequences of 36 frames, every layer trained)). Each case runs
+//! `--warmup`
 //! untimed calls, then `--reps` timed ones; it prints the best and the median
 //! wall time, and the least process CPU time (all threads) of a call, which
 //! other load on the machine disturbs far less than the wall time.
@@ -24,34 +25,13 @@ use anyhow::{bail, Context, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sta_tfm::autograd::Tape;
-use sta_tfm::model::{Dstformer, LoadedModel, StaTfm};
+use sta_tfm::cli::bench::cases;
+use sta_tfm::model::{LoadedModel, StaTfm};
 use sta_tfm::nn::Fwd;
-use sta_tfm::ops::adamw::AdamWConfig;
-use sta_tfm::train::AdamW;
 use sta_tfm::{Device, Tensor};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
-
-const CASES: &[&str] = &[
-    "dst-mb-lite-4x36",
-    "dst-mb-lite-1x243",
-    "dst-mb-4x36",
-    "dst-mb-1x243",
-    "paper-fwd-b1",
-    "paper-fwd-b16",
-    "small-train-b16",
-    "dst-small-train-b16",
-];
-
-/// Deterministic inputs in [-1, 1) (keypoints and confidences alike; the values do not change the work).
-fn input(shape: &[usize]) -> Result<Tensor> {
-    let n: usize = shape.iter().product();
-    let data = (0..n)
-        .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
-        .collect();
-    Ok(Tensor::from_vec(&Device::Cpu, shape, data)?)
-}
 
 /// CPU time used by this process so far (every thread), in seconds.
 #[cfg(unix)]
@@ -70,112 +50,13 @@ fn process_cpu_seconds() -> Option<f64> {
     None
 }
 
-/// One timed unit of work.
-type Work = Box<dyn FnMut() -> Result<()>>;
-
-fn dstformer_case(preset: &str, b: usize, t: usize) -> Result<Work> {
-    let m = LoadedModel::init("dstformer", preset, &Device::Cpu, 0)?;
-    let d = m.get::<Dstformer>().context("a dstformer")?.clone();
-    let x = input(&[b, t, 17, 3])?;
-    Ok(Box::new(move || {
-        let mut tape = Tape::new();
-        let mut f = Fwd::new(&mut tape, &m.store);
-        let xv = f.tape.leaf(x.clone(), false);
-        let o = d.forward(&mut f, xv)?;
-        std::hint::black_box(f.tape.value(o.out));
-        Ok(())
-    }))
-}
-
 fn sta_tfm_model(preset: &str) -> Result<LoadedModel> {
     let mut m = LoadedModel::init("sta-tfm", preset, &Device::Cpu, 0)?;
     m.get_mut::<StaTfm>()
         .context("an sta-tfm model")?
         .cfg
-        .frames = 36;
+        .frames = cases::FRAMES;
     Ok(m)
-}
-
-fn paper_forward_case(b: usize) -> Result<Work> {
-    let m = sta_tfm_model("paper")?;
-    let s = m.get::<StaTfm>().context("an sta-tfm model")?.clone();
-    let x = input(&[b, 4, 36, 17, 3])?;
-    let mask = vec![1.0f32; b * 4 * 36];
-    Ok(Box::new(move || {
-        let mut tape = Tape::new();
-        let mut f = Fwd::new(&mut tape, &m.store);
-        let xv = f.tape.leaf(x.clone(), false);
-        let y = s.forward(&mut f, xv, &mask)?;
-        std::hint::black_box(f.tape.value(y));
-        Ok(())
-    }))
-}
-
-/// One step of `small` as `train` takes it without the backbone cache:
-/// forward (frozen backbone included), MPJPE + MPJVE, backward, AdamW.
-fn small_train_case(b: usize) -> Result<Work> {
-    let mut m = sta_tfm_model("small")?;
-    // The layers hold parameter ids only; a copy leaves the store free to borrow mutably.
-    let s = m.get::<StaTfm>().context("an sta-tfm model")?.clone();
-    let mut opt = AdamW::new(AdamWConfig::default(), &m.store);
-    let x = input(&[b, 4, 36, 17, 3])?;
-    let target = input(&[b, 36, 17, 3])?;
-    let mask = vec![1.0f32; b * 4 * 36];
-    Ok(Box::new(move || {
-        let mut tape = Tape::new();
-        let mut f = Fwd::new(&mut tape, &m.store);
-        let xv = f.tape.leaf(x.clone(), false);
-        let y = s.forward(&mut f, xv, &mask)?;
-        let tg = f.tape.leaf(target.clone(), false);
-        let l1 = f.tape.mpjpe(y, tg, None)?;
-        let l2 = f.tape.mpjve(y, tg, None)?;
-        let l = f.tape.add(l1, l2)?;
-        let vars = f.param_vars().to_vec();
-        let grads = tape.backward(l)?;
-        opt.step(&mut m.store, &vars, &grads)?;
-        std::hint::black_box(tape.value(l).to_vec()?);
-        Ok(())
-    }))
-}
-
-/// One step of `train --arch dstformer --preset small` (monocular pretraining):
-/// 16 windows x 4 views as 64 rows of 36 frames, every parameter trained.
-fn dstformer_train_case(windows: usize) -> Result<Work> {
-    let mut m = LoadedModel::init("dstformer", "small", &Device::Cpu, 0)?;
-    let d = m.get::<Dstformer>().context("a dstformer")?.clone();
-    let mut opt = AdamW::new(AdamWConfig::default(), &m.store);
-    let rows = windows * 4;
-    let x = input(&[rows, 36, 17, 3])?;
-    let target = input(&[rows, 36, 17, 3])?;
-    Ok(Box::new(move || {
-        let mut tape = Tape::new();
-        let mut f = Fwd::new(&mut tape, &m.store);
-        let xv = f.tape.leaf(x.clone(), false);
-        let y = d.forward(&mut f, xv)?.out;
-        let tg = f.tape.leaf(target.clone(), false);
-        let l1 = f.tape.mpjpe(y, tg, None)?;
-        let l2 = f.tape.mpjve(y, tg, None)?;
-        let l = f.tape.add(l1, l2)?;
-        let vars = f.param_vars().to_vec();
-        let grads = tape.backward(l)?;
-        opt.step(&mut m.store, &vars, &grads)?;
-        std::hint::black_box(tape.value(l).to_vec()?);
-        Ok(())
-    }))
-}
-
-fn make(case: &str) -> Result<Work> {
-    match case {
-        "dst-mb-lite-4x36" => dstformer_case("mb-lite", 4, 36),
-        "dst-mb-lite-1x243" => dstformer_case("mb-lite", 1, 243),
-        "dst-mb-4x36" => dstformer_case("mb", 4, 36),
-        "dst-mb-1x243" => dstformer_case("mb", 1, 243),
-        "paper-fwd-b1" => paper_forward_case(1),
-        "paper-fwd-b16" => paper_forward_case(16),
-        "small-train-b16" => small_train_case(16),
-        "dst-small-train-b16" => dstformer_train_case(16),
-        _ => bail!("unknown case {case:?}; cases: {}", CASES.join(", ")),
-    }
 }
 
 /// Every parameter of `m` plus noise (so zero-initialised biases and the
@@ -253,7 +134,7 @@ fn export(dir: &Path) -> Result<()> {
 fn main() -> Result<()> {
     let mut args = std::env::args().skip(1);
     let (mut reps, mut warmup, mut threads) = (5usize, 1usize, 2usize);
-    let mut cases = Vec::new();
+    let mut names = Vec::new();
     while let Some(a) = args.next() {
         let mut num = |name: &str| -> Result<usize> {
             let v = args
@@ -267,7 +148,9 @@ fn main() -> Result<()> {
             "--warmup" => warmup = num("--warmup")?,
             "--threads" => threads = num("--threads")?.max(1),
             "--list" => {
-                println!("{}", CASES.join("\n"));
+                for (name, case) in cases::MODEL_CASES {
+                    println!("{name}\t{}", case.label());
+                }
                 return Ok(());
             }
             "--export" => {
@@ -275,18 +158,18 @@ fn main() -> Result<()> {
                 return export(Path::new(&dir));
             }
             c if c.starts_with("--") => bail!("unknown flag {c:?}"),
-            c => cases.push(c.to_string()),
+            c => names.push(c.to_string()),
         }
     }
-    if cases.is_empty() {
-        cases = CASES.iter().map(|c| c.to_string()).collect();
+    if names.is_empty() {
+        names = cases::MODEL_CASES.iter().map(|c| c.0.to_string()).collect();
     }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
         .context("rayon pool")?;
-    for case in &cases {
-        let mut work = make(case)?;
+    for case in &names {
+        let mut work = cases::find(case)?.build(&Device::Cpu)?;
         for _ in 0..warmup {
             work()?;
         }

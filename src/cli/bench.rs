@@ -1,21 +1,20 @@
 //! `sta-tfm bench`: how fast this device runs the engine's kernels and models.
 //! Matmul GFLOP/s over square sizes and the models' real shapes, attention
-//! per axis at the models' shapes (forward, and forward + backward), the
-//! STA-TFM forward per preset and batch, and one training step (forward,
-//! MPJPE + MPJVE, backward, AdamW) of `small` and `paper`. Prints the device,
+//! per axis at the models' shapes (forward, and forward + backward), and the
+//! model cases shared with examples/bench_cpu.rs ([`cases`]): DSTformer and
+//! STA-TFM forwards per preset and batch, one training step (forward,
+//! MPJPE + MPJVE, backward, AdamW) of `small` and `paper` and of the
+//! DSTformer's pretraining. Prints the device,
 //! the kernel set it runs and, where the device's peak is known, each
 //! figure's fraction of it. Every timing waits for the device (a GPU is
 //! synchronised inside the timed region); the best of the repetitions that
 //! fit the time budget is kept after one untimed warm-up call.
 
+pub mod cases;
+
 use super::{DeviceArgs, Report};
-use crate::autograd::Tape;
 use crate::error::{Error, Result};
-use crate::model::{LoadedModel, StaTfm};
-use crate::nn::Fwd;
-use crate::ops::adamw::AdamWConfig;
 use crate::ops::attention::{self, Geometry};
-use crate::train::AdamW;
 use crate::{Device, Tensor};
 use clap::Args;
 use std::time::Instant;
@@ -199,12 +198,7 @@ impl Bench<'_> {
     }
 
     fn tensor(&self, shape: &[usize]) -> Result<Tensor> {
-        let n: usize = shape.iter().product();
-        // Values in [-1, 1): they do not change the work.
-        let data = (0..n)
-            .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
-            .collect();
-        Tensor::from_vec(self.dev, shape, data)
+        cases::input(self.dev, shape)
     }
 
     fn matmul(&mut self) -> Result<()> {
@@ -286,75 +280,32 @@ impl Bench<'_> {
         Ok(())
     }
 
-    fn model(&self, preset: &str) -> Result<LoadedModel> {
-        let mut m = LoadedModel::init("sta-tfm", preset, self.dev, 0)?;
-        let s = m
-            .get_mut::<StaTfm>()
-            .ok_or_else(|| Error::Invalid("bench: the sta-tfm preset is not an StaTfm".into()))?;
-        s.cfg.frames = 36;
-        Ok(m)
-    }
-
+    /// Every case of [`cases::MODEL_CASES`], skipping one whose call is
+    /// estimated (from the same model's last forward, per frame; a training
+    /// step as three forwards) to take longer than `--max-call-seconds`.
     fn models(&mut self) -> Result<()> {
-        let (v, t) = (4usize, 36usize);
-        for preset in ["small", "paper"] {
-            let mut per_window = None;
-            for b in [1usize, 16] {
-                let case = format!("sta-tfm {preset} forward, B={b} (V={v}, T={t})");
-                if let Some(w) = per_window {
-                    let est = w * b as f64;
-                    if est > self.max_call {
-                        self.skip(Group::Model, case, est);
-                        continue;
-                    }
+        // Seconds per frame of the last forward timed, by (architecture, preset).
+        let mut per_frame: Vec<((&str, &str), f64)> = Vec::new();
+        for &(_, case) in cases::MODEL_CASES {
+            let label = case.label();
+            let frames = case.frames() as f64;
+            let known = per_frame
+                .iter()
+                .find(|(m, _)| *m == case.model())
+                .map(|p| p.1);
+            if let Some(s) = known {
+                let est = s * frames * if case.is_training() { 3.0 } else { 1.0 };
+                if est > self.max_call {
+                    self.skip(Group::Model, label, est);
+                    continue;
                 }
-                let m = self.model(preset)?;
-                let s = m.get::<StaTfm>().cloned().ok_or_else(|| {
-                    Error::Invalid("bench: the sta-tfm preset is not an StaTfm".into())
-                })?;
-                let x = self.tensor(&[b, v, t, 17, 3])?;
-                let mask = vec![1.0f32; b * v * t];
-                let secs = self.time(Group::Model, case, None, || {
-                    let mut tape = Tape::new();
-                    let mut f = Fwd::new(&mut tape, &m.store);
-                    let xv = f.tape.leaf(x.clone(), false);
-                    let y = s.forward(&mut f, xv, &mask)?;
-                    std::hint::black_box(f.tape.value(y));
-                    Ok(())
-                })?;
-                per_window.get_or_insert(secs);
             }
-            // A training step costs about three forwards.
-            let b = 16;
-            let case =
-                format!("sta-tfm {preset} training step, B={b} (forward, loss, backward, AdamW)");
-            let est = per_window.unwrap_or(0.0) * b as f64 * 3.0;
-            if est > self.max_call {
-                self.skip(Group::Model, case, est);
-                continue;
+            let mut work = case.build(self.dev)?;
+            let secs = self.time(Group::Model, label, None, &mut work)?;
+            if !case.is_training() {
+                per_frame.retain(|(m, _)| *m != case.model());
+                per_frame.push((case.model(), secs / frames));
             }
-            let mut m = self.model(preset)?;
-            let s = m.get::<StaTfm>().cloned().ok_or_else(|| {
-                Error::Invalid("bench: the sta-tfm preset is not an StaTfm".into())
-            })?;
-            let mut opt = AdamW::new(AdamWConfig::default(), &m.store);
-            let x = self.tensor(&[b, v, t, 17, 3])?;
-            let target = self.tensor(&[b, t, 17, 3])?;
-            let mask = vec![1.0f32; b * v * t];
-            self.time(Group::Model, case, None, || {
-                let mut tape = Tape::new();
-                let mut f = Fwd::new(&mut tape, &m.store);
-                let xv = f.tape.leaf(x.clone(), false);
-                let y = s.forward(&mut f, xv, &mask)?;
-                let tg = f.tape.leaf(target.clone(), false);
-                let l1 = f.tape.mpjpe(y, tg, None)?;
-                let l2 = f.tape.mpjve(y, tg, None)?;
-                let l = f.tape.add(l1, l2)?;
-                let vars = f.param_vars().to_vec();
-                let grads = tape.backward(l)?;
-                opt.step(&mut m.store, &vars, &grads)?;
-                Ok(())
-            })?;
         }
         Ok(())
     }

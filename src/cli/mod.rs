@@ -7,7 +7,7 @@
 //! infer, batch, compare-triangulation), then data, training and evaluation,
 //! then model files, then the device checks.
 
-mod bench;
+pub mod bench;
 mod check;
 mod data_tools;
 mod lift;
