@@ -7,7 +7,8 @@
 // Dispatch: as attention_forward_tiled.wgsl: one workgroup of 64 invocations
 //   per (sequence, head, block of 64 query positions), one query per
 //   invocation, keys in blocks of 16 with their K and V staged per
-//   64-dimension chunk (and K's dimensions d0.. again when hd > 64).
+//   64-dimension chunk (and K's dimensions d0.. again when hd > 64;
+//   prelude_attention_tiled_kv.wgsl).
 // CPU twin: ops::attention::cpu::backward (its dq).
 
 // #include "prelude_attention.wgsl"
@@ -24,26 +25,7 @@
 @group(0) @binding(5) var<storage, read_write> dqkv: array<f32>;
 @group(0) @binding(6) var<uniform> p: Params;
 
-var<workgroup> ks: array<f32, 1024>; // keys: [STREAM, CHUNK]
-var<workgroup> vs: array<f32, 1024>; // values: [STREAM, CHUNK]
-var<workgroup> kvalid: array<f32, 16>;
-
-// Stage dimensions dc .. dc + dcn of the K (and, with `values`, V) rows of
-// keys kb0 .. kb0 + STREAM.
-fn stage_kv(sq: Seq, kb0: u32, dc: u32, dcn: u32, li: u32, values: bool) {
-    for (var e = 0u; e < STREAM; e++) {
-        let l = kb0 + e;
-        var kv = 0.0;
-        var vv = 0.0;
-        if (l < p.len && li < dcn) {
-            let base = token_row(sq, l) * p.qkv_stride + sq.h * p.hd + dc + li;
-            kv = qkv[base + p.k_off];
-            if (values) { vv = qkv[base + p.v_off]; }
-        }
-        ks[e * CHUNK + li] = kv;
-        if (values) { vs[e * CHUNK + li] = vv; }
-    }
-}
+// #include "prelude_attention_tiled_kv.wgsl"
 
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -71,13 +53,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             for (var dc = 0u; dc < p.hd; dc += CHUNK) {
                 let dcn = min(CHUNK, p.hd - dc);
                 workgroupBarrier();
-                stage_kv(sq, kb0, dc, dcn, lid.x, true);
-                if (lid.x < STREAM) {
-                    let l = kb0 + lid.x;
-                    var ok = 0.0;
-                    if (l < p.len && (p.has_mask == 0u || mask[token_row(sq, l)] != 0.0)) { ok = 1.0; }
-                    kvalid[lid.x] = ok;
-                }
+                stage_kv(sq, kb0, dc, dcn, lid.x, true, true);
+                stage_key_valid(sq, kb0, lid.x);
                 workgroupBarrier();
                 for (var d = 0u; d < dcn; d++) {
                     let qd = qkv[qb + dc + d];
@@ -91,7 +68,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             if (p.hd > CHUNK) {
                 // The last chunk staged was not d0's: stage K's dimensions d0 again.
                 workgroupBarrier();
-                stage_kv(sq, kb0, d0, dn, lid.x, false);
+                stage_kv(sq, kb0, d0, dn, lid.x, true, false);
                 workgroupBarrier();
             }
             for (var j = 0u; j < STREAM; j++) {

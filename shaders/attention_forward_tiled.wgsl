@@ -7,7 +7,8 @@
 // Dispatch: one workgroup of 64 invocations per (sequence, head, block of 64
 //   query positions) (prelude_attention_tiled.wgsl), one query per
 //   invocation; keys in blocks of 16, each block's K (per 64-dimension chunk)
-//   and V chunk staged in workgroup memory between barriers. Used by the
+//   and V chunk staged in workgroup memory between barriers
+//   (prelude_attention_tiled_kv.wgsl). Used by the
 //   tiled kernel set for sequences of at least 32 positions.
 // CPU twin: ops::attention::cpu::forward.
 
@@ -23,9 +24,7 @@
 @group(0) @binding(3) var<storage, read_write> lse: array<f32>;
 @group(0) @binding(4) var<uniform> p: Params;
 
-var<workgroup> ks: array<f32, 1024>; // keys: [STREAM, CHUNK]
-var<workgroup> vs: array<f32, 1024>; // values: [STREAM, CHUNK]
-var<workgroup> kvalid: array<f32, 16>; // 1 for a key inside the sequence and not masked
+// #include "prelude_attention_tiled_kv.wgsl"
 
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -54,20 +53,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             for (var dc = 0u; dc < p.hd; dc += CHUNK) {
                 let dcn = min(CHUNK, p.hd - dc);
                 workgroupBarrier();
-                for (var e = 0u; e < STREAM; e++) {
-                    let l = kb0 + e;
-                    var v = 0.0;
-                    if (l < p.len && lid.x < dcn) {
-                        v = qkv[token_row(sq, l) * p.qkv_stride + p.k_off + sq.h * p.hd + dc + lid.x];
-                    }
-                    ks[e * CHUNK + lid.x] = v;
-                }
-                if (lid.x < STREAM) {
-                    let l = kb0 + lid.x;
-                    var ok = 0.0;
-                    if (l < p.len && (p.has_mask == 0u || mask[token_row(sq, l)] != 0.0)) { ok = 1.0; }
-                    kvalid[lid.x] = ok;
-                }
+                stage_kv(sq, kb0, dc, dcn, lid.x, true, false);
+                stage_key_valid(sq, kb0, lid.x);
                 workgroupBarrier();
                 for (var d = 0u; d < dcn; d++) {
                     let qd = qkv[qb + dc + d];
@@ -76,14 +63,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             }
             // This key block's values, dimensions d0 .. d0 + dn.
             workgroupBarrier();
-            for (var e = 0u; e < STREAM; e++) {
-                let l = kb0 + e;
-                var v = 0.0;
-                if (l < p.len && lid.x < dn) {
-                    v = qkv[token_row(sq, l) * p.qkv_stride + p.v_off + sq.h * p.hd + d0 + lid.x];
-                }
-                vs[e * CHUNK + lid.x] = v;
-            }
+            stage_kv(sq, kb0, d0, dn, lid.x, false, true);
             workgroupBarrier();
             for (var j = 0u; j < STREAM; j++) {
                 if (kvalid[j] == 0.0) { continue; }

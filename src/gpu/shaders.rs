@@ -31,6 +31,7 @@ pub(crate) use wgsl;
 pub const PRELUDES: &[Shader] = &[
     wgsl!("prelude_attention.wgsl"),
     wgsl!("prelude_attention_tiled.wgsl"),
+    wgsl!("prelude_attention_tiled_kv.wgsl"),
     wgsl!("prelude_gelu.wgsl"),
     wgsl!("prelude_index.wgsl"),
     wgsl!("prelude_matmul.wgsl"),
