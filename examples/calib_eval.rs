@@ -34,11 +34,13 @@
 //! the 2D's continuity and read back before the lift (`calib::swaps`), in both
 //! (a) and (b); `noundo` leaves the 2D as drawn (the measurements before that
 //! step), `cams` prints every camera's errors, `vel` predicts each frame by constant velocity, `switch=X` and
-//! `swapcost=X` set `SwapOptions`' costs. Each synthetic condition reports the
+//! `swapcost=X` set `SwapOptions`' costs. After it, again as `infer --refine`
+//! does, outlier keypoints are dropped (`calib::spikes`) unless `nospikes`. Each synthetic condition reports the
 //! view-frames truly swapped in the 2D before and after that step.
 
 use glam::DVec3;
 use sta_tfm::calib::metrics::{camera_errors, CameraError};
+use sta_tfm::calib::spikes::drop_all_spikes;
 use sta_tfm::calib::swaps::{undo_swaps, SwapOptions};
 use sta_tfm::calib::synth::{scene, SceneOptions};
 use sta_tfm::calib::{calibrate, median, CalibOptions};
@@ -146,8 +148,11 @@ fn real(model: &Model, swaps: Option<SwapOptions>) -> anyhow::Result<()> {
         })
         .collect::<Result<_, _>>()?;
     let truth = sta_tfm::calib::pose2sim::read(&data.join("Calib.toml"))?.cams();
+    // Calibrated triangulation is of the 2D as read.
+    let read = views.clone();
     let t0 = Instant::now();
     let undone = swaps.map(|o| undo_swaps(&mut views, &o));
+    let dropped = (!std::env::args().any(|a| a == "nospikes")).then(|| drop_all_spikes(&mut views));
     let lifted = model.lift(&views)?;
     let lift_s = t0.elapsed().as_secs_f64();
     let opts = CalibOptions {
@@ -164,7 +169,7 @@ fn real(model: &Model, swaps: Option<SwapOptions>) -> anyhow::Result<()> {
         .map(|t| {
             let mut p = [DVec3::ZERO; J];
             for j in 0..J {
-                let obs: Vec<(Camera, f64, f64, f64)> = views
+                let obs: Vec<(Camera, f64, f64, f64)> = read
                     .iter()
                     .zip(&truth)
                     .filter_map(|(seq, cam)| {
@@ -242,6 +247,10 @@ fn real(model: &Model, swaps: Option<SwapOptions>) -> anyhow::Result<()> {
     match undone {
         Some(k) => println!("swap runs read back before the lift, frames per view: {k:?}"),
         None => println!("swap runs not looked for (noundo)"),
+    }
+    match dropped {
+        Some(k) => println!("outlier keypoints dropped before the lift, per view: {k:?}"),
+        None => println!("outlier keypoints not looked for (nospikes)"),
     }
     println!("estimated vs Qualisys calibration: {}", summary(&errs));
     for (v, e) in errs.iter().enumerate() {
@@ -478,6 +487,8 @@ fn synthetic(
     // `unswap`: each view-frame's truly swapped 2D read back the right way
     // round before anything else (a diagnosis: what the swaps cost).
     let unswap = std::env::args().any(|a| a == "unswap");
+    // Outlier keypoints dropped before the lift (as infer --refine does) unless `nospikes`.
+    let spikes = !std::env::args().any(|a| a == "nospikes");
     // `truelift`: the true pose as the lift in every condition.
     let true_lift = std::env::args().any(|a| a == "truelift");
     // `pp`: every condition with the true principal points given.
@@ -573,7 +584,7 @@ fn synthetic(
     let mut made: Vec<((u64, bool, bool), Made)> = Vec::new();
     // Per (noise, detector, extra): view-frames truly swapped in the 2D before
     // and after the swap runs are read back, and the frames read back.
-    let mut swap_counts: Vec<((u64, bool, bool), [usize; 3])> = Vec::new();
+    let mut swap_counts: Vec<((u64, bool, bool), [usize; 4])> = Vec::new();
     let count_swapped = |s: &sta_tfm::calib::synth::Scene| {
         true_swaps(s)
             .iter()
@@ -587,7 +598,7 @@ fn synthetic(
             continue;
         }
         let mut list = Vec::new();
-        let mut counts = [0usize; 3];
+        let mut counts = [0usize; 4];
         for (k, m) in clips.iter().enumerate() {
             if only_clip
                 .as_ref()
@@ -690,6 +701,10 @@ fn synthetic(
                     }
                 }
                 counts[1] += count_swapped(&s);
+                if spikes {
+                    let dropped = drop_all_spikes(&mut s.views);
+                    counts[3] += dropped.iter().sum::<usize>();
+                }
                 let lift = if true_lift || conditions.iter().all(|c| c.true_lift) {
                     s.lift.clone()
                 } else {
@@ -817,11 +832,12 @@ fn synthetic(
         println!("  worst centre: {}", worst.1);
         let sc = swap_counts.iter().find(|(k, _)| *k == key).unwrap().1;
         println!(
-            "  view-frames truly swapped in the 2D: {} as drawn, {} after the swap runs were read back ({} view-frames read back){}",
+            "  view-frames truly swapped in the 2D: {} as drawn, {} after the swap runs were read back ({} view-frames read back){}; {} outlier keypoints dropped",
             sc[0],
             sc[1],
             sc[2],
-            if swaps.is_none() { " (noundo)" } else { "" }
+            if swaps.is_none() { " (noundo)" } else { "" },
+            sc[3]
         );
     }
     Ok(())

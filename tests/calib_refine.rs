@@ -582,3 +582,64 @@ fn a_swap_run_in_the_2d_is_found_and_undone_and_a_turning_subject_is_not_relabel
         }
     }
 }
+
+#[test]
+fn outlier_keypoints_in_the_2d_are_dropped_and_the_rest_kept() {
+    use sta_tfm::calib::spikes::drop_all_spikes;
+    // 1% noise with 5% of the keypoints thrown anywhere in the image.
+    let mut o = exact_options();
+    o.rig.noise = 0.01;
+    o.outliers = 0.05;
+    let s = walk_scene(&o);
+    let mut views = s.views.clone();
+    let dropped = drop_all_spikes(&mut views);
+    // Each keypoint as drawn against its true projection, in units of the
+    // subject's height in that view-frame's pixels.
+    let (mut far, mut far_dropped, mut near, mut near_dropped, mut gone_all) = (0, 0, 0, 0, 0);
+    for (v, cam) in s.cameras.iter().enumerate() {
+        for t in 0..s.joints.len() {
+            let (Some(a), Some(b)) = (s.views[v][t], views[v][t]) else {
+                continue;
+            };
+            let px: Vec<(f64, f64)> = s.joints[t]
+                .iter()
+                .map(|x| {
+                    let (u, w, _) = cam.project(*x);
+                    (u, w)
+                })
+                .collect();
+            let height = px.iter().map(|p| p.1).fold(f64::MIN, f64::max)
+                - px.iter().map(|p| p.1).fold(f64::MAX, f64::min);
+            for j in 0..J {
+                if a[j][2] <= 0.0 {
+                    continue;
+                }
+                let err = (a[j][0] as f64 - px[j].0).hypot(a[j][1] as f64 - px[j].1) / height;
+                let gone = b[j][2] <= 0.0;
+                gone_all += gone as usize;
+                assert!(gone || a[j] == b[j], "view {v}, frame {t}, joint {j} moved");
+                if err > 0.2 {
+                    far += 1;
+                    far_dropped += gone as usize;
+                } else if err < 0.05 {
+                    near += 1;
+                    near_dropped += gone as usize;
+                }
+            }
+        }
+    }
+    // The count returned is what was dropped; nothing else was changed.
+    assert_eq!(dropped.iter().sum::<usize>(), gone_all);
+    // Thrown keypoints land mostly far (uniform over the image); a few sit
+    // where another frame's keypoint of the joint is and are kept, and the
+    // first and last frames are not judged (neighbours on one side only).
+    assert!(
+        far_dropped * 10 >= far * 9,
+        "{far_dropped} of {far} outliers dropped"
+    );
+    // 1% noise and the walk's motion stay well inside the 10% bound.
+    assert!(
+        near_dropped * 1000 <= near,
+        "{near_dropped} of {near} good keypoints dropped"
+    );
+}

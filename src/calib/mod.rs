@@ -16,7 +16,9 @@
 //!
 //! Before the lift (with `infer --refine`), [`swaps`] finds each view's runs of
 //! left/right swapped frames from the 2D's continuity and exchanges them back:
-//! the lifter, given a view read the wrong way round, returns a worse pose.
+//! the lifter, given a view read the wrong way round, returns a worse pose;
+//! then [`spikes`] drops the keypoints far from the same joint in the frames
+//! around them (a detector's outliers).
 //!
 //! [`metrics`] compares cameras with a reference calibration; [`synth`] makes
 //! scenes with known cameras from the project's rig.
@@ -29,6 +31,7 @@ pub mod metrics;
 pub mod pnp;
 pub mod pose2sim;
 pub mod refine;
+pub mod spikes;
 pub mod swaps;
 pub mod synth;
 

@@ -72,7 +72,7 @@ impl Default for SwapOptions {
 
 /// The view's subject size: the median over frames of its keypoints' extent
 /// (the larger of width and height, pixels); None without keypoints.
-fn subject_size(seq: &[Option<Keypoints>]) -> Option<f64> {
+pub(crate) fn subject_size(seq: &[Option<Keypoints>]) -> Option<f64> {
     let sizes: Vec<f64> = seq
         .iter()
         .flatten()

@@ -201,9 +201,11 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
     // With --refine every view's 2D is read first and its left/right swap runs
     // (found from the 2D's continuity, calib::swaps) read back before the lift:
     // the lifter, given a view read the wrong way round, returns a worse pose,
-    // which the calibration then holds to.
+    // which the calibration then holds to; then its outlier keypoints (far from
+    // the same joint in the frames around, calib::spikes) dropped.
     let mut read_2d: Vec<Vec<lift::Frame2d>> = Vec::new();
     let mut swaps_undone = vec![0usize; streams.len()];
+    let mut spikes_dropped = vec![0usize; streams.len()];
     if req.refine {
         for s in streams.iter_mut() {
             let mut seq = Vec::with_capacity(source::FrameSource::frames(s));
@@ -213,6 +215,7 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             read_2d.push(seq);
         }
         swaps_undone = crate::calib::swaps::undo_swaps(&mut read_2d, &Default::default());
+        spikes_dropped = crate::calib::spikes::drop_all_spikes(&mut read_2d);
     }
     let mut slices: Vec<source::SliceSource> = read_2d
         .iter()
@@ -295,6 +298,9 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
         );
         if swaps_undone[i] > 0 {
             let _ = writeln!(report, "  {} frames read with left and right exchanged back before the lift (runs of swapped labels found from the 2D's continuity)", swaps_undone[i]);
+        }
+        if spikes_dropped[i] > 0 {
+            let _ = writeln!(report, "  {} keypoints dropped before the lift as outliers (far from the same joint in the frames around them)", spikes_dropped[i]);
         }
         if s.multi_person_frames() > 0 {
             let _ = writeln!(report, "  {} frames had several people; the main subject was followed (largest, most confident, then nearest)", s.multi_person_frames());
