@@ -33,8 +33,8 @@
 //! As `infer --refine` does, each view's left/right swap runs are found from
 //! the 2D's continuity and read back before the lift (`calib::swaps`), in both
 //! (a) and (b); `noundo` leaves the 2D as drawn (the measurements before that
-//! step), `cams` prints every camera's errors, `vel` predicts each frame by constant velocity, `switch=X` and
-//! `swapcost=X` set `SwapOptions`' costs. After it, again as `infer --refine`
+//! step), `cams` prints every camera's errors, `vel` predicts each frame by constant velocity, `switch=X`,
+//! `swapcost=X` and `firstcost=X` set `SwapOptions`' costs. After it, again as `infer --refine`
 //! does, outlier keypoints are dropped (`calib::spikes`) unless `nospikes`. Each synthetic condition reports the
 //! view-frames truly swapped in the 2D before and after that step.
 
@@ -92,6 +92,9 @@ fn swap_options(args: &[String]) -> anyhow::Result<Option<SwapOptions>> {
         }
         if let Some(x) = a.strip_prefix("swapcost=") {
             o.swapped_cost = x.parse()?;
+        }
+        if let Some(x) = a.strip_prefix("firstcost=") {
+            o.first_swapped_cost = x.parse()?;
         }
     }
     Ok(Some(o))

@@ -18,9 +18,12 @@
 //!   the previous two frames' constant-velocity continuation;
 //! - a cost per change of state ([`SwapOptions::switch_cost`]), the prior that
 //!   swaps are rare, so that noise alone never turns a chain;
-//! - a cost per frame read exchanged ([`SwapOptions::swapped_cost`]), which
-//!   picks, of a chain's two readings that move alike (every frame exchanged
-//!   or not), the one closer to the detector's labels.
+//! - a cost per frame read exchanged ([`SwapOptions::swapped_cost`]) and a
+//!   larger one for a chain's first frame read exchanged
+//!   ([`SwapOptions::first_swapped_cost`]), which pick, of a chain's two
+//!   readings that move alike (every frame exchanged or not), the one that
+//!   starts as the detector labels it, unless the other reads hundreds of
+//!   frames fewer exchanged (a chain that starts inside a swap run).
 //!
 //! Legend: T frames, J = 17 joints.
 
@@ -48,6 +51,8 @@ pub struct SwapOptions {
     pub switch_cost: f64,
     /// Cost of each frame read exchanged.
     pub swapped_cost: f64,
+    /// Cost of a chain's first frame read exchanged, on top.
+    pub first_swapped_cost: f64,
     /// Predict each frame by the previous two's constant velocity (else by the previous frame).
     pub velocity: bool,
 }
@@ -57,14 +62,17 @@ pub struct SwapOptions {
 /// last frame cost 0.05-0.1 more read as given than exchanged, frame-to-frame
 /// motion and noise 0.02-0.05 either way, so a change of labelling costs 0.02
 /// (at 0.03 some swaps at 3% noise went unseen); a frame read exchanged costs
-/// 1e-4, only enough to pick a chain's reading (at 1e-3 the 55 frames of a run
-/// cost more than its two ends' evidence and the run was left in). Velocity off:
+/// 1e-4 (at 1e-3 the 55 frames of a run cost more than its two ends' evidence
+/// and the run was left in), and a chain's first frame read exchanged 0.05
+/// more, 500 frames' worth: without it a run over 55 of a clip's 86 frames was
+/// read as the clip's right labelling and the rest exchanged. Velocity off:
 /// at 1% noise it finds the same frames, at 3% its prediction is noisier.
 impl Default for SwapOptions {
     fn default() -> Self {
         SwapOptions {
             switch_cost: 0.02,
             swapped_cost: 1e-4,
+            first_swapped_cost: 0.05,
             velocity: false,
         }
     }
@@ -170,7 +178,7 @@ fn label_chain(
     for (s, c) in cost[0].iter_mut().enumerate() {
         // With velocity the first frame's state has no frame before: prev = cur.
         if !opts.velocity || prev(s) == cur(s) {
-            *c = unary(cur(s));
+            *c = unary(cur(s)) + if cur(s) { opts.first_swapped_cost } else { 0.0 };
         }
     }
     for i in 1..n {
@@ -282,6 +290,16 @@ mod tests {
             assert_eq!(
                 found,
                 (0..80).map(|t| (20..45).contains(&t)).collect::<Vec<_>>(),
+                "velocity {velocity}"
+            );
+            // A run over most of the chain (frames 10..70 of 80): still the run.
+            let mut long: Vec<Option<Keypoints>> = (0..80).map(|t| Some(figure(t, 40.0))).collect();
+            for kp in long[10..70].iter_mut().flatten() {
+                *kp = swap_sides(kp);
+            }
+            assert_eq!(
+                find_swaps(&long, &opts),
+                (0..80).map(|t| (10..70).contains(&t)).collect::<Vec<_>>(),
                 "velocity {velocity}"
             );
             // Turning round: the sides cross at frame 40, continuously.
