@@ -736,13 +736,20 @@ fn config_metadata_is_written_as_the_weights_files_hold_it() {
     use sta_tfm::io::tensors;
     use sta_tfm::model::{DstformerConfig, ModelConfig, MplConfig};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let shipped = tensors::read(&root.join("weights/sta-tfm-small.safetensors")).unwrap();
-    let written = StaTfmConfig::from_metadata(&shipped.metadata)
-        .unwrap()
-        .to_metadata();
-    assert_eq!(written.len(), 21, "{written:?}");
-    for (k, v) in &written {
-        assert_eq!(shipped.metadata.get(k), Some(v), "{k}");
+    // The default model (shared view slots: one entry more)
+    // and the paper-rig model, written before those options.
+    for (file, entries) in [
+        ("weights/sta-tfm-small.safetensors", 22),
+        ("weights/sta-tfm-small-paper-rig.safetensors", 21),
+    ] {
+        let shipped = tensors::read(&root.join(file)).unwrap();
+        let written = StaTfmConfig::from_metadata(&shipped.metadata)
+            .unwrap()
+            .to_metadata();
+        assert_eq!(written.len(), entries, "{file}: {written:?}");
+        for (k, v) in &written {
+            assert_eq!(shipped.metadata.get(k), Some(v), "{file}: {k}");
+        }
     }
     let fixture =
         tensors::read(&root.join("tests/fixtures/dstformer_small_weights.safetensors")).unwrap();

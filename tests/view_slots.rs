@@ -176,8 +176,9 @@ fn per_slot_is_the_default_and_reads_as_every_file_before_the_option() {
         e.contains("view_slots") && e.contains("per-slot or shared"),
         "{e}"
     );
-    // The shipped model (written before the option) loads as per-slot with its per-slot tensors.
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/sta-tfm-small.safetensors");
+    // The paper-rig model (written before the option) loads as per-slot with its per-slot tensors.
+    let shipped =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/sta-tfm-small-paper-rig.safetensors");
     let m = LoadedModel::load(&shipped, &Device::Cpu).unwrap();
     assert_eq!(view_slots_of(&m).unwrap(), ViewSlots::PerSlot);
     let names: Vec<String> = m.store.iter().map(|(_, p)| p.name.clone()).collect();
