@@ -5,7 +5,7 @@ use super::{at_least, count_range, non_negative, positive, probability, DeviceAr
 use crate::data::augment::{self, AugmentConfig, Rotation};
 use crate::data::dataset::{Dataset, Split, SplitBy, SplitChoice, SplitConfig};
 use crate::data::motion::{self, JointMap, LoadOptions, Units};
-use crate::data::rig::{self, detector, DetectorErrors, DetectorPreset, RigConfig, RigPreset};
+use crate::data::rig::{self, detector, DetectorErrors, DetectorPreset, RigChoice, RigConfig};
 use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::infer::validation::{self, RealSample, SampleSpec};
@@ -129,13 +129,18 @@ pub struct SynthArgs {
     pub load: LoadArgs,
     /// The camera rig: wide (real studios: per camera distance 2-8 m, height 0.1-2.5 m aimed at
     /// the subject, irregular azimuths at least 30 degrees apart or subsets of a ring, webcam,
-    /// phone and machine-vision lenses, portrait and landscape, mixed resolutions) or the
-    /// paper's (cameras evenly around the subject, one distance, height and lens).
-    #[arg(long, value_enum, default_value_t = RigPreset::Wide)]
-    pub rig: RigPreset,
-    /// Cameras of the rig, placed around the subject.
-    #[arg(long, default_value_t = 4, value_parser = at_least(1).range(1..=rig::MAX_VIEWS as u64))]
-    pub views: usize,
+    /// phone and machine-vision lenses, portrait and landscape, mixed resolutions), paper (cameras
+    /// evenly around the subject, one distance, height and lens) or calib:FILE (the cameras of a
+    /// Qualisys .qca.txt or Pose2Sim Calib.toml, exactly, distortion ignored; the world axis
+    /// nearest the cameras' mean image-up is vertical, the floor passes through the origin; the
+    /// subject's root stands on the vertical through the least-squares closest point to all
+    /// optical axes, at the clip's own root height in each frame, turned by --rotation).
+    #[arg(long, default_value = "wide", value_name = "wide|paper|calib:FILE", value_parser = RigChoice::parse)]
+    pub rig: RigChoice,
+    /// Cameras of the rig, placed around the subject [default: 4; with calib:FILE the file's
+    /// count, the only value allowed].
+    #[arg(long, value_parser = at_least(1).range(1..=rig::MAX_VIEWS as u64))]
+    pub views: Option<usize>,
     /// Frames per training window.
     #[arg(long, default_value_t = 36, value_parser = at_least(2).range(2..=rig::MAX_WINDOW as u64))]
     pub window: usize,
@@ -279,9 +284,13 @@ impl SynthArgs {
     /// # Errors
     /// When a clip cannot be read, the rig's limits are exceeded or the dataset cannot be written.
     pub fn run(self) -> Result<Report> {
-        let preset = self.rig.config();
+        let preset = self.rig.config()?;
+        let views = self.views.unwrap_or(match &preset.studio {
+            Some(s) => s.cameras.len(),
+            None => 4,
+        });
         let rig = RigConfig {
-            views: self.views,
+            views,
             window: self.window,
             stride: self.stride,
             fps: self.rate,
@@ -324,10 +333,13 @@ impl SynthArgs {
             text,
             "windows of {} frames x {} views, split by {}:",
             self.window,
-            self.views,
+            views,
             if split.by_subject { "subject" } else { "clip" }
         );
         text.push_str(&super::data_tools::split_summary(&m));
+        if let Some(s) = &rig.studio {
+            text.push_str(&s.describe());
+        }
         let _ = writeln!(
             text,
             "wrote {} ({} clips)",

@@ -47,9 +47,11 @@ use rand_chacha::ChaCha8Rng;
 pub mod cameras;
 pub mod detector;
 pub mod order;
+pub mod studio;
 pub use cameras::{Subject, WideCameras};
 pub use detector::{DetectorErrors, DetectorPreset};
 pub use order::ViewOrder;
+pub use studio::StudioRig;
 
 /// Rig and augmentation parameters (defaults: the paper's rig, ours where the
 /// paper gives no number). Fields a manifest lacks take these defaults.
@@ -99,6 +101,9 @@ pub struct RigConfig {
     pub lose_outside: bool,
     /// Detector-like 2D errors on top of the paper's noise ([`detector`]; default: none).
     pub detector: DetectorErrors,
+    /// A real studio's cameras from a calibration file ([`studio`]); when set
+    /// they replace the paper's and the wide rig's (`wide` is then unused).
+    pub studio: Option<StudioRig>,
 }
 
 /// The rig presets.
@@ -120,6 +125,44 @@ impl RigPreset {
         match self {
             RigPreset::Paper => RigConfig::paper(),
             RigPreset::Wide => RigConfig::wide(),
+        }
+    }
+}
+
+/// What `synth --rig` names: a preset, or `calib:FILE`, a real studio's cameras.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RigChoice {
+    Preset(RigPreset),
+    /// A Qualisys `.qca.txt` or Pose2Sim `Calib.toml` calibration ([`studio`]).
+    Calib(std::path::PathBuf),
+}
+
+impl RigChoice {
+    /// Parse `wide`, `paper` or `calib:FILE`.
+    ///
+    /// # Errors
+    /// Anything else, or `calib:` without a file (the message lists the forms).
+    pub fn parse(s: &str) -> std::result::Result<RigChoice, String> {
+        match s {
+            "wide" => Ok(RigChoice::Preset(RigPreset::Wide)),
+            "paper" => Ok(RigChoice::Preset(RigPreset::Paper)),
+            _ => match s.strip_prefix("calib:") {
+                Some(f) if !f.is_empty() => Ok(RigChoice::Calib(f.into())),
+                _ => Err(format!(
+                    "{s:?}: expected wide, paper or calib:FILE (a Qualisys .qca.txt or Pose2Sim Calib.toml)"
+                )),
+            },
+        }
+    }
+
+    /// The rig's configuration (a calibration is read here).
+    ///
+    /// # Errors
+    /// As [`StudioRig::read`].
+    pub fn config(&self) -> Result<RigConfig> {
+        match self {
+            RigChoice::Preset(p) => Ok(p.config()),
+            RigChoice::Calib(f) => Ok(RigConfig::studio(StudioRig::read(f)?)),
         }
     }
 }
@@ -150,6 +193,7 @@ impl Default for RigConfig {
             wide: None,
             lose_outside: false,
             detector: DetectorErrors::default(),
+            studio: None,
         }
     }
 }
@@ -175,6 +219,20 @@ impl RigConfig {
             lose_outside: true,
             confidence: (0.3, 1.0),
             ..RigConfig::default()
+        }
+    }
+}
+
+impl RigConfig {
+    /// A rig of a real studio's cameras ([`studio`]): the wide rig's settings
+    /// (keypoints outside an image lost, confidences 0.3-1.0, the same noise)
+    /// with the studio's cameras, one view per camera.
+    pub fn studio(s: StudioRig) -> RigConfig {
+        RigConfig {
+            views: s.cameras.len(),
+            wide: None,
+            studio: Some(s),
+            ..RigConfig::wide()
         }
     }
 }
@@ -290,6 +348,19 @@ impl RigConfig {
         if let Some(w) = &self.wide {
             w.validate()?;
         }
+        if let Some(s) = &self.studio {
+            if s.cameras.len() != self.views {
+                return bad(
+                    "views",
+                    self.views.to_string(),
+                    &format!(
+                        "the calibration {} has {} cameras (leave --views out, or give that count)",
+                        s.source,
+                        s.cameras.len()
+                    ),
+                );
+            }
+        }
         self.detector.validate()?;
         Ok(())
     }
@@ -333,6 +404,10 @@ pub fn draw_cameras(cfg: &RigConfig, rng: &mut ChaCha8Rng) -> Vec<Camera> {
 /// The cameras of one clip whose subject is `subject` (used by the wide rig
 /// only: the paper's is in units of the skeleton's extent).
 pub fn draw_cameras_for(cfg: &RigConfig, subject: &Subject, rng: &mut ChaCha8Rng) -> Vec<Camera> {
+    if let Some(s) = &cfg.studio {
+        let mpu = subject.metres_per_unit;
+        return s.rig_cameras(-subject.floor * mpu, mpu);
+    }
     if let Some(w) = &cfg.wide {
         return cameras::draw_wide(cfg, w, subject, rng);
     }
@@ -448,7 +523,21 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
             }
         }
     }
-    let cameras = draw_cameras_for(cfg, &Subject::of(&norm, &metres), rng);
+    let subject = Subject::of(&norm, &metres);
+    // A studio's cameras see the subject in metres, placed among them (its
+    // root height per frame); the other rigs see the normalised world.
+    let (cameras, placed) = match &cfg.studio {
+        Some(s) => {
+            let heights = studio::root_heights(&m.joints);
+            let mean = heights.iter().sum::<f64>() / heights.len() as f64;
+            let world = s.world_cameras();
+            (
+                s.rig_cameras(mean, subject.metres_per_unit),
+                Some((s, world, heights)),
+            )
+        }
+        None => (draw_cameras_for(cfg, &subject, rng), None),
+    };
     let eps_view: Vec<f64> = (0..cfg.views)
         .map(|_| cfg.noise * (1.0 + sym(rng, cfg.noise_view_spread)))
         .collect();
@@ -458,12 +547,20 @@ pub fn rig_clip(cfg: &RigConfig, m: &Motion3d, rng: &mut ChaCha8Rng) -> Result<R
         let mut clean_frames = Vec::with_capacity(norm.len());
         for (t, f) in norm.iter().enumerate() {
             let mut clean = [[0.0f32; 3]; J];
+            let world = placed.as_ref().map(|(s, _, h)| s.place(&metres[t], h[t]));
             for j in 0..J {
-                let (u, w, z) = cam.project(f[j]);
+                let (u, w, z) = match (&placed, &world) {
+                    (Some((_, cams, _)), Some(p)) => cams[v].project(p[j]),
+                    _ => cam.project(f[j]),
+                };
                 if z <= 1e-6 {
+                    let why = match &cfg.studio {
+                        Some(s) => format!("the subject stands too close to it in {}", s.source),
+                        None => format!("distance {} too small?", cfg.distance),
+                    };
                     return Err(Error::Invalid(format!(
-                        "{}: frame {t}, joint {j} is behind camera {v} (distance {} too small?)",
-                        m.name, cfg.distance
+                        "{}: frame {t}, joint {j} is behind camera {v} ({why})",
+                        m.name
                     )));
                 }
                 clean[j] = [u as f32, w as f32, 1.0];
