@@ -23,7 +23,10 @@
 //! means), and `wide` ([`RigConfig::wide`], the default of `synth`), whose
 //! cameras are drawn independently over the distances, heights, irregular
 //! layouts, lenses and image sizes of real studios ([`cameras`] says how), and
-//! which loses keypoints outside the image (`lose_outside`). On top of either,
+//! which loses keypoints outside the image (`lose_outside`). A third rig,
+//! [`RigConfig::studio`] (`synth --rig calib:FILE`), uses a real studio's
+//! cameras from a calibration file, the subject placed among them in metres
+//! ([`studio`] says how), with the wide rig's other settings. On top of any,
 //! detector-like 2D errors ([`detector`]: per-joint noise scales, correlated
 //! jitter, outliers, confidence that falls with the error, runs of missed
 //! joints and of left/right swaps of a whole view), each a term of

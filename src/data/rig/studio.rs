@@ -281,7 +281,7 @@ fn axes_meet(cams: &[Camera]) -> Option<DVec3> {
     for c in cams {
         let d = (c.r.transpose() * DVec3::Z).normalize();
         let p = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
-        m = m + p;
+        m += p;
         b += p * c.centre();
     }
     // The smallest eigenvalue of m is below n sin²(angle between the axes); the
