@@ -38,7 +38,7 @@ fn a_studio_rig_projects_through_the_calibrations_own_cameras() {
             detector: DetectorErrors::default(),
             ..RigChoice::parse(&format!("calib:{}", path.display()))
                 .unwrap()
-                .config()
+                .config(&read_calibration)
                 .unwrap()
         };
         cfg.validate().unwrap();
@@ -163,7 +163,7 @@ fn bad_calibrations_are_refused_naming_the_file() {
     std::fs::write(&no_cams, "[metadata]\nadjusted = false\nerror = 0.0\n").unwrap();
     for (f, what) in [(&not_calib, "not valid TOML"), (&no_cams, "no camera")] {
         let e = RigChoice::Calib(f.clone())
-            .config()
+            .config(&read_calibration)
             .unwrap_err()
             .to_string();
         assert!(
@@ -172,7 +172,7 @@ fn bad_calibrations_are_refused_naming_the_file() {
         );
     }
     let missing = RigChoice::Calib(dir.join("absent.qca.txt"))
-        .config()
+        .config(&read_calibration)
         .unwrap_err();
     assert!(missing.to_string().contains("absent.qca.txt"), "{missing}");
     std::fs::remove_dir_all(&dir).unwrap();
@@ -185,7 +185,7 @@ fn bad_calibrations_are_refused_naming_the_file() {
     // --views must be the file's count.
     let mut cfg = RigChoice::parse(&format!("calib:{}", sample_calib("Calib.toml").display()))
         .unwrap()
-        .config()
+        .config(&read_calibration)
         .unwrap();
     cfg.views = 3;
     let e = cfg.validate().unwrap_err().to_string();

@@ -284,7 +284,7 @@ impl SynthArgs {
     /// # Errors
     /// When a clip cannot be read, the rig's limits are exceeded or the dataset cannot be written.
     pub fn run(self) -> Result<Report> {
-        let preset = self.rig.config()?;
+        let preset = self.rig.config(&crate::infer::compare::read_calibration)?;
         let views = self.views.unwrap_or(match &preset.studio {
             Some(s) => s.cameras.len(),
             None => 4,

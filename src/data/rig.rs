@@ -158,14 +158,17 @@ impl RigChoice {
         }
     }
 
-    /// The rig's configuration (a calibration is read here).
+    /// The rig's configuration; a calibration is read with `read` (see [`StudioRig::read`]).
     ///
     /// # Errors
     /// As [`StudioRig::read`].
-    pub fn config(&self) -> Result<RigConfig> {
+    pub fn config(
+        &self,
+        read: &dyn Fn(&std::path::Path) -> Result<Vec<Camera>>,
+    ) -> Result<RigConfig> {
         match self {
             RigChoice::Preset(p) => Ok(p.config()),
-            RigChoice::Calib(f) => Ok(RigConfig::studio(StudioRig::read(f)?)),
+            RigChoice::Calib(f) => Ok(RigConfig::studio(StudioRig::read(f, read)?)),
         }
     }
 }

@@ -82,15 +82,14 @@ fn from_f64_array(a: &[f64; 18]) -> Camera {
 const ANKLE_HEIGHT_M: f64 = 0.08;
 
 impl StudioRig {
-    /// Read a calibration file (Qualisys `.qca.txt` or Pose2Sim `Calib.toml`).
+    /// A studio from a calibration file's cameras, read by `read` (the caller's
+    /// calibration reader: `infer::compare::read_calibration` reads Qualisys
+    /// `.qca.txt` and Pose2Sim `Calib.toml`; this module sits below it).
     ///
     /// # Errors
-    /// When the file cannot be read, is not a calibration, has no camera, or
-    /// its cameras give no subject point or no vertical ([`StudioRig::from_cameras`]);
-    /// every error names the file.
-    pub fn read(path: &Path) -> Result<StudioRig> {
-        let cams = crate::infer::compare::read_calibration(path)?;
-        StudioRig::from_cameras(&cams, &path.display().to_string())
+    /// When `read` fails, or as [`StudioRig::from_cameras`]; every error names the file.
+    pub fn read(path: &Path, read: &dyn Fn(&Path) -> Result<Vec<Camera>>) -> Result<StudioRig> {
+        StudioRig::from_cameras(&read(path)?, &path.display().to_string())
     }
 
     /// A studio from cameras already read (`source` names them in errors).
