@@ -1,5 +1,5 @@
 // reduce_chunks: out[out_off + i] = sum_{j in chunk i} f(x[j]), f(x) = x or x^2
-//   x: [n]; chunk i covers [i*chunk, min((i+1)*chunk, n)); out: [out_off + ceil(n/chunk)]
+//   x: [n]; chunk i covers [i*chunk, min((i+1)*chunk, n)); out: [out_off + max(ceil(n/chunk), 1)]
 //   Applied repeatedly (n -> n/chunk -> ... -> 1) this gives a global sum or sum
 //   of squares (gradient-norm clipping) with a fixed, deterministic order.
 // Dispatch: one invocation per chunk, 64 per workgroup, folded over x/y.
@@ -17,7 +17,8 @@ struct Params { n: u32, chunk: u32, square: u32, out_off: u32, }
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_id) lid: vec3<u32>) {
     let i = group_index(wid, nwg) * 64u + lid.x;
-    let chunks = (p.n + p.chunk - 1u) / p.chunk;
+    // At least one chunk: an empty input (n = 0) writes its sum, 0, to out[out_off].
+    let chunks = max((p.n + p.chunk - 1u) / p.chunk, 1u);
     if (i >= chunks) { return; }
     let start = i * p.chunk;
     let end = min(start + p.chunk, p.n);

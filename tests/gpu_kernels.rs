@@ -262,3 +262,25 @@ fn the_tiled_reductions_dispatch_their_shaders_and_agree_with_the_portable_ones(
         common::assert_close(&format!("tiled vs portable {what}"), t, p, 1e-4, 1e-5);
     }
 }
+
+/// The sum of an empty tensor is 0 on the GPU too, and not whatever the
+/// recycled output buffer held: the pool hands out buffers by size, last in
+/// first out, so a dropped [4] buffer of 7s is the empty sum's output buffer.
+/// Both entry points: `sum`/`sum_sq`, and `sum_sq_many` with an empty tensor
+/// among others (its partials slot).
+#[test]
+fn an_empty_sum_is_zero_on_the_gpu_whatever_the_pool_held() {
+    use sta_tfm::ops::reduce;
+    let _serial = common::serial();
+    let Some(dev) = common::gpu() else { return };
+    let empty = sta_tfm::Tensor::from_vec(&dev, &[0], vec![]).unwrap();
+    let ones = sta_tfm::Tensor::from_vec(&dev, &[3], vec![1.0; 3]).unwrap();
+    let dirty = || drop(sta_tfm::Tensor::from_vec(&dev, &[4], vec![7.0; 4]).unwrap());
+    dirty();
+    assert_eq!(reduce::sum(&empty).unwrap().to_vec().unwrap(), vec![0.0]);
+    dirty();
+    assert_eq!(reduce::sum_sq(&empty).unwrap().to_vec().unwrap(), vec![0.0]);
+    dirty();
+    let many = reduce::sum_sq_many(&[&ones, &empty]).unwrap();
+    assert_eq!(many.to_vec().unwrap(), vec![3.0]);
+}
