@@ -195,6 +195,7 @@ fn mirrored_copies_are_the_reflected_motion_with_left_and_right_exchanged() {
         mirror: 0.5,
         speed: (1.0, 1.0),
         seed: 4,
+        bones: 0.0,
     };
     let (ds, clips) = augmented_dataset("mirror", &aug, false);
     let ws = ds.load(Split::Train).unwrap();
@@ -280,6 +281,7 @@ fn speed_copies_move_that_much_faster_and_draw_log_uniform_factors() {
         mirror: 0.0,
         speed: (0.8, 1.25),
         seed: 1,
+        bones: 0.0,
     };
     let (ds, clips) = augmented_dataset("speed", &aug, true);
     let copies: Vec<&dataset::ClipInfo> = ds
@@ -336,6 +338,7 @@ fn every_copy_is_seen_from_a_heading_of_its_own() {
         mirror: 0.0,
         speed: (1.0, 1.0),
         seed: 2,
+        bones: 0.0,
     };
     for rotation in [true, false] {
         let (ds, clips) = augmented_dataset(&format!("rot{rotation}"), &aug, rotation);
@@ -393,6 +396,7 @@ fn eval_split_all_reads_every_clip_once() {
         mirror: 0.5,
         speed: (0.8, 1.25),
         seed: 0,
+        bones: 0.0,
     };
     let (ds, clips) = augmented_dataset("all", &aug, true);
     let cond = Condition::default();
@@ -416,4 +420,138 @@ fn eval_split_all_reads_every_clip_once() {
     assert_eq!(train.len(), 8 * per_clip + copies);
     let (_, test) = windows(&ds, SplitChoice::Test, &cond).unwrap();
     assert!(test.is_empty());
+}
+
+fn length(p: [f32; 3], q: [f32; 3]) -> f64 {
+    (0..3)
+        .map(|k| f64::from(p[k] - q[k]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+#[test]
+fn proportion_copies_scale_each_bone_group_by_its_drawn_factor() {
+    let aug = AugmentConfig {
+        copies: 32,
+        mirror: 0.0,
+        speed: (1.0, 1.0),
+        seed: 3,
+        bones: 0.2,
+    };
+    let (ds, clips) = augmented_dataset("bones", &aug, false);
+    let copies: Vec<(usize, &augment::Augmentation)> = ds
+        .manifest
+        .clips
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.augment.as_ref().map(|a| (i, a)))
+        .collect();
+    assert_eq!(copies.len(), 8 * 32);
+    // The draws: one factor per group, left and right alike, ln f uniform on
+    // [-ln 1.2, ln 1.2] (standard deviation ln(1.2)/sqrt(3) = 0.105). The mean of
+    // the 2,560 group draws has a standard deviation of 0.0021 (4 of them: 0.0084);
+    // their standard deviation is within 0.01 of 0.105 (its own is 0.0015).
+    let span = 1.2f64.ln();
+    let mut logs = Vec::new();
+    for (_, a) in &copies {
+        assert_eq!(a.bones.len(), BONES.len());
+        for (name, group) in augment::PROPORTION_GROUPS {
+            let f = a.bones[group[0]];
+            assert!(
+                group.iter().all(|&b| a.bones[b] == f),
+                "{name}: {:?}",
+                a.bones
+            );
+            assert!(f.ln().abs() <= span + 1e-12, "{name}: factor {f}");
+            logs.push(f.ln());
+        }
+    }
+    let n = logs.len() as f64;
+    let mean = logs.iter().sum::<f64>() / n;
+    let sd = (logs.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n).sqrt();
+    assert!(mean.abs() <= 0.0084, "mean ln factor {mean}");
+    assert!(
+        (sd - span / 3f64.sqrt()).abs() <= 0.01,
+        "sd of ln factor {sd}"
+    );
+    // Every group is drawn: all 16 bones covered once by the groups.
+    let mut covered: Vec<usize> = augment::PROPORTION_GROUPS
+        .iter()
+        .flat_map(|(_, g)| g.iter().copied())
+        .collect();
+    covered.sort_unstable();
+    assert_eq!(covered, (0..BONES.len()).collect::<Vec<_>>());
+
+    // Measured on the generated 3D targets (no heading, speed 1, no mirroring):
+    // each window is normalised by its own scale, so a copy's bone over its
+    // clip's bone is the drawn factor times one constant per frame; against
+    // bone 0's, every ratio is the factors' ratio and every bone keeps its
+    // direction. f32 rounding of unit-scale targets: 1e-4 relative. The
+    // targets' pelvis is the mid-hip point (`rig::normalise_3d`), which the hip
+    // width factor moves along the recorded pelvis's offset from it, so the
+    // lower torso (bone 6, pelvis-spine) is checked in metres below instead.
+    let ws = ds.load(Split::Train).unwrap();
+    for (i, a) in &copies {
+        let (w, o) = (first_window_of(&ws, *i), first_window_of(&ws, a.of));
+        for t in (0..36).step_by(7) {
+            let r = |b: usize| {
+                let (x, y) = BONES[b];
+                length(at(w, t, x), at(w, t, y)) / length(at(o, t, x), at(o, t, y))
+            };
+            let r0 = r(0);
+            for b in (1..BONES.len()).filter(|&b| b != 6) {
+                let want = a.bones[b] / a.bones[0];
+                assert!(
+                    (r(b) / r0 / want - 1.0).abs() <= 1e-4,
+                    "copy {i} frame {t} bone {b}: ratio {} want {want}",
+                    r(b) / r0
+                );
+                let (x, y) = BONES[b];
+                let (p, q) = (at(w, t, x), at(w, t, y));
+                let (u, v) = (at(o, t, x), at(o, t, y));
+                let (lp, lu) = (length(p, q), length(u, v));
+                let cos: f64 = (0..3)
+                    .map(|k| f64::from(q[k] - p[k]) * f64::from(v[k] - u[k]))
+                    .sum::<f64>()
+                    / (lp * lu);
+                assert!(cos >= 1.0 - 1e-6, "copy {i} bone {b} turned: cos {cos}");
+            }
+        }
+    }
+    // In metres, on the copy itself: bones the factor longer, the lowest joint as high.
+    let a = copies[0].1;
+    let c = a.apply(&clips[0]).unwrap();
+    let low = |m: &Motion3d| {
+        m.joints
+            .iter()
+            .flat_map(|f| f.iter().map(|p| p[2]))
+            .fold(f32::INFINITY, f32::min)
+    };
+    assert!((low(&c) - low(&clips[0])).abs() <= 1e-5);
+    for (f, g) in c.joints.iter().zip(&clips[0].joints) {
+        for (b, &(x, y)) in BONES.iter().enumerate() {
+            let want = a.bones[b] * length(g[x], g[y]);
+            assert!((length(f[x], f[y]) - want).abs() <= 1e-5 * want.max(0.01));
+        }
+    }
+    // Proportions are drawn after the other terms: the same seed without them
+    // draws the same mirroring and speed, and no factors.
+    let plain = AugmentConfig {
+        bones: 0.0,
+        ..aug.clone()
+    };
+    let (with, without) = (aug.draw(3, 5), plain.draw(3, 5));
+    assert_eq!(
+        (with.mirrored, with.speed),
+        (without.mirrored, without.speed)
+    );
+    assert!(without.bones.is_empty());
+    // Bad factors are refused, naming the clip.
+    let e = augment::proportions(&clips[0], &[1.0; 3])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("00_01") && e.contains("16 positive factors"),
+        "{e}"
+    );
 }

@@ -190,9 +190,31 @@ pub struct SynthArgs {
     /// A copy's speed factor, log-uniform in MIN-MAX (time resampling: 1.25 = a quarter faster).
     #[arg(long, default_value = "0.8-1.25", value_name = "MIN-MAX", value_parser = speed_range)]
     pub speed: (f64, f64),
+    /// Proportions of each copy: every bone group (hip width, thigh, shin, lower and upper torso,
+    /// neck, head, shoulder width, upper arm, forearm) scaled by a factor log-uniform in
+    /// [1/(1+A), 1+A], the same left and right, the floor kept (0: as recorded). Teaches the
+    /// model to read a subject's proportions from the 2D instead of assuming the training
+    /// subjects'.
+    #[arg(long, default_value_t = 0.0, value_name = "A", value_parser = bone_spread)]
+    pub bones: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
     #[arg(long, value_enum, default_value_t = Rotation::Random)]
     pub rotation: Rotation,
+}
+
+/// A proportion spread within [0, [`augment::MAX_BONES`]].
+fn bone_spread(s: &str) -> std::result::Result<f64, String> {
+    let a: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    if !(a.is_finite() && (0.0..=augment::MAX_BONES).contains(&a)) {
+        return Err(format!(
+            "{s}: a spread in [0, {}] (0.15: factors 0.87-1.15)",
+            augment::MAX_BONES
+        ));
+    }
+    Ok(a)
 }
 
 /// MIN-MAX speed factors within [`augment::SPEED_RANGE`].
@@ -310,6 +332,7 @@ impl SynthArgs {
             mirror: self.mirror,
             speed: self.speed,
             seed: self.seed,
+            bones: self.bones,
         };
         aug.validate()?;
         let split = SplitConfig {
