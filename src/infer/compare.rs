@@ -6,7 +6,7 @@
 //! reprojection error.
 
 use crate::data::camera::{triangulate, Camera};
-use crate::data::skeleton::{BONES, H36M_NAMES, J};
+use crate::data::skeleton::{h36m, BONES, H36M_NAMES, J};
 use crate::error::{Error, Result};
 use crate::eval::procrustes;
 use crate::infer::lift::Frame2d;
@@ -132,6 +132,44 @@ pub struct Comparison {
     pub reprojection_px_p90: f64,
     /// Triangulated body height range (z of head minus lowest ankle), metres, median.
     pub triangulated_height_m: f64,
+    /// How far the lift's vertical leans from the calibration's Z (degrees): the angle
+    /// between Z and R Z for the rotation R that aligns the lift with the triangulation,
+    /// one R for the whole clip (both root-centred per frame) and the median over frames of
+    /// each frame's own. A model whose output is Z up with the heading free shows 0 here
+    /// up to its pose error; a lean that stays over the clip is a tilted output frame.
+    pub tilt_deg_clip: f64,
+    pub tilt_deg_median: f64,
+}
+
+/// The lift's lean from Z against a Z-up reference ([`Comparison::tilt_deg_clip`]): (one
+/// rotation for all frames, median of the per-frame rotations), degrees. `pred[t]` and
+/// `gt[t]` are the same joints of frame t; each frame is centred on its mid-hip first.
+pub fn tilt_deg(pred: &[Vec<DVec3>], gt: &[Vec<DVec3>]) -> (f64, f64) {
+    let centred = |p: &Vec<DVec3>| -> Vec<DVec3> {
+        let root = (p[h36m::L_HIP] + p[h36m::R_HIP]) * 0.5;
+        p.iter().map(|q| *q - root).collect()
+    };
+    let lean = |r: DMat3| {
+        (r * DVec3::Z)
+            .dot(DVec3::Z)
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees()
+    };
+    let (mut all_p, mut all_g, mut per_frame) = (Vec::new(), Vec::new(), Vec::new());
+    for (p, g) in pred.iter().zip(gt) {
+        let (p, g) = (centred(p), centred(g));
+        per_frame.push(lean(procrustes::similarity(&p, &g).1));
+        all_p.extend(p);
+        all_g.extend(g);
+    }
+    if all_p.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    (
+        lean(procrustes::similarity(&all_p, &all_g).1),
+        pct(per_frame, 0.5),
+    )
 }
 
 fn pct(mut v: Vec<f64>, q: f64) -> f64 {
@@ -301,6 +339,7 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
         .collect();
     let (joint_diff_mm_median, bone_mm_triangulation, bone_mm_sta_tfm) =
         joints_and_bones(&tri, sta);
+    let (tilt_deg_clip, tilt_deg_median) = tilt_deg(&sta_used, &tri.poses);
     Comparison {
         frames: tri.poses.len(),
         joint_diff_mm_median,
@@ -313,6 +352,8 @@ pub fn compare(cams: &[Camera], views: &[Vec<Frame2d>], sta: &[[[f32; 3]; J]]) -
         reprojection_px_median: pct(tri.reprojection_px.clone(), 0.5),
         reprojection_px_p90: pct(tri.reprojection_px, 0.9),
         triangulated_height_m: pct(heights, 0.5),
+        tilt_deg_clip,
+        tilt_deg_median,
     }
 }
 
@@ -326,6 +367,11 @@ pub fn report(c: &Comparison) -> String {
         s,
         "triangulated height (head minus lowest ankle): {:.2} m",
         c.triangulated_height_m
+    );
+    let _ = writeln!(
+        s,
+        "the lift's vertical against the calibration's Z: {:.1} deg over the whole clip, {:.1} deg median per frame",
+        c.tilt_deg_clip, c.tilt_deg_median
     );
     let _ = writeln!(
         s,
@@ -373,6 +419,29 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    #[test]
+    fn tilt_is_the_lean_of_the_aligning_rotation_and_ignores_heading() {
+        let gt: Vec<Vec<DVec3>> = (0..5).map(pose).collect();
+        let turned = |r: DMat3, s: f64| -> Vec<Vec<DVec3>> {
+            gt.iter()
+                .map(|p| p.iter().map(|q| r * (*q * s) + DVec3::X).collect())
+                .collect()
+        };
+        // A heading alone (any turn about Z) leans nothing; f64 rounding only.
+        let (clip, med) = tilt_deg(&turned(DMat3::from_rotation_z(2.0), 0.5), &gt);
+        assert!(clip < 1e-5 && med < 1e-5, "{clip} {med}");
+        // The lift leaning 12 degrees (about an axis in the floor) and turned: the
+        // aligning rotation undoes the lean, which is what is reported.
+        let lean = DMat3::from_rotation_z(-0.9)
+            * DMat3::from_axis_angle(DVec3::new(0.6, 0.8, 0.0), 12f64.to_radians());
+        let (clip, med) = tilt_deg(&turned(lean, 2.0), &gt);
+        assert!(
+            (clip - 12.0).abs() < 1e-6 && (med - 12.0).abs() < 1e-6,
+            "{clip} {med}"
+        );
+        assert!(tilt_deg(&[], &[]).0.is_nan());
     }
 
     #[test]
