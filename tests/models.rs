@@ -774,3 +774,49 @@ fn config_metadata_is_written_as_the_weights_files_hold_it() {
     round_trip::<StaTfmConfig>();
     round_trip::<MplConfig>();
 }
+
+/// `train --backbone` takes a DSTformer file or an STA-TFM model: from an STA-TFM,
+/// every `backbone.*` tensor is copied and nothing else (the fusion stays as the
+/// new model's own initialisation); any other arch is refused, naming it.
+#[test]
+fn an_sta_tfm_model_gives_its_backbone() {
+    let dev = Device::Cpu;
+    let donor = LoadedModel::init("sta-tfm", "tiny", &dev, 1).unwrap();
+    let fresh = LoadedModel::init("sta-tfm", "tiny", &dev, 2).unwrap();
+    let (_, store) = fresh
+        .model
+        .with_backbone(&*donor.model, &donor.store, &dev, 2)
+        .unwrap()
+        .expect("sta-tfm has a backbone");
+    let values = |s: &sta_tfm::nn::params::ParamStore| -> HashMap<String, Vec<f32>> {
+        s.iter()
+            .map(|(_, p)| (p.name.clone(), p.value.to_vec().unwrap()))
+            .collect()
+    };
+    let (got, from, own) = (values(&store), values(&donor.store), values(&fresh.store));
+    assert_eq!(got.len(), own.len());
+    let (mut taken, mut kept) = (0, 0);
+    for (name, v) in &got {
+        if name.starts_with("backbone.") {
+            assert_eq!(v, &from[name], "{name}: not the donor's");
+            taken += 1;
+        } else {
+            assert_eq!(v, &own[name], "{name}: not the new model's own");
+            // Seeds 1 and 2 initialise differently, so the check above can fail.
+            if v.iter().any(|x| *x != 0.0 && *x != 1.0) {
+                assert_ne!(v, &from[name], "{name}: the donor's fusion was copied");
+            }
+            kept += 1;
+        }
+    }
+    assert!(
+        taken > 0 && kept > 0,
+        "{taken} backbone tensors, {kept} others"
+    );
+    let m = LoadedModel::init("mpl", "tiny", &dev, 0).unwrap();
+    let Err(e) = fresh.model.with_backbone(&*m.model, &m.store, &dev, 2) else {
+        panic!("an mpl model has no backbone to give");
+    };
+    let e = e.to_string();
+    assert!(e.contains("mpl") && e.contains("dstformer"), "{e}");
+}

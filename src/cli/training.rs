@@ -436,7 +436,7 @@ pub struct TrainArgs {
     /// Seed of the initialisation and of the window order.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// DSTformer weights for STA-TFM's backbone (from `train --arch dstformer` or tools/convert_motionbert.py).
+    /// DSTformer weights for STA-TFM's backbone (from `train --arch dstformer` or tools/convert_motionbert.py), or an STA-TFM model, whose backbone is taken.
     #[arg(long)]
     pub backbone: Option<PathBuf>,
     /// Fine-tune the backbone instead of freezing it.

@@ -415,7 +415,8 @@ impl PoseModel for StaTfm {
         Ok(())
     }
     /// The backbone file fixes the backbone config: rebuilt with it (the
-    /// same seed), then its weights copied in.
+    /// same seed), then its weights copied in. The file is a DSTformer's, or
+    /// an STA-TFM model's, whose backbone is taken (the rest of it is not used).
     fn with_backbone(
         &self,
         backbone: &dyn PoseModel,
@@ -423,20 +424,27 @@ impl PoseModel for StaTfm {
         device: &Device,
         seed: u64,
     ) -> Result<Option<(Box<dyn PoseModel>, ParamStore)>> {
-        let d = crate::model::interface::AsAny::as_any(backbone)
-            .downcast_ref::<Dstformer>()
-            .ok_or_else(|| {
-                Error::Invalid(format!(
-                    "--backbone must be a dstformer weights file, this is {}",
-                    backbone.arch()
-                ))
-            })?;
+        let any = crate::model::interface::AsAny::as_any(backbone);
+        // The backbone's config, and the prefix of its tensors in that file.
+        let (backbone_cfg, prefix) = if let Some(d) = any.downcast_ref::<Dstformer>() {
+            (d.cfg.clone(), String::new())
+        } else if let Some(m) = any.downcast_ref::<StaTfm>() {
+            (m.cfg.backbone.clone(), format!("{BACKBONE}."))
+        } else {
+            return Err(Error::Invalid(format!(
+                "--backbone must be a dstformer weights file or an sta-tfm model (its backbone is taken), this is {}",
+                backbone.arch()
+            )));
+        };
         let mut cfg = self.cfg.clone();
-        cfg.backbone = d.cfg.clone();
+        cfg.backbone = backbone_cfg;
         let mut store = ParamStore::new();
         let model = StaTfm::new(&mut Builder::new(&mut store, device, seed), &cfg)?;
         for (_, p) in backbone_store.iter() {
-            let id = store.id(&format!("{BACKBONE}.{}", p.name)).ok_or_else(|| {
+            let Some(name) = p.name.strip_prefix(prefix.as_str()) else {
+                continue;
+            };
+            let id = store.id(&format!("{BACKBONE}.{name}")).ok_or_else(|| {
                 Error::Invalid(format!(
                     "backbone tensor {} has no place in sta-tfm",
                     p.name
