@@ -33,7 +33,8 @@
 //! As `infer --refine` does, each view's left/right swap runs are found from
 //! the 2D's continuity and read back before the lift (`calib::swaps`), in both
 //! (a) and (b); `noundo` leaves the 2D as drawn (the measurements before that
-//! step), `cams` prints every camera's errors, `vel` predicts each frame by constant velocity, `switch=X`,
+//! step), `cams` prints every camera's errors, `focal=X` sets the focal tie
+//! (`CalibOptions::focal_sigma`, 0: off), `vel` predicts each frame by constant velocity, `switch=X`,
 //! `swapcost=X` and `firstcost=X` set `SwapOptions`' costs. After it, again as `infer --refine`
 //! does, outlier keypoints are dropped (`calib::spikes`) unless `nospikes`. Each synthetic condition reports the
 //! view-frames truly swapped in the 2D before and after that step.
@@ -100,6 +101,15 @@ fn swap_options(args: &[String]) -> anyhow::Result<Option<SwapOptions>> {
     Ok(Some(o))
 }
 
+/// `focal=X`: the focal tie's standard deviation (`CalibOptions::focal_sigma`;
+/// 0 turns it off), else the default.
+fn focal_sigma() -> anyhow::Result<f64> {
+    Ok(std::env::args()
+        .find_map(|a| a.strip_prefix("focal=").map(str::parse))
+        .transpose()?
+        .unwrap_or(CalibOptions::default().focal_sigma))
+}
+
 /// Seeds per clip unless `seeds=N` is given.
 const SEEDS: u64 = 10;
 
@@ -160,6 +170,7 @@ fn real(model: &Model, swaps: Option<SwapOptions>) -> anyhow::Result<()> {
     let lift_s = t0.elapsed().as_secs_f64();
     let opts = CalibOptions {
         image_size: Some(truth[0].size),
+        focal_sigma: focal_sigma()?,
         ..CalibOptions::default()
     };
     let t1 = Instant::now();
@@ -481,6 +492,7 @@ fn synthetic(
     swaps: Option<SwapOptions>,
 ) -> anyhow::Result<()> {
     let show_pnp = std::env::args().any(|a| a == "pnp");
+    let focal_sigma = focal_sigma()?;
     // `cams`: every camera's errors, one line each.
     let show_cams = std::env::args().any(|a| a == "cams");
     let arg = |key: &str| std::env::args().find_map(|a| a.strip_prefix(key).map(String::from));
@@ -741,6 +753,7 @@ fn synthetic(
                     image_size: Some(s.cameras[0].size),
                     principal_points: (c.pp_given || pp_all)
                         .then(|| s.cameras.iter().map(|c| (c.cx, c.cy)).collect()),
+                    focal_sigma,
                     ..CalibOptions::default()
                 },
             );

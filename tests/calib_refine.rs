@@ -3,7 +3,9 @@
 
 mod common;
 
-use common::calib::{exact_options, exact_scene, options, pose_error, walk_frames, walk_scene};
+use common::calib::{
+    exact_options, exact_scene, options, pose_error, untied_options, walk_frames, walk_scene,
+};
 use glam::{DMat3, DVec3};
 use sta_tfm::calib::gauge::{self, Up};
 use sta_tfm::calib::metrics::camera_errors;
@@ -16,7 +18,7 @@ use sta_tfm::eval::procrustes;
 #[test]
 fn exact_data_gives_the_exact_cameras_and_poses() {
     let s = exact_scene();
-    let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+    let c = calibrate(&s.views, &s.lift, &untied_options(&s)).unwrap();
     // Noise-free projections of a lift that is the true pose: the solution is
     // exact, so what is left is the solver's convergence (its stopping rule is
     // a relative cost decrease of 1e-9), far below these bounds.
@@ -109,7 +111,7 @@ fn exact_data_with_the_principal_points_given_gives_the_exact_cameras() {
         off > 10.0,
         "the scene's principal points are {off} px off at most"
     );
-    let mut opts = options(&s);
+    let mut opts = untied_options(&s);
     opts.principal_points = Some(s.cameras.iter().map(|c| (c.cx, c.cy)).collect());
     let c = calibrate(&s.views, &s.lift, &opts).unwrap();
     // As in exact_data_gives_the_exact_cameras_and_poses: the solver's convergence only.
@@ -129,6 +131,89 @@ fn exact_data_with_the_principal_points_given_gives_the_exact_cameras() {
     opts.principal_points = Some(vec![(960.0, 540.0); 3]);
     let e = calibrate(&s.views, &s.lift, &opts).unwrap_err().to_string();
     assert!(e.contains("3 principal points given for 4 views"), "{e}");
+}
+
+/// The worst (centre %, |focal| %) over the cameras of one calibration.
+fn worst_errors(
+    s: &sta_tfm::calib::synth::Scene,
+    opts: &sta_tfm::calib::CalibOptions,
+) -> (f64, f64) {
+    let c = calibrate(&s.views, &s.lift, opts).unwrap();
+    camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .fold((0.0, 0.0), |(a, b), e| {
+            (f64::max(a, e.centre_pct), f64::max(b, e.focal_pct.abs()))
+        })
+}
+
+#[test]
+fn the_focal_tie_holds_the_focal_length_distance_valley() {
+    // 1% noise correlated over frames (the rig's detector-like noise scales and
+    // jitter; no swaps, no outliers), a lift with 2% noise, the true principal
+    // points given: what is left is the focal length / distance valley of the
+    // views that see little change of depth. Seeds 3 and 4 are scenes where it
+    // shows: untied, some camera's focal length is over 6% off (measured 6.8%
+    // and 8.9%; centres 3.7% and 4.8%), which is this test's control. Tied
+    // (the default, 0.03) every camera's focal length comes back within 3% and
+    // its centre within 2% (measured at most 1.5% and 0.8%; the bounds leave a
+    // factor of two for other platforms' rounding and solver paths).
+    for seed in [3, 4] {
+        let mut o = exact_options();
+        o.rig.noise = 0.01;
+        o.rig.seed = seed;
+        o.rig.principal_noise = 0.02;
+        o.lift_noise = 0.02;
+        o.rig.detector = sta_tfm::data::rig::DetectorErrors {
+            swap_rate: 0.0,
+            outlier_rate: 0.0,
+            ..sta_tfm::data::rig::DetectorErrors::measured()
+        };
+        let s = walk_scene(&o);
+        let given = Some(s.cameras.iter().map(|c| (c.cx, c.cy)).collect());
+        let mut opts = untied_options(&s);
+        opts.principal_points = given;
+        let (_, focal) = worst_errors(&s, &opts);
+        assert!(
+            focal > 6.0,
+            "seed {seed}, untied: focal {focal:.2} % (the control)"
+        );
+        opts.focal_sigma = sta_tfm::calib::CalibOptions::default().focal_sigma;
+        let (centre, focal) = worst_errors(&s, &opts);
+        assert!(
+            centre <= 2.0 && focal <= 3.0,
+            "seed {seed}, tied: centre {centre:.2} %, focal {focal:.2} %"
+        );
+    }
+}
+
+#[test]
+fn the_focal_tie_gives_way_to_exact_data_from_a_mixed_rig() {
+    // Exact data from cameras whose focal lengths differ by up to 58% (1102 to
+    // 1745 px: the rig's focal noise at 40%): the tie (a prior towards one angle
+    // of view) gives way to the data, measured within 2.3% on the focal length
+    // and 1.5% on the centre; the bounds, 4% and 3%, say it stays small. With
+    // the rig's own +-5% it is 0.24% and 0.15%.
+    let mut o = exact_options();
+    o.rig.focal_noise = 0.4;
+    let s = walk_scene(&o);
+    let (centre, focal) = worst_errors(&s, &options(&s));
+    assert!(
+        centre <= 3.0 && focal <= 4.0,
+        "centre {centre:.2} %, focal {focal:.2} %"
+    );
+    let s = exact_scene();
+    let (centre, focal) = worst_errors(&s, &options(&s));
+    assert!(
+        centre <= 0.5 && focal <= 0.5,
+        "centre {centre:.2} %, focal {focal:.2} %"
+    );
+    // A tie that is no standard deviation is refused.
+    for bad in [-0.1, f64::NAN] {
+        let mut opts = options(&s);
+        opts.focal_sigma = bad;
+        let e = calibrate(&s.views, &s.lift, &opts).unwrap_err().to_string();
+        assert!(e.contains("focal tie"), "{e}");
+    }
 }
 
 /// Rotation error (degrees) of a PnP rotation (lift frame to camera) against the
@@ -330,7 +415,7 @@ fn streaming_calibrates_on_the_first_frames_then_refines_each_frame() {
     let s = exact_scene();
     let n = s.lift.len();
     let first = 30;
-    let mut st = StreamingRefiner::new(4, first, options(&s));
+    let mut st = StreamingRefiner::new(4, first, untied_options(&s));
     let mut out = Vec::new();
     for t in 0..n {
         let obs: Vec<_> = s.views.iter().map(|v| v[t]).collect();
@@ -508,7 +593,7 @@ fn the_lifts_yaw_about_z_is_not_assumed() {
             ..exact_options()
         };
         let s = walk_scene(&o);
-        let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+        let c = calibrate(&s.views, &s.lift, &untied_options(&s)).unwrap();
         for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
             .iter()
             .enumerate()

@@ -64,6 +64,10 @@ pub struct Weights {
     pub bones: Option<[f64; BONES.len()]>,
     /// Standard deviation of a frame's bone length about `bones`, as a fraction of it.
     pub sigma_bone: f64,
+    /// How far each camera's angle of view may stray from the cameras' common
+    /// one: the standard deviation of log(f / larger image side) about its mean
+    /// over the cameras (0.05: about 5%); 0: no such term (see [`focal_tie`]).
+    pub sigma_focal: f64,
 }
 
 /// The data: `obs[v][t]` 2D per view and frame, `lift[t]` the lifted poses.
@@ -335,13 +339,41 @@ fn apply_frame(st: &FrameState, dx: &[f64]) -> FrameState {
     n
 }
 
-/// Total cost of the frames (reprojection and prior) and of the cameras' focal bounds.
+/// Total cost of the frames (reprojection and prior), of the cameras' focal
+/// bounds and of their focal tie.
 pub fn total_cost(cams: &[Cam], data: &Data, frames: &[FrameState], w: &Weights) -> f64 {
     frames
         .par_iter()
         .map(|st| terms(cams, data, st, w, false).cost)
         .sum::<f64>()
         + cams.iter().map(|c| focal_bound(c).0).sum::<f64>()
+        + focal_tie(cams, w.sigma_focal).0
+}
+
+/// The focal tie: 0.5 sum_v ((a_v - mean a) / sigma)^2 over the cameras, a_v =
+/// log(f_v / larger image side), the log of the angle of view's scale. Why: a
+/// camera that sees a short walk from the side has little change of depth to
+/// tell its focal length from its distance (a flat valley of the cost: noise,
+/// and noise correlated over frames all the more, moves it along it by 10-17%
+/// at 1% noise), while the cameras of one rig are mostly of one model; the
+/// tie lets the views whose focal length the data fix carry the others. Off
+/// (sigma 0) for cameras of unrelated models. Returns the cost and its
+/// gradient by each camera's log f; the Hessian is (I - 1 1^T / V) / sigma^2
+/// (the mean moves with every camera; the gradient's mean terms cancel as the
+/// deviations sum to zero).
+pub fn focal_tie(cams: &[Cam], sigma: f64) -> (f64, Vec<f64>) {
+    let nv = cams.len();
+    if sigma <= 0.0 || nv < 2 {
+        return (0.0, vec![0.0; nv]);
+    }
+    let a: Vec<f64> = cams
+        .iter()
+        .map(|c| (c.f / c.size.0.max(c.size.1).max(1.0)).ln())
+        .collect();
+    let mean = a.iter().sum::<f64>() / nv as f64;
+    let ip = 1.0 / (sigma * sigma);
+    let cost = 0.5 * ip * a.iter().map(|x| (x - mean).powi(2)).sum::<f64>();
+    (cost, a.iter().map(|x| (x - mean) * ip).collect())
 }
 
 /// The focal-length bound of one camera ([`super::pnp::focal_bound`], in
@@ -434,7 +466,9 @@ pub fn adjust(
             .collect()
     };
     let mut tms = eval(cams, frames);
-    let bound_cost = |cams: &[Cam]| cams.iter().map(|c| focal_bound(c).0).sum::<f64>();
+    let bound_cost = |cams: &[Cam]| {
+        cams.iter().map(|c| focal_bound(c).0).sum::<f64>() + focal_tie(cams, w.sigma_focal).0
+    };
     let mut cost: f64 = tms.iter().map(|t| t.cost).sum::<f64>() + bound_cost(cams);
     let initial = cost;
     let mut it = 0;
@@ -499,6 +533,19 @@ pub fn adjust(
             let i = v * C + C - 1;
             s[i * nc + i] += h;
             b[i] -= g;
+        }
+        // The focal tie, which couples the cameras' log f.
+        if w.sigma_focal > 0.0 && nv >= 2 {
+            let (_, g) = focal_tie(cams, w.sigma_focal);
+            let ip = 1.0 / (w.sigma_focal * w.sigma_focal);
+            for v in 0..nv {
+                let i = v * C + C - 1;
+                b[i] -= g[v];
+                for u in 0..nv {
+                    let k = u * C + C - 1;
+                    s[i * nc + k] += ip * (f64::from(u8::from(u == v)) - 1.0 / nv as f64);
+                }
+            }
         }
         let Some(dc) = geom::solve_spd(s, nc, &b) else {
             lambda *= 10.0;
@@ -689,4 +736,65 @@ pub fn init_root(cams: &[Cam], data: &Data, t: usize, swapped: &[bool], s: f64) 
         }
     }
     (k >= 2 && a.determinant().abs() > 1e-18).then(|| a.inverse() * b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam(f: f64, size: (f64, f64)) -> Cam {
+        Cam {
+            r: DMat3::IDENTITY,
+            c: DVec3::ZERO,
+            f,
+            pp: (0.5 * size.0, 0.5 * size.1),
+            size,
+        }
+    }
+
+    #[test]
+    fn the_focal_tie_is_zero_for_one_angle_of_view_and_its_derivatives_match_differences() {
+        // The same angle of view at two resolutions: no cost, no pull.
+        let same = [cam(1400.0, (1920.0, 1080.0)), cam(700.0, (960.0, 540.0))];
+        let (c0, g0) = focal_tie(&same, 0.05);
+        assert!(
+            c0.abs() < 1e-12 && g0.iter().all(|g| g.abs() < 1e-9),
+            "{c0} {g0:?}"
+        );
+        // Off: nothing, whatever the focal lengths.
+        let cams = [
+            cam(1300.0, (1920.0, 1080.0)),
+            cam(1500.0, (1920.0, 1080.0)),
+            cam(1800.0, (1080.0, 1920.0)),
+        ];
+        assert_eq!(focal_tie(&cams, 0.0).0, 0.0);
+        // Gradient by log f against central differences (h = 1e-6: the cost is
+        // quadratic in log f, so the difference is exact to rounding, ~1e-6 here).
+        let h = 1e-6;
+        let at = |v: usize, d: f64| {
+            let mut c = cams;
+            c[v].f *= d.exp();
+            c
+        };
+        let (_, g) = focal_tie(&cams, 0.05);
+        for v in 0..cams.len() {
+            let fd = (focal_tie(&at(v, h), 0.05).0 - focal_tie(&at(v, -h), 0.05).0) / (2.0 * h);
+            assert!(
+                (fd - g[v]).abs() <= 1e-5 + 1e-6 * g[v].abs(),
+                "camera {v}: {fd} vs {}",
+                g[v]
+            );
+            // The Hessian adjust uses, (delta_uv - 1 / V) / sigma^2, against
+            // differences of the gradient.
+            for u in 0..cams.len() {
+                let du = (focal_tie(&at(v, h), 0.05).1[u] - focal_tie(&at(v, -h), 0.05).1[u])
+                    / (2.0 * h);
+                let want = (f64::from(u8::from(u == v)) - 1.0 / 3.0) / 0.0025;
+                assert!(
+                    (du - want).abs() <= 1e-3,
+                    "d g_{u} / d log f_{v}: {du} vs {want}"
+                );
+            }
+        }
+    }
 }

@@ -47,6 +47,15 @@ pub struct CalibOptions {
     /// poses further from calibrated triangulation, for a worst synthetic
     /// camera 0.8 points closer (docs/RESULTS.md).
     pub bone_sigma: f64,
+    /// In the bundle adjustment, how far each camera's focal length (over its
+    /// image's larger side) may stray from the cameras' common one: a standard
+    /// deviation in log units ([`bundle::focal_tie`]). A rig's cameras are mostly
+    /// of one model, and the tie holds the focal length / distance valley of a
+    /// camera whose view of the subject changes little in depth. 0.03: the
+    /// spread of the project's rig (focal lengths drawn +-5%, a standard
+    /// deviation of 2.9%); the bundled sample's four cameras are within 0.5% of
+    /// each other. 0: no tie (cameras of unrelated models or zoom settings).
+    pub focal_sigma: f64,
     /// Rounds of (labelling, noise scale, adjustment).
     pub rounds: usize,
     pub seed: u64,
@@ -71,6 +80,7 @@ impl Default for CalibOptions {
             max_frames: 300,
             prior_sigma: 0.05,
             bone_sigma: 0.0,
+            focal_sigma: 0.03,
             rounds: 3,
             seed: 0,
         }
@@ -238,6 +248,12 @@ pub fn calibrate(
             opts.height_m
         )));
     }
+    if !(opts.focal_sigma.is_finite() && opts.focal_sigma >= 0.0) {
+        return Err(Error::Invalid(format!(
+            "calibration: focal tie {}: expected a standard deviation of 0 (off) or more",
+            opts.focal_sigma
+        )));
+    }
     if let Some(p) = &opts.principal_points {
         if p.len() != views.len() || p.iter().any(|c| !(c.0.is_finite() && c.1.is_finite())) {
             return Err(Error::Invalid(format!(
@@ -329,6 +345,7 @@ pub fn calibrate(
         cauchy: 3.0,
         bones: None,
         sigma_bone: opts.bone_sigma,
+        sigma_focal: opts.focal_sigma,
     };
     let mut iterations = 0;
     for round in 0..opts.rounds.max(1) {

@@ -64,6 +64,17 @@ pub fn options(s: &Scene) -> CalibOptions {
     }
 }
 
+/// [`options`] without the focal tie (`focal_sigma` 0): the tie is a prior, so
+/// exact cameras of different focal lengths (the rig draws them +-5%) come back
+/// off by up to 0.25% with it; the solver's exactness is checked without it,
+/// the tie in tests of its own.
+pub fn untied_options(s: &Scene) -> CalibOptions {
+    CalibOptions {
+        focal_sigma: 0.0,
+        ..options(s)
+    }
+}
+
 /// Mean joint distance (m) of the refined poses to the truth after one
 /// similarity alignment over the whole clip (the world's gauge is arbitrary).
 pub fn pose_error(s: &Scene, poses: &[Option<[DVec3; J]>]) -> f64 {
