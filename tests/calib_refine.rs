@@ -728,3 +728,54 @@ fn outlier_keypoints_in_the_2d_are_dropped_and_the_rest_kept() {
         "{near_dropped} of {near} good keypoints dropped"
     );
 }
+
+#[test]
+fn a_view_whose_samples_miss_its_camera_finds_it_from_its_twin() {
+    // CMU 12_01 at 30 fps, seed 1, 3% noise with the rig's detector-like errors,
+    // lifted by the shipped model, as `calib_eval -- synth` makes it (the swap
+    // runs read back and the outliers dropped before the lift). View 2's PnP
+    // samples of its given labelling never came near its camera: only its twin
+    // was found, and the views' choice settled on a world turned half round
+    // (every camera 177-179 degrees off, centres 10-85% off). Seeded from the
+    // twin turned half round it finds its camera: measured at most 1.87 degrees
+    // and 3.9% (the 3% row of docs/RESULTS.md); the bounds, 5 degrees and 10%,
+    // sit far below a turned world and above 3% noise's spread.
+    use sta_tfm::calib::{spikes::drop_all_spikes, swaps};
+    use sta_tfm::data::motion::{self, LoadOptions};
+    use sta_tfm::data::rig::{DetectorErrors, RigConfig};
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/12_01.bvh");
+    let m = motion::resample(
+        &motion::load_file(&path, &LoadOptions::default()).unwrap(),
+        30.0,
+    )
+    .unwrap();
+    let o = SceneOptions {
+        rig: RigConfig {
+            noise: 0.03,
+            kp_drop: (0, 1),
+            flicker: 0.01,
+            seed: 1,
+            detector: DetectorErrors::measured(),
+            ..RigConfig::default()
+        },
+        ..SceneOptions::default()
+    };
+    let mut s = sta_tfm::calib::synth::scene(&m, &o).unwrap();
+    swaps::undo_swaps(&mut s.views, &swaps::SwapOptions::default());
+    drop_all_spikes(&mut s.views);
+    let (device, _) = sta_tfm::Device::default_compute_device();
+    let model = sta_tfm::infer::Model::load_default(&device).unwrap();
+    let lift = model.lift(&s.views).unwrap().poses;
+    let c = calibrate(&s.views, &lift, &options(&s)).unwrap();
+    for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            e.rotation_deg <= 5.0 && e.centre_pct <= 10.0,
+            "camera {}: {e:?}",
+            v + 1
+        );
+    }
+}

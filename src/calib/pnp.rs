@@ -405,6 +405,28 @@ pub fn estimate_view(
             }
         }
     }
+    // Each family is also tried from the other's best turned half round, about
+    // the lift's vertical and about the camera's own: the twin sees the subject
+    // from about the opposite side, so where one family's samples never come
+    // near its camera (at 3% noise a view's camera was never sampled and only
+    // its twin was found, and the views' choice then settled on a world turned
+    // half round, docs/RESULTS.md) the other's best turned round starts the
+    // consensus near it. Kept only where it scores better than the family's own.
+    let seeds: Vec<(usize, DMat3, f64)> = (0..2)
+        .filter_map(|fam| best[1 - fam].map(|(_, r, f)| (fam, r, f)))
+        .flat_map(|(fam, r, f)| {
+            [
+                (fam, r * DMat3::from_rotation_z(std::f64::consts::PI), f),
+                (fam, DMat3::from_rotation_y(std::f64::consts::PI) * r, f),
+            ]
+        })
+        .collect();
+    for (fam, r, f) in seeds {
+        let (cost, _) = score(r, f, &scored, s, thr, Some(fam));
+        if best[fam].is_none_or(|b| cost < b.0) {
+            best[fam] = Some((cost, r, f));
+        }
+    }
     if best.iter().all(Option::is_none) {
         return Err(Error::Invalid(format!(
             "calibration: view {}: no camera fits the lifted poses (every DLT sample was degenerate)",
