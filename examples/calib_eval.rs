@@ -50,6 +50,7 @@ use sta_tfm::data::motion::{self, LoadOptions};
 use sta_tfm::data::rig::{DetectorErrors, RigConfig};
 use sta_tfm::data::skeleton::J;
 use sta_tfm::eval::procrustes;
+use sta_tfm::infer::refine::calibrate_or_as_read;
 use sta_tfm::infer::source::{read_view, Options};
 use sta_tfm::infer::Model;
 use sta_tfm::Device;
@@ -595,7 +596,15 @@ fn synthetic(
             None => conditions,
         };
     // Scenes and the model's lifts, made once per (noise, detector, extra).
-    type Made = Vec<(usize, u64, sta_tfm::calib::synth::Scene, Vec<[[f32; 3]; J]>)>;
+    // (clip, seed, scene, the model's lift, the 2D as drawn where swap runs were read back).
+    type Views = Vec<Vec<Option<sta_tfm::calib::Keypoints>>>;
+    type Made = Vec<(
+        usize,
+        u64,
+        sta_tfm::calib::synth::Scene,
+        Vec<[[f32; 3]; J]>,
+        Option<Views>,
+    )>;
     let mut made: Vec<((u64, bool, bool), Made)> = Vec::new();
     // Per (noise, detector, extra): view-frames truly swapped in the 2D before
     // and after the swap runs are read back, and the frames read back.
@@ -705,8 +714,11 @@ fn synthetic(
                         );
                     }
                 }
+                let mut as_read = s.views.clone();
+                let mut any_undone = false;
                 if let Some(o) = &swaps {
                     let undone = undo_swaps(&mut s.views, o);
+                    any_undone = undone.iter().any(|&k| k > 0);
                     counts[2] += undone.iter().sum::<usize>();
                     if show_pnp {
                         println!(
@@ -719,13 +731,17 @@ fn synthetic(
                 if spikes {
                     let dropped = drop_all_spikes(&mut s.views);
                     counts[3] += dropped.iter().sum::<usize>();
+                    drop_all_spikes(&mut as_read);
                 }
+                // As infer --refine: the 2D as drawn is calibrated where the 2D
+                // with its swap runs read back is refused.
+                let as_read = any_undone.then_some(as_read);
                 let lift = if true_lift || conditions.iter().all(|c| c.true_lift) {
                     s.lift.clone()
                 } else {
                     model.lift(&s.views)?.poses
                 };
-                list.push((k, seed, s, lift));
+                list.push((k, seed, s, lift, as_read));
             }
         }
         made.push((key, list));
@@ -738,7 +754,8 @@ fn synthetic(
         let mut worst = (0.0, String::new());
         let mut failed = 0;
         let mut times = Vec::new();
-        for (k, seed, s, model_lift) in list {
+        let mut fell_back = 0;
+        for (k, seed, s, model_lift, as_read) in list {
             let lift = if c.true_lift || true_lift {
                 &s.lift
             } else {
@@ -746,17 +763,23 @@ fn synthetic(
             };
             let truth_swaps = true_swaps(s);
             let t0 = Instant::now();
-            let res = calibrate(
-                &s.views,
-                lift,
-                &CalibOptions {
-                    image_size: Some(s.cameras[0].size),
-                    principal_points: (c.pp_given || pp_all)
-                        .then(|| s.cameras.iter().map(|c| (c.cx, c.cy)).collect()),
-                    focal_sigma,
-                    ..CalibOptions::default()
-                },
-            );
+            let opts = CalibOptions {
+                image_size: Some(s.cameras[0].size),
+                principal_points: (c.pp_given || pp_all)
+                    .then(|| s.cameras.iter().map(|c| (c.cx, c.cy)).collect()),
+                focal_sigma,
+                ..CalibOptions::default()
+            };
+            // The fallback lifts again with the model, so not with the true pose as the lift.
+            let fallback = if c.true_lift || true_lift {
+                None
+            } else {
+                as_read.as_deref()
+            };
+            let res = calibrate_or_as_read(model, &s.views, lift, fallback, &opts).map(|r| {
+                fell_back += r.relifted.is_some() as usize;
+                r.calib
+            });
             times.push(t0.elapsed().as_secs_f64());
             let Ok(res) = res else {
                 failed += 1;
@@ -845,6 +868,9 @@ fn synthetic(
             median(times),
             if failed > 0 { format!("; {failed} clips refused") } else { String::new() }
         );
+        if fell_back > 0 {
+            println!("  {fell_back} clips refused with the swap runs read back, calibrated on the 2D as drawn (lifted again)");
+        }
         println!("  worst centre: {}", worst.1);
         let sc = swap_counts.iter().find(|(k, _)| *k == key).unwrap().1;
         println!(

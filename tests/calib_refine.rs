@@ -729,22 +729,29 @@ fn outlier_keypoints_in_the_2d_are_dropped_and_the_rest_kept() {
     );
 }
 
-#[test]
-fn a_view_whose_samples_miss_its_camera_finds_it_from_its_twin() {
-    // CMU 12_01 at 30 fps, seed 1, 3% noise with the rig's detector-like errors,
-    // lifted by the shipped model, as `calib_eval -- synth` makes it (the swap
-    // runs read back and the outliers dropped before the lift). View 2's PnP
-    // samples of its given labelling never came near its camera: only its twin
-    // was found, and the views' choice settled on a world turned half round
-    // (every camera 177-179 degrees off, centres 10-85% off). Seeded from the
-    // twin turned half round it finds its camera: measured at most 1.87 degrees
-    // and 3.9% (the 3% row of docs/RESULTS.md); the bounds, 5 degrees and 10%,
-    // sit far below a turned world and above 3% noise's spread.
+/// A synthetic scene lifted by the shipped model.
+struct ModelScene {
+    /// The scene, its 2D with the swap runs read back and outliers dropped.
+    s: sta_tfm::calib::synth::Scene,
+    /// [V][T] the 2D as drawn, outliers dropped.
+    as_read: Vec<Vec<Option<sta_tfm::calib::Keypoints>>>,
+    /// [T] the model's lift of the scene's 2D.
+    lift: Vec<[[f32; 3]; J]>,
+    model: sta_tfm::infer::Model,
+}
+
+/// A 3% noise scene as `calib_eval -- synth "only==3% noise + the rig's
+/// detector-like errors"` makes it: CMU `clip` at 30 fps, `seed`, the rig's
+/// detector-like errors, its swap runs read back and outliers dropped before
+/// the shipped model's lift. Returns the scene (its 2D as read back), the 2D
+/// as drawn (outliers dropped), the lift and the model.
+fn three_percent_scene(clip: &str, seed: u64) -> ModelScene {
     use sta_tfm::calib::{spikes::drop_all_spikes, swaps};
     use sta_tfm::data::motion::{self, LoadOptions};
     use sta_tfm::data::rig::{DetectorErrors, RigConfig};
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/12_01.bvh");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/mocap")
+        .join(clip);
     let m = motion::resample(
         &motion::load_file(&path, &LoadOptions::default()).unwrap(),
         30.0,
@@ -755,27 +762,83 @@ fn a_view_whose_samples_miss_its_camera_finds_it_from_its_twin() {
             noise: 0.03,
             kp_drop: (0, 1),
             flicker: 0.01,
-            seed: 1,
+            seed,
             detector: DetectorErrors::measured(),
             ..RigConfig::default()
         },
         ..SceneOptions::default()
     };
     let mut s = sta_tfm::calib::synth::scene(&m, &o).unwrap();
+    let mut as_read = s.views.clone();
     swaps::undo_swaps(&mut s.views, &swaps::SwapOptions::default());
     drop_all_spikes(&mut s.views);
+    drop_all_spikes(&mut as_read);
     let (device, _) = sta_tfm::Device::default_compute_device();
     let model = sta_tfm::infer::Model::load_default(&device).unwrap();
     let lift = model.lift(&s.views).unwrap().poses;
-    let c = calibrate(&s.views, &lift, &options(&s)).unwrap();
-    for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+    ModelScene {
+        s,
+        as_read,
+        lift,
+        model,
+    }
+}
+
+/// Every camera within `deg` degrees and `pct` % of the distance of the truth.
+fn assert_cameras_within(
+    s: &sta_tfm::calib::synth::Scene,
+    cams: &[sta_tfm::data::camera::Camera],
+    deg: f64,
+    pct: f64,
+) {
+    for (v, e) in camera_errors(cams, &s.cameras, s.subject_centre())
         .iter()
         .enumerate()
     {
         assert!(
-            e.rotation_deg <= 5.0 && e.centre_pct <= 10.0,
+            e.rotation_deg <= deg && e.centre_pct <= pct,
             "camera {}: {e:?}",
             v + 1
         );
     }
+}
+
+#[test]
+fn a_view_whose_samples_miss_its_camera_finds_it_from_its_twin() {
+    // 12_01, seed 1 at 3% noise: view 2's PnP samples of its given labelling
+    // never came near its camera: only its twin was found, and the views'
+    // choice settled on a world turned half round (every camera 177-179 degrees
+    // off, centres 10-85% off). Seeded from the twin turned half round it finds
+    // its camera: measured at most 1.87 degrees and 3.9% (the 3% row of
+    // docs/RESULTS.md); the bounds, 5 degrees and 10%, sit far below a turned
+    // world and above 3% noise's spread.
+    let ModelScene { s, lift, .. } = three_percent_scene("12_01.bvh", 1);
+    let c = calibrate(&s.views, &lift, &options(&s)).unwrap();
+    assert_cameras_within(&s, &c.cameras, 5.0, 10.0);
+}
+
+#[test]
+fn a_clip_refused_with_its_swap_runs_read_back_is_calibrated_as_read() {
+    // 02_01, seed 5 at 3% noise: view 1's swap run starts while it sees the
+    // subject side-on, so only its end is found and the rest of the clip is read
+    // exchanged (70 view-frames wrong instead of the 52 drawn); with the lift of
+    // that 2D view 4 has no camera that fits, and the calibration is refused
+    // (the control). The fallback calibrates the 2D as drawn, lifted again:
+    // measured at most 2.17 degrees and 3.3%; bounds as in the test above.
+    use sta_tfm::infer::refine::calibrate_or_as_read;
+    let ModelScene {
+        s,
+        as_read,
+        lift,
+        model,
+    } = three_percent_scene("02_01.bvh", 5);
+    let opts = options(&s);
+    let refused = calibrate(&s.views, &lift, &opts).unwrap_err().to_string();
+    let again = calibrate_or_as_read(&model, &s.views, &lift, None, &opts)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(again, refused, "without the 2D as read, the first error");
+    let r = calibrate_or_as_read(&model, &s.views, &lift, Some(&as_read), &opts).unwrap();
+    assert!(r.relifted.is_some());
+    assert_cameras_within(&s, &r.calib.cameras, 5.0, 10.0);
 }

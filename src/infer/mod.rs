@@ -7,6 +7,7 @@ pub mod compare;
 pub mod lift;
 pub mod output;
 pub mod post;
+pub mod refine;
 pub mod render;
 pub mod scale;
 pub mod source;
@@ -206,6 +207,7 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
     let mut read_2d: Vec<Vec<lift::Frame2d>> = Vec::new();
     let mut swaps_undone = vec![0usize; streams.len()];
     let mut spikes_dropped = vec![0usize; streams.len()];
+    let mut read_as_given: Option<Vec<Vec<lift::Frame2d>>> = None;
     if req.refine {
         for s in streams.iter_mut() {
             let mut seq = Vec::with_capacity(source::FrameSource::frames(s));
@@ -214,8 +216,15 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             }
             read_2d.push(seq);
         }
+        let mut as_read = read_2d.clone();
         swaps_undone = crate::calib::swaps::undo_swaps(&mut read_2d, &Default::default());
         spikes_dropped = crate::calib::spikes::drop_all_spikes(&mut read_2d);
+        // The 2D as read, its outliers dropped too: calibrated instead where the
+        // 2D with its swap runs read back is refused (refine::calibrate_or_as_read).
+        if swaps_undone.iter().any(|&k| k > 0) {
+            crate::calib::spikes::drop_all_spikes(&mut as_read);
+            read_as_given = Some(as_read);
+        }
     }
     let mut slices: Vec<source::SliceSource> = read_2d
         .iter()
@@ -273,7 +282,17 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             height_m: height as f64,
             ..Default::default()
         };
-        let c = crate::calib::calibrate(&clip_2d, &lifted, &opts)?;
+        let r = refine::calibrate_or_as_read(
+            model,
+            &clip_2d,
+            &lifted,
+            read_as_given.as_deref(),
+            &opts,
+        )?;
+        if r.relifted.is_some() {
+            warnings.push("--refine: the calibration was refused on the 2D with its left/right swap runs read back, so it was made on the 2D as read (lifted again); the poses written are its refined poses".to_string());
+        }
+        let c = r.calib;
         for (mut f, p) in std::mem::take(&mut held).into_iter().zip(&c.poses) {
             match p {
                 Some(p) => f.pose = p.map(|q| q.as_vec3().to_array()),
