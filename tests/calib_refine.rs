@@ -577,6 +577,47 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
     // The bound for the refined 3D against calibrated triangulation is
     // 25 mm (the pure lift is 86 mm); docs/RESULTS.md measures about 11 mm.
     assert!(med <= 0.025, "median {:.1} mm", 1000.0 * med);
+
+    // --focal-tie 0 reaches the calibration: untied, camera 3's focal length
+    // comes out 1.5% longer than tied (1886 against 1858 px, docs/RESULTS.md);
+    // some camera must move by more than 0.5%.
+    let untied_path = dir.join("untied.toml");
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sta-tfm"));
+    cmd.env("STA_TFM_DEVICE", "cpu").arg("infer");
+    for i in 1..=4 {
+        cmd.arg("--view").arg(data.join(format!("cam0{i}_json")));
+    }
+    let out = cmd
+        .args([
+            "--image-size",
+            "1088x1920",
+            "--fps",
+            "60",
+            "--height",
+            "1.7",
+        ])
+        .args(["--refine", "--focal-tie", "0", "--calib-out"])
+        .arg(&untied_path)
+        .arg("--out")
+        .arg(dir.join("untied.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let untied = pose2sim::read(&untied_path).unwrap().cams();
+    let moved = cams
+        .iter()
+        .zip(&untied)
+        .map(|(a, b)| (b.fx / a.fx - 1.0).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        moved > 0.005,
+        "focal lengths moved by at most {:.2} %",
+        100.0 * moved
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 

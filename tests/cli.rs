@@ -210,6 +210,11 @@ fn principal_points_are_refused_with_the_flag_and_position_named() {
             &["--principal-point", "544,960"][..],
             "--principal-point: the principal points are used only with --refine",
         ),
+        // The other option of --refine alone.
+        (
+            &["--focal-tie", "0"][..],
+            "--focal-tie: the focal tie is used only with --refine",
+        ),
     ] {
         let (code, _, err) = infer(extra);
         assert_eq!(code, 3, "{extra:?}: {err}");
@@ -407,6 +412,19 @@ fn choices_are_listed_by_help_and_refused_at_parse_time() {
             "cmu",
         ),
         (&["selftest", "--no-such-flag"][..], "--no-such-flag"),
+        (
+            &[
+                "infer",
+                "--view",
+                "v",
+                "--out",
+                "o.json",
+                "--refine",
+                "--focal-tie",
+                "-0.1",
+            ][..],
+            "expected a finite number of at least 0",
+        ),
     ] {
         let (code, _, err) = run(bin().args(args));
         assert_eq!(code, 2, "{args:?} is a usage error: {err}");

@@ -113,6 +113,16 @@ pub struct InferArgs {
         allow_hyphen_values = true
     )]
     pub principal_points: Vec<String>,
+    /// With --refine: how far each camera's focal length may stray from the others', a
+    /// relative standard deviation (default 0.03, for cameras of one model); 0 for cameras
+    /// of different models or zoom settings.
+    #[arg(
+        long,
+        value_name = "SIGMA",
+        value_parser = super::non_negative,
+        allow_hyphen_values = true
+    )]
+    pub focal_tie: Option<f64>,
 }
 
 /// `--principal-point` values as (x, y) pixels.
@@ -164,6 +174,7 @@ impl InferArgs {
             refine: self.refine,
             calib_out: self.calib_out.clone(),
             principal_points: parse_principal_points(&self.principal_points)?,
+            focal_tie: self.focal_tie,
         })
     }
 

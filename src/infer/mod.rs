@@ -48,6 +48,10 @@ pub struct InferRequest {
     /// With `refine`: principal points in pixels (`--principal-point`), one per
     /// view in view order or one for every view; empty: each image's centre.
     pub principal_points: Vec<(f64, f64)>,
+    /// With `refine`: the focal tie's standard deviation (`--focal-tie`,
+    /// [`crate::calib::CalibOptions::focal_sigma`]; 0: off, for cameras of
+    /// unrelated models); None: the default.
+    pub focal_tie: Option<f64>,
 }
 
 impl InferRequest {
@@ -70,6 +74,7 @@ impl InferRequest {
             refine: false,
             calib_out: None,
             principal_points: Vec::new(),
+            focal_tie: None,
         }
     }
 }
@@ -129,6 +134,11 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
         ));
     }
     let principal_points = principal_points(req)?;
+    if req.focal_tie.is_some() && !req.refine {
+        return Err(Error::Invalid(
+            "--focal-tie: the focal tie is used only with --refine".into(),
+        ));
+    }
     // The readers carry no frame rate yet: --fps or the default.
     let (fps, fps_note) = output::choose_fps(req.fps, None)?;
     req.filter.check(fps)?;
@@ -280,6 +290,9 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
                 .map(|s| (s.width as f64, s.height as f64)),
             principal_points: principal_points.clone(),
             height_m: height as f64,
+            focal_sigma: req
+                .focal_tie
+                .unwrap_or(crate::calib::CalibOptions::default().focal_sigma),
             ..Default::default()
         };
         let r = refine::calibrate_or_as_read(
