@@ -352,10 +352,11 @@ pub fn total_cost(cams: &[Cam], data: &Data, frames: &[FrameState], w: &Weights)
 
 /// The focal tie: 0.5 sum_v ((a_v - mean a) / sigma)^2 over the cameras, a_v =
 /// log(f_v / larger image side), the log of the angle of view's scale. Why: a
-/// camera that sees a short walk from the side has little change of depth to
-/// tell its focal length from its distance (a flat valley of the cost: noise,
-/// and noise correlated over frames all the more, moves it along it by 10-17%
-/// at 1% noise), while the cameras of one rig are mostly of one model; the
+/// camera whose view of a short clip changes little in depth cannot tell its
+/// focal length from its distance (a flat valley of the cost: the noise, the
+/// more so when correlated over frames, and the lift's errors moved cameras
+/// along it by 10-21% at 1% noise, docs/RESULTS.md), while the cameras of one
+/// rig are mostly of one model; the
 /// tie lets the views whose focal length the data fix carry the others. Off
 /// (sigma 0) for cameras of unrelated models. Returns the cost and its
 /// gradient by each camera's log f; the Hessian is (I - 1 1^T / V) / sigma^2
