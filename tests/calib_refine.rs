@@ -3,7 +3,9 @@
 
 mod common;
 
-use common::calib::{exact_options, exact_scene, options, pose_error, walk_frames, walk_scene};
+use common::calib::{
+    exact_options, exact_scene, options, pose_error, untied_options, walk_frames, walk_scene,
+};
 use glam::{DMat3, DVec3};
 use sta_tfm::calib::gauge::{self, Up};
 use sta_tfm::calib::metrics::camera_errors;
@@ -16,7 +18,7 @@ use sta_tfm::eval::procrustes;
 #[test]
 fn exact_data_gives_the_exact_cameras_and_poses() {
     let s = exact_scene();
-    let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+    let c = calibrate(&s.views, &s.lift, &untied_options(&s)).unwrap();
     // Noise-free projections of a lift that is the true pose: the solution is
     // exact, so what is left is the solver's convergence (its stopping rule is
     // a relative cost decrease of 1e-9), far below these bounds.
@@ -109,7 +111,7 @@ fn exact_data_with_the_principal_points_given_gives_the_exact_cameras() {
         off > 10.0,
         "the scene's principal points are {off} px off at most"
     );
-    let mut opts = options(&s);
+    let mut opts = untied_options(&s);
     opts.principal_points = Some(s.cameras.iter().map(|c| (c.cx, c.cy)).collect());
     let c = calibrate(&s.views, &s.lift, &opts).unwrap();
     // As in exact_data_gives_the_exact_cameras_and_poses: the solver's convergence only.
@@ -129,6 +131,89 @@ fn exact_data_with_the_principal_points_given_gives_the_exact_cameras() {
     opts.principal_points = Some(vec![(960.0, 540.0); 3]);
     let e = calibrate(&s.views, &s.lift, &opts).unwrap_err().to_string();
     assert!(e.contains("3 principal points given for 4 views"), "{e}");
+}
+
+/// The worst (centre %, |focal| %) over the cameras of one calibration.
+fn worst_errors(
+    s: &sta_tfm::calib::synth::Scene,
+    opts: &sta_tfm::calib::CalibOptions,
+) -> (f64, f64) {
+    let c = calibrate(&s.views, &s.lift, opts).unwrap();
+    camera_errors(&c.cameras, &s.cameras, s.subject_centre())
+        .iter()
+        .fold((0.0, 0.0), |(a, b), e| {
+            (f64::max(a, e.centre_pct), f64::max(b, e.focal_pct.abs()))
+        })
+}
+
+#[test]
+fn the_focal_tie_holds_the_focal_length_distance_valley() {
+    // 1% noise correlated over frames (the rig's detector-like noise scales and
+    // jitter; no swaps, no outliers), a lift with 2% noise, the true principal
+    // points given: what is left is the focal length / distance valley of the
+    // views that see little change of depth. Seeds 3 and 4 are scenes where it
+    // shows: untied, some camera's focal length is over 6% off (measured 6.8%
+    // and 8.9%; centres 3.7% and 4.8%), which is this test's control. Tied
+    // (the default, 0.03) every camera's focal length comes back within 3% and
+    // its centre within 2% (measured at most 1.5% and 0.8%; the bounds leave a
+    // factor of two for other platforms' rounding and solver paths).
+    for seed in [3, 4] {
+        let mut o = exact_options();
+        o.rig.noise = 0.01;
+        o.rig.seed = seed;
+        o.rig.principal_noise = 0.02;
+        o.lift_noise = 0.02;
+        o.rig.detector = sta_tfm::data::rig::DetectorErrors {
+            swap_rate: 0.0,
+            outlier_rate: 0.0,
+            ..sta_tfm::data::rig::DetectorErrors::measured()
+        };
+        let s = walk_scene(&o);
+        let given = Some(s.cameras.iter().map(|c| (c.cx, c.cy)).collect());
+        let mut opts = untied_options(&s);
+        opts.principal_points = given;
+        let (_, focal) = worst_errors(&s, &opts);
+        assert!(
+            focal > 6.0,
+            "seed {seed}, untied: focal {focal:.2} % (the control)"
+        );
+        opts.focal_sigma = sta_tfm::calib::CalibOptions::default().focal_sigma;
+        let (centre, focal) = worst_errors(&s, &opts);
+        assert!(
+            centre <= 2.0 && focal <= 3.0,
+            "seed {seed}, tied: centre {centre:.2} %, focal {focal:.2} %"
+        );
+    }
+}
+
+#[test]
+fn the_focal_tie_gives_way_to_exact_data_from_a_mixed_rig() {
+    // Exact data from cameras whose focal lengths differ by up to 58% (1102 to
+    // 1745 px: the rig's focal noise at 40%): the tie (a prior towards one angle
+    // of view) gives way to the data, measured within 2.3% on the focal length
+    // and 1.5% on the centre; the bounds, 4% and 3%, say it stays small. With
+    // the rig's own +-5% it is 0.24% and 0.15%.
+    let mut o = exact_options();
+    o.rig.focal_noise = 0.4;
+    let s = walk_scene(&o);
+    let (centre, focal) = worst_errors(&s, &options(&s));
+    assert!(
+        centre <= 3.0 && focal <= 4.0,
+        "centre {centre:.2} %, focal {focal:.2} %"
+    );
+    let s = exact_scene();
+    let (centre, focal) = worst_errors(&s, &options(&s));
+    assert!(
+        centre <= 0.5 && focal <= 0.5,
+        "centre {centre:.2} %, focal {focal:.2} %"
+    );
+    // A tie that is no standard deviation is refused.
+    for bad in [-0.1, f64::NAN] {
+        let mut opts = options(&s);
+        opts.focal_sigma = bad;
+        let e = calibrate(&s.views, &s.lift, &opts).unwrap_err().to_string();
+        assert!(e.contains("focal tie"), "{e}");
+    }
 }
 
 /// Rotation error (degrees) of a PnP rotation (lift frame to camera) against the
@@ -330,7 +415,7 @@ fn streaming_calibrates_on_the_first_frames_then_refines_each_frame() {
     let s = exact_scene();
     let n = s.lift.len();
     let first = 30;
-    let mut st = StreamingRefiner::new(4, first, options(&s));
+    let mut st = StreamingRefiner::new(4, first, untied_options(&s));
     let mut out = Vec::new();
     for t in 0..n {
         let obs: Vec<_> = s.views.iter().map(|v| v[t]).collect();
@@ -492,6 +577,47 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
     // The issue's bound for the refined 3D against calibrated triangulation is
     // 25 mm (the pure lift is 86 mm); docs/RESULTS.md measures about 11 mm.
     assert!(med <= 0.025, "median {:.1} mm", 1000.0 * med);
+
+    // --focal-tie 0 reaches the calibration: untied, camera 3's focal length
+    // comes out 1.5% longer than tied (1886 against 1858 px, docs/RESULTS.md);
+    // some camera must move by more than 0.5%.
+    let untied_path = dir.join("untied.toml");
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sta-tfm"));
+    cmd.env("STA_TFM_DEVICE", "cpu").arg("infer");
+    for i in 1..=4 {
+        cmd.arg("--view").arg(data.join(format!("cam0{i}_json")));
+    }
+    let out = cmd
+        .args([
+            "--image-size",
+            "1088x1920",
+            "--fps",
+            "60",
+            "--height",
+            "1.7",
+        ])
+        .args(["--refine", "--focal-tie", "0", "--calib-out"])
+        .arg(&untied_path)
+        .arg("--out")
+        .arg(dir.join("untied.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let untied = pose2sim::read(&untied_path).unwrap().cams();
+    let moved = cams
+        .iter()
+        .zip(&untied)
+        .map(|(a, b)| (b.fx / a.fx - 1.0).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        moved > 0.005,
+        "focal lengths moved by at most {:.2} %",
+        100.0 * moved
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -508,7 +634,7 @@ fn the_lifts_yaw_about_z_is_not_assumed() {
             ..exact_options()
         };
         let s = walk_scene(&o);
-        let c = calibrate(&s.views, &s.lift, &options(&s)).unwrap();
+        let c = calibrate(&s.views, &s.lift, &untied_options(&s)).unwrap();
         for (v, e) in camera_errors(&c.cameras, &s.cameras, s.subject_centre())
             .iter()
             .enumerate()
@@ -642,4 +768,118 @@ fn outlier_keypoints_in_the_2d_are_dropped_and_the_rest_kept() {
         near_dropped * 1000 <= near,
         "{near_dropped} of {near} good keypoints dropped"
     );
+}
+
+/// A synthetic scene lifted by the shipped model.
+struct ModelScene {
+    /// The scene, its 2D with the swap runs read back and outliers dropped.
+    s: sta_tfm::calib::synth::Scene,
+    /// [V][T] the 2D as drawn, outliers dropped.
+    as_read: Vec<Vec<Option<sta_tfm::calib::Keypoints>>>,
+    /// [T] the model's lift of the scene's 2D.
+    lift: Vec<[[f32; 3]; J]>,
+    model: sta_tfm::infer::Model,
+}
+
+/// A 3% noise scene as `calib_eval -- synth "only==3% noise + the rig's
+/// detector-like errors"` makes it: CMU `clip` at 30 fps, `seed`, the rig's
+/// detector-like errors, its swap runs read back and outliers dropped before
+/// the shipped model's lift. Returns the scene (its 2D as read back), the 2D
+/// as drawn (outliers dropped), the lift and the model.
+fn three_percent_scene(clip: &str, seed: u64) -> ModelScene {
+    use sta_tfm::calib::{spikes::drop_all_spikes, swaps};
+    use sta_tfm::data::motion::{self, LoadOptions};
+    use sta_tfm::data::rig::{DetectorErrors, RigConfig};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/mocap")
+        .join(clip);
+    let m = motion::resample(
+        &motion::load_file(&path, &LoadOptions::default()).unwrap(),
+        30.0,
+    )
+    .unwrap();
+    let o = SceneOptions {
+        rig: RigConfig {
+            noise: 0.03,
+            kp_drop: (0, 1),
+            flicker: 0.01,
+            seed,
+            detector: DetectorErrors::measured(),
+            ..RigConfig::default()
+        },
+        ..SceneOptions::default()
+    };
+    let mut s = sta_tfm::calib::synth::scene(&m, &o).unwrap();
+    let mut as_read = s.views.clone();
+    swaps::undo_swaps(&mut s.views, &swaps::SwapOptions::default());
+    drop_all_spikes(&mut s.views);
+    drop_all_spikes(&mut as_read);
+    let (device, _) = sta_tfm::Device::default_compute_device();
+    let model = sta_tfm::infer::Model::load_default(&device).unwrap();
+    let lift = model.lift(&s.views).unwrap().poses;
+    ModelScene {
+        s,
+        as_read,
+        lift,
+        model,
+    }
+}
+
+/// Every camera within `deg` degrees and `pct` % of the distance of the truth.
+fn assert_cameras_within(
+    s: &sta_tfm::calib::synth::Scene,
+    cams: &[sta_tfm::data::camera::Camera],
+    deg: f64,
+    pct: f64,
+) {
+    for (v, e) in camera_errors(cams, &s.cameras, s.subject_centre())
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            e.rotation_deg <= deg && e.centre_pct <= pct,
+            "camera {}: {e:?}",
+            v + 1
+        );
+    }
+}
+
+#[test]
+fn a_view_whose_samples_miss_its_camera_finds_it_from_its_twin() {
+    // 12_01, seed 1 at 3% noise: view 2's PnP samples of its given labelling
+    // never came near its camera: only its twin was found, and the views'
+    // choice settled on a world turned half round (every camera 177-179 degrees
+    // off, centres 10-85% off). Seeded from the twin turned half round it finds
+    // its camera: measured at most 1.87 degrees and 3.9% (the 3% row of
+    // docs/RESULTS.md); the bounds, 5 degrees and 10%, sit far below a turned
+    // world and above 3% noise's spread.
+    let ModelScene { s, lift, .. } = three_percent_scene("12_01.bvh", 1);
+    let c = calibrate(&s.views, &lift, &options(&s)).unwrap();
+    assert_cameras_within(&s, &c.cameras, 5.0, 10.0);
+}
+
+#[test]
+fn a_clip_refused_with_its_swap_runs_read_back_is_calibrated_as_read() {
+    // 02_01, seed 5 at 3% noise: view 1's swap run starts while it sees the
+    // subject side-on, so only its end is found and the rest of the clip is read
+    // exchanged (70 view-frames wrong instead of the 52 drawn); with the lift of
+    // that 2D view 4 has no camera that fits, and the calibration is refused
+    // (the control). The fallback calibrates the 2D as drawn, lifted again:
+    // measured at most 2.17 degrees and 3.3%; bounds as in the test above.
+    use sta_tfm::infer::refine::calibrate_or_as_read;
+    let ModelScene {
+        s,
+        as_read,
+        lift,
+        model,
+    } = three_percent_scene("02_01.bvh", 5);
+    let opts = options(&s);
+    let refused = calibrate(&s.views, &lift, &opts).unwrap_err().to_string();
+    let again = calibrate_or_as_read(&model, &s.views, &lift, None, &opts)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(again, refused, "without the 2D as read, the first error");
+    let r = calibrate_or_as_read(&model, &s.views, &lift, Some(&as_read), &opts).unwrap();
+    assert!(r.relifted.is_some());
+    assert_cameras_within(&s, &r.calib.cameras, 5.0, 10.0);
 }

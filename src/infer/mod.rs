@@ -7,6 +7,7 @@ pub mod compare;
 pub mod lift;
 pub mod output;
 pub mod post;
+pub mod refine;
 pub mod render;
 pub mod scale;
 pub mod source;
@@ -47,6 +48,10 @@ pub struct InferRequest {
     /// With `refine`: principal points in pixels (`--principal-point`), one per
     /// view in view order or one for every view; empty: each image's centre.
     pub principal_points: Vec<(f64, f64)>,
+    /// With `refine`: the focal tie's standard deviation (`--focal-tie`,
+    /// [`crate::calib::CalibOptions::focal_sigma`]; 0: off, for cameras of
+    /// unrelated models); None: the default.
+    pub focal_tie: Option<f64>,
 }
 
 impl InferRequest {
@@ -69,6 +74,7 @@ impl InferRequest {
             refine: false,
             calib_out: None,
             principal_points: Vec::new(),
+            focal_tie: None,
         }
     }
 }
@@ -128,6 +134,11 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
         ));
     }
     let principal_points = principal_points(req)?;
+    if req.focal_tie.is_some() && !req.refine {
+        return Err(Error::Invalid(
+            "--focal-tie: the focal tie is used only with --refine".into(),
+        ));
+    }
     // The readers carry no frame rate yet: --fps or the default.
     let (fps, fps_note) = output::choose_fps(req.fps, None)?;
     req.filter.check(fps)?;
@@ -206,6 +217,7 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
     let mut read_2d: Vec<Vec<lift::Frame2d>> = Vec::new();
     let mut swaps_undone = vec![0usize; streams.len()];
     let mut spikes_dropped = vec![0usize; streams.len()];
+    let mut read_as_given: Option<Vec<Vec<lift::Frame2d>>> = None;
     if req.refine {
         for s in streams.iter_mut() {
             let mut seq = Vec::with_capacity(source::FrameSource::frames(s));
@@ -214,8 +226,15 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
             }
             read_2d.push(seq);
         }
+        let mut as_read = read_2d.clone();
         swaps_undone = crate::calib::swaps::undo_swaps(&mut read_2d, &Default::default());
         spikes_dropped = crate::calib::spikes::drop_all_spikes(&mut read_2d);
+        // The 2D as read, its outliers dropped too: calibrated instead where the
+        // 2D with its swap runs read back is refused (refine::calibrate_or_as_read).
+        if swaps_undone.iter().any(|&k| k > 0) {
+            crate::calib::spikes::drop_all_spikes(&mut as_read);
+            read_as_given = Some(as_read);
+        }
     }
     let mut slices: Vec<source::SliceSource> = read_2d
         .iter()
@@ -271,9 +290,22 @@ pub fn run_with(req: &InferRequest, model: &Model) -> Result<InferReport> {
                 .map(|s| (s.width as f64, s.height as f64)),
             principal_points: principal_points.clone(),
             height_m: height as f64,
+            focal_sigma: req
+                .focal_tie
+                .unwrap_or(crate::calib::CalibOptions::default().focal_sigma),
             ..Default::default()
         };
-        let c = crate::calib::calibrate(&clip_2d, &lifted, &opts)?;
+        let r = refine::calibrate_or_as_read(
+            model,
+            &clip_2d,
+            &lifted,
+            read_as_given.as_deref(),
+            &opts,
+        )?;
+        if r.relifted.is_some() {
+            warnings.push("--refine: the calibration was refused on the 2D with its left/right swap runs read back, so it was made on the 2D as read (lifted again); the poses written are its refined poses".to_string());
+        }
+        let c = r.calib;
         for (mut f, p) in std::mem::take(&mut held).into_iter().zip(&c.poses) {
             match p {
                 Some(p) => f.pose = p.map(|q| q.as_vec3().to_array()),
