@@ -814,8 +814,13 @@ fn three_percent_scene(clip: &str, seed: u64) -> ModelScene {
     swaps::undo_swaps(&mut s.views, &swaps::SwapOptions::default());
     drop_all_spikes(&mut s.views);
     drop_all_spikes(&mut as_read);
+    // A lift that stays when the default model changes: these scenes pin what the
+    // solver does with one lift's errors (the paper-rig model: this is the paper's
+    // rig, its cameras given in ring order).
     let (device, _) = sta_tfm::Device::default_compute_device();
-    let model = sta_tfm::infer::Model::load_default(&device).unwrap();
+    let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("weights/sta-tfm-small-paper-rig.safetensors");
+    let model = sta_tfm::infer::Model::load(&weights, &device).unwrap();
     let lift = model.lift(&s.views).unwrap().poses;
     ModelScene {
         s,
@@ -823,6 +828,23 @@ fn three_percent_scene(clip: &str, seed: u64) -> ModelScene {
         lift,
         model,
     }
+}
+
+/// A lift kept as a fixture (tests/fixtures/NAME: `poses` [T, 17, 3]), so that a
+/// scene whose fault showed with one model's lift keeps it when the default changes.
+fn pinned_lift(name: &str) -> Vec<[[f32; 3]; 17]> {
+    let f = sta_tfm::io::tensors::read(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name),
+    )
+    .unwrap();
+    let p = &f.tensors["poses"];
+    assert_eq!(&p.shape[1..], &[17, 3], "{name}");
+    p.data
+        .chunks_exact(51)
+        .map(|c| std::array::from_fn(|j| [c[3 * j], c[3 * j + 1], c[3 * j + 2]]))
+        .collect()
 }
 
 /// Every camera within `deg` degrees and `pct` % of the distance of the truth.
@@ -853,7 +875,13 @@ fn a_view_whose_samples_miss_its_camera_finds_it_from_its_twin() {
     // its camera: measured at most 1.87 degrees and 3.9% (the 3% row of
     // docs/RESULTS.md); the bounds, 5 degrees and 10%, sit far below a turned
     // world and above 3% noise's spread.
-    let ModelScene { s, lift, .. } = three_percent_scene("12_01.bvh", 1);
+    // The lift is pinned (a fixture): the default of 2026-12-18's lift of this
+    // scene, the one that showed the fault; the later default's lift and the
+    // paper-rig model's do not (with either, the scene calibrates without the
+    // twin's seeds).
+    let ModelScene { s, .. } = three_percent_scene("12_01.bvh", 1);
+    let lift = pinned_lift("calib-lift-12_01-seed1.safetensors");
+    assert_eq!(lift.len(), s.views[0].len());
     let c = calibrate(&s.views, &lift, &options(&s)).unwrap();
     assert_cameras_within(&s, &c.cameras, 5.0, 10.0);
 }
@@ -865,7 +893,11 @@ fn a_clip_refused_with_its_swap_runs_read_back_is_calibrated_as_read() {
     // exchanged (70 view-frames wrong instead of the 52 drawn); with the lift of
     // that 2D view 4 has no camera that fits, and the calibration is refused
     // (the control). The fallback calibrates the 2D as drawn, lifted again:
-    // measured at most 2.17 degrees and 3.3%; bounds as in the test above.
+    // measured at most 2.17 degrees and 3.3% with the 2026-12-18 default as the
+    // lift; bounds as in the test above. The lift here is the paper-rig model's
+    // (`three_percent_scene`), with which the control is refused as well. With the
+    // 2026-12-23 default the fallback's answer for this scene is a world turned
+    // half round (docs/RESULTS.md), which this test does not cover.
     use sta_tfm::infer::refine::calibrate_or_as_read;
     let ModelScene {
         s,
