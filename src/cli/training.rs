@@ -192,10 +192,10 @@ pub struct SynthArgs {
     pub speed: (f64, f64),
     /// Proportions of each copy: every bone group (hip width, thigh, shin, lower and upper torso,
     /// neck, head, shoulder width, upper arm, forearm) scaled by a factor log-uniform in
-    /// [1/(1+A), 1+A], the same left and right, the floor kept (0: as recorded). Teaches the
-    /// model to read a subject's proportions from the 2D instead of assuming the training
-    /// subjects'.
-    #[arg(long, default_value_t = 0.0, value_name = "A", value_parser = bone_spread)]
+    /// [1/(1+A), 1+A], the same left and right, the floor kept (0: as recorded; datasets
+    /// before 2026-12-23 had 0). Teaches the model to read a subject's proportions from the 2D
+    /// instead of assuming the training subjects'; the default model was trained with 0.15.
+    #[arg(long, default_value_t = 0.15, value_name = "A", value_parser = bone_spread)]
     pub bones: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
     #[arg(long, value_enum, default_value_t = Rotation::Random)]
