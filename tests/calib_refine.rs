@@ -473,6 +473,25 @@ fn aligned_error(pose: &[DVec3], truth: &[DVec3]) -> f64 {
         / truth.len() as f64
 }
 
+/// `sta-tfm infer` on the bundled sample's four views (CPU backend), with its
+/// image size, frame rate and a 1.7 m height; the caller adds the rest.
+fn bundled_infer(data: &std::path::Path) -> std::process::Command {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sta-tfm"));
+    cmd.env("STA_TFM_DEVICE", "cpu").arg("infer");
+    for i in 1..=4 {
+        cmd.arg("--view").arg(data.join(format!("cam0{i}_json")));
+    }
+    cmd.args([
+        "--image-size",
+        "1088x1920",
+        "--fps",
+        "60",
+        "--height",
+        "1.7",
+    ]);
+    cmd
+}
+
 #[test]
 fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_back() {
     use sta_tfm::data::camera::{triangulate, Camera};
@@ -482,20 +501,7 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let (poses_path, cams_path) = (dir.join("poses.json"), dir.join("cams.toml"));
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sta-tfm"));
-    cmd.env("STA_TFM_DEVICE", "cpu").arg("infer");
-    for i in 1..=4 {
-        cmd.arg("--view").arg(data.join(format!("cam0{i}_json")));
-    }
-    let out = cmd
-        .args([
-            "--image-size",
-            "1088x1920",
-            "--fps",
-            "60",
-            "--height",
-            "1.7",
-        ])
+    let out = bundled_infer(&data)
         .arg("--refine")
         // Given once for every view: the image centre, which is also the default,
         // so the bound below is the one docs/RESULTS.md measures.
@@ -582,20 +588,7 @@ fn infer_refine_on_the_bundled_sample_writes_poses_and_a_calibration_that_reads_
     // comes out 1.5% longer than tied (1886 against 1858 px, docs/RESULTS.md);
     // some camera must move by more than 0.5%.
     let untied_path = dir.join("untied.toml");
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sta-tfm"));
-    cmd.env("STA_TFM_DEVICE", "cpu").arg("infer");
-    for i in 1..=4 {
-        cmd.arg("--view").arg(data.join(format!("cam0{i}_json")));
-    }
-    let out = cmd
-        .args([
-            "--image-size",
-            "1088x1920",
-            "--fps",
-            "60",
-            "--height",
-            "1.7",
-        ])
+    let out = bundled_infer(&data)
         .args(["--refine", "--focal-tie", "0", "--calib-out"])
         .arg(&untied_path)
         .arg("--out")

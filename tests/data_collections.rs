@@ -179,6 +179,16 @@ fn augmented_dataset(tag: &str, aug: &AugmentConfig, rotation: bool) -> (Dataset
     (Dataset::open(&dir).unwrap(), clips)
 }
 
+/// The augmented copies of a dataset: (clip index, what was done).
+fn copies_of(ds: &Dataset) -> Vec<(usize, &augment::Augmentation)> {
+    ds.manifest
+        .clips
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.augment.as_ref().map(|a| (i, a)))
+        .collect()
+}
+
 fn first_window_of(ws: &[Window], clip: usize) -> &Window {
     ws.iter().find(|w| w.clip == clip && w.start == 0).unwrap()
 }
@@ -199,13 +209,7 @@ fn mirrored_copies_are_the_reflected_motion_with_left_and_right_exchanged() {
     };
     let (ds, clips) = augmented_dataset("mirror", &aug, false);
     let ws = ds.load(Split::Train).unwrap();
-    let copies: Vec<(usize, &augment::Augmentation)> = ds
-        .manifest
-        .clips
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.augment.as_ref().map(|a| (i, a)))
-        .collect();
+    let copies = copies_of(&ds);
     assert_eq!(copies.len(), 8 * 32);
     // The mirrored fraction: 256 draws with p = 0.5 have a standard deviation of
     // 0.031; 4 of them is 0.125.
@@ -439,13 +443,7 @@ fn proportion_copies_scale_each_bone_group_by_its_drawn_factor() {
         bones: 0.2,
     };
     let (ds, clips) = augmented_dataset("bones", &aug, false);
-    let copies: Vec<(usize, &augment::Augmentation)> = ds
-        .manifest
-        .clips
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.augment.as_ref().map(|a| (i, a)))
-        .collect();
+    let copies = copies_of(&ds);
     assert_eq!(copies.len(), 8 * 32);
     // The draws: one factor per group, left and right alike, ln f uniform on
     // [-ln 1.2, ln 1.2] (standard deviation ln(1.2)/sqrt(3) = 0.105). The mean of
