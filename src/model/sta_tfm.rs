@@ -91,6 +91,18 @@ impl StaTfmConfig {
             ..Self::paper()
         }
     }
+    /// `small`'s backbone under a wider and deeper fusion: C_b = 32 (tokens of
+    /// 17 x 32 = 544), 4 fusion blocks, 8 heads. For a frozen backbone whose
+    /// output is cached, the fusion is what a training step costs, so this is
+    /// about 4x `small`'s fusion arithmetic for the same backbone.
+    pub fn medium() -> Self {
+        StaTfmConfig {
+            bottleneck: 32,
+            fusion_depth: 4,
+            fusion_heads: 8,
+            ..Self::small()
+        }
+    }
     /// For tests.
     pub fn tiny() -> Self {
         StaTfmConfig {
@@ -103,7 +115,7 @@ impl StaTfmConfig {
             ..Self::paper()
         }
     }
-    /// A preset by name: paper, small, tiny.
+    /// A preset by name: paper, small, medium, tiny.
     ///
     /// # Errors
     /// For an unknown name.
@@ -111,9 +123,10 @@ impl StaTfmConfig {
         match name {
             "paper" => Ok(Self::paper()),
             "small" => Ok(Self::small()),
+            "medium" => Ok(Self::medium()),
             "tiny" => Ok(Self::tiny()),
             _ => Err(Error::Invalid(format!(
-                "unknown sta-tfm preset {name:?} (paper, small, tiny)"
+                "unknown sta-tfm preset {name:?} (paper, small, medium, tiny)"
             ))),
         }
     }
@@ -369,7 +382,7 @@ impl StaTfm {
 
 impl ModelConfig for StaTfmConfig {
     const ARCH: &'static str = "sta-tfm";
-    const PRESETS: &'static [&'static str] = &["paper", "small", "tiny"];
+    const PRESETS: &'static [&'static str] = &["paper", "small", "medium", "tiny"];
     const SHIPPED: Option<&'static str> = Some("sta-tfm-small.safetensors");
 
     fn preset(name: &str) -> Result<Self> {
