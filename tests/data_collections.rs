@@ -206,6 +206,7 @@ fn mirrored_copies_are_the_reflected_motion_with_left_and_right_exchanged() {
         speed: (1.0, 1.0),
         seed: 4,
         bones: 0.0,
+        limbs: 0.0,
     };
     let (ds, clips) = augmented_dataset("mirror", &aug, false);
     let ws = ds.load(Split::Train).unwrap();
@@ -286,6 +287,7 @@ fn speed_copies_move_that_much_faster_and_draw_log_uniform_factors() {
         speed: (0.8, 1.25),
         seed: 1,
         bones: 0.0,
+        limbs: 0.0,
     };
     let (ds, clips) = augmented_dataset("speed", &aug, true);
     let copies: Vec<&dataset::ClipInfo> = ds
@@ -343,6 +345,7 @@ fn every_copy_is_seen_from_a_heading_of_its_own() {
         speed: (1.0, 1.0),
         seed: 2,
         bones: 0.0,
+        limbs: 0.0,
     };
     for rotation in [true, false] {
         let (ds, clips) = augmented_dataset(&format!("rot{rotation}"), &aug, rotation);
@@ -401,6 +404,7 @@ fn eval_split_all_reads_every_clip_once() {
         speed: (0.8, 1.25),
         seed: 0,
         bones: 0.0,
+        limbs: 0.0,
     };
     let (ds, clips) = augmented_dataset("all", &aug, true);
     let cond = Condition::default();
@@ -441,6 +445,7 @@ fn proportion_copies_scale_each_bone_group_by_its_drawn_factor() {
         speed: (1.0, 1.0),
         seed: 3,
         bones: 0.2,
+        limbs: 0.0,
     };
     let (ds, clips) = augmented_dataset("bones", &aug, false);
     let copies = copies_of(&ds);
@@ -552,4 +557,174 @@ fn proportion_copies_scale_each_bone_group_by_its_drawn_factor() {
         e.contains("00_01") && e.contains("16 positive factors"),
         "{e}"
     );
+}
+
+/// `v` turned by `angle` about the unit `k` (Rodrigues), for checking swings.
+fn turned(v: [f64; 3], k: [f64; 3], angle: f64) -> [f64; 3] {
+    let (s, c) = angle.sin_cos();
+    let kv = k[0] * v[0] + k[1] * v[1] + k[2] * v[2];
+    let kxv = [
+        k[1] * v[2] - k[2] * v[1],
+        k[2] * v[0] - k[0] * v[2],
+        k[0] * v[1] - k[1] * v[0],
+    ];
+    [0, 1, 2].map(|i| v[i] * c + kxv[i] * s + k[i] * kv * (1.0 - c))
+}
+
+fn unit(v: [f64; 3]) -> [f64; 3] {
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    v.map(|x| x / n)
+}
+
+#[test]
+fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
+    let aug = AugmentConfig {
+        copies: 32,
+        mirror: 0.0,
+        speed: (1.0, 1.0),
+        seed: 5,
+        bones: 0.0,
+        limbs: 60.0,
+    };
+    let (ds, clips) = augmented_dataset("limbs", &aug, false);
+    let copies = copies_of(&ds);
+    assert_eq!(copies.len(), 8 * 32);
+    // The draws: 1,024 limbs each swung with p = 1/2 (standard deviation of the
+    // fraction 0.0156; 4 of them 0.0625); amplitudes uniform in [0, 60] degrees
+    // (the mean of about 512 has a standard deviation of 0.77; 4 of them 3.1);
+    // periods within 1-4 s; unit axes whose sign carries a hanging limb
+    // (along the body frame's -up) away from the midline.
+    let swings: Vec<&augment::LimbSwing> = copies.iter().flat_map(|(_, a)| &a.swings).collect();
+    let fraction = swings.len() as f64 / (copies.len() * 4) as f64;
+    assert!(
+        (fraction - 0.5).abs() <= 0.0625,
+        "swung fraction {fraction}"
+    );
+    let mean_amp = swings.iter().map(|s| s.amplitude_deg).sum::<f64>() / swings.len() as f64;
+    assert!((mean_amp - 30.0).abs() <= 3.1, "mean amplitude {mean_amp}");
+    for s in &swings {
+        assert!((0.0..=60.0).contains(&s.amplitude_deg), "{s:?}");
+        assert!((1.0..=4.0).contains(&s.period_s), "{s:?}");
+        let n = s.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
+        assert!((n - 1.0).abs() <= 1e-9, "{s:?}");
+        let side = augment::SWING_LIMBS[s.limb].3;
+        // A hanging limb d = -up moves along axis x d = (-a1, a0, 0): outward is -a1 * side >= 0.
+        assert!(-s.axis[1] * side >= 0.0, "{s:?} moves the limb inward");
+    }
+    // Every limb is drawn.
+    for l in 0..4 {
+        assert!(swings.iter().any(|s| s.limb == l), "limb {l} never swung");
+    }
+
+    // Measured on the generated 3D targets (no heading, speed 1, no mirroring, 30 Hz):
+    // in frame t of a copy's first window, each carried joint's offset from the
+    // limb's root is the source clip's offset turned by theta(t / 30) about the
+    // axis mapped through the recorded pose's body frame. Each window is normalised
+    // by its own translation and scale, so directions are compared (f32 rounding of
+    // unit-scale targets: 1e-4), and lengths as ratios to an unswung bone's (the
+    // spine-thorax bone; 1e-4 relative). Every joint of an unswung limb keeps its
+    // offset's direction from the pelvis.
+    let ws = ds.load(Split::Train).unwrap();
+    let sub = |p: [f32; 3], q: [f32; 3]| [0, 1, 2].map(|k| f64::from(p[k]) - f64::from(q[k]));
+    let mut turned_checked = 0;
+    for (i, a) in &copies {
+        let (w, o) = (first_window_of(&ws, *i), first_window_of(&ws, a.of));
+        for t in (0..36).step_by(5) {
+            // The targets' pelvis is the mid-hip point (`rig::normalise_3d`), so the
+            // body frame is the recorded pose's (window 0 starts at the clip's frame 0).
+            let frame = augment::body_frame(&clips[a.of].joints[t]).unwrap();
+            let scale = length(at(w, t, h36m::SPINE), at(w, t, h36m::THORAX))
+                / length(at(o, t, h36m::SPINE), at(o, t, h36m::THORAX));
+            let mut moved = [false; J];
+            for s in &a.swings {
+                let (name, root, carried, _) = augment::SWING_LIMBS[s.limb];
+                let axis = [0, 1, 2].map(|k| (0..3).map(|r| s.axis[r] * frame[r][k]).sum::<f64>());
+                let angle = s.angle(t as f64 / 30.0);
+                for j in carried {
+                    moved[j] = true;
+                    let (u, v) = (
+                        sub(at(w, t, j), at(w, t, root)),
+                        sub(at(o, t, j), at(o, t, root)),
+                    );
+                    let (got, want) = (unit(u), unit(turned(v, axis, angle)));
+                    let err = (0..3).map(|k| (got[k] - want[k]).abs()).fold(0.0, f64::max);
+                    assert!(
+                        err <= 1e-4,
+                        "copy {i} frame {t} {name} joint {j}: {got:?} vs {want:?}"
+                    );
+                    let ratio = (u.iter().map(|x| x * x).sum::<f64>()
+                        / v.iter().map(|x| x * x).sum::<f64>())
+                    .sqrt();
+                    assert!(
+                        (ratio / scale - 1.0).abs() <= 1e-4,
+                        "copy {i} frame {t} joint {j}: length ratio {ratio} vs {scale}"
+                    );
+                    turned_checked += 1;
+                }
+            }
+            for j in (1..J).filter(|&j| !moved[j]) {
+                let (u, v) = (
+                    unit(sub(at(w, t, j), at(w, t, h36m::PELVIS))),
+                    unit(sub(at(o, t, j), at(o, t, h36m::PELVIS))),
+                );
+                let cos: f64 = (0..3).map(|k| u[k] * v[k]).sum();
+                assert!(
+                    cos >= 1.0 - 1e-6,
+                    "copy {i} frame {t} joint {j} moved: cos {cos}"
+                );
+            }
+        }
+    }
+    assert!(
+        turned_checked > 1000,
+        "{turned_checked} swung joints checked"
+    );
+
+    // In metres, on a copy itself: bone lengths kept, unswung joints untouched.
+    let (_, a) = copies.iter().find(|(_, a)| !a.swings.is_empty()).unwrap();
+    let c = a.apply(&clips[0]).unwrap();
+    for (f, g) in c.joints.iter().zip(&clips[0].joints) {
+        for &(x, y) in BONES.iter() {
+            let want = length(g[x], g[y]);
+            assert!((length(f[x], f[y]) - want).abs() <= 1e-5 * want.max(0.01));
+        }
+    }
+    // Swings are drawn last: the same seed without them draws the same mirroring,
+    // speed and proportions, and no swings.
+    let plain = AugmentConfig {
+        limbs: 0.0,
+        bones: 0.1,
+        ..aug.clone()
+    };
+    let with = AugmentConfig {
+        bones: 0.1,
+        ..aug.clone()
+    }
+    .draw(3, 5);
+    let without = plain.draw(3, 5);
+    assert_eq!(
+        (with.mirrored, with.speed, &with.bones),
+        (without.mirrored, without.speed, &without.bones)
+    );
+    assert!(without.swings.is_empty());
+    // Bad amplitudes and swings are refused, naming the field or the clip.
+    let e = AugmentConfig {
+        limbs: 200.0,
+        ..aug.clone()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("limbs = 200"), "{e}");
+    let bad = augment::LimbSwing {
+        limb: 0,
+        axis: [1.0, 1.0, 0.0],
+        amplitude_deg: 10.0,
+        period_s: 2.0,
+        phase: 0.0,
+    };
+    let e = augment::swing_limbs(&clips[0], &[bad])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("00_01") && e.contains("unit axis"), "{e}");
 }

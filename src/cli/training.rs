@@ -197,12 +197,34 @@ pub struct SynthArgs {
     /// instead of assuming the training subjects'; the default model was trained with 0.15.
     #[arg(long, default_value_t = 0.15, value_name = "A", value_parser = bone_spread)]
     pub bones: f64,
+    /// Limb swings of each copy: every leg and arm, with probability 1/2, turned about its hip
+    /// or shoulder by an angle rising from 0 to an amplitude uniform in [0, DEG] degrees and
+    /// back (period 1-4 s), about a random axis in the body's frame that carries the hanging
+    /// limb away from the body (abduction, flexion, twist); bone lengths kept. Raised and
+    /// spread legs and arms are rare in recorded motion (0: none, the datasets before 2026-12-24).
+    #[arg(long, default_value_t = 0.0, value_name = "DEG", value_parser = limb_swing)]
+    pub limbs: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
     #[arg(long, value_enum, default_value_t = Rotation::Random)]
     pub rotation: Rotation,
 }
 
 /// A proportion spread within [0, [`augment::MAX_BONES`]].
+/// A limb swing amplitude within [0, [`augment::MAX_LIMB_SWING`]] degrees.
+fn limb_swing(s: &str) -> std::result::Result<f64, String> {
+    let a: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    if !(a.is_finite() && (0.0..=augment::MAX_LIMB_SWING).contains(&a)) {
+        return Err(format!(
+            "{s}: an amplitude in [0, {}] degrees",
+            augment::MAX_LIMB_SWING
+        ));
+    }
+    Ok(a)
+}
+
 fn bone_spread(s: &str) -> std::result::Result<f64, String> {
     let a: f64 = s
         .trim()
@@ -333,6 +355,7 @@ impl SynthArgs {
             speed: self.speed,
             seed: self.seed,
             bones: self.bones,
+            limbs: self.limbs,
         };
         aug.validate()?;
         let split = SplitConfig {

@@ -20,6 +20,20 @@
 //!   does not read them from the 2D: a real subject, or a detector whose hip,
 //!   shoulder and head keypoints sit elsewhere than mocap joint centres, then
 //!   comes out with the training subjects' proportions.
+//! - **limb swings** when `limbs` > 0: each of the four limbs ([`SWING_LIMBS`]:
+//!   a thigh with its shin, an upper arm with its forearm) is, with
+//!   probability [`SWING_PROBABILITY`], turned about its root joint (hip or
+//!   shoulder) by an angle that rises from 0 to an amplitude and back,
+//!   `theta(t) = A (1 - cos(2 pi t / P + phi)) / 2`, with A uniform in
+//!   [0, `limbs`] degrees, the period P log-uniform in [`SWING_PERIOD_S`] and
+//!   phi uniform. The axis is a direction in the body's frame (hips, trunk)
+//!   drawn uniformly, its sign chosen so that the turn carries a hanging limb
+//!   away from the body's midline, so swings mix abduction, flexion and
+//!   extension, and twist. Bone lengths, the rest of the body and the root
+//!   trajectory are kept (a swung stance leg leaves the floor). Recorded
+//!   motion of a few subjects holds few raised, spread limbs; a model trained
+//!   on it pulls a side leg raise or arms held out toward the legs and arms
+//!   it has seen.
 //!
 //! **Rotation** about the vertical is the rig's: every clip and copy gets a
 //! heading of its own relative to the cameras (`RigConfig::random_rotation`,
@@ -28,7 +42,7 @@
 //! Legend: T frames, J = 17 joints.
 
 use crate::data::motion::Motion3d;
-use crate::data::skeleton::{mirror_joint, BONES, J};
+use crate::data::skeleton::{h36m, mirror_joint, BONES, J};
 use crate::error::{Error, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -49,6 +63,37 @@ pub const MAX_COPIES: usize = 32;
 pub const SPEED_RANGE: (f64, f64) = (0.25, 4.0);
 /// The largest `bones`: factors within [1/1.5, 1.5].
 pub const MAX_BONES: f64 = 0.5;
+
+/// The largest `limbs` amplitude, degrees.
+pub const MAX_LIMB_SWING: f64 = 120.0;
+/// The probability that a copy's limb is swung (when `limbs` > 0).
+pub const SWING_PROBABILITY: f64 = 0.5;
+/// The range of a swing's period, seconds (log-uniform).
+pub const SWING_PERIOD_S: (f64, f64) = (1.0, 4.0);
+/// The limbs a swing turns, by name: the root joint it turns about, the joints
+/// it carries, and the side (+1 left, -1 right: the direction of the body
+/// frame's first axis, from the right hip to the left).
+pub const SWING_LIMBS: [(&str, usize, [usize; 2], f64); 4] = [
+    (
+        "right leg",
+        h36m::R_HIP,
+        [h36m::R_KNEE, h36m::R_ANKLE],
+        -1.0,
+    ),
+    ("left leg", h36m::L_HIP, [h36m::L_KNEE, h36m::L_ANKLE], 1.0),
+    (
+        "left arm",
+        h36m::L_SHOULDER,
+        [h36m::L_ELBOW, h36m::L_WRIST],
+        1.0,
+    ),
+    (
+        "right arm",
+        h36m::R_SHOULDER,
+        [h36m::R_ELBOW, h36m::R_WRIST],
+        -1.0,
+    ),
+];
 
 /// The bone groups that share a proportion factor, by name: indices into
 /// [`BONES`] (left and right together, so a copy stays symmetric).
@@ -79,6 +124,10 @@ pub struct AugmentConfig {
     /// (0: bones as recorded; manifests from before this field read as 0).
     #[serde(default)]
     pub bones: f64,
+    /// Limb swings: the largest amplitude, degrees (0: none; manifests from before
+    /// this field read as 0).
+    #[serde(default)]
+    pub limbs: f64,
 }
 
 impl Default for AugmentConfig {
@@ -89,7 +138,29 @@ impl Default for AugmentConfig {
             speed: (1.0, 1.0),
             seed: 0,
             bones: 0.0,
+            limbs: 0.0,
         }
+    }
+}
+
+/// One limb's swing in a copy: `theta(t) = amplitude (1 - cos(2 pi t / period + phase)) / 2`
+/// about `axis`, a unit vector in the body frame of [`body_frame`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LimbSwing {
+    /// Index into [`SWING_LIMBS`].
+    pub limb: usize,
+    /// Unit axis in the body frame (first axis right hip to left hip, third the trunk's up).
+    pub axis: [f64; 3],
+    pub amplitude_deg: f64,
+    pub period_s: f64,
+    pub phase: f64,
+}
+
+impl LimbSwing {
+    /// The angle at time `t` (seconds from the clip's first frame), radians.
+    pub fn angle(&self, t: f64) -> f64 {
+        let w = std::f64::consts::TAU * t / self.period_s + self.phase;
+        self.amplitude_deg.to_radians() * (1.0 - w.cos()) / 2.0
     }
 }
 
@@ -107,6 +178,9 @@ pub struct Augmentation {
     /// proportions were drawn read as empty).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub bones: Vec<f64>,
+    /// The limbs swung (empty: none; copies from before swings read as empty).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub swings: Vec<LimbSwing>,
 }
 
 impl AugmentConfig {
@@ -140,6 +214,12 @@ impl AugmentConfig {
                 self.bones
             )));
         }
+        if !(self.limbs.is_finite() && (0.0..=MAX_LIMB_SWING).contains(&self.limbs)) {
+            return Err(Error::Invalid(format!(
+                "augment limbs = {}: a swing amplitude in [0, {MAX_LIMB_SWING}] degrees",
+                self.limbs
+            )));
+        }
         Ok(())
     }
 
@@ -171,12 +251,44 @@ impl AugmentConfig {
                 }
             }
         }
+        // Drawn last, so datasets without swings are the same as before them.
+        let mut swings = Vec::new();
+        if self.limbs > 0.0 {
+            for (limb, &(_, _, _, side)) in SWING_LIMBS.iter().enumerate() {
+                let swung = rng.random_bool(SWING_PROBABILITY);
+                // A uniform direction: a normalised 3D standard normal (Box-Muller).
+                let mut axis = [0.0f64; 3];
+                for a in &mut axis {
+                    let (u, v) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
+                    *a = (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos();
+                }
+                let n = axis.iter().map(|a| a * a).sum::<f64>().sqrt().max(1e-12);
+                // A limb hanging along -up moves by axis x (-up) = (-a1, a0, 0):
+                // away from the midline when -a1 has the limb's side's sign.
+                let sign = if -axis[1] * side >= 0.0 { 1.0 } else { -1.0 };
+                let axis = axis.map(|a| sign * a / n);
+                let amplitude_deg = rng.random::<f64>() * self.limbs;
+                let (lo, hi) = SWING_PERIOD_S;
+                let period_s = (lo.ln() + rng.random::<f64>() * (hi / lo).ln()).exp();
+                let phase = rng.random::<f64>() * std::f64::consts::TAU;
+                if swung {
+                    swings.push(LimbSwing {
+                        limb,
+                        axis,
+                        amplitude_deg,
+                        period_s,
+                        phase,
+                    });
+                }
+            }
+        }
         Augmentation {
             of: clip,
             copy,
             mirrored,
             speed,
             bones,
+            swings,
         }
     }
 }
@@ -252,15 +364,103 @@ pub fn proportions(m: &Motion3d, factors: &[f64]) -> Result<Motion3d> {
     Ok(r)
 }
 
+/// The body frame of one pose, as rows: the first axis from the right hip to
+/// the left, the third the pelvis-to-thorax direction made orthogonal to it,
+/// the second their cross product (third x first). None for a degenerate pose
+/// (hips on top of each other, or the trunk along the hips).
+pub fn body_frame(p: &[[f32; 3]; J]) -> Option<[[f64; 3]; 3]> {
+    let v = |a: usize, b: usize| [0, 1, 2].map(|k| f64::from(p[b][k]) - f64::from(p[a][k]));
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let unit = |a: [f64; 3]| {
+        let n = dot(a, a).sqrt();
+        (n > 1e-9).then(|| a.map(|x| x / n))
+    };
+    let x = unit(v(h36m::R_HIP, h36m::L_HIP))?;
+    let up = v(h36m::PELVIS, h36m::THORAX);
+    let d = dot(up, x);
+    let z = unit([0, 1, 2].map(|k| up[k] - d * x[k]))?;
+    let y = [
+        z[1] * x[2] - z[2] * x[1],
+        z[2] * x[0] - z[0] * x[2],
+        z[0] * x[1] - z[1] * x[0],
+    ];
+    Some([x, y, z])
+}
+
+/// `v` turned by `angle` radians about the unit `axis` (Rodrigues).
+fn rotate(v: [f64; 3], axis: [f64; 3], angle: f64) -> [f64; 3] {
+    let (s, c) = angle.sin_cos();
+    let k = axis;
+    let kv = k[0] * v[0] + k[1] * v[1] + k[2] * v[2];
+    let cross = [
+        k[1] * v[2] - k[2] * v[1],
+        k[2] * v[0] - k[0] * v[2],
+        k[0] * v[1] - k[1] * v[0],
+    ];
+    [0, 1, 2].map(|i| v[i] * c + cross[i] * s + k[i] * kv * (1.0 - c))
+}
+
+/// The clip with each swing's limb turned about its root joint by the swing's
+/// angle at every frame (time = frame / fps), about its axis taken from the
+/// body frame of that frame ([`body_frame`]); the other joints are unchanged.
+///
+/// # Errors
+/// For a swing naming no limb of [`SWING_LIMBS`] or an axis that is not a unit vector,
+/// and for a frame whose body frame is degenerate.
+pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
+    for s in swings {
+        let n = s.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if s.limb >= SWING_LIMBS.len() || (n - 1.0).abs() > 1e-6 || !s.period_s.is_finite() {
+            return Err(Error::Invalid(format!(
+                "{}: a limb swing needs a limb index below {}, a unit axis and a period, got {s:?}",
+                m.name,
+                SWING_LIMBS.len()
+            )));
+        }
+    }
+    let mut r = m.clone();
+    for (t, (out, f)) in r.joints.iter_mut().zip(&m.joints).enumerate() {
+        let frame = body_frame(f).ok_or_else(|| {
+            Error::Invalid(format!(
+                "{}: frame {t}: the hips or the trunk are degenerate, no body frame for a limb swing",
+                m.name
+            ))
+        })?;
+        let time = t as f64 / m.fps;
+        for s in swings {
+            let (_, root, carried, _) = SWING_LIMBS[s.limb];
+            let axis = [0, 1, 2].map(|k| (0..3).map(|i| s.axis[i] * frame[i][k]).sum::<f64>());
+            let angle = s.angle(time);
+            let o = f[root];
+            for j in carried {
+                let d = [0, 1, 2].map(|k| f64::from(f[j][k]) - f64::from(o[k]));
+                let q = rotate(d, axis, angle);
+                out[j] = [0, 1, 2].map(|k| o[k] + q[k] as f32);
+            }
+        }
+    }
+    if !swings.is_empty() {
+        let names: Vec<String> = swings
+            .iter()
+            .map(|s| format!("{} up to {:.0} deg", SWING_LIMBS[s.limb].0, s.amplitude_deg))
+            .collect();
+        r.notes.push(format!("limbs swung: {}", names.join(", ")));
+    }
+    Ok(r)
+}
+
 impl Augmentation {
     /// The copy made from its source clip `m`; its name is the clip's with `~COPY` appended.
     ///
     /// # Errors
-    /// As [`speed`] and [`proportions`].
+    /// As [`speed`], [`proportions`] and [`swing_limbs`].
     pub fn apply(&self, m: &Motion3d) -> Result<Motion3d> {
         let mut c = if self.mirrored { mirror(m) } else { m.clone() };
         if !self.bones.is_empty() {
             c = proportions(&c, &self.bones)?;
+        }
+        if !self.swings.is_empty() {
+            c = swing_limbs(&c, &self.swings)?;
         }
         if self.speed != 1.0 {
             c = speed(&c, self.speed)?;
