@@ -727,4 +727,37 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("00_01") && e.contains("unit axis"), "{e}");
+    // A frame with the hips on top of each other takes the previous frame's body
+    // frame: its limb is turned as the frame before's would be; a clip with no
+    // body frame at all is refused, naming it.
+    let good = augment::LimbSwing {
+        limb: 0,
+        axis: [0.0, -1.0, 0.0],
+        amplitude_deg: 40.0,
+        period_s: 2.0,
+        phase: 1.0,
+    };
+    let mut holed = clips[0].clone();
+    holed.joints[5][h36m::L_HIP] = holed.joints[5][h36m::R_HIP];
+    let swung = augment::swing_limbs(&holed, &[good.clone()]).unwrap();
+    let frame4 = augment::body_frame(&holed.joints[4]).unwrap();
+    let axis = [0, 1, 2].map(|k| (0..3).map(|r| good.axis[r] * frame4[r][k]).sum::<f64>());
+    let f = &holed.joints[5];
+    let want = turned(
+        sub(f[h36m::R_ANKLE], f[h36m::R_HIP]),
+        axis,
+        good.angle(5.0 / holed.fps),
+    );
+    let got = sub(swung.joints[5][h36m::R_ANKLE], f[h36m::R_HIP]);
+    for k in 0..3 {
+        assert!((got[k] - want[k]).abs() <= 1e-5, "{got:?} vs {want:?}");
+    }
+    let mut flat = clips[0].clone();
+    for p in &mut flat.joints {
+        p[h36m::L_HIP] = p[h36m::R_HIP];
+    }
+    let e = augment::swing_limbs(&flat, &[good])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("00_01") && e.contains("no body frame"), "{e}");
 }

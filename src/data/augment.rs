@@ -402,11 +402,12 @@ fn rotate(v: [f64; 3], axis: [f64; 3], angle: f64) -> [f64; 3] {
 
 /// The clip with each swing's limb turned about its root joint by the swing's
 /// angle at every frame (time = frame / fps), about its axis taken from the
-/// body frame of that frame ([`body_frame`]); the other joints are unchanged.
+/// body frame of that frame ([`body_frame`]; a degenerate frame takes the
+/// nearest earlier good one's); the other joints are unchanged.
 ///
 /// # Errors
 /// For a swing naming no limb of [`SWING_LIMBS`] or an axis that is not a unit vector,
-/// and for a frame whose body frame is degenerate.
+/// and for a clip without one frame that has a body frame.
 pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
     for s in swings {
         let n = s.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
@@ -418,14 +419,22 @@ pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
             )));
         }
     }
+    // A frame whose body frame is degenerate borrows the nearest earlier one
+    // (the first good one at the start), so one bad frame does not stop a swing.
     let mut r = m.clone();
+    if swings.is_empty() || m.joints.is_empty() {
+        return Ok(r);
+    }
+    let found: Vec<Option<[[f64; 3]; 3]>> = m.joints.iter().map(body_frame).collect();
+    let mut last = found.iter().flatten().next().copied().ok_or_else(|| {
+        Error::Invalid(format!(
+            "{}: no frame has distinct hips and a trunk off their line, so no body frame for a limb swing",
+            m.name
+        ))
+    })?;
     for (t, (out, f)) in r.joints.iter_mut().zip(&m.joints).enumerate() {
-        let frame = body_frame(f).ok_or_else(|| {
-            Error::Invalid(format!(
-                "{}: frame {t}: the hips or the trunk are degenerate, no body frame for a limb swing",
-                m.name
-            ))
-        })?;
+        last = found[t].unwrap_or(last);
+        let frame = last;
         let time = t as f64 / m.fps;
         for s in swings {
             let (_, root, carried, _) = SWING_LIMBS[s.limb];
@@ -439,13 +448,11 @@ pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
             }
         }
     }
-    if !swings.is_empty() {
-        let names: Vec<String> = swings
-            .iter()
-            .map(|s| format!("{} up to {:.0} deg", SWING_LIMBS[s.limb].0, s.amplitude_deg))
-            .collect();
-        r.notes.push(format!("limbs swung: {}", names.join(", ")));
-    }
+    let names: Vec<String> = swings
+        .iter()
+        .map(|s| format!("{} up to {:.0} deg", SWING_LIMBS[s.limb].0, s.amplitude_deg))
+        .collect();
+    r.notes.push(format!("limbs swung: {}", names.join(", ")));
     Ok(r)
 }
 
