@@ -181,8 +181,9 @@ pub struct SynthArgs {
     pub split_by_subject: bool,
     /// Augmented copies of each training clip beside the clip itself, each mirrored with
     /// probability --mirror, played at a speed from --speed, and seen by cameras and from a
-    /// heading of its own (validation and test clips are never augmented).
-    #[arg(long, default_value_t = 1, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
+    /// heading of its own (validation and test clips are never augmented). The default
+    /// model was trained with 3 (datasets before 2026-12-24 had 1).
+    #[arg(long, default_value_t = 3, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
     pub copies: usize,
     /// Probability that a copy is mirrored left/right (the world reflected, left and right joints exchanged).
     #[arg(long, default_value_t = 0.5, value_parser = probability)]
@@ -201,8 +202,9 @@ pub struct SynthArgs {
     /// or shoulder by an angle rising from 0 to an amplitude uniform in [0, DEG] degrees and
     /// back (period 1-4 s), about a random axis in the body's frame that carries the hanging
     /// limb away from the body (abduction, flexion, twist); bone lengths kept. Raised and
-    /// spread legs and arms are rare in recorded motion (0: none, the datasets before 2026-12-24).
-    #[arg(long, default_value_t = 0.0, value_name = "DEG", value_parser = limb_swing)]
+    /// spread legs and arms are rare in recorded motion. The default model was trained with 75
+    /// (0: none, as the datasets before 2026-12-24).
+    #[arg(long, default_value_t = 75.0, value_name = "DEG", value_parser = limb_swing)]
     pub limbs: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
     #[arg(long, value_enum, default_value_t = Rotation::Random)]
