@@ -739,7 +739,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
     };
     let mut holed = clips[0].clone();
     holed.joints[5][h36m::L_HIP] = holed.joints[5][h36m::R_HIP];
-    let swung = augment::swing_limbs(&holed, &[good.clone()]).unwrap();
+    let swung = augment::swing_limbs(&holed, std::slice::from_ref(&good)).unwrap();
     let frame4 = augment::body_frame(&holed.joints[4]).unwrap();
     let axis = [0, 1, 2].map(|k| (0..3).map(|r| good.axis[r] * frame4[r][k]).sum::<f64>());
     let f = &holed.joints[5];
