@@ -680,7 +680,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         "{turned_checked} swung joints checked"
     );
 
-    // In metres, on a copy itself: bone lengths kept, unswung joints untouched.
+    // In metres, on a copy itself: bone lengths kept.
     let (_, a) = copies.iter().find(|(_, a)| !a.swings.is_empty()).unwrap();
     let c = a.apply(&clips[0]).unwrap();
     for (f, g) in c.joints.iter().zip(&clips[0].joints) {
@@ -691,16 +691,18 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
     }
     // Swings are drawn last: the same seed without them draws the same mirroring,
     // speed and proportions, and no swings.
-    let plain = AugmentConfig {
-        limbs: 0.0,
+    // (Mirroring and speed drawn too, so that the check covers them.)
+    let drawn = AugmentConfig {
         bones: 0.1,
+        mirror: 0.5,
+        speed: (0.8, 1.25),
         ..aug.clone()
     };
-    let with = AugmentConfig {
-        bones: 0.1,
-        ..aug.clone()
-    }
-    .draw(3, 5);
+    let plain = AugmentConfig {
+        limbs: 0.0,
+        ..drawn.clone()
+    };
+    let with = drawn.draw(3, 5);
     let without = plain.draw(3, 5);
     assert_eq!(
         (with.mirrored, with.speed, &with.bones),
@@ -732,7 +734,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
     // body frame at all is refused, naming it.
     let good = augment::LimbSwing {
         limb: 0,
-        axis: [0.0, -1.0, 0.0],
+        axis: [0.0, 1.0, 0.0],
         amplitude_deg: 40.0,
         period_s: 2.0,
         phase: 1.0,
@@ -760,4 +762,88 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("00_01") && e.contains("no body frame"), "{e}");
+}
+
+#[test]
+fn a_limb_swing_moves_a_hanging_leg_outward_by_the_closed_form_angle() {
+    // A hand-built upright pose, independent of the library's body frame: the
+    // hips on the X axis (left at +X), the trunk up Z, both legs hanging straight
+    // down 0.8 m. The body frame is then the world's (first axis +X, up +Z, second
+    // Z x X = +Y). A right-leg swing about the body's +Y (outward for a right limb:
+    // -a1 * side = 1 >= 0) with phase pi is at its amplitude at t = 0, and at half
+    // of it a quarter period later: theta(t) = A (1 - cos(2 pi t / P + pi)) / 2.
+    // Turned by +90 degrees about +Y, the hanging offset (0, 0, -0.8) becomes
+    // (-0.8, 0, 0): the ankle straight out to the right (-X); by 45 degrees,
+    // (-0.8, 0, -0.8) / sqrt 2. 1e-5 m covers f32 rounding of metre-scale positions.
+    let mut m = fixture("02_01.amc");
+    let mut pose = [[0.0f32; 3]; J];
+    pose[h36m::R_HIP] = [-0.1, 0.0, 1.0];
+    pose[h36m::L_HIP] = [0.1, 0.0, 1.0];
+    pose[h36m::PELVIS] = [0.0, 0.0, 1.0];
+    pose[h36m::SPINE] = [0.0, 0.0, 1.25];
+    pose[h36m::THORAX] = [0.0, 0.0, 1.5];
+    pose[h36m::R_KNEE] = [-0.1, 0.0, 0.6];
+    pose[h36m::R_ANKLE] = [-0.1, 0.0, 0.2];
+    pose[h36m::L_KNEE] = [0.1, 0.0, 0.6];
+    pose[h36m::L_ANKLE] = [0.1, 0.0, 0.2];
+    m.joints = vec![pose; 2];
+    m.fps = 1.0; // frame 1 is at t = 1 s
+    let swing = augment::LimbSwing {
+        limb: 0, // the right leg
+        axis: [0.0, 1.0, 0.0],
+        amplitude_deg: 90.0,
+        period_s: 4.0,
+        phase: std::f64::consts::PI,
+    };
+    assert_eq!(augment::SWING_LIMBS[0].1, h36m::R_HIP);
+    let c = augment::swing_limbs(&m, &[swing]).unwrap();
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    for (t, ankle, knee) in [
+        (0, [-0.9, 0.0, 1.0], [-0.5, 0.0, 1.0]),
+        (
+            1,
+            [-0.1 - 0.8 * h, 0.0, 1.0 - 0.8 * h],
+            [-0.1 - 0.4 * h, 0.0, 1.0 - 0.4 * h],
+        ),
+    ] {
+        let (a, k) = (c.joints[t][h36m::R_ANKLE], c.joints[t][h36m::R_KNEE]);
+        for i in 0..3 {
+            assert!(
+                (a[i] - ankle[i]).abs() <= 1e-5,
+                "frame {t}: ankle {a:?}, want {ankle:?}"
+            );
+            assert!(
+                (k[i] - knee[i]).abs() <= 1e-5,
+                "frame {t}: knee {k:?}, want {knee:?}"
+            );
+        }
+        // The left leg and the trunk are not moved.
+        for j in [h36m::L_KNEE, h36m::L_ANKLE, h36m::THORAX, h36m::R_HIP] {
+            assert_eq!(c.joints[t][j], pose[j], "frame {t} joint {j}");
+        }
+    }
+    // A swing whose period is not positive, or whose amplitude is not finite, is refused.
+    for bad in [
+        augment::LimbSwing {
+            period_s: 0.0,
+            ..swing_of(0)
+        },
+        augment::LimbSwing {
+            amplitude_deg: f64::NAN,
+            ..swing_of(0)
+        },
+    ] {
+        let e = augment::swing_limbs(&m, &[bad]).unwrap_err().to_string();
+        assert!(e.contains("positive period"), "{e}");
+    }
+}
+
+fn swing_of(limb: usize) -> augment::LimbSwing {
+    augment::LimbSwing {
+        limb,
+        axis: [1.0, 0.0, 0.0],
+        amplitude_deg: 30.0,
+        period_s: 2.0,
+        phase: 0.0,
+    }
 }

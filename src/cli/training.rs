@@ -182,7 +182,7 @@ pub struct SynthArgs {
     /// Augmented copies of each training clip beside the clip itself, each mirrored with
     /// probability --mirror, played at a speed from --speed, and seen by cameras and from a
     /// heading of its own (validation and test clips are never augmented). The default
-    /// model was trained with 3 (datasets before 2026-12-24 had 1).
+    /// model was trained with 3 (datasets before the evening of 2026-12-23 had 1).
     #[arg(long, default_value_t = 3, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
     pub copies: usize,
     /// Probability that a copy is mirrored left/right (the world reflected, left and right joints exchanged).
@@ -200,10 +200,10 @@ pub struct SynthArgs {
     pub bones: f64,
     /// Limb swings of each copy: every leg and arm, with probability 1/2, turned about its hip
     /// or shoulder by an angle rising from 0 to an amplitude uniform in [0, DEG] degrees and
-    /// back (period 1-4 s), about a random axis in the body's frame that carries the hanging
+    /// back (period 1-4 s of the recorded motion, before --speed), about a random axis in the body's frame that carries the hanging
     /// limb away from the body (abduction, flexion, twist); bone lengths kept. Raised and
     /// spread legs and arms are rare in recorded motion. The default model was trained with 75
-    /// (0: none, as the datasets before 2026-12-24).
+    /// (0: none, as the datasets before the evening of 2026-12-23).
     #[arg(long, default_value_t = 75.0, value_name = "DEG", value_parser = limb_swing)]
     pub limbs: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
@@ -211,7 +211,6 @@ pub struct SynthArgs {
     pub rotation: Rotation,
 }
 
-/// A proportion spread within [0, [`augment::MAX_BONES`]].
 /// A limb swing amplitude within [0, [`augment::MAX_LIMB_SWING`]] degrees.
 fn limb_swing(s: &str) -> std::result::Result<f64, String> {
     let a: f64 = s
@@ -227,6 +226,7 @@ fn limb_swing(s: &str) -> std::result::Result<f64, String> {
     Ok(a)
 }
 
+/// A proportion spread within [0, [`augment::MAX_BONES`]].
 fn bone_spread(s: &str) -> std::result::Result<f64, String> {
     let a: f64 = s
         .trim()

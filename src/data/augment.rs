@@ -25,7 +25,8 @@
 //!   probability [`SWING_PROBABILITY`], turned about its root joint (hip or
 //!   shoulder) by an angle that rises from 0 to an amplitude and back,
 //!   `theta(t) = A (1 - cos(2 pi t / P + phi)) / 2`, with A uniform in
-//!   [0, `limbs`] degrees, the period P log-uniform in [`SWING_PERIOD_S`] and
+//!   [0, `limbs`] degrees, the period P log-uniform in [`SWING_PERIOD_S`] (in
+//!   the recorded clip's time: the copy's speed factor then scales it) and
 //!   phi uniform. The axis is a direction in the body's frame (hips, trunk)
 //!   drawn uniformly, its sign chosen so that the turn carries a hanging limb
 //!   away from the body's midline, so swings mix abduction, flexion and
@@ -411,9 +412,11 @@ fn rotate(v: [f64; 3], axis: [f64; 3], angle: f64) -> [f64; 3] {
 pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
     for s in swings {
         let n = s.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
-        if s.limb >= SWING_LIMBS.len() || (n - 1.0).abs() > 1e-6 || !s.period_s.is_finite() {
+        let finite = s.amplitude_deg.is_finite() && s.phase.is_finite();
+        let period = s.period_s.is_finite() && s.period_s > 0.0;
+        if s.limb >= SWING_LIMBS.len() || (n - 1.0).abs() > 1e-6 || !finite || !period {
             return Err(Error::Invalid(format!(
-                "{}: a limb swing needs a limb index below {}, a unit axis and a period, got {s:?}",
+                "{}: a limb swing needs a limb index below {}, a unit axis, a finite amplitude and phase and a positive period, got {s:?}",
                 m.name,
                 SWING_LIMBS.len()
             )));

@@ -93,8 +93,8 @@ impl StaTfmConfig {
     }
     /// `small`'s backbone under a wider and deeper fusion: C_b = 32 (tokens of
     /// 17 x 32 = 544), 4 fusion blocks, 8 heads. For a frozen backbone whose
-    /// output is cached, the fusion is what a training step costs, so this is
-    /// about 4x `small`'s fusion arithmetic for the same backbone.
+    /// output is cached, the fusion is what a training step costs: twice the
+    /// width and twice the depth make about 8x `small`'s fusion arithmetic.
     pub fn medium() -> Self {
         StaTfmConfig {
             bottleneck: 32,
