@@ -182,8 +182,8 @@ pub struct SynthArgs {
     /// Augmented copies of each training clip beside the clip itself, each mirrored with
     /// probability --mirror, played at a speed from --speed, and seen by cameras and from a
     /// heading of its own (validation and test clips are never augmented). The default
-    /// model was trained with 3 (datasets before the evening of 2026-12-23 had 1).
-    #[arg(long, default_value_t = 3, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
+    /// model was trained with 5 (datasets before the evening of 2026-12-23 had 1).
+    #[arg(long, default_value_t = 5, value_parser = at_least(0).range(0..=augment::MAX_COPIES as u64))]
     pub copies: usize,
     /// Probability that a copy is mirrored left/right (the world reflected, left and right joints exchanged).
     #[arg(long, default_value_t = 0.5, value_parser = probability)]
