@@ -211,34 +211,32 @@ pub struct SynthArgs {
     pub rotation: Rotation,
 }
 
-/// A limb swing amplitude within [0, [`augment::MAX_LIMB_SWING`]] degrees.
-fn limb_swing(s: &str) -> std::result::Result<f64, String> {
+/// A number within [0, `max`]; `what` says what the range means when it is not.
+fn number_up_to(s: &str, max: f64, what: &str) -> std::result::Result<f64, String> {
     let a: f64 = s
         .trim()
         .parse()
         .map_err(|_| format!("{s:?} is not a number"))?;
-    if !(a.is_finite() && (0.0..=augment::MAX_LIMB_SWING).contains(&a)) {
-        return Err(format!(
-            "{s}: an amplitude in [0, {}] degrees",
-            augment::MAX_LIMB_SWING
-        ));
+    if !(a.is_finite() && (0.0..=max).contains(&a)) {
+        return Err(format!("{s}: {what}"));
     }
     Ok(a)
 }
 
+/// A limb swing amplitude within [0, [`augment::MAX_LIMB_SWING`]] degrees.
+fn limb_swing(s: &str) -> std::result::Result<f64, String> {
+    let max = augment::MAX_LIMB_SWING;
+    number_up_to(s, max, &format!("an amplitude in [0, {max}] degrees"))
+}
+
 /// A proportion spread within [0, [`augment::MAX_BONES`]].
 fn bone_spread(s: &str) -> std::result::Result<f64, String> {
-    let a: f64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("{s:?} is not a number"))?;
-    if !(a.is_finite() && (0.0..=augment::MAX_BONES).contains(&a)) {
-        return Err(format!(
-            "{s}: a spread in [0, {}] (0.15: factors 0.87-1.15)",
-            augment::MAX_BONES
-        ));
-    }
-    Ok(a)
+    let max = augment::MAX_BONES;
+    number_up_to(
+        s,
+        max,
+        &format!("a spread in [0, {max}] (0.15: factors 0.87-1.15)"),
+    )
 }
 
 /// MIN-MAX speed factors within [`augment::SPEED_RANGE`].
