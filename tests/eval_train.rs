@@ -11,6 +11,7 @@ use sta_tfm::data::skeleton::J;
 use sta_tfm::eval::metrics::Accumulator;
 use sta_tfm::eval::{procrustes, savgol};
 use sta_tfm::ops::adamw::{self, AdamWConfig};
+use sta_tfm::train::cache::CachePrecision;
 use sta_tfm::train::run::{self, TrainConfig};
 use sta_tfm::train::schedule::Cosine;
 use sta_tfm::{Device, Tensor};
@@ -379,24 +380,27 @@ fn a_cached_frozen_backbone_trains_like_a_live_one() {
     let _serial = common::serial();
     let ds = Dataset::open(&tiny_dataset()).unwrap();
     let base = std::env::temp_dir().join(format!("sta-cache-{}", std::process::id()));
-    let (a, b) = (base.join("cached"), base.join("live"));
+    let (a, h, b) = (
+        base.join("cached"),
+        base.join("cached-f16"),
+        base.join("live"),
+    );
     let cfg = TrainConfig {
         finetune_backbone: false,
+        cache_precision: CachePrecision::F32,
         ..quick_cfg("sta-tfm")
     };
-    run::train(&cfg, &ds, &a, &Device::Cpu, None, None).unwrap();
-    run::train(
-        &TrainConfig {
-            cache_backbone_gib: 0.0,
-            ..cfg.clone()
-        },
-        &ds,
-        &b,
-        &Device::Cpu,
-        None,
-        None,
-    )
-    .unwrap();
+    let half = TrainConfig {
+        cache_precision: CachePrecision::F16,
+        ..cfg.clone()
+    };
+    let live = TrainConfig {
+        cache_backbone_gib: 0.0,
+        ..cfg.clone()
+    };
+    for (c, out) in [(&cfg, &a), (&half, &h), (&live, &b)] {
+        run::train(c, &ds, out, &Device::Cpu, None, None).unwrap();
+    }
     let losses = |d: &Path| -> Vec<f64> {
         std::fs::read_to_string(d.join("steps.csv"))
             .unwrap()
@@ -405,18 +409,30 @@ fn a_cached_frozen_backbone_trains_like_a_live_one() {
             .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
             .collect()
     };
-    let (la, lb) = (losses(&a), losses(&b));
+    let (la, lh, lb) = (losses(&a), losses(&h), losses(&b));
     assert_eq!(la.len(), lb.len());
+    assert_eq!(lh.len(), lb.len());
     assert!(la.len() >= 4, "too few steps to compare: {}", la.len());
     // The representation is the same function of the same input either way; only
     // the batch it was computed in differs, which may change f32 rounding in the
     // gemm (~1e-7 relative), amplified over a few optimizer steps: 1e-4 relative.
-    for (i, (x, y)) in la.iter().zip(&lb).enumerate() {
+    // The f16 cache rounds each representation value (a tanh output) by up to
+    // 2^-12, about 5e-4 of a typical value of 0.5: the loss may move by that
+    // order, so 1e-3 relative; and it must move, or the cache was not f16.
+    let mut moved = false;
+    for (i, ((x, y), z)) in la.iter().zip(&lb).zip(&lh).enumerate() {
         assert!(
             (x - y).abs() <= 1e-4 * y.abs(),
             "step {i}: cached loss {x} vs live {y}"
         );
+        assert!(
+            (z - y).abs() <= 1e-3 * y.abs(),
+            "step {i}: f16-cached loss {z} vs live {y}"
+        );
+        moved |= z != x;
+        eprintln!("step {i}: live {y}, f32 cache {x}, f16 cache {z}");
     }
+    assert!(moved, "the f16 cache gave the f32 cache's losses exactly");
 }
 
 #[test]

@@ -10,6 +10,7 @@ use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
+use crate::train::cache::CachePrecision;
 use crate::train::run::{
     train_with_checks, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
 };
@@ -481,6 +482,11 @@ pub struct TrainArgs {
     /// window once when it fits in this many GiB (0: run the backbone every step).
     #[arg(long, default_value_t = 8.0, value_name = "GIB", value_parser = non_negative)]
     pub cache_gib: f64,
+    /// How the backbone cache holds its values: f16 (half the memory of f32, so twice the
+    /// windows fit; each value, a tanh output in [-1, 1], rounded by at most 2^-12) or f32
+    /// (exact, as every run before the option).
+    #[arg(long, value_enum, default_value_t = CachePrecision::F16)]
+    pub cache_precision: CachePrecision,
     /// The arithmetic of training.
     #[arg(long, value_enum, default_value_t = Precision::F32)]
     pub precision: Precision,
@@ -554,6 +560,7 @@ impl TrainArgs {
             max_train: self.max_train,
             max_val: self.max_val,
             cache_backbone_gib: self.cache_gib,
+            cache_precision: self.cache_precision,
             precision: self.precision,
             loss_scale: self.loss_scale,
             init: self.init,

@@ -84,6 +84,20 @@ pub fn give(v: Vec<f32>) {
     });
 }
 
+/// Free every pooled buffer and forget how often each length was asked for;
+/// returns the bytes freed. For the end of a phase whose sizes will not come
+/// again (the backbone cache's build: up to [`CAP_BYTES`] of buffers shaped for
+/// the backbone, which the training steps after it never ask for).
+pub fn release() -> usize {
+    with(|p| {
+        let freed = p.bytes;
+        p.free.clear();
+        p.asked.clear();
+        p.bytes = 0;
+        freed
+    })
+}
+
 /// Bytes held by the pool now.
 pub fn held_bytes() -> usize {
     with(|p| p.bytes)
@@ -93,8 +107,16 @@ pub fn held_bytes() -> usize {
 mod tests {
     use super::*;
 
+    /// The pool is one per process: these tests hold this while they look at it,
+    /// so one test's release() cannot empty it under another's assertions.
+    static SERIAL: Mutex<()> = Mutex::new(());
+    fn serial() -> std::sync::MutexGuard<'static, ()> {
+        SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     #[test]
     fn reuses_a_returned_buffer_of_the_same_length() {
+        let _serial = serial();
         let n = MIN_POOLED + 12_345; // a length no other test uses
         let mut a = take(n);
         a[7] = 3.0;
@@ -111,6 +133,7 @@ mod tests {
 
     #[test]
     fn keeps_no_more_buffers_of_a_length_than_were_asked_for() {
+        let _serial = serial();
         let n = MIN_POOLED + 54_321; // a length no other test uses
         let kept = |p: &Pool| p.free.get(&n).map_or(0, Vec::len);
         // Never asked for (a loaded tensor): freed on return.
@@ -122,5 +145,18 @@ mod tests {
         give(b);
         give(vec![2.0; n]);
         assert_eq!(with(|p| kept(p)), 2);
+    }
+
+    #[test]
+    fn release_frees_what_is_held_and_forgets_the_lengths() {
+        let _serial = serial();
+        let n = MIN_POOLED + 33_333; // a length no other test uses
+        let a = take(n);
+        give(a);
+        assert!(held_bytes() >= n * 4);
+        assert!(release() >= n * 4);
+        // Forgotten: a buffer of that length handed back now is not kept.
+        give(vec![0.0; n]);
+        assert_eq!(with(|p| p.free.get(&n).map_or(0, Vec::len)), 0);
     }
 }

@@ -5,6 +5,7 @@
 pub use crate::data::rig::ViewOrder;
 pub use crate::model::batch::TargetYaw;
 pub use crate::model::fusion::ViewSlots;
+pub use crate::train::cache::CachePrecision;
 use crate::train::select::SelectBy;
 use std::path::PathBuf;
 
@@ -33,10 +34,14 @@ pub struct TrainConfig {
     pub max_val: Option<usize>,
     /// STA-TFM with a frozen backbone: compute the backbone's representation
     /// of every window once and train the fusion stage from it, when the cache
-    /// fits in this many GiB (0 disables). Exact: a frozen backbone's output
-    /// does not change during training.
+    /// fits in this many GiB (0 disables). A frozen backbone's output does
+    /// not change during training.
     #[serde(default = "default_cache_gib")]
     pub cache_backbone_gib: f64,
+    /// How the cache holds its values (`train::cache::CachePrecision`): f16 for new
+    /// runs (half the memory, at most 2^-12 off); checkpoints from before it: f32.
+    #[serde(default)]
+    pub cache_precision: CachePrecision,
     /// f32, or mixed precision on a GPU with SHADER_F16.
     #[serde(default)]
     pub precision: Precision,
@@ -119,6 +124,7 @@ impl Default for TrainConfig {
             max_train: None,
             max_val: None,
             cache_backbone_gib: default_cache_gib(),
+            cache_precision: CachePrecision::F16,
             precision: Precision::F32,
             loss_scale: default_loss_scale(),
             init: None,

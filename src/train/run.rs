@@ -8,7 +8,6 @@
 
 use crate::autograd::{Tape, Var};
 use crate::data::dataset::{Dataset, Split};
-use crate::data::rig::order::permute_blocks;
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
 use crate::model::batch::yaw_aligned_targets;
@@ -155,11 +154,11 @@ fn check_view_slots_match(
 }
 
 /// Forward + loss on one batch, from the cached representations `rep` of its
-/// windows when given; returns (tape, loss var, prediction var, param vars).
+/// windows ([N, V, T, J, R], `RepCache::gather`) when given; returns (tape, loss var, prediction var, param vars).
 fn forward_loss(
     m: &LoadedModel,
     b: &Batch,
-    rep: Option<&[&Vec<f32>]>,
+    rep: Option<Vec<f32>>,
     lambda: f32,
     yaw: TargetYaw,
     dev: &Device,
@@ -167,10 +166,7 @@ fn forward_loss(
     let mut tape = Tape::new();
     let mut f = Fwd::new(&mut tape, &m.store);
     let y = match (m.model.frozen_backbone(), rep) {
-        (Some(fb), Some(rep)) => {
-            let data: Vec<f32> = rep.iter().flat_map(|r| r.iter().copied()).collect();
-            fb.predict_from_rep(&mut f, data, &b.input, dev)?
-        }
+        (Some(fb), Some(rep)) => fb.predict_from_rep(&mut f, rep, &b.input, dev)?,
         _ => m.model.predict(&mut f, &b.input, dev)?,
     };
     let y = if f.tape.value(y).shape() == b.target_shape.as_slice() {
@@ -269,9 +265,10 @@ pub fn validate_yaw(
         if b.rows() == 0 {
             continue;
         }
-        let rep: Option<Vec<&Vec<f32>>> =
-            cache.map(|c| c[k * batch_size.max(1)..][..chunk.len()].iter().collect());
-        let (tape, loss, y, _) = forward_loss(m, &b, rep.as_deref(), lambda, yaw, &dev)?;
+        let first = k * batch_size.max(1);
+        let idx: Vec<usize> = (first..first + chunk.len()).collect();
+        let rep = cache.map(|c| c.gather(&idx, None, views));
+        let (tape, loss, y, _) = forward_loss(m, &b, rep, lambda, yaw, &dev)?;
         loss_sum += tape.value(loss).to_vec()?[0] as f64 * chunk.len() as f64;
         n += chunk.len();
         if !mono {
@@ -416,6 +413,7 @@ pub fn train_with_checks(
             frames,
             cfg.batch,
             cfg.cache_backbone_gib,
+            cfg.cache_precision,
             what,
         )
     };
@@ -465,26 +463,12 @@ pub fn train_with_checks(
                 continue;
             }
             opt.cfg.lr = sched.at(opt.step);
-            let reordered_rep: Vec<Vec<f32>> = match (&train_cache, cfg.view_order) {
-                (Some(c), ViewOrder::Ring | ViewOrder::Shuffle) => idx
-                    .iter()
-                    .zip(&perms)
-                    .map(|(&i, p)| permute_blocks(&c[i], p))
-                    .collect(),
-                _ => vec![],
-            };
-            let rep: Option<Vec<&Vec<f32>>> = train_cache.as_ref().map(|c| match cfg.view_order {
-                ViewOrder::Given => idx.iter().map(|&i| &c[i]).collect(),
-                _ => reordered_rep.iter().collect(),
+            let rep = train_cache.as_ref().map(|c| match cfg.view_order {
+                ViewOrder::Given => c.gather(idx, None, views),
+                ViewOrder::Ring | ViewOrder::Shuffle => c.gather(idx, Some(&perms), views),
             });
-            let (tape, loss, _, vars) = forward_loss(
-                &model,
-                &b,
-                rep.as_deref(),
-                cfg.lambda,
-                cfg.target_yaw,
-                device,
-            )?;
+            let (tape, loss, _, vars) =
+                forward_loss(&model, &b, rep, cfg.lambda, cfg.target_yaw, device)?;
             let scaling = mixed.then_some(&mut scaler);
             backward_and_step(&tape, loss, &mut opt, &mut model.store, &vars, scaling)?;
             let l = tape.value(loss).to_vec()?[0]; // the one readback per step
