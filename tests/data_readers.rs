@@ -311,6 +311,23 @@ fn coco_mapping_derives_pelvis_thorax_spine_head() {
 }
 
 #[test]
+fn body25b_thorax_is_the_shoulders_midpoint_not_the_upper_neck() {
+    // Keypoint i at (i, 10 i) with confidence 0.5 + i / 100; the upper neck (17)
+    // far from the shoulders' midpoint (5.5, 55), so reading it would show.
+    let mut k = kp(25, |i| [i as f32, 10.0 * i as f32, 0.5 + i as f32 / 100.0]);
+    k[17] = [500.0, -500.0, 0.99];
+    let h = Format2d::Body25B.to_h36m(&k).unwrap();
+    assert_eq!(h[h36m::THORAX], [5.5, 55.0, 0.55]); // weakest shoulder: 0.55
+    assert_eq!(h[h36m::HEAD], [18.0, 180.0, 0.68]); // head top
+    assert_eq!(h[h36m::PELVIS], [11.5, 115.0, 0.61]);
+    assert_eq!(h[h36m::SPINE], [8.5, 85.0, 0.55]); // midway pelvis-thorax
+                                                   // A missing shoulder makes the thorax missing, whatever the upper neck says.
+    k[6] = [0.0, 0.0, 0.0];
+    let h = Format2d::Body25B.to_h36m(&k).unwrap();
+    assert_eq!(h[h36m::THORAX], [0.0; 3]);
+}
+
+#[test]
 fn every_format_maps_a_hand_made_person() {
     for fmt in Format2d::ALL {
         let n = fmt.num_keypoints();

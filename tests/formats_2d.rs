@@ -67,6 +67,13 @@ const SHARED: [usize; 14] = [
     h36m::R_WRIST,
 ];
 
+/// Every H36M joint but the thorax and the spine.
+fn but_thorax() -> Vec<usize> {
+    (0..J)
+        .filter(|&j| j != h36m::THORAX && j != h36m::SPINE)
+        .collect()
+}
+
 /// Frame by frame, the given joints of `got` equal the sample's (None where `gaps` says).
 fn same_as_sample(got: &ViewSeq, joints: &[usize], gaps: &[usize]) {
     let want = sample();
@@ -96,9 +103,10 @@ fn pose2sim_halpe26_folder_reads_as_the_sample() {
     assert_eq!(v.format, "openpose HALPE_26");
     assert_eq!(v.frames.len(), 8);
     // HALPE_26 has the sample's neck and head top (as Neck and Head) and a
-    // Hip at the mid-hips: every H36M joint is the sample's.
-    let all: Vec<usize> = (0..J).collect();
-    same_as_sample(&v, &all, &[]);
+    // Hip at the mid-hips: every H36M joint is the sample's but the thorax and
+    // the spine (midway to it), which HALPE_26 takes from its Neck and BODY_25B
+    // from the shoulders' midpoint (its upper neck sits above H36M's thorax).
+    same_as_sample(&v, &but_thorax(), &[]);
     // The last frame's bystander slot is NaN (Pose2Sim's tracking keeps a lost
     // person's slot so): no candidate, so only 7 frames had several people.
     assert_eq!(v.multi_person_frames, 7);
@@ -126,8 +134,7 @@ fn alphapose_results_read_with_frames_in_place() {
         assert_eq!(v.format, "coco HALPE_26");
         // Frame 5 has no detection, which AlphaPose leaves out: kept empty, in place.
         assert_eq!(v.frames.len(), 12);
-        let all: Vec<usize> = (0..J).collect();
-        same_as_sample(&v, &all, &[5]);
+        same_as_sample(&v, &but_thorax(), &[5]);
     }
 }
 

@@ -305,7 +305,10 @@ impl Format2d {
                 One(3),
                 One(4),
             ],
-            // COCO-17 + 17 neck, 18 head top, 19..24 feet
+            // COCO-17 + 17 upper neck, 18 head top, 19..24 feet. The thorax is the
+            // shoulders' midpoint, as for COCO-17: the upper neck sits well above
+            // H36M's thorax (on the bundled static trial 15% of the trunk above the
+            // shoulders' midpoint in every camera).
             Format2d::Body25B => [
                 Mid(11, 12),
                 One(12),
@@ -315,7 +318,7 @@ impl Format2d {
                 One(13),
                 One(15),
                 Spine,
-                One(17),
+                Mid(5, 6),
                 One(0),
                 One(18),
                 One(5),

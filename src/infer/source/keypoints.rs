@@ -9,7 +9,7 @@
 //! | set | pelvis | thorax | spine | head |
 //! |---|---|---|---|---|
 //! | BODY_25 | MidHip (8) | Neck (1) | midway pelvis-thorax | mid-eyes (15, 16) |
-//! | BODY_25B | mid-hips (11, 12) | UpperNeck (17) | midway | HeadTop (18) |
+//! | BODY_25B | mid-hips (11, 12) | mid-shoulders (5, 6); not UpperNeck (17) | midway | HeadTop (18) |
 //! | HALPE_26 | Hip (19) | Neck (18) | midway | Head (17) |
 //! | COCO_17 | mid-hips (11, 12) | mid-shoulders (5, 6) | midway | mid-eyes (1, 2) |
 //! | BLAZEPOSE_33 | mid-hips (23, 24) | mid-shoulders (11, 12) | midway | mid-eyes (2, 5) |
@@ -18,7 +18,11 @@
 //! | H36M_17 | the joints themselves (CSV input) |
 //!
 //! Where a set has a point for a joint it is used (BODY_25's MidHip and Neck,
-//! HALPE_26's Hip, Neck and Head), else the joint is the mean of its neighbours
+//! HALPE_26's Hip, Neck and Head), except BODY_25B's UpperNeck: it lies well
+//! above H36M's thorax (on the bundled static trial about 15% of the trunk
+//! above the shoulders' midpoint in all four cameras), and reading it as the
+//! thorax cost the shipped model 4 mm on the bundled sample and 19 mm on its
+//! static trial against calibrated triangulation (docs/RESULTS.md). Else the joint is the mean of its neighbours
 //! (pelvis = mid-hips, thorax = mid-shoulders), the spine is always midway
 //! between pelvis and thorax, and without a head-top point the head is the
 //! mid-eyes, MotionBERT's convention for COCO input. The model's training
