@@ -3,8 +3,7 @@
 //! per window and the trainable stage runs from it (about 7x faster here),
 //! when it fits the run's memory budget.
 //!
-//! The cache is one contiguous buffer (no per-window allocations, which the
-//! allocator could not hand back between the backbone's temporaries) in the
+//! The cache is one buffer (one allocation, not one per window) in the
 //! run's [`CachePrecision`]: `f32` is exact; `f16` halves the memory, so twice
 //! the training windows fit. The DSTformer's representation is the output of a
 //! tanh (`model::dstformer`, pre_logits), so every value lies in [-1, 1] and f16
@@ -136,14 +135,12 @@ impl RepCache {
         let mut out = Vec::with_capacity(per * idx.len());
         for (k, &i) in idx.iter().enumerate() {
             let at = i * per;
-            let order: Vec<usize> = match perms {
-                Some(p) => {
-                    assert_eq!(p[k].len(), views, "cache: a permutation of {views} views");
-                    p[k].clone()
-                }
-                None => (0..views).collect(),
-            };
-            for &v in &order {
+            let perm = perms.map(|p| {
+                assert_eq!(p[k].len(), views, "cache: a permutation of {views} views");
+                &p[k]
+            });
+            for slot in 0..views {
+                let v = perm.map_or(slot, |p| p[slot]);
                 let r = at + v * block..at + (v + 1) * block;
                 match &self.values {
                     Values::F32(x) => out.extend_from_slice(&x[r]),
