@@ -320,3 +320,29 @@ fn compare_triangulation_gives_the_same_numbers_with_either_calibration_file() {
     assert!((a.reprojection_px_p90 - b.reprojection_px_p90).abs() < 1e-6);
     assert!((a.triangulated_height_m - b.triangulated_height_m).abs() < 1e-9);
 }
+
+#[test]
+fn a_joint_no_two_cameras_see_is_named_instead_of_comparing_nothing() {
+    use sta_tfm::infer::compare::{compare, joints_never_seen_twice};
+    use sta_tfm::infer::source::{read_view, Options};
+    let mut views: Vec<_> = (1..=4)
+        .map(|i| {
+            read_view(&sample().join(format!("cam0{i}_json")), &Options::default())
+                .unwrap()
+                .frames
+        })
+        .collect();
+    let n = views[0].len();
+    assert!(joints_never_seen_twice(&views, n).is_empty());
+    // The nose (H36M 9) left with a confidence in one camera only, as a reader
+    // gives it for keypoints a detector did not report.
+    for seq in &mut views[1..] {
+        for kp in seq.iter_mut().flatten() {
+            kp[9] = [0.0, 0.0, 0.0];
+        }
+    }
+    assert_eq!(joints_never_seen_twice(&views, n), vec!["nose"]);
+    let cams = read_calibration(&sample().join("Calib.toml")).unwrap();
+    let c = compare(&cams, &views, &vec![[[0.0f32; 3]; 17]; n]);
+    assert_eq!(c.frames, 0);
+}

@@ -206,6 +206,28 @@ pub struct Triangulated {
     pub reprojection_px: Vec<f64>,
 }
 
+/// The H36M joints that no frame of `0..n` shows in two or more of `views`
+/// (with a confidence above 0): the ones that stop every frame from triangulating.
+pub fn joints_never_seen_twice(views: &[Vec<Frame2d>], n: usize) -> Vec<&'static str> {
+    (0..J)
+        .filter(|&j| {
+            (0..n).all(|t| {
+                let seen = views
+                    .iter()
+                    .filter(|seq| {
+                        seq.get(t)
+                            .copied()
+                            .flatten()
+                            .is_some_and(|kp| kp[j][2] > 0.0)
+                    })
+                    .count();
+                seen < 2
+            })
+        })
+        .map(|j| H36M_NAMES[j])
+        .collect()
+}
+
 /// Triangulate frames `0..n` of `views` (one sequence per camera of `cams`).
 pub fn triangulate_clip(cams: &[Camera], views: &[Vec<Frame2d>], n: usize) -> Triangulated {
     let mut out = Triangulated::default();

@@ -584,6 +584,25 @@ pub fn compare_triangulation(
     };
     let lifted = model.lift(&seqs)?;
     let c = compare::compare(&cams, &seqs, &lifted.poses);
+    if c.frames == 0 {
+        let never = compare::joints_never_seen_twice(&seqs, lifted.poses.len());
+        let why = if never.is_empty() {
+            "in every frame some joint is seen by fewer than two cameras".to_string()
+        } else {
+            format!(
+                "no frame has {} seen by two or more cameras",
+                never.join(", ")
+            )
+        };
+        return Err(Error::Invalid(format!(
+            "{}: nothing to compare: triangulation needs every joint in two or more views, and {why} (a joint is missing where the 2D reader found no keypoint or a confidence of 0)",
+            views
+                .iter()
+                .map(|v| v.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
     let r = compare::report(&c);
     Ok((c, r))
 }
