@@ -207,6 +207,7 @@ fn mirrored_copies_are_the_reflected_motion_with_left_and_right_exchanged() {
         seed: 4,
         bones: 0.0,
         limbs: 0.0,
+        sites: 0.0,
     };
     let (ds, clips) = augmented_dataset("mirror", &aug, false);
     let ws = ds.load(Split::Train).unwrap();
@@ -288,6 +289,7 @@ fn speed_copies_move_that_much_faster_and_draw_log_uniform_factors() {
         seed: 1,
         bones: 0.0,
         limbs: 0.0,
+        sites: 0.0,
     };
     let (ds, clips) = augmented_dataset("speed", &aug, true);
     let copies: Vec<&dataset::ClipInfo> = ds
@@ -346,6 +348,7 @@ fn every_copy_is_seen_from_a_heading_of_its_own() {
         seed: 2,
         bones: 0.0,
         limbs: 0.0,
+        sites: 0.0,
     };
     for rotation in [true, false] {
         let (ds, clips) = augmented_dataset(&format!("rot{rotation}"), &aug, rotation);
@@ -405,6 +408,7 @@ fn eval_split_all_reads_every_clip_once() {
         seed: 0,
         bones: 0.0,
         limbs: 0.0,
+        sites: 0.0,
     };
     let (ds, clips) = augmented_dataset("all", &aug, true);
     let cond = Condition::default();
@@ -446,6 +450,7 @@ fn proportion_copies_scale_each_bone_group_by_its_drawn_factor() {
         seed: 3,
         bones: 0.2,
         limbs: 0.0,
+        sites: 0.0,
     };
     let (ds, clips) = augmented_dataset("bones", &aug, false);
     let copies = copies_of(&ds);
@@ -585,6 +590,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         seed: 5,
         bones: 0.0,
         limbs: 60.0,
+        sites: 0.0,
     };
     let (ds, clips) = augmented_dataset("limbs", &aug, false);
     let copies = copies_of(&ds);
@@ -700,6 +706,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
     };
     let plain = AugmentConfig {
         limbs: 0.0,
+        sites: 0.0,
         ..drawn.clone()
     };
     let with = drawn.draw(3, 5);
@@ -712,6 +719,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
     // Bad amplitudes and swings are refused, naming the field or the clip.
     let e = AugmentConfig {
         limbs: 200.0,
+        sites: 0.0,
         ..aug.clone()
     }
     .validate()
@@ -846,4 +854,194 @@ fn swing_of(limb: usize) -> augment::LimbSwing {
         period_s: 2.0,
         phase: 0.0,
     }
+}
+
+/// The unit trunk axis, its length, the face's forward unit direction and the
+/// head's length of one recorded pose, computed here independently of the crate.
+fn sites_geometry(p: &[[f32; 3]; J]) -> ([f64; 3], f64, [f64; 3], f64) {
+    let v = |a: usize, b: usize| [0, 1, 2].map(|k| f64::from(p[b][k]) - f64::from(p[a][k]));
+    let n = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    let (trunk, head) = (v(h36m::PELVIS, h36m::THORAX), v(h36m::NOSE, h36m::HEAD));
+    // The person's left, crossed with the head's up, points where the face looks.
+    let left = v(h36m::R_SHOULDER, h36m::L_SHOULDER);
+    let fwd = [
+        left[1] * head[2] - left[2] * head[1],
+        left[2] * head[0] - left[0] * head[2],
+        left[0] * head[1] - left[1] * head[0],
+    ];
+    (unit(trunk), n(trunk), unit(fwd), n(head))
+}
+
+#[test]
+fn joint_sites_move_each_joint_by_its_drawn_amount() {
+    // The draws: each term uniform in [0, sites x its range]. 4,000 draws give a
+    // mean with a standard deviation of range / sqrt(12 * 4000) = 0.0046 range;
+    // 4 of them: 0.018 range.
+    let ranges = augment::SITE_RANGES;
+    for sites in [1.0, 0.5] {
+        let aug = AugmentConfig {
+            copies: 8,
+            seed: 3,
+            sites,
+            ..Default::default()
+        };
+        aug.validate().unwrap();
+        let draws: Vec<augment::JointSites> = (0..500)
+            .flat_map(|clip| (0..8).map(move |copy| (clip, copy)))
+            .map(|(clip, copy)| aug.draw(clip, copy).sites.unwrap())
+            .collect();
+        let terms = |s: &augment::JointSites| {
+            [
+                s.nose_forward,
+                s.head_forward,
+                s.thorax_up,
+                s.hips_up,
+                s.spine_to_mid,
+            ]
+        };
+        for (k, &range) in ranges.iter().enumerate() {
+            let top = range * sites;
+            let vals: Vec<f64> = draws.iter().map(|s| terms(s)[k]).collect();
+            assert!(
+                vals.iter().all(|v| (0.0..=top).contains(v)),
+                "term {k} outside [0, {top}]"
+            );
+            let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+            assert!(
+                (mean - top / 2.0).abs() <= 0.018 * range,
+                "term {k}: mean {mean}, want {}",
+                top / 2.0
+            );
+        }
+    }
+    // Without sites nothing is drawn, and the other draws are as before.
+    let plain = AugmentConfig {
+        copies: 2,
+        seed: 3,
+        mirror: 0.5,
+        speed: (0.8, 1.25),
+        bones: 0.15,
+        limbs: 60.0,
+        ..Default::default()
+    };
+    let with = AugmentConfig {
+        sites: 1.0,
+        ..plain.clone()
+    };
+    for copy in 0..2 {
+        let (a, b) = (plain.draw(4, copy), with.draw(4, copy));
+        assert!(a.sites.is_none() && b.sites.is_some());
+        assert_eq!(
+            (a.mirrored, a.speed, &a.bones, &a.swings),
+            (b.mirrored, b.speed, &b.bones, &b.swings)
+        );
+    }
+
+    // Measured on a generated copy, in metres: frame by frame, against the
+    // recorded pose's own geometry (f32 positions of about 1 m: 1e-5 m).
+    let walk = fixture("02_01.amc");
+    let s = augment::JointSites {
+        nose_forward: 0.9,
+        head_forward: 0.4,
+        thorax_up: 0.2,
+        hips_up: 0.1,
+        spine_to_mid: 0.7,
+    };
+    let c = augment::move_sites(&walk, &s).unwrap();
+    let d = |p: [f32; 3], q: [f32; 3]| [0, 1, 2].map(|k| f64::from(p[k]) - f64::from(q[k]));
+    let close = |got: [f64; 3], want: [f64; 3], what: &str| {
+        let e = (0..3).map(|k| (got[k] - want[k]).abs()).fold(0.0, f64::max);
+        assert!(e <= 1e-5, "{what}: moved by {got:?}, want {want:?}");
+    };
+    for (t, (f, g)) in c.joints.iter().zip(&walk.joints).enumerate() {
+        let (up, trunk, fwd, head) = sites_geometry(g);
+        // The face direction looks the way the pelvis-hip frame faces (a walk looks ahead).
+        let body = augment::body_frame(g).unwrap();
+        let ahead: f64 = (0..3).map(|k| -body[1][k] * fwd[k]).sum();
+        assert!(
+            ahead > 0.5,
+            "frame {t}: the face's direction is {ahead} along the body's front"
+        );
+        close(
+            d(f[h36m::NOSE], g[h36m::NOSE]),
+            fwd.map(|x| x * 0.9 * head),
+            "nose",
+        );
+        close(
+            d(f[h36m::HEAD], g[h36m::HEAD]),
+            fwd.map(|x| x * 0.4 * head),
+            "head top",
+        );
+        close(
+            d(f[h36m::THORAX], g[h36m::THORAX]),
+            up.map(|x| x * 0.2 * trunk),
+            "thorax",
+        );
+        for j in [h36m::PELVIS, h36m::R_HIP, h36m::L_HIP] {
+            close(d(f[j], g[j]), up.map(|x| x * 0.1 * trunk), "a hip");
+        }
+        let mid = [0, 1, 2]
+            .map(|k| 0.5 * (f64::from(f[h36m::PELVIS][k]) + f64::from(f[h36m::THORAX][k])));
+        let spine = [0, 1, 2].map(|k| {
+            let g = f64::from(g[h36m::SPINE][k]);
+            g + 0.7 * (mid[k] - g) - g
+        });
+        close(d(f[h36m::SPINE], g[h36m::SPINE]), spine, "spine");
+        for j in [3, 2, 5, 6, 11, 12, 13, 14, 15, 16] {
+            assert_eq!(f[j], g[j], "frame {t}: joint {j} moved");
+        }
+    }
+    assert!(c.notes.iter().any(|n| n.starts_with("joint sites")));
+
+    // In a dataset: training copies record their sites and are remade from them;
+    // validation and test clips are never augmented.
+    let aug = AugmentConfig {
+        copies: 2,
+        seed: 1,
+        sites: 1.0,
+        ..Default::default()
+    };
+    let (ds, clips) = augmented_dataset("sites", &aug, false);
+    let copies = copies_of(&ds);
+    assert_eq!(copies.len(), 16);
+    for (_, a) in &copies {
+        let got = a.sites.as_ref().unwrap();
+        // The manifest's JSON keeps each term to within a unit in the last place.
+        let want = aug.draw(a.of, a.copy).sites.unwrap();
+        let pairs = [
+            (got.nose_forward, want.nose_forward),
+            (got.head_forward, want.head_forward),
+            (got.thorax_up, want.thorax_up),
+            (got.hips_up, want.hips_up),
+            (got.spine_to_mid, want.spine_to_mid),
+        ];
+        assert!(
+            pairs.iter().all(|(g, w)| (g - w).abs() <= 1e-12),
+            "{got:?} vs {want:?}"
+        );
+        let remade = a.apply(&clips[a.of]).unwrap();
+        let moved = augment::move_sites(&clips[a.of], got).unwrap();
+        assert_eq!(remade.joints, moved.joints);
+    }
+
+    // Bad input: a fraction outside [0, 1], a term that is not finite.
+    let e = AugmentConfig {
+        sites: 1.5,
+        ..Default::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("sites = 1.5") && e.contains("[0, 1]"), "{e}");
+    let bad = augment::JointSites {
+        nose_forward: f64::NAN,
+        ..s.clone()
+    };
+    let e = augment::move_sites(&walk, &bad).unwrap_err().to_string();
+    assert!(e.contains(&walk.name) && e.contains("finite"), "{e}");
+    let bad = augment::JointSites {
+        spine_to_mid: 1.5,
+        ..s
+    };
+    assert!(augment::move_sites(&walk, &bad).is_err());
 }

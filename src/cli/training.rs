@@ -207,6 +207,15 @@ pub struct SynthArgs {
     /// (0: none, as the datasets before the evening of 2026-12-23).
     #[arg(long, default_value_t = 75.0, value_name = "DEG", value_parser = limb_swing)]
     pub limbs: f64,
+    /// Joint sites of each copy, as a fraction F of the full ranges: the nose moved forward by
+    /// up to 1.2 head lengths, the head top by up to 0.6, the thorax up the trunk by up to 0.25
+    /// trunk lengths, the pelvis and hips by up to 0.15, the spine up to all the way onto the
+    /// pelvis-thorax midpoint, each uniform in [0, F x range] per copy, the targets moved with
+    /// them. Motion capture and 2D detectors put these joints in different places (a mocap
+    /// "nose" is the head's pivot, a detector's the nose tip); the model learns to lift the
+    /// points it is given. 0: none, as the datasets before 2026-12-24.
+    #[arg(long, default_value_t = 0.0, value_name = "F", value_parser = site_fraction)]
+    pub sites: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
     #[arg(long, value_enum, default_value_t = Rotation::Random)]
     pub rotation: Rotation,
@@ -228,6 +237,11 @@ fn number_up_to(s: &str, max: f64, what: &str) -> std::result::Result<f64, Strin
 fn limb_swing(s: &str) -> std::result::Result<f64, String> {
     let max = augment::MAX_LIMB_SWING;
     number_up_to(s, max, &format!("an amplitude in [0, {max}] degrees"))
+}
+
+/// A fraction of the joint-site ranges within [0, 1].
+fn site_fraction(s: &str) -> std::result::Result<f64, String> {
+    number_up_to(s, 1.0, "a fraction of the joint-site ranges in [0, 1]")
 }
 
 /// A proportion spread within [0, [`augment::MAX_BONES`]].
@@ -357,6 +371,7 @@ impl SynthArgs {
             seed: self.seed,
             bones: self.bones,
             limbs: self.limbs,
+            sites: self.sites,
         };
         aug.validate()?;
         let split = SplitConfig {

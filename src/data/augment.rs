@@ -35,6 +35,20 @@
 //!   motion of a few subjects holds few raised, spread limbs; a model trained
 //!   on it pulls a side leg raise or arms held out toward the legs and arms
 //!   it has seen.
+//! - **joint sites** when `sites` > 0: the joints whose definition differs
+//!   between motion capture and 2D detectors are moved, per copy, by amounts
+//!   drawn uniformly up to `sites` times [`SITE_RANGES`]: the nose forward
+//!   (along the face's direction, from the shoulders and the head's axis) by
+//!   up to 1.2 head lengths (mocap's "nose" is the head's pivot at the top
+//!   of the neck, a detector's is the tip of the nose), the head top forward
+//!   by up to 0.6 head lengths, the thorax up the trunk by up to 0.25 trunk
+//!   lengths (mocap's neck base lies below the shoulders' midpoint that
+//!   detector readers use, a detector's neck point above it), the pelvis and
+//!   hips up the trunk by up to 0.15 (detector hips sit higher than joint
+//!   centres), and the spine up to all the way onto the pelvis-thorax
+//!   midpoint (what every 2D reader gives). The targets move with them: the
+//!   model learns to lift the points it is given rather than snap them to
+//!   one skeleton's definitions.
 //!
 //! **Rotation** about the vertical is the rig's: every clip and copy gets a
 //! heading of its own relative to the cameras (`RigConfig::random_rotation`,
@@ -71,6 +85,11 @@ pub const MAX_LIMB_SWING: f64 = 120.0;
 pub const SWING_PROBABILITY: f64 = 0.5;
 /// The range of a swing's period, seconds (log-uniform).
 pub const SWING_PERIOD_S: (f64, f64) = (1.0, 4.0);
+/// The largest amount of each [`JointSites`] term at `sites` = 1, in the
+/// order of its fields: nose forward and head top forward (head lengths),
+/// thorax up and hips up (trunk lengths), spine to the midpoint (fraction).
+pub const SITE_RANGES: [f64; 5] = [1.2, 0.6, 0.25, 0.15, 1.0];
+
 /// The limbs a swing turns, by name: the root joint it turns about, the joints
 /// it carries, and the side (+1 left, -1 right: the direction of the body
 /// frame's first axis, from the right hip to the left).
@@ -129,6 +148,10 @@ pub struct AugmentConfig {
     /// this field read as 0).
     #[serde(default)]
     pub limbs: f64,
+    /// Joint sites: the fraction of [`SITE_RANGES`] a copy's terms are drawn up to (0:
+    /// none; manifests from before this field read as 0).
+    #[serde(default)]
+    pub sites: f64,
 }
 
 impl Default for AugmentConfig {
@@ -140,8 +163,26 @@ impl Default for AugmentConfig {
             seed: 0,
             bones: 0.0,
             limbs: 0.0,
+            sites: 0.0,
         }
     }
+}
+
+/// Where one copy's detector-defined joints sit against the recorded ones
+/// (see the module's comment): each frame's joints are moved from that
+/// frame's own geometry.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct JointSites {
+    /// The nose moved forward by this many head lengths (nose to head top).
+    pub nose_forward: f64,
+    /// The head top moved forward by this many head lengths.
+    pub head_forward: f64,
+    /// The thorax moved along the trunk (pelvis to thorax) by this many trunk lengths.
+    pub thorax_up: f64,
+    /// The pelvis and both hips moved along the trunk by this many trunk lengths.
+    pub hips_up: f64,
+    /// The fraction of the way the spine is moved onto the (moved) pelvis-thorax midpoint.
+    pub spine_to_mid: f64,
 }
 
 /// One limb's swing in a copy: `theta(t) = amplitude (1 - cos(2 pi t / period + phase)) / 2`
@@ -182,6 +223,9 @@ pub struct Augmentation {
     /// The limbs swung (empty: none; copies from before swings read as empty).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub swings: Vec<LimbSwing>,
+    /// The joint sites (none: as recorded; copies from before sites read as none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sites: Option<JointSites>,
 }
 
 impl AugmentConfig {
@@ -219,6 +263,12 @@ impl AugmentConfig {
             return Err(Error::Invalid(format!(
                 "augment limbs = {}: a swing amplitude in [0, {MAX_LIMB_SWING}] degrees",
                 self.limbs
+            )));
+        }
+        if !(self.sites.is_finite() && (0.0..=1.0).contains(&self.sites)) {
+            return Err(Error::Invalid(format!(
+                "augment sites = {}: a fraction of the joint-site ranges in [0, 1]",
+                self.sites
             )));
         }
         Ok(())
@@ -283,6 +333,18 @@ impl AugmentConfig {
                 }
             }
         }
+        // Drawn after the swings, so datasets without sites are the same as before them.
+        let sites = (self.sites > 0.0).then(|| {
+            let mut d = SITE_RANGES.map(|r| rng.random::<f64>() * r * self.sites);
+            d[4] = d[4].min(1.0);
+            JointSites {
+                nose_forward: d[0],
+                head_forward: d[1],
+                thorax_up: d[2],
+                hips_up: d[3],
+                spine_to_mid: d[4],
+            }
+        });
         Augmentation {
             of: clip,
             copy,
@@ -290,6 +352,7 @@ impl AugmentConfig {
             speed,
             bones,
             swings,
+            sites,
         }
     }
 }
@@ -459,6 +522,83 @@ pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
     Ok(r)
 }
 
+/// The directions [`move_sites`] moves along in one pose: the trunk's unit
+/// axis (pelvis to thorax), its length, the face's forward unit direction
+/// (the shoulders' line, right to left, crossed with the head's axis) and the
+/// head's length (nose to head top). None for a degenerate pose.
+fn site_frame(p: &[[f32; 3]; J]) -> Option<([f64; 3], f64, [f64; 3], f64)> {
+    let v = |a: usize, b: usize| [0, 1, 2].map(|k| f64::from(p[b][k]) - f64::from(p[a][k]));
+    let norm = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    let trunk = v(h36m::PELVIS, h36m::THORAX);
+    let head = v(h36m::NOSE, h36m::HEAD);
+    let (lt, lh) = (norm(trunk), norm(head));
+    let across = v(h36m::R_SHOULDER, h36m::L_SHOULDER);
+    let f = [
+        across[1] * head[2] - across[2] * head[1],
+        across[2] * head[0] - across[0] * head[2],
+        across[0] * head[1] - across[1] * head[0],
+    ];
+    let lf = norm(f);
+    if lt < 1e-6 || lh < 1e-6 || lf < 1e-9 {
+        return None;
+    }
+    Some((trunk.map(|x| x / lt), lt, f.map(|x| x / lf), lh))
+}
+
+/// The clip with its detector-defined joints moved as `s` says (see the
+/// module's comment), each frame from its own geometry ([`site_frame`]; a
+/// degenerate frame takes the nearest earlier good one's, the first good one's
+/// at the start).
+///
+/// # Errors
+/// For a term that is not finite, or a clip without one frame that has a trunk,
+/// a head and shoulders off the head's axis.
+pub fn move_sites(m: &Motion3d, s: &JointSites) -> Result<Motion3d> {
+    let terms = [
+        s.nose_forward,
+        s.head_forward,
+        s.thorax_up,
+        s.hips_up,
+        s.spine_to_mid,
+    ];
+    if !terms.iter().all(|t| t.is_finite()) || !(0.0..=1.0).contains(&s.spine_to_mid) {
+        return Err(Error::Invalid(format!(
+            "{}: joint sites need finite terms and a spine fraction in [0, 1], got {s:?}",
+            m.name
+        )));
+    }
+    let mut r = m.clone();
+    if m.joints.is_empty() {
+        return Ok(r);
+    }
+    let found: Vec<_> = m.joints.iter().map(site_frame).collect();
+    let mut last = found.iter().flatten().next().copied().ok_or_else(|| {
+        Error::Invalid(format!(
+            "{}: no frame has a trunk, a head and shoulders off the head's axis, so no joint sites",
+            m.name
+        ))
+    })?;
+    let shift = |p: [f32; 3], d: [f64; 3], by: f64| [0, 1, 2].map(|k| p[k] + (d[k] * by) as f32);
+    for (t, out) in r.joints.iter_mut().enumerate() {
+        last = found[t].unwrap_or(last);
+        let (up, trunk, forward, head) = last;
+        for j in [h36m::PELVIS, h36m::R_HIP, h36m::L_HIP] {
+            out[j] = shift(out[j], up, s.hips_up * trunk);
+        }
+        out[h36m::THORAX] = shift(out[h36m::THORAX], up, s.thorax_up * trunk);
+        let (pe, th, sp) = (out[h36m::PELVIS], out[h36m::THORAX], out[h36m::SPINE]);
+        let w = s.spine_to_mid as f32;
+        out[h36m::SPINE] = [0, 1, 2].map(|k| sp[k] + w * ((pe[k] + th[k]) * 0.5 - sp[k]));
+        out[h36m::NOSE] = shift(out[h36m::NOSE], forward, s.nose_forward * head);
+        out[h36m::HEAD] = shift(out[h36m::HEAD], forward, s.head_forward * head);
+    }
+    r.notes.push(format!(
+        "joint sites: nose {:.2} and head top {:.2} head lengths forward, thorax {:.2} and hips {:.2} trunk lengths up, spine {:.0}% to the midpoint",
+        s.nose_forward, s.head_forward, s.thorax_up, s.hips_up, 100.0 * s.spine_to_mid
+    ));
+    Ok(r)
+}
+
 impl Augmentation {
     /// The copy made from its source clip `m`; its name is the clip's with `~COPY` appended.
     ///
@@ -471,6 +611,9 @@ impl Augmentation {
         }
         if !self.swings.is_empty() {
             c = swing_limbs(&c, &self.swings)?;
+        }
+        if let Some(s) = &self.sites {
+            c = move_sites(&c, s)?;
         }
         if self.speed != 1.0 {
             c = speed(&c, self.speed)?;
