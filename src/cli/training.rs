@@ -12,7 +12,7 @@ use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
 use crate::train::cache::CachePrecision;
 use crate::train::run::{
-    train_with_checks, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
+    train_with_checks, InputConfidence, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
 };
 use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
@@ -526,6 +526,13 @@ pub struct TrainArgs {
     /// or --resume the file's config rules, and a different value is refused.
     #[arg(long, value_enum)]
     pub view_slots: Option<ViewSlots>,
+    /// STA-TFM's input confidence: as-given (the detector's or the rig's confidences, the
+    /// preset's) or visible (a keypoint with a confidence above 0 enters with 1: the model
+    /// reads only seen or missing, as detectors' confidence scales differ). Applied inside
+    /// the model, so eval, infer and the backbone cache see the same. Recorded in the weights
+    /// (input_confidence); only for a model created fresh, as --view-slots.
+    #[arg(long, value_enum)]
+    pub input_confidence: Option<InputConfidence>,
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
@@ -583,6 +590,7 @@ impl TrainArgs {
             select_by: self.select_by,
             target_yaw: self.target_yaw,
             view_slots: self.view_slots,
+            input_confidence: self.input_confidence,
             ..Default::default()
         };
         let mut samples = Vec::new();

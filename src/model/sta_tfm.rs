@@ -53,6 +53,79 @@ metadata_struct! {
         /// over views, for a yaw-free target).
         #[serde(default)]
         pub view_slots: ViewSlots,
+        /// `as-given` (the 2D confidences as the detector gives them; written as no
+        /// entry, as in every file from before it) or `visible` (every keypoint with a
+        /// confidence above 0 enters with 1: only seen or missing reaches the model).
+        #[serde(default)]
+        pub input_confidence: InputConfidence,
+    }
+}
+
+/// What the model reads from the 2D confidence channel.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum InputConfidence {
+    /// The confidence as given (the paper's; every checkpoint from before this option).
+    #[default]
+    AsGiven,
+    /// Only whether a keypoint was seen: a confidence above 0 enters as 1, 0 stays 0.
+    /// Detectors' confidences are on scales of their own (OpenPose's mostly 0.4-0.7,
+    /// others near 1) and track their errors more weakly than a rig's can, so a model
+    /// that reads them learns a relation real detectors do not share.
+    Visible,
+}
+
+/// Metadata key of [`InputConfidence`] (absent: `as-given`).
+pub const INPUT_CONFIDENCE_KEY: &str = "input_confidence";
+
+impl InputConfidence {
+    /// The name in metadata and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            InputConfidence::AsGiven => "as-given",
+            InputConfidence::Visible => "visible",
+        }
+    }
+
+    /// The model's input from `x` ([..., 3] keypoints: x, y, confidence).
+    pub fn apply(self, x: &[f32]) -> Vec<f32> {
+        let mut v = x.to_vec();
+        if self == InputConfidence::Visible {
+            for c in v.iter_mut().skip(2).step_by(3) {
+                *c = if *c > 0.0 { 1.0 } else { 0.0 };
+            }
+        }
+        v
+    }
+}
+
+/// In metadata: `visible`, or nothing for `as-given`, so such a model's file holds
+/// exactly the entries every file from before the option does.
+impl MetaValue for InputConfidence {
+    fn write(&self, key: &str, m: &mut Meta) {
+        if *self != InputConfidence::AsGiven {
+            m.insert(key.to_string(), self.name().to_string());
+        }
+    }
+    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
+        match m.get(key).map(|s| s.as_str()) {
+            None => Ok(default),
+            Some("as-given") => Ok(InputConfidence::AsGiven),
+            Some("visible") => Ok(InputConfidence::Visible),
+            Some(o) => Err(Error::Invalid(format!(
+                "weights metadata: {key} = {o:?} (as-given or visible)"
+            ))),
+        }
     }
 }
 
@@ -75,6 +148,7 @@ impl StaTfmConfig {
             freeze_backbone: true,
             ln_eps: 1e-6,
             view_slots: ViewSlots::PerSlot,
+            input_confidence: InputConfidence::AsGiven,
         }
     }
     /// Sized to train on a 2-core CPU: the `small` backbone, C_b = 16, 2 fusion blocks.
@@ -469,7 +543,11 @@ impl PoseModel for StaTfm {
     }
     fn predict(&self, f: &mut Fwd, input: &Input, dev: &Device) -> Result<Var> {
         let x = f.tape.leaf(
-            Tensor::from_vec(dev, &input.shape(), input.x.clone())?,
+            Tensor::from_vec(
+                dev,
+                &input.shape(),
+                self.cfg.input_confidence.apply(&input.x),
+            )?,
             false,
         );
         self.forward(f, x, &input.mask)
@@ -487,6 +565,14 @@ impl PoseModel for StaTfm {
             None => {
                 ones = vec![1.0; if s.len() == 5 { s[0] * s[1] * s[2] } else { 0 }];
                 &ones
+            }
+        };
+        let x = match self.cfg.input_confidence {
+            InputConfidence::AsGiven => x,
+            c => {
+                let v = f.tape.value(x);
+                let t = Tensor::from_vec(&v.device(), &s, c.apply(&v.to_vec()?))?;
+                f.tape.leaf(t, false)
             }
         };
         Ok(vec![("pose3d", self.forward(f, x, mask)?)])
@@ -510,7 +596,7 @@ impl FrozenBackbone for StaTfm {
             Tensor::from_vec(
                 dev,
                 &[input.n * input.views, input.frames, J, 3],
-                input.x.clone(),
+                self.cfg.input_confidence.apply(&input.x),
             )?,
             false,
         );

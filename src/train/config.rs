@@ -5,6 +5,7 @@
 pub use crate::data::rig::ViewOrder;
 pub use crate::model::batch::TargetYaw;
 pub use crate::model::fusion::ViewSlots;
+pub use crate::model::sta_tfm::InputConfidence;
 pub use crate::train::cache::CachePrecision;
 use crate::train::select::SelectBy;
 use std::path::PathBuf;
@@ -74,6 +75,11 @@ pub struct TrainConfig {
     /// `shared` needs `target_yaw: free`.
     #[serde(default)]
     pub view_slots: Option<ViewSlots>,
+    /// What a model created fresh reads from the 2D confidences
+    /// (`model::sta_tfm::InputConfidence`); `None`: the preset's (`as-given`). As
+    /// `view_slots`, refused when it differs from an `init` or resumed model's.
+    #[serde(default)]
+    pub input_confidence: Option<InputConfidence>,
 }
 
 /// Arithmetic of the training run.
@@ -132,6 +138,7 @@ impl Default for TrainConfig {
             select_by: SelectBy::default(),
             target_yaw: TargetYaw::Anchored,
             view_slots: None,
+            input_confidence: None,
         }
     }
 }

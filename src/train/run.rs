@@ -13,6 +13,7 @@ use crate::error::{Error, Result};
 use crate::model::batch::yaw_aligned_targets;
 use crate::model::config::MetaValue;
 use crate::model::fusion::VIEW_SLOTS_KEY;
+use crate::model::sta_tfm::INPUT_CONFIDENCE_KEY;
 use crate::model::{Batch, LoadedModel, ModelConfig, StaTfmConfig, TrainSetup};
 use crate::nn::Fwd;
 use crate::ops::adamw::AdamWConfig;
@@ -32,7 +33,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 // The CLI's and the tests' paths to the run's settings.
-pub use crate::train::config::{Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots};
+pub use crate::train::config::{
+    InputConfidence, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
+};
 
 /// Where the run's files are.
 #[derive(Clone, Debug)]
@@ -74,20 +77,29 @@ fn model_for(
             )));
         }
         check_view_slots_match(cfg, &m, &path.display().to_string(), "--init")?;
+        check_input_confidence_match(cfg, &m, &path.display().to_string(), "--init")?;
         return Ok(m);
     }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
-    if let Some(slots) = cfg.view_slots {
+    if cfg.view_slots.is_some() || cfg.input_confidence.is_some() {
         if cfg.arch != StaTfmConfig::ARCH {
+            let flag = if cfg.view_slots.is_some() {
+                "--view-slots"
+            } else {
+                "--input-confidence"
+            };
             return Err(Error::Invalid(format!(
-                "--view-slots is an option of sta-tfm's fusion; {} has none",
+                "{flag} is an option of sta-tfm; {} has none",
                 cfg.arch
             )));
         }
-        // The preset with the fusion's slots as asked, built from the same seed.
+        // The preset with the fusion's slots and the input as asked, built from the same seed.
         let mut sc = StaTfmConfig::from_metadata(&m.model.metadata())?;
-        if sc.view_slots != slots {
+        let slots = cfg.view_slots.unwrap_or(sc.view_slots);
+        let confidence = cfg.input_confidence.unwrap_or(sc.input_confidence);
+        if sc.view_slots != slots || sc.input_confidence != confidence {
             sc.view_slots = slots;
+            sc.input_confidence = confidence;
             sc.validate()?;
             let mut store = crate::nn::params::ParamStore::new();
             let model = sc.build(&mut crate::nn::Builder::new(&mut store, device, cfg.seed))?;
@@ -146,6 +158,31 @@ fn check_view_slots_match(
     if asked != has {
         return Err(Error::Invalid(format!(
             "{source}: --view-slots {}, but the {flag} model's fusion is {} (view_slots in its config); the option applies only to a model created fresh, so leave it out or start without {flag}",
+            asked.name(),
+            has.name()
+        )));
+    }
+    Ok(())
+}
+
+/// `--input-confidence` only shapes a model created fresh, as `--view-slots`.
+fn check_input_confidence_match(
+    cfg: &TrainConfig,
+    m: &LoadedModel,
+    source: &str,
+    flag: &str,
+) -> Result<()> {
+    let Some(asked) = cfg.input_confidence else {
+        return Ok(());
+    };
+    let has = InputConfidence::read(
+        &m.model.metadata(),
+        INPUT_CONFIDENCE_KEY,
+        InputConfidence::AsGiven,
+    )?;
+    if asked != has {
+        return Err(Error::Invalid(format!(
+            "{source}: --input-confidence {}, but the {flag} model reads its input {} (input_confidence in its config); the option applies only to a model created fresh, so leave it out or start without {flag}",
             asked.name(),
             has.name()
         )));
@@ -368,6 +405,7 @@ pub fn train_with_checks(
     }
     if let Some(p) = resume {
         check_view_slots_match(&asked, &model, &p.display().to_string(), "--resume")?;
+        check_input_confidence_match(&asked, &model, &p.display().to_string(), "--resume")?;
     }
     if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw == TargetYaw::Anchored {
         return Err(Error::Invalid(

@@ -1,0 +1,220 @@
+//! STA-TFM's `input_confidence`: a `visible` model reads only whether each
+//! keypoint was seen (every path in: `predict`, the backbone cache's
+//! `representation`, the raw `forward` outputs), an `as-given` one the
+//! confidences themselves, as every file before the option; the choice is
+//! recorded in the weights and kept by training.
+
+mod common;
+
+use common::rand_vec;
+use sta_tfm::autograd::Tape;
+use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
+use sta_tfm::data::motion::{self, LoadOptions};
+use sta_tfm::data::rig::RigConfig;
+use sta_tfm::model::batch::Input;
+use sta_tfm::model::config::MetaValue;
+use sta_tfm::model::interface::Meta;
+use sta_tfm::model::sta_tfm::{InputConfidence, INPUT_CONFIDENCE_KEY};
+use sta_tfm::model::{LoadedModel, ModelConfig, StaTfmConfig};
+use sta_tfm::nn::{Builder, Fwd, ParamStore};
+use sta_tfm::train::run::{self, TargetYaw, TrainConfig};
+use sta_tfm::Device;
+use std::path::Path;
+
+const V: usize = 4;
+const T: usize = 9;
+
+fn tiny(c: InputConfidence) -> LoadedModel {
+    let cfg = StaTfmConfig {
+        input_confidence: c,
+        ..StaTfmConfig::tiny()
+    };
+    let mut store = ParamStore::new();
+    let model = cfg
+        .build(&mut Builder::new(&mut store, &Device::Cpu, 3))
+        .unwrap();
+    LoadedModel { model, store }
+}
+
+/// One window of 2D (x, y, confidence) with confidences in [0.3, 1] and a few
+/// keypoints missing (confidence 0).
+fn window(seed: u64) -> Vec<f32> {
+    let mut x: Vec<f32> = rand_vec(seed, V * T * 17 * 3, -1.0, 1.0)
+        .into_iter()
+        .map(|v| v as f32)
+        .collect();
+    for (i, c) in x.iter_mut().skip(2).step_by(3).enumerate() {
+        *c = if i % 13 == 0 { 0.0 } else { 0.65 + 0.35 * *c };
+    }
+    x
+}
+
+fn input(x: &[f32]) -> Input {
+    Input {
+        n: 1,
+        views: V,
+        frames: T,
+        x: x.to_vec(),
+        mask: vec![1.0; V * T],
+    }
+}
+
+fn predict(m: &LoadedModel, x: &[f32]) -> Vec<f32> {
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let y = m.model.predict(&mut f, &input(x), &Device::Cpu).unwrap();
+    f.tape.value(y).to_vec().unwrap()
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn a_visible_model_reads_only_whether_each_keypoint_was_seen() {
+    let x = window(1);
+    // The same keypoints with every seen confidence changed (0.3-1 -> 0.5-0.9),
+    // and a third with one more keypoint missing.
+    let mut y = x.clone();
+    for c in y.iter_mut().skip(2).step_by(3).filter(|c| **c > 0.0) {
+        *c = 0.5 + 0.4 * (*c - 0.3) / 0.7;
+    }
+    let mut z = x.clone();
+    z[3 * 5 + 2] = 0.0;
+    assert!(x[3 * 5 + 2] > 0.0);
+
+    let vis = tiny(InputConfidence::Visible);
+    let (px, py, pz) = (predict(&vis, &x), predict(&vis, &y), predict(&vis, &z));
+    assert_eq!(px, py, "a visible model saw the confidences' values");
+    assert!(
+        max_diff(&px, &pz) > 1e-6,
+        "a visible model ignored a missing keypoint"
+    );
+    // Through the frozen backbone's cache path, the same input gives the same pose.
+    let fb = vis.model.frozen_backbone().unwrap();
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &vis.store);
+    let rep = fb.representation(&mut f, &input(&y), &Device::Cpu).unwrap();
+    let rep = f.tape.value(rep).to_vec().unwrap();
+    let out = fb
+        .predict_from_rep(&mut f, rep, &input(&y), &Device::Cpu)
+        .unwrap();
+    assert!(max_diff(&f.tape.value(out).to_vec().unwrap(), &px) <= 1e-6);
+
+    // The same weights reading the confidences as given: they matter, and the
+    // visible model's pose is that model's on confidences set to 1.
+    let mut given = tiny(InputConfidence::AsGiven);
+    given.store = vis.store.clone();
+    assert!(max_diff(&predict(&given, &x), &predict(&given, &y)) > 1e-6);
+    let ones: Vec<f32> = x
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| if i % 3 == 2 && v > 0.0 { 1.0 } else { v })
+        .collect();
+    assert!(max_diff(&predict(&given, &ones), &px) <= 1e-6);
+}
+
+#[test]
+fn input_confidence_is_recorded_in_the_weights_and_kept_by_training() {
+    // In metadata: `visible` written, `as-given` left out (as files before the option).
+    let mut m = Meta::new();
+    InputConfidence::AsGiven.write(INPUT_CONFIDENCE_KEY, &mut m);
+    assert!(m.is_empty());
+    InputConfidence::Visible.write(INPUT_CONFIDENCE_KEY, &mut m);
+    assert_eq!(m[INPUT_CONFIDENCE_KEY], "visible");
+    let read = |m: &Meta| InputConfidence::read(m, INPUT_CONFIDENCE_KEY, InputConfidence::AsGiven);
+    assert_eq!(read(&m).unwrap(), InputConfidence::Visible);
+    assert_eq!(read(&Meta::new()).unwrap(), InputConfidence::AsGiven);
+    m.insert(INPUT_CONFIDENCE_KEY.into(), "binary".into());
+    let e = read(&m).unwrap_err().to_string();
+    assert!(
+        e.contains("binary") && e.contains("as-given or visible"),
+        "{e}"
+    );
+
+    // Training a fresh model with it records it; resuming asking otherwise is refused.
+    let dir = std::env::temp_dir().join(format!("sta-input-conf-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
+    let base = motion::load_file(&fx, &LoadOptions::default()).unwrap();
+    let clips: Vec<_> = (0..3)
+        .map(|i| {
+            let mut c = base.clone();
+            c.name = format!("w_{i:02}");
+            c.joints = c.joints[i * 30..i * 30 + 45].to_vec();
+            c
+        })
+        .collect();
+    let rig = RigConfig {
+        window: T,
+        stride: T,
+        ..RigConfig::wide()
+    };
+    let split = SplitConfig {
+        test: 0.0,
+        val: 0.34,
+        ..Default::default()
+    };
+    dataset::write(&dir.join("ds"), &clips, &rig, &split, &mut |_, _| {}).unwrap();
+    let ds = Dataset::open(&dir.join("ds")).unwrap();
+    let tiny_run = |c: Option<InputConfidence>| TrainConfig {
+        arch: "sta-tfm".into(),
+        preset: "tiny".into(),
+        epochs: 1,
+        batch: 4,
+        max_train: Some(4),
+        max_val: Some(2),
+        input_confidence: c,
+        target_yaw: TargetYaw::Anchored,
+        ..Default::default()
+    };
+    let out = dir.join("visible");
+    run::train(
+        &tiny_run(Some(InputConfidence::Visible)),
+        &ds,
+        &out,
+        &Device::Cpu,
+        None,
+        None,
+    )
+    .unwrap();
+    let latest = out.join("latest.safetensors");
+    let m = LoadedModel::load(&latest, &Device::Cpu).unwrap();
+    let cfg = StaTfmConfig::from_metadata(&m.model.metadata()).unwrap();
+    assert_eq!(cfg.input_confidence, InputConfidence::Visible);
+    let e = run::train(
+        &tiny_run(Some(InputConfidence::AsGiven)),
+        &ds,
+        &dir.join("resumed"),
+        &Device::Cpu,
+        Some(&latest),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--input-confidence as-given")
+            && e.contains("--resume")
+            && e.contains("visible"),
+        "{e}"
+    );
+    // Another arch has no such option.
+    let e = run::train(
+        &TrainConfig {
+            arch: "mpl".into(),
+            ..tiny_run(Some(InputConfidence::Visible))
+        },
+        &ds,
+        &dir.join("mpl"),
+        &Device::Cpu,
+        None,
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("--input-confidence") && e.contains("mpl"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
