@@ -12,7 +12,8 @@ use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
 use crate::train::cache::CachePrecision;
 use crate::train::run::{
-    train_with_checks, InputConfidence, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
+    train_with_checks, InputConfidence, Precision, Skip2d, TargetYaw, TrainConfig, ViewOrder,
+    ViewSlots,
 };
 use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
@@ -533,6 +534,12 @@ pub struct TrainArgs {
     /// (input_confidence); only for a model created fresh, as --view-slots.
     #[arg(long, value_enum)]
     pub input_confidence: Option<InputConfidence>,
+    /// STA-TFM's fusion input: off (the backbone's representation only, the preset's) or
+    /// linear (a learned linear map of each view's 2D keypoint per joint added to the fusion
+    /// tokens, so a frozen backbone's losses of geometry can be made up). Recorded in the
+    /// weights (skip_2d); only for a model created fresh, as --view-slots.
+    #[arg(long, value_enum)]
+    pub skip_2d: Option<Skip2d>,
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
@@ -591,6 +598,7 @@ impl TrainArgs {
             target_yaw: self.target_yaw,
             view_slots: self.view_slots,
             input_confidence: self.input_confidence,
+            skip_2d: self.skip_2d,
             ..Default::default()
         };
         let mut samples = Vec::new();

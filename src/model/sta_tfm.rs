@@ -58,6 +58,66 @@ metadata_struct! {
         /// confidence above 0 enters with 1: only seen or missing reaches the model).
         #[serde(default)]
         pub input_confidence: InputConfidence,
+        /// `off` (the fusion reads the backbone's representation only, the paper's;
+        /// written as no entry) or `linear` (a linear map of each view's normalised 2D
+        /// keypoint, x, y and confidence, added to the bottleneck's output per joint, so
+        /// the fusion sees the geometry the frozen backbone may not carry).
+        #[serde(default)]
+        pub skip_2d: Skip2d,
+    }
+}
+
+/// What the fusion reads beside the backbone's representation.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Skip2d {
+    /// Nothing: tokens are the bottleneck of the representation (the paper's; every
+    /// checkpoint from before this option).
+    #[default]
+    Off,
+    /// `skip_2d` Linear(3 -> C_b) of each joint's 2D input added to its bottleneck output.
+    Linear,
+}
+
+/// Metadata key of [`Skip2d`] (absent: `off`).
+pub const SKIP_2D_KEY: &str = "skip_2d";
+
+impl Skip2d {
+    /// The name in metadata and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Skip2d::Off => "off",
+            Skip2d::Linear => "linear",
+        }
+    }
+}
+
+/// In metadata: `linear`, or nothing for `off`.
+impl MetaValue for Skip2d {
+    fn write(&self, key: &str, m: &mut Meta) {
+        if *self != Skip2d::Off {
+            m.insert(key.to_string(), self.name().to_string());
+        }
+    }
+    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
+        match m.get(key).map(|s| s.as_str()) {
+            None => Ok(default),
+            Some("off") => Ok(Skip2d::Off),
+            Some("linear") => Ok(Skip2d::Linear),
+            Some(o) => Err(Error::Invalid(format!(
+                "weights metadata: {key} = {o:?} (off or linear)"
+            ))),
+        }
     }
 }
 
@@ -149,6 +209,7 @@ impl StaTfmConfig {
             ln_eps: 1e-6,
             view_slots: ViewSlots::PerSlot,
             input_confidence: InputConfidence::AsGiven,
+            skip_2d: Skip2d::Off,
         }
     }
     /// Sized to train on a 2-core CPU: the `small` backbone, C_b = 16, 2 fusion blocks.
@@ -253,6 +314,8 @@ pub struct StaTfm {
     pub bottleneck: Linear,
     /// [V, D]; none with `view_slots: shared`.
     pub view_embed: Option<ParamId>,
+    /// Linear(3 -> C_b) of the 2D input per joint (`skip_2d: linear`).
+    pub skip_2d: Option<Linear>,
     pub blocks: Vec<TransformerBlock>,
     pub norm: LayerNorm,
     pub weighted_mean: MaskedViewMean,
@@ -274,6 +337,10 @@ impl StaTfm {
         }
         let backbone = Dstformer::new(b, BACKBONE, &cfg.backbone)?;
         let bottleneck = Linear::new(b, "bottleneck", cfg.backbone.dim_rep, cfg.bottleneck, true)?;
+        let skip_2d = match cfg.skip_2d {
+            Skip2d::Off => None,
+            Skip2d::Linear => Some(Linear::new(b, "skip_2d", 3, cfg.bottleneck, true)?),
+        };
         let view_embed = match cfg.view_slots {
             ViewSlots::PerSlot => {
                 Some(b.param("view_embed", &[cfg.views, d], Init::TruncNormal(0.02))?)
@@ -305,6 +372,7 @@ impl StaTfm {
             backbone,
             bottleneck,
             view_embed,
+            skip_2d,
             blocks,
             norm,
             weighted_mean,
@@ -350,7 +418,7 @@ impl StaTfm {
         // 1. backbone per view.
         let xv = f.tape.reshape(x, &[b * v, t, j, 3])?;
         let rep = self.backbone_representation(f, xv)?; // [B*V, T, J, R]
-        self.forward_from_rep(f, rep, mask, b)
+        self.fuse(f, rep, Some(xv), mask, b)
     }
 
     /// The backbone on every sequence: x: [N, T, J, 3] -> [N, T, J, R].
@@ -399,6 +467,22 @@ impl StaTfm {
     /// # Errors
     /// On shape mismatch.
     pub fn forward_from_rep(&self, f: &mut Fwd, rep: Var, mask: &[f32], b: usize) -> Result<Var> {
+        self.fuse(f, rep, None, mask, b)
+    }
+
+    /// [`Self::forward_from_rep`] with the 2D input x2d: [B*V, T, J, 3] beside the
+    /// representation, which a model with `skip_2d` needs.
+    ///
+    /// # Errors
+    /// On shape mismatch, and for a `skip_2d` model without x2d.
+    pub fn fuse(
+        &self,
+        f: &mut Fwd,
+        rep: Var,
+        x2d: Option<Var>,
+        mask: &[f32],
+        b: usize,
+    ) -> Result<Var> {
         let s = f.tape.value(rep).shape().to_vec();
         let (j, v, r) = (
             self.cfg.backbone.num_joints,
@@ -426,8 +510,24 @@ impl StaTfm {
         let cb = self.cfg.bottleneck;
         let d = j * cb;
         // 2. bottleneck.
-        let z = self.bottleneck.forward(f, rep)?; // [B*V, T, J, C_b]
-                                                  // 3. tokens [B, T, V, J*C_b] + view embedding.
+        let mut z = self.bottleneck.forward(f, rep)?; // [B*V, T, J, C_b]
+        if let Some(skip) = &self.skip_2d {
+            let x = x2d.ok_or_else(|| {
+                Error::Invalid(
+                    "sta-tfm: a model with skip_2d reads the 2D input beside the representation; none was given".into(),
+                )
+            })?;
+            let xs = f.tape.value(x).shape().to_vec();
+            if xs != [s[0], s[1], j, 3] {
+                return Err(Error::shape(
+                    "sta-tfm",
+                    format!("2D input must be [{}, {}, {j}, 3], got {xs:?}", s[0], s[1]),
+                ));
+            }
+            let k = skip.forward(f, x)?; // [B*V, T, J, C_b]
+            z = f.tape.add(z, k)?;
+        }
+        // 3. tokens [B, T, V, J*C_b] + view embedding.
         let z = f.tape.reshape(z, &[b, v, t, d])?;
         let z = f.tape.permute(z, &[0, 2, 1, 3])?;
         let mut h = match self.view_embed {
@@ -614,7 +714,18 @@ impl FrozenBackbone for StaTfm {
             Tensor::from_vec(dev, &[n * v, t, J, self.cfg.backbone.dim_rep], rep)?,
             false,
         );
-        self.forward_from_rep(f, r, &input.mask, n)
+        let x = match self.cfg.skip_2d {
+            Skip2d::Off => None,
+            Skip2d::Linear => Some(f.tape.leaf(
+                Tensor::from_vec(
+                    dev,
+                    &[n * v, t, J, 3],
+                    self.cfg.input_confidence.apply(&input.x),
+                )?,
+                false,
+            )),
+        };
+        self.fuse(f, r, x, &input.mask, n)
     }
 }
 

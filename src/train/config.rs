@@ -5,7 +5,7 @@
 pub use crate::data::rig::ViewOrder;
 pub use crate::model::batch::TargetYaw;
 pub use crate::model::fusion::ViewSlots;
-pub use crate::model::sta_tfm::InputConfidence;
+pub use crate::model::sta_tfm::{InputConfidence, Skip2d};
 pub use crate::train::cache::CachePrecision;
 use crate::train::select::SelectBy;
 use std::path::PathBuf;
@@ -80,6 +80,10 @@ pub struct TrainConfig {
     /// `view_slots`, refused when it differs from an `init` or resumed model's.
     #[serde(default)]
     pub input_confidence: Option<InputConfidence>,
+    /// Whether a model created fresh adds a linear map of the 2D input to its fusion
+    /// tokens (`model::sta_tfm::Skip2d`); `None`: the preset's (`off`). As `view_slots`.
+    #[serde(default)]
+    pub skip_2d: Option<Skip2d>,
 }
 
 /// Arithmetic of the training run.
@@ -139,6 +143,7 @@ impl Default for TrainConfig {
             target_yaw: TargetYaw::Anchored,
             view_slots: None,
             input_confidence: None,
+            skip_2d: None,
         }
     }
 }

@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 use crate::model::batch::yaw_aligned_targets;
 use crate::model::config::MetaValue;
 use crate::model::fusion::VIEW_SLOTS_KEY;
-use crate::model::sta_tfm::INPUT_CONFIDENCE_KEY;
+use crate::model::sta_tfm::{INPUT_CONFIDENCE_KEY, SKIP_2D_KEY};
 use crate::model::{Batch, LoadedModel, ModelConfig, StaTfmConfig, TrainSetup};
 use crate::nn::Fwd;
 use crate::ops::adamw::AdamWConfig;
@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 
 // The CLI's and the tests' paths to the run's settings.
 pub use crate::train::config::{
-    InputConfidence, Precision, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
+    InputConfidence, Precision, Skip2d, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
 };
 
 /// Where the run's files are.
@@ -78,15 +78,18 @@ fn model_for(
         }
         check_view_slots_match(cfg, &m, &path.display().to_string(), "--init")?;
         check_input_confidence_match(cfg, &m, &path.display().to_string(), "--init")?;
+        check_skip_2d_match(cfg, &m, &path.display().to_string(), "--init")?;
         return Ok(m);
     }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
-    if cfg.view_slots.is_some() || cfg.input_confidence.is_some() {
+    if cfg.view_slots.is_some() || cfg.input_confidence.is_some() || cfg.skip_2d.is_some() {
         if cfg.arch != StaTfmConfig::ARCH {
             let flag = if cfg.view_slots.is_some() {
                 "--view-slots"
-            } else {
+            } else if cfg.input_confidence.is_some() {
                 "--input-confidence"
+            } else {
+                "--skip-2d"
             };
             return Err(Error::Invalid(format!(
                 "{flag} is an option of sta-tfm; {} has none",
@@ -97,9 +100,11 @@ fn model_for(
         let mut sc = StaTfmConfig::from_metadata(&m.model.metadata())?;
         let slots = cfg.view_slots.unwrap_or(sc.view_slots);
         let confidence = cfg.input_confidence.unwrap_or(sc.input_confidence);
-        if sc.view_slots != slots || sc.input_confidence != confidence {
+        let skip = cfg.skip_2d.unwrap_or(sc.skip_2d);
+        if sc.view_slots != slots || sc.input_confidence != confidence || sc.skip_2d != skip {
             sc.view_slots = slots;
             sc.input_confidence = confidence;
+            sc.skip_2d = skip;
             sc.validate()?;
             let mut store = crate::nn::params::ParamStore::new();
             let model = sc.build(&mut crate::nn::Builder::new(&mut store, device, cfg.seed))?;
@@ -183,6 +188,22 @@ fn check_input_confidence_match(
     if asked != has {
         return Err(Error::Invalid(format!(
             "{source}: --input-confidence {}, but the {flag} model reads its input {} (input_confidence in its config); the option applies only to a model created fresh, so leave it out or start without {flag}",
+            asked.name(),
+            has.name()
+        )));
+    }
+    Ok(())
+}
+
+/// `--skip-2d` only shapes a model created fresh, as `--view-slots`.
+fn check_skip_2d_match(cfg: &TrainConfig, m: &LoadedModel, source: &str, flag: &str) -> Result<()> {
+    let Some(asked) = cfg.skip_2d else {
+        return Ok(());
+    };
+    let has = Skip2d::read(&m.model.metadata(), SKIP_2D_KEY, Skip2d::Off)?;
+    if asked != has {
+        return Err(Error::Invalid(format!(
+            "{source}: --skip-2d {}, but the {flag} model's fusion has skip_2d {} in its config; the option applies only to a model created fresh, so leave it out or start without {flag}",
             asked.name(),
             has.name()
         )));
@@ -406,6 +427,7 @@ pub fn train_with_checks(
     if let Some(p) = resume {
         check_view_slots_match(&asked, &model, &p.display().to_string(), "--resume")?;
         check_input_confidence_match(&asked, &model, &p.display().to_string(), "--resume")?;
+        check_skip_2d_match(&asked, &model, &p.display().to_string(), "--resume")?;
     }
     if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw == TargetYaw::Anchored {
         return Err(Error::Invalid(

@@ -1,8 +1,9 @@
-//! STA-TFM's `input_confidence`: a `visible` model reads only whether each
-//! keypoint was seen (every path in: `predict`, the backbone cache's
-//! `representation`, the raw `forward` outputs), an `as-given` one the
-//! confidences themselves, as every file before the option; the choice is
-//! recorded in the weights and kept by training.
+//! What STA-TFM's fusion reads. `input_confidence`: a `visible` model reads
+//! only whether each keypoint was seen (every path in: `predict`, the backbone
+//! cache's `representation`, the raw `forward` outputs), an `as-given` one the
+//! confidences themselves, as every file before the option. `skip_2d`: a
+//! `linear` model adds a map of the 2D input to its fusion tokens, on the cached
+//! path as on the whole one. Both are recorded in the weights and kept by training.
 
 mod common;
 
@@ -14,19 +15,25 @@ use sta_tfm::data::rig::RigConfig;
 use sta_tfm::model::batch::Input;
 use sta_tfm::model::config::MetaValue;
 use sta_tfm::model::interface::Meta;
-use sta_tfm::model::sta_tfm::{InputConfidence, INPUT_CONFIDENCE_KEY};
+use sta_tfm::model::sta_tfm::{InputConfidence, Skip2d, StaTfm, INPUT_CONFIDENCE_KEY, SKIP_2D_KEY};
 use sta_tfm::model::{LoadedModel, ModelConfig, StaTfmConfig};
 use sta_tfm::nn::{Builder, Fwd, ParamStore};
 use sta_tfm::train::run::{self, TargetYaw, TrainConfig};
 use sta_tfm::Device;
+use sta_tfm::Tensor;
 use std::path::Path;
 
 const V: usize = 4;
 const T: usize = 9;
 
 fn tiny(c: InputConfidence) -> LoadedModel {
+    tiny_with(c, Skip2d::Off)
+}
+
+fn tiny_with(c: InputConfidence, skip: Skip2d) -> LoadedModel {
     let cfg = StaTfmConfig {
         input_confidence: c,
+        skip_2d: skip,
         ..StaTfmConfig::tiny()
     };
     let mut store = ParamStore::new();
@@ -217,4 +224,47 @@ fn input_confidence_is_recorded_in_the_weights_and_kept_by_training() {
     .to_string();
     assert!(e.contains("--input-confidence") && e.contains("mpl"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_skip_2d_model_reads_the_2d_beside_the_representation() {
+    let m = tiny_with(InputConfidence::AsGiven, Skip2d::Linear);
+    let s = m.get::<StaTfm>().unwrap();
+    assert!(m.store.id("skip_2d.weight").is_some() && m.store.id("skip_2d.bias").is_some());
+    let (x, y) = (window(1), window(2));
+    // The cached path (representation, then the rest) is the whole path.
+    let fb = m.model.frozen_backbone().unwrap();
+    let mut tape = Tape::new();
+    let mut f = Fwd::new(&mut tape, &m.store);
+    let rep = fb.representation(&mut f, &input(&x), &Device::Cpu).unwrap();
+    let rep = f.tape.value(rep).to_vec().unwrap();
+    let cached = fb
+        .predict_from_rep(&mut f, rep.clone(), &input(&x), &Device::Cpu)
+        .unwrap();
+    let cached = f.tape.value(cached).to_vec().unwrap();
+    assert!(max_diff(&cached, &predict(&m, &x)) <= 1e-6);
+    // With the representation held, other 2D gives another pose: the skip is live.
+    let other = fb
+        .predict_from_rep(&mut f, rep.clone(), &input(&y), &Device::Cpu)
+        .unwrap();
+    assert!(max_diff(&f.tape.value(other).to_vec().unwrap(), &cached) > 1e-6);
+    // Without the 2D it refuses, saying what it needs.
+    let r = f.tape.leaf(
+        Tensor::from_vec(&Device::Cpu, &[V, T, 17, s.cfg.backbone.dim_rep], rep).unwrap(),
+        false,
+    );
+    let e = s
+        .forward_from_rep(&mut f, r, &[1.0; V * T], 1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("skip_2d") && e.contains("2D"), "{e}");
+    // A model without it has no such tensors and the cached path ignores the 2D there.
+    let plain = tiny(InputConfidence::AsGiven);
+    assert!(plain.store.id("skip_2d.weight").is_none());
+    // Metadata: `linear` written, `off` left out.
+    let mut meta = Meta::new();
+    Skip2d::Off.write(SKIP_2D_KEY, &mut meta);
+    assert!(meta.is_empty());
+    let cfg = StaTfmConfig::from_metadata(&m.model.metadata()).unwrap();
+    assert_eq!(cfg.skip_2d, Skip2d::Linear);
 }
