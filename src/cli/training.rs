@@ -214,8 +214,9 @@ pub struct SynthArgs {
     /// pelvis-thorax midpoint, each uniform in [0, F x range] per copy, the targets moved with
     /// them. Motion capture and 2D detectors put these joints in different places (a mocap
     /// "nose" is the head's pivot, a detector's the nose tip); the model learns to lift the
-    /// points it is given. 0: none, as the datasets before 2026-12-24.
-    #[arg(long, default_value_t = 0.0, value_name = "F", value_parser = site_fraction)]
+    /// points it is given. The default model was trained with 1 (0: none, as the datasets
+    /// before 2026-12-24).
+    #[arg(long, default_value_t = 1.0, value_name = "F", value_parser = site_fraction)]
     pub sites: f64,
     /// The subject's heading relative to the cameras: random (drawn per clip and copy) or off (as recorded).
     #[arg(long, value_enum, default_value_t = Rotation::Random)]
