@@ -5,7 +5,6 @@ mod common;
 
 use glam::{DMat3, DVec3};
 use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
-use sta_tfm::data::motion::{self, LoadOptions};
 use sta_tfm::data::rig::RigConfig;
 use sta_tfm::data::skeleton::J;
 use sta_tfm::eval::metrics::Accumulator;
@@ -206,17 +205,8 @@ fn tiny_dataset() -> PathBuf {
     if dir.join("dataset.json").exists() {
         return dir;
     }
-    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap");
-    let base = motion::load_file(&fx.join("02_01.amc"), &LoadOptions::default()).unwrap();
     // Ten short clips cut from the walk, so each split has some.
-    let clips: Vec<_> = (0..10)
-        .map(|i| {
-            let mut c = base.clone();
-            c.name = format!("w_{i:02}");
-            c.joints = c.joints[i * 30..i * 30 + 60].to_vec();
-            c
-        })
-        .collect();
+    let clips = common::walk_clips(10, 30, 60);
     let rig = RigConfig {
         window: 9,
         stride: 9,

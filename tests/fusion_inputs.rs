@@ -9,9 +9,6 @@ mod common;
 
 use common::rand_vec;
 use sta_tfm::autograd::Tape;
-use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
-use sta_tfm::data::motion::{self, LoadOptions};
-use sta_tfm::data::rig::RigConfig;
 use sta_tfm::model::batch::Input;
 use sta_tfm::model::config::MetaValue;
 use sta_tfm::model::interface::Meta;
@@ -21,7 +18,6 @@ use sta_tfm::nn::{Builder, Fwd, ParamStore};
 use sta_tfm::train::run::{self, TargetYaw, TrainConfig};
 use sta_tfm::Device;
 use sta_tfm::Tensor;
-use std::path::Path;
 
 const V: usize = 4;
 const T: usize = 9;
@@ -145,28 +141,7 @@ fn input_confidence_is_recorded_in_the_weights_and_kept_by_training() {
     // Training a fresh model with it records it; resuming asking otherwise is refused.
     let dir = std::env::temp_dir().join(format!("sta-input-conf-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
-    let base = motion::load_file(&fx, &LoadOptions::default()).unwrap();
-    let clips: Vec<_> = (0..3)
-        .map(|i| {
-            let mut c = base.clone();
-            c.name = format!("w_{i:02}");
-            c.joints = c.joints[i * 30..i * 30 + 45].to_vec();
-            c
-        })
-        .collect();
-    let rig = RigConfig {
-        window: T,
-        stride: T,
-        ..RigConfig::wide()
-    };
-    let split = SplitConfig {
-        test: 0.0,
-        val: 0.34,
-        ..Default::default()
-    };
-    dataset::write(&dir.join("ds"), &clips, &rig, &split, &mut |_, _| {}).unwrap();
-    let ds = Dataset::open(&dir.join("ds")).unwrap();
+    let ds = common::tiny_walk_dataset(&dir.join("ds"), T);
     let tiny_run = |c: Option<InputConfidence>| TrainConfig {
         arch: "sta-tfm".into(),
         preset: "tiny".into(),

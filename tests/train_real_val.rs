@@ -2,8 +2,9 @@
 //! once and compared with the model's lift after every epoch, logged beside the
 //! synthetic validation, and model selection by synthetic, real or both.
 
+mod common;
+
 use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
-use sta_tfm::data::motion::{self, LoadOptions};
 use sta_tfm::data::rig::RigConfig;
 use sta_tfm::infer::compare;
 use sta_tfm::infer::validation::{RealSample, SampleSpec};
@@ -125,16 +126,7 @@ impl EpochCheck for Scripted {
 fn tiny_dataset() -> Dataset {
     let dir = std::env::temp_dir().join(format!("sta-realval-ds-{}", std::process::id()));
     if !dir.join("dataset.json").exists() {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
-        let base = motion::load_file(&p, &LoadOptions::default()).unwrap();
-        let clips: Vec<_> = (0..6)
-            .map(|i| {
-                let mut c = base.clone();
-                c.name = format!("w_{i:02}");
-                c.joints = c.joints[i * 40..i * 40 + 60].to_vec();
-                c
-            })
-            .collect();
+        let clips = common::walk_clips(6, 40, 60);
         let rig = RigConfig {
             window: 9,
             stride: 9,

@@ -1,6 +1,8 @@
 //! Training's view order: the permutations drawn, what a permutation moves, and
 //! that a run records its order.
 
+mod common;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sta_tfm::data::dataset::{self, Dataset, Split, SplitConfig};
@@ -91,16 +93,7 @@ fn a_permutation_moves_every_view_indexed_tensor_together() {
 fn a_run_records_its_view_order_and_shuffling_changes_what_it_sees() {
     let dir = std::env::temp_dir().join(format!("sta-view-order-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
-    let base = motion::load_file(&fx, &LoadOptions::default()).unwrap();
-    let clips: Vec<_> = (0..6)
-        .map(|i| {
-            let mut c = base.clone();
-            c.name = format!("w_{i:02}");
-            c.joints = c.joints[i * 30..i * 30 + 60].to_vec();
-            c
-        })
-        .collect();
+    let clips = common::walk_clips(6, 30, 60);
     let rig = RigConfig {
         window: 9,
         stride: 9,

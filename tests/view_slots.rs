@@ -8,9 +8,6 @@ mod common;
 
 use common::{f32s, rand_vec};
 use sta_tfm::autograd::Tape;
-use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
-use sta_tfm::data::motion::{self, LoadOptions};
-use sta_tfm::data::rig::RigConfig;
 use sta_tfm::model::fusion::VIEW_SLOTS_KEY;
 use sta_tfm::model::{LoadedModel, ModelConfig, StaTfm, StaTfmConfig, ViewSlots};
 use sta_tfm::nn::{Builder, Fwd, ParamStore};
@@ -196,28 +193,7 @@ fn per_slot_is_the_default_and_reads_as_every_file_before_the_option() {
 fn training_refuses_shared_slots_with_an_anchored_target_and_a_mismatched_file() {
     let dir = std::env::temp_dir().join(format!("sta-view-slots-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
-    let base = motion::load_file(&fx, &LoadOptions::default()).unwrap();
-    let clips: Vec<_> = (0..3)
-        .map(|i| {
-            let mut c = base.clone();
-            c.name = format!("w_{i:02}");
-            c.joints = c.joints[i * 30..i * 30 + 45].to_vec();
-            c
-        })
-        .collect();
-    let rig = RigConfig {
-        window: T,
-        stride: T,
-        ..RigConfig::wide()
-    };
-    let split = SplitConfig {
-        test: 0.0,
-        val: 0.34,
-        ..Default::default()
-    };
-    dataset::write(&dir.join("ds"), &clips, &rig, &split, &mut |_, _| {}).unwrap();
-    let ds = Dataset::open(&dir.join("ds")).unwrap();
+    let ds = common::tiny_walk_dataset(&dir.join("ds"), T);
     let tiny_run = |slots: Option<ViewSlots>, yaw: TargetYaw| TrainConfig {
         arch: "sta-tfm".into(),
         preset: "tiny".into(),

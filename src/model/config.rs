@@ -181,6 +181,57 @@ macro_rules! number_meta_value {
 }
 number_meta_value!(usize, f32, f64);
 
+/// An enum whose metadata entry is one of its names: the table of names is the one
+/// definition, and its [`MetaValue`] (and the names on the command line) follow from it.
+pub trait MetaEnum: Copy + PartialEq + Sized + 'static {
+    /// Every variant with its name, in the order an error lists them.
+    const NAMES: &'static [(Self, &'static str)];
+    /// The variant left out of metadata, so that a file with it holds exactly the entries
+    /// of every file from before the option; `None`: always written.
+    const UNWRITTEN: Option<Self>;
+
+    /// The name in metadata, configs and on the command line.
+    fn name(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(v, _)| *v == self)
+            .map_or("?", |(_, n)| n)
+    }
+}
+
+/// "a or b", "a, b or c": the names an entry may hold.
+fn alternatives(names: &[&str]) -> String {
+    match names.split_last() {
+        None => String::new(),
+        Some((last, [])) => last.to_string(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+    }
+}
+
+impl<T: MetaEnum> MetaValue for T {
+    fn write(&self, key: &str, m: &mut Meta) {
+        if T::UNWRITTEN != Some(*self) {
+            m.insert(key.to_string(), self.name().to_string());
+        }
+    }
+    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
+        let Some(s) = m.get(key) else {
+            return Ok(default);
+        };
+        T::NAMES
+            .iter()
+            .find(|(_, n)| *n == s.as_str())
+            .map(|(v, _)| *v)
+            .ok_or_else(|| {
+                let names: Vec<&str> = T::NAMES.iter().map(|(_, n)| *n).collect();
+                Error::Invalid(format!(
+                    "weights metadata: {key} = {s:?} ({})",
+                    alternatives(&names)
+                ))
+            })
+    }
+}
+
 /// `true` / `false` (also PyTorch's `True` / `False` and `1` / `0` on reading).
 impl MetaValue for bool {
     fn write(&self, key: &str, m: &mut Meta) {

@@ -13,7 +13,7 @@ use crate::data::rig::Window;
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::model::batch::{Batch, Input};
-use crate::model::config::{limits, metadata_struct, Check, MetaValue};
+use crate::model::config::{limits, metadata_struct, Check, MetaEnum, MetaValue};
 use crate::model::interface::{Kind, Meta, ModelConfig, PoseModel, TrainSetup};
 use crate::nn::layers::{join, Attention, AttnAxis, Builder, Fwd, Init, LayerNorm, Linear, Mlp};
 use crate::nn::params::{ParamId, ParamStore};
@@ -30,25 +30,13 @@ pub enum TemporalEmbedding {
     Interpolate,
 }
 
-/// In metadata: `slice` or `interpolate`.
-impl MetaValue for TemporalEmbedding {
-    fn write(&self, key: &str, m: &mut Meta) {
-        let s = match self {
-            TemporalEmbedding::Slice => "slice",
-            TemporalEmbedding::Interpolate => "interpolate",
-        };
-        m.insert(key.to_string(), s.to_string());
-    }
-    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
-        match m.get(key).map(|s| s.as_str()) {
-            None => Ok(default),
-            Some("slice") => Ok(TemporalEmbedding::Slice),
-            Some("interpolate") => Ok(TemporalEmbedding::Interpolate),
-            Some(o) => Err(Error::Invalid(format!(
-                "weights metadata: {key} = {o:?} (slice or interpolate)"
-            ))),
-        }
-    }
+/// In metadata: `slice` or `interpolate`, always written.
+impl MetaEnum for TemporalEmbedding {
+    const NAMES: &'static [(Self, &'static str)] = &[
+        (TemporalEmbedding::Slice, "slice"),
+        (TemporalEmbedding::Interpolate, "interpolate"),
+    ];
+    const UNWRITTEN: Option<Self> = None;
 }
 
 metadata_struct! {

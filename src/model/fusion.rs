@@ -14,8 +14,7 @@
 
 use crate::autograd::Var;
 use crate::error::{Error, Result};
-use crate::model::config::MetaValue;
-use crate::model::interface::Meta;
+use crate::model::config::MetaEnum;
 use crate::nn::layers::{join, Builder, Fwd, Init};
 use crate::nn::params::ParamId;
 use crate::tensor::Tensor;
@@ -48,34 +47,14 @@ pub enum ViewSlots {
 /// Metadata key of [`ViewSlots`] (absent: `per-slot`).
 pub const VIEW_SLOTS_KEY: &str = "view_slots";
 
-impl ViewSlots {
-    /// The name in metadata and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            ViewSlots::PerSlot => "per-slot",
-            ViewSlots::Shared => "shared",
-        }
-    }
-}
-
 /// In metadata: `shared`, or nothing for `per-slot`, so a per-slot model's file
 /// holds exactly the entries every file from before the option does.
-impl MetaValue for ViewSlots {
-    fn write(&self, key: &str, m: &mut Meta) {
-        if *self != ViewSlots::PerSlot {
-            m.insert(key.to_string(), self.name().to_string());
-        }
-    }
-    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
-        match m.get(key).map(|s| s.as_str()) {
-            None => Ok(default),
-            Some("per-slot") => Ok(ViewSlots::PerSlot),
-            Some("shared") => Ok(ViewSlots::Shared),
-            Some(o) => Err(Error::Invalid(format!(
-                "weights metadata: {key} = {o:?} (per-slot or shared)"
-            ))),
-        }
-    }
+impl MetaEnum for ViewSlots {
+    const NAMES: &'static [(Self, &'static str)] = &[
+        (ViewSlots::PerSlot, "per-slot"),
+        (ViewSlots::Shared, "shared"),
+    ];
+    const UNWRITTEN: Option<Self> = Some(ViewSlots::PerSlot);
 }
 
 /// `weighted_mean.weight` [V] (log-weights theta; none with shared slots),

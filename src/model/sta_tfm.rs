@@ -18,7 +18,7 @@ use crate::autograd::{Tape, Var};
 use crate::data::skeleton::J;
 use crate::error::{Error, Result};
 use crate::model::batch::Input;
-use crate::model::config::{limits, metadata_struct, Check, MetaValue};
+use crate::model::config::{limits, metadata_struct, Check, MetaEnum, MetaValue};
 use crate::model::dstformer::{Dstformer, DstformerConfig, TemporalEmbedding};
 use crate::model::fusion::{MaskedViewMean, ViewSlots};
 use crate::model::interface::{FrozenBackbone, Kind, Meta, ModelConfig, PoseModel, TrainSetup};
@@ -92,33 +92,11 @@ pub enum Skip2d {
 /// Metadata key of [`Skip2d`] (absent: `off`).
 pub const SKIP_2D_KEY: &str = "skip_2d";
 
-impl Skip2d {
-    /// The name in metadata and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Skip2d::Off => "off",
-            Skip2d::Linear => "linear",
-        }
-    }
-}
-
 /// In metadata: `linear`, or nothing for `off`.
-impl MetaValue for Skip2d {
-    fn write(&self, key: &str, m: &mut Meta) {
-        if *self != Skip2d::Off {
-            m.insert(key.to_string(), self.name().to_string());
-        }
-    }
-    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
-        match m.get(key).map(|s| s.as_str()) {
-            None => Ok(default),
-            Some("off") => Ok(Skip2d::Off),
-            Some("linear") => Ok(Skip2d::Linear),
-            Some(o) => Err(Error::Invalid(format!(
-                "weights metadata: {key} = {o:?} (off or linear)"
-            ))),
-        }
-    }
+impl MetaEnum for Skip2d {
+    const NAMES: &'static [(Self, &'static str)] =
+        &[(Skip2d::Off, "off"), (Skip2d::Linear, "linear")];
+    const UNWRITTEN: Option<Self> = Some(Skip2d::Off);
 }
 
 /// What the model reads from the 2D confidence channel.
@@ -149,14 +127,6 @@ pub enum InputConfidence {
 pub const INPUT_CONFIDENCE_KEY: &str = "input_confidence";
 
 impl InputConfidence {
-    /// The name in metadata and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            InputConfidence::AsGiven => "as-given",
-            InputConfidence::Visible => "visible",
-        }
-    }
-
     /// The model's input from `x` ([..., 3] keypoints: x, y, confidence).
     pub fn apply(self, x: &[f32]) -> Vec<f32> {
         let mut v = x.to_vec();
@@ -171,22 +141,12 @@ impl InputConfidence {
 
 /// In metadata: `visible`, or nothing for `as-given`, so such a model's file holds
 /// exactly the entries every file from before the option does.
-impl MetaValue for InputConfidence {
-    fn write(&self, key: &str, m: &mut Meta) {
-        if *self != InputConfidence::AsGiven {
-            m.insert(key.to_string(), self.name().to_string());
-        }
-    }
-    fn read(m: &Meta, key: &str, default: Self) -> Result<Self> {
-        match m.get(key).map(|s| s.as_str()) {
-            None => Ok(default),
-            Some("as-given") => Ok(InputConfidence::AsGiven),
-            Some("visible") => Ok(InputConfidence::Visible),
-            Some(o) => Err(Error::Invalid(format!(
-                "weights metadata: {key} = {o:?} (as-given or visible)"
-            ))),
-        }
-    }
+impl MetaEnum for InputConfidence {
+    const NAMES: &'static [(Self, &'static str)] = &[
+        (InputConfidence::AsGiven, "as-given"),
+        (InputConfidence::Visible, "visible"),
+    ];
+    const UNWRITTEN: Option<Self> = Some(InputConfidence::AsGiven);
 }
 
 impl StaTfmConfig {

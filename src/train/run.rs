@@ -11,8 +11,9 @@ use crate::data::dataset::{Dataset, Split};
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
 use crate::model::batch::yaw_aligned_targets;
-use crate::model::config::MetaValue;
+use crate::model::config::{MetaEnum, MetaValue};
 use crate::model::fusion::VIEW_SLOTS_KEY;
+use crate::model::interface::Meta;
 use crate::model::sta_tfm::{INPUT_CONFIDENCE_KEY, SKIP_2D_KEY};
 use crate::model::{Batch, LoadedModel, ModelConfig, StaTfmConfig, TrainSetup};
 use crate::nn::Fwd;
@@ -76,9 +77,7 @@ fn model_for(
                 path.display(),
             )));
         }
-        check_view_slots_match(cfg, &m, &path.display().to_string(), "--init")?;
-        check_input_confidence_match(cfg, &m, &path.display().to_string(), "--init")?;
-        check_skip_2d_match(cfg, &m, &path.display().to_string(), "--init")?;
+        check_fresh_only_options(cfg, &m, &path.display().to_string(), "--init")?;
         return Ok(m);
     }
     let mut m = LoadedModel::init(&cfg.arch, &cfg.preset, device, cfg.seed)?;
@@ -148,62 +147,52 @@ pub fn view_slots_of(m: &LoadedModel) -> Result<ViewSlots> {
     ViewSlots::read(&m.model.metadata(), VIEW_SLOTS_KEY, ViewSlots::PerSlot)
 }
 
-/// `--view-slots` only shapes a model created fresh: a model read from `source`
-/// (`--init`'s or `--resume`'s file) keeps its own, and a different request is refused.
-fn check_view_slots_match(
+/// `--view-slots`, `--input-confidence` and `--skip-2d` only shape a model created
+/// fresh: a model read from `source` (`--init`'s or `--resume`'s file, named by `flag`)
+/// keeps its own, and a different request is refused.
+fn check_fresh_only_options(
     cfg: &TrainConfig,
     m: &LoadedModel,
     source: &str,
     flag: &str,
 ) -> Result<()> {
-    let Some(asked) = cfg.view_slots else {
-        return Ok(());
-    };
-    let has = view_slots_of(m)?;
-    if asked != has {
-        return Err(Error::Invalid(format!(
-            "{source}: --view-slots {}, but the {flag} model's fusion is {} (view_slots in its config); the option applies only to a model created fresh, so leave it out or start without {flag}",
-            asked.name(),
-            has.name()
-        )));
-    }
-    Ok(())
-}
-
-/// `--input-confidence` only shapes a model created fresh, as `--view-slots`.
-fn check_input_confidence_match(
-    cfg: &TrainConfig,
-    m: &LoadedModel,
-    source: &str,
-    flag: &str,
-) -> Result<()> {
-    let Some(asked) = cfg.input_confidence else {
-        return Ok(());
-    };
-    let has = InputConfidence::read(
-        &m.model.metadata(),
-        INPUT_CONFIDENCE_KEY,
-        InputConfidence::AsGiven,
+    let meta = m.model.metadata();
+    check_fresh_only(
+        &meta,
+        cfg.view_slots,
+        "--view-slots",
+        VIEW_SLOTS_KEY,
+        source,
+        flag,
     )?;
-    if asked != has {
-        return Err(Error::Invalid(format!(
-            "{source}: --input-confidence {}, but the {flag} model reads its input {} (input_confidence in its config); the option applies only to a model created fresh, so leave it out or start without {flag}",
-            asked.name(),
-            has.name()
-        )));
-    }
-    Ok(())
+    check_fresh_only(
+        &meta,
+        cfg.input_confidence,
+        "--input-confidence",
+        INPUT_CONFIDENCE_KEY,
+        source,
+        flag,
+    )?;
+    check_fresh_only(&meta, cfg.skip_2d, "--skip-2d", SKIP_2D_KEY, source, flag)
 }
 
-/// `--skip-2d` only shapes a model created fresh, as `--view-slots`.
-fn check_skip_2d_match(cfg: &TrainConfig, m: &LoadedModel, source: &str, flag: &str) -> Result<()> {
-    let Some(asked) = cfg.skip_2d else {
+/// One option of [`check_fresh_only_options`]: `asked` on the command line (None: not
+/// given) against the model's `key` (absent: the enum's default).
+fn check_fresh_only<T: MetaEnum + Default>(
+    meta: &Meta,
+    asked: Option<T>,
+    option: &str,
+    key: &str,
+    source: &str,
+    flag: &str,
+) -> Result<()> {
+    let Some(asked) = asked else {
         return Ok(());
     };
-    let has = Skip2d::read(&m.model.metadata(), SKIP_2D_KEY, Skip2d::Off)?;
+    let has = T::read(meta, key, T::default())?;
     if asked != has {
         return Err(Error::Invalid(format!(
-            "{source}: --skip-2d {}, but the {flag} model's fusion has skip_2d {} in its config; the option applies only to a model created fresh, so leave it out or start without {flag}",
+            "{source}: {option} {}, but the {flag} model has {key} = {} in its config; the option applies only to a model created fresh, so leave it out or start without {flag}",
             asked.name(),
             has.name()
         )));
@@ -425,9 +414,7 @@ pub fn train_with_checks(
         )));
     }
     if let Some(p) = resume {
-        check_view_slots_match(&asked, &model, &p.display().to_string(), "--resume")?;
-        check_input_confidence_match(&asked, &model, &p.display().to_string(), "--resume")?;
-        check_skip_2d_match(&asked, &model, &p.display().to_string(), "--resume")?;
+        check_fresh_only_options(&asked, &model, &p.display().to_string(), "--resume")?;
     }
     if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw == TargetYaw::Anchored {
         return Err(Error::Invalid(

@@ -71,3 +71,39 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// `count` clips of `len` frames cut from the bundled CMU walk (tests/fixtures/mocap/02_01.amc),
+/// clip i starting at frame i * `step` and named `w_00`, `w_01`, ...
+pub fn walk_clips(count: usize, step: usize, len: usize) -> Vec<sta_tfm::data::motion::Motion3d> {
+    use sta_tfm::data::motion::{self, LoadOptions};
+    let fx =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mocap/02_01.amc");
+    let base = motion::load_file(&fx, &LoadOptions::default()).unwrap();
+    (0..count)
+        .map(|i| {
+            let mut c = base.clone();
+            c.name = format!("w_{i:02}");
+            c.joints = c.joints[i * step..i * step + len].to_vec();
+            c
+        })
+        .collect()
+}
+
+/// A tiny dataset at `dir` for training tests: three 45-frame walk clips through the
+/// wide rig in windows of `window` frames, a third of them for validation, no test split.
+pub fn tiny_walk_dataset(dir: &std::path::Path, window: usize) -> sta_tfm::data::dataset::Dataset {
+    use sta_tfm::data::dataset::{self, Dataset, SplitConfig};
+    use sta_tfm::data::rig::RigConfig;
+    let rig = RigConfig {
+        window,
+        stride: window,
+        ..RigConfig::wide()
+    };
+    let split = SplitConfig {
+        test: 0.0,
+        val: 0.34,
+        ..Default::default()
+    };
+    dataset::write(dir, &walk_clips(3, 30, 45), &rig, &split, &mut |_, _| {}).unwrap();
+    Dataset::open(dir).unwrap()
+}
