@@ -7,7 +7,7 @@
 //!
 //! Prints the median error per order and their spread (largest over smallest,
 //! and the largest relative to the given order's). Default weights: the
-//! shipped model ($STA_TFM_WEIGHTS overrides).
+//! shipped model ($STA_TFM_WEIGHTS overrides), run as `lift` runs it (test-time flip).
 
 use sta_tfm::infer::compare::{compare, read_calibration};
 use sta_tfm::infer::source::{read_view, Options};

@@ -524,6 +524,7 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
         baselines: vec![sta_tfm::eval::run::Baseline::Triangulation],
         condition: Condition::default(),
         split: sta_tfm::data::dataset::SplitChoice::Test,
+        test_time: sta_tfm::model::test_time::TestTime::Flip,
     };
     let rows = evaluate_with(&ds, &req, &Device::Cpu, Some(&png)).unwrap();
     assert_eq!(
@@ -585,6 +586,7 @@ fn eval_scores_a_model_and_triangulation_and_draws_them() {
         baselines: vec![sta_tfm::eval::run::Baseline::Triangulation],
         condition: shuffled,
         split: sta_tfm::data::dataset::SplitChoice::Test,
+        test_time: sta_tfm::model::test_time::TestTime::Flip,
     };
     let tri_rows = evaluate_with(&ds, &tri_req, &Device::Cpu, None).unwrap();
     let (given_tri, shuf_tri) = (&rows[1].summary, &tri_rows[0].summary);
@@ -673,6 +675,7 @@ fn a_yaw_free_run_records_its_target_yaw_and_is_scored_after_each_windows_yaw() 
         baselines: vec![],
         condition: Condition::default(),
         split: sta_tfm::data::dataset::SplitChoice::Test,
+        test_time: sta_tfm::model::test_time::TestTime::Flip,
     };
     let rows = evaluate(&ds, &req, &Device::Cpu).unwrap();
     assert_eq!(rows[0].model, "sta-tfm (yaw-free)");
@@ -680,7 +683,17 @@ fn a_yaw_free_run_records_its_target_yaw_and_is_scored_after_each_windows_yaw() 
     let refs: Vec<_> = ws.iter().collect();
     let m = sta_tfm::model::LoadedModel::load(&r.best, &Device::Cpu).unwrap();
     let rig = &ds.manifest.rig;
-    let preds = sta_tfm::eval::predict::predict(&m, &refs, rig.views, rig.window, 16, 0).unwrap();
+    let preds = sta_tfm::eval::predict::predict(
+        &m,
+        &refs,
+        rig.views,
+        rig.window,
+        16,
+        0,
+        TargetYaw::Free,
+        req.test_time,
+    )
+    .unwrap();
     let (free, anchored) = (
         score_yaw(TargetYaw::Free, &refs, &preds),
         score_yaw(TargetYaw::Anchored, &refs, &preds),

@@ -6,7 +6,7 @@ use crate::infer::batch::{self, Batch};
 use crate::infer::output::{self, Markers, OutFormat};
 use crate::infer::post::Filter;
 use crate::infer::source::{self, FileFormat, ImageSize, KeypointSet};
-use crate::infer::{self, InferRequest, Model};
+use crate::infer::{self, InferRequest, Model, TestTime};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -123,6 +123,10 @@ pub struct InferArgs {
         allow_hyphen_values = true
     )]
     pub focal_tie: Option<f64>,
+    /// plain: one pass on the 2D as given; flip: also lift the mirror image (every view
+    /// flipped, left and right swapped) and average it back in (twice the model time).
+    #[arg(long, value_enum, default_value = "flip")]
+    pub test_time: TestTime,
 }
 
 /// `--principal-point` values as (x, y) pixels.
@@ -175,6 +179,7 @@ impl InferArgs {
             calib_out: self.calib_out.clone(),
             principal_points: parse_principal_points(&self.principal_points)?,
             focal_tie: self.focal_tie,
+            test_time: self.test_time,
         })
     }
 
@@ -194,6 +199,10 @@ pub struct BatchArgs {
     /// The folder of the trial folders (default: the file's `out`, else NAME-out beside it).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// plain: one pass on the 2D as given; flip: also lift the mirror image (every view
+    /// flipped, left and right swapped) and average it back in (twice the model time).
+    #[arg(long, value_enum, default_value = "flip")]
+    pub test_time: TestTime,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -220,7 +229,8 @@ impl BatchArgs {
         let model = match &b.weights {
             Some(w) => Model::load(w, &dev)?,
             None => Model::load_default(&dev)?,
-        };
+        }
+        .with_test_time(self.test_time);
         let n = b.trials.len();
         let mut warnings = Vec::new();
         let results = b.run(&model, &mut |i, r| {
@@ -264,6 +274,11 @@ pub struct CompareArgs {
     /// Print the comparison as JSON.
     #[arg(long)]
     pub json: bool,
+    /// plain: one pass on the 2D as given; flip: also lift the mirror image (every view
+    /// flipped, left and right swapped) and average it back in (twice the model time).
+    #[arg(long, value_enum, default_value = "flip")]
+    pub test_time: TestTime,
+
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -289,7 +304,13 @@ impl CompareArgs {
             Some(c) => c,
             None => data.ok_or_else(no_sample)?.join("Calib.qca.txt"),
         };
-        let (c, r) = infer::compare_triangulation(&views, &calib, self.weights.as_deref(), &dev)?;
+        let (c, r) = infer::compare_triangulation(
+            &views,
+            &calib,
+            self.weights.as_deref(),
+            self.test_time,
+            &dev,
+        )?;
         let text = if self.json {
             serde_json::to_string_pretty(&c).unwrap_or_default() + "\n"
         } else {

@@ -10,6 +10,7 @@ use crate::error::Result;
 use crate::eval::run::{self as ev, Baseline, Condition, EvalRequest, ViewDrop};
 use crate::infer::validation::{self, RealSample, SampleSpec};
 use crate::model::registry;
+use crate::model::test_time::TestTime;
 use crate::train::cache::CachePrecision;
 use crate::train::run::{
     train_with_checks, InputConfidence, Precision, Skip2d, TargetYaw, TrainConfig, ViewOrder,
@@ -711,6 +712,10 @@ pub struct EvalArgs {
     /// A PNG of a few test windows: ground truth and each method's aligned prediction.
     #[arg(long)]
     pub render: Option<PathBuf>,
+    /// plain: one pass per window; flip: also the mirror image of every view, averaged
+    /// back in (as `lift` runs by default); STA-TFM and MPL alike.
+    #[arg(long, value_enum, default_value = "flip")]
+    pub test_time: TestTime,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -742,6 +747,7 @@ impl EvalArgs {
             baselines: self.baselines,
             condition,
             split: self.split,
+            test_time: self.test_time,
         };
         let rows = ev::evaluate_with(&ds, &req, &dev, self.render.as_deref())?;
         let text = if self.json {

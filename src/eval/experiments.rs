@@ -1,11 +1,13 @@
 //! `sta-tfm experiments`: the paper's experiment grid on our data, written as
 //! markdown tables and plots. Models are given in a JSON config:
 //! {"data": "DATASET", "sta_tfm": "W", "sta_tfm_mpjpe_only": "W", "sta_tfm_composite": "W", "mpl": "W",
-//!  "dstformer": "W", "windows": {"81": "W", "54": "W"}}; missing entries skip their rows.
+//!  "dstformer": "W", "windows": {"81": "W", "54": "W"}, "test_time": "flip"}; missing entries
+//! skip their rows (`test_time`: how every model is run, `plain` or `flip`, default flip).
 
 use crate::data::dataset::{Dataset, SplitChoice};
 use crate::error::{Error, Result};
 use crate::eval::run::{self, Baseline, Condition, EvalRequest, Row, ViewDrop};
+use crate::model::test_time::TestTime;
 use crate::tensor::Device;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -26,6 +28,9 @@ pub struct ExperimentConfig {
     pub windows: BTreeMap<String, PathBuf>,
     /// Test windows per condition (evenly spaced; default 160).
     pub max_windows: Option<usize>,
+    /// How every model is run on each window (default: flip).
+    #[serde(default)]
+    pub test_time: TestTime,
 }
 
 /// The data and device of one grid run, and its window budget per condition.
@@ -33,6 +38,7 @@ struct Grid<'a> {
     ds: &'a Dataset,
     dev: &'a Device,
     max_windows: usize,
+    test_time: TestTime,
 }
 
 impl Grid<'_> {
@@ -58,6 +64,7 @@ impl Grid<'_> {
             baselines,
             condition,
             split: SplitChoice::Test,
+            test_time: self.test_time,
         };
         run::evaluate(self.ds, &req, self.dev)
     }
@@ -90,6 +97,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         ds: &ds,
         dev,
         max_windows: cfg.max_windows.unwrap_or(160),
+        test_time: cfg.test_time,
     };
     std::fs::create_dir_all(out).map_err(|err| Error::Io {
         path: out.to_path_buf(),

@@ -1,18 +1,20 @@
 //! Running a trained model over dataset windows, in batches, returning each
 //! window's prediction in the frame of its ground truth.
 
-use crate::autograd::Tape;
 use crate::data::rig::Window;
 use crate::data::skeleton::J;
 use crate::error::Result;
+use crate::model::batch::TargetYaw;
+use crate::model::test_time::{self, TestTime};
 use crate::model::{Input, LoadedModel};
-use crate::nn::Fwd;
 
 /// Predictions [T, J, 3] for each window (multi-view models: world, the
-/// target's frame). A monocular model lifts view `mono_view` (camera frame).
+/// target's frame; `yaw`: the frame the weights answer in). A monocular model
+/// lifts view `mono_view` (camera frame). Each batch runs as `test_time` says.
 ///
 /// # Errors
 /// On model errors.
+#[allow(clippy::too_many_arguments)]
 pub fn predict(
     m: &LoadedModel,
     ws: &[&Window],
@@ -20,8 +22,9 @@ pub fn predict(
     frames: usize,
     batch_size: usize,
     mono_view: usize,
+    yaw: TargetYaw,
+    test_time: TestTime,
 ) -> Result<Vec<Vec<f32>>> {
-    let dev = m.device();
     let mono = m.kind().is_monocular();
     let mut out = Vec::with_capacity(ws.len());
     for chunk in ws.chunks(batch_size.max(1)) {
@@ -29,10 +32,7 @@ pub fn predict(
         if mono {
             input = input.view(mono_view);
         }
-        let mut tape = Tape::new();
-        let mut f = Fwd::new(&mut tape, &m.store);
-        let y = m.model.predict(&mut f, &input, &dev)?;
-        let v = f.tape.value(y).to_vec()?;
+        let v = test_time::predict(m, &input, yaw, test_time)?;
         out.extend(v.chunks(frames * J * 3).map(|c| c.to_vec()));
     }
     Ok(out)

@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::eval::metrics::{Accumulator, Summary};
 use crate::eval::{predict, savgol, triangulation};
 use crate::model::batch::{best_yaw, to_anchored_frame, turn_about_z, TargetYaw};
+use crate::model::test_time::TestTime;
 use crate::model::{LoadedModel, ModelConfig, MplConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -237,8 +238,18 @@ pub fn choose_savgol(
     val: &[&Window],
     views: usize,
     frames: usize,
+    test_time: TestTime,
 ) -> Result<(usize, usize, f64)> {
-    let preds = predict::predict(mpl, val, views, frames, 16, 0)?;
+    let preds = predict::predict(
+        mpl,
+        val,
+        views,
+        frames,
+        16,
+        0,
+        TargetYaw::Anchored,
+        test_time,
+    )?;
     let mut best = (0, 0, f64::INFINITY);
     for order in [2usize, 3] {
         for w in (5..=31).step_by(2) {
@@ -299,6 +310,8 @@ pub struct EvalRequest {
     pub baselines: Vec<Baseline>,
     pub condition: Condition,
     pub split: SplitChoice,
+    /// How the models (STA-TFM and MPL alike) are run on each window.
+    pub test_time: TestTime,
 }
 
 /// Evaluate the requested methods under the condition.
@@ -344,7 +357,7 @@ pub fn evaluate_with(
             (false, TargetYaw::Free) => format!("{} (yaw-free)", m.arch()),
             (false, TargetYaw::Anchored) => m.arch().to_string(),
         };
-        let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
+        let preds = predict::predict(&m, &refs, views, frames, 16, 0, yaw, req.test_time)?;
         let summary = score_model_yaw(mono, yaw, &refs, &preds, frames);
         rows.push(Row {
             model: name.clone(),
@@ -366,7 +379,17 @@ pub fn evaluate_with(
                 m.arch()
             )));
         }
-        let preds = predict::predict(&m, &refs, views, frames, 16, 0)?;
+        // MPL has per-view weights and an anchored target.
+        let preds = predict::predict(
+            &m,
+            &refs,
+            views,
+            frames,
+            16,
+            0,
+            TargetYaw::Anchored,
+            req.test_time,
+        )?;
         if wants(Baseline::Mpl) {
             rows.push(Row {
                 model: "mpl".into(),
@@ -377,7 +400,7 @@ pub fn evaluate_with(
         if wants(Baseline::MplSg) {
             let val = ds.load(Split::Val)?;
             let vr: Vec<&Window> = val.iter().take(200).collect();
-            let (w, order, _) = choose_savgol(&m, &vr, views, frames)?;
+            let (w, order, _) = choose_savgol(&m, &vr, views, frames, req.test_time)?;
             let smoothed = filter_all(&preds, frames, w, order);
             rows.push(Row {
                 model: format!("mpl-sg (window {w}, order {order})"),

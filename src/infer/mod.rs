@@ -16,6 +16,7 @@ pub mod validation;
 pub use lift::{Joint, LiftHooks, Lifted, Model, Pose, PoseFrame, PoseState, Streaming};
 
 use crate::error::{Error, Result};
+pub use crate::model::test_time::TestTime;
 use crate::tensor::Device;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -52,6 +53,8 @@ pub struct InferRequest {
     /// [`crate::calib::CalibOptions::focal_sigma`]; 0: off, for cameras of
     /// unrelated models); None: the default.
     pub focal_tie: Option<f64>,
+    /// The input as given, or averaged with its mirror image (`--test-time`).
+    pub test_time: TestTime,
 }
 
 impl InferRequest {
@@ -75,6 +78,7 @@ impl InferRequest {
             calib_out: None,
             principal_points: Vec::new(),
             focal_tie: None,
+            test_time: TestTime::default(),
         }
     }
 }
@@ -109,7 +113,7 @@ pub fn run(req: &InferRequest, device: &Device) -> Result<InferReport> {
         Some(w) => Model::load(w, device)?,
         None => Model::load_default(device)?,
     };
-    run_with(req, &model)
+    run_with(req, &model.with_test_time(req.test_time))
 }
 
 /// Read the views, lift with `model` (`req.weights` is not looked at), write
@@ -563,6 +567,7 @@ pub fn compare_triangulation(
     views: &[PathBuf],
     calib: &Path,
     weights: Option<&Path>,
+    test_time: TestTime,
     device: &Device,
 ) -> Result<(compare::Comparison, String)> {
     let cams = compare::read_calibration(calib)?;
@@ -581,7 +586,8 @@ pub fn compare_triangulation(
     let model = match weights {
         Some(w) => Model::load(w, device)?,
         None => Model::load_default(device)?,
-    };
+    }
+    .with_test_time(test_time);
     let lifted = model.lift(&seqs)?;
     let c = compare::compare(&cams, &seqs, &lifted.poses);
     if c.frames == 0 {

@@ -15,6 +15,7 @@ use crate::infer::compare::{self, Triangulated};
 use crate::infer::lift::{Frame2d, Model};
 use crate::infer::source;
 use crate::model::batch::TargetYaw;
+use crate::model::test_time::TestTime;
 use crate::model::{Kind, LoadedModel};
 use crate::train::select::EpochCheck;
 use std::path::{Path, PathBuf};
@@ -244,6 +245,8 @@ impl EpochCheck for RealSample {
             views,
             window: frames,
             target_yaw: self.target_yaw,
+            // Plain, as the synthetic validation beside it.
+            test_time: TestTime::Plain,
         };
         let r = self.median_error_mm(&m).map(Some);
         (m.inner, r)

@@ -17,6 +17,7 @@ pub mod mpl;
 pub mod registry;
 pub mod run;
 pub mod sta_tfm;
+pub mod test_time;
 
 pub use batch::{Batch, Input};
 pub use dstformer::{Dstformer, DstformerConfig, DstformerOut, TemporalEmbedding};

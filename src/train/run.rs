@@ -328,7 +328,17 @@ pub fn validate_yaw(
         }
     }
     if mono {
-        preds = crate::eval::predict::predict(m, ws, views, frames, batch_size, 0)?;
+        // Validation runs plain: one pass, as every epoch's numbers so far.
+        preds = crate::eval::predict::predict(
+            m,
+            ws,
+            views,
+            frames,
+            batch_size,
+            0,
+            yaw,
+            crate::model::test_time::TestTime::Plain,
+        )?;
     }
     let summary = crate::eval::run::score_model_yaw(mono, yaw, ws, &preds, frames);
     Ok((if n > 0 { loss_sum / n as f64 } else { f64::NAN }, summary))

@@ -19,7 +19,6 @@ mod streaming;
 pub use frame::{Lifted, Pose, PoseFrame, PoseState, MIN_VISIBLE};
 pub use streaming::Streaming;
 
-use crate::autograd::Tape;
 use crate::data::rig::normalise_2d;
 pub use crate::data::skeleton::Joint;
 use crate::data::skeleton::J;
@@ -27,8 +26,8 @@ use crate::error::{Error, Result};
 use crate::infer::scale;
 use crate::infer::source::{FrameSource, SliceSource};
 use crate::model::batch::{best_yaw, turn_about_z, TargetYaw};
+use crate::model::test_time::{self, TestTime};
 use crate::model::{Input, Kind, LoadedModel};
-use crate::nn::Fwd;
 use crate::tensor::Device;
 use frame::frame_stats;
 use std::collections::VecDeque;
@@ -48,6 +47,8 @@ pub struct Model {
     /// the poses before them where they overlap ([`chain_yaw`]), so a sequence
     /// keeps the yaw of its first window.
     pub target_yaw: TargetYaw,
+    /// The input as given, or averaged with its mirror image ([`TestTime`]; the default: flip).
+    pub test_time: TestTime,
 }
 
 /// Sees `(t, frames)`: frame t's 2D in every view.
@@ -167,7 +168,13 @@ impl Model {
             views,
             window,
             target_yaw: TargetYaw::Anchored,
+            test_time: TestTime::default(),
         })
+    }
+
+    /// The model run as `test_time` says from now on.
+    pub fn with_test_time(self, test_time: TestTime) -> Model {
+        Model { test_time, ..self }
     }
 
     /// Model input for one window starting at `start` (frames past the end are padding).
@@ -208,7 +215,6 @@ impl Model {
         n_views: usize,
         starts: &[usize],
     ) -> Result<Vec<Vec<f32>>> {
-        let dev = self.inner.device();
         let mut input = Input {
             n: starts.len(),
             views: self.views,
@@ -220,15 +226,12 @@ impl Model {
             input.x.extend(x);
             input.mask.extend(m);
         }
-        let mut tape = Tape::new();
-        let mut f = Fwd::new(&mut tape, &self.inner.store);
-        let y = self.inner.model.predict(&mut f, &input, &dev)?;
-        Ok(f.tape
-            .value(y)
-            .to_vec()?
-            .chunks(self.window * J * 3)
-            .map(|c| c.to_vec())
-            .collect())
+        Ok(
+            test_time::predict(&self.inner, &input, self.target_yaw, self.test_time)?
+                .chunks(self.window * J * 3)
+                .map(|c| c.to_vec())
+                .collect(),
+        )
     }
 
     /// Lift a whole sequence: `views[v][t]` per camera, in their order around
