@@ -208,6 +208,7 @@ fn mirrored_copies_are_the_reflected_motion_with_left_and_right_exchanged() {
         bones: 0.0,
         limbs: 0.0,
         sites: 0.0,
+        holds: 0.0,
     };
     let (ds, clips) = augmented_dataset("mirror", &aug, false);
     let ws = ds.load(Split::Train).unwrap();
@@ -290,6 +291,7 @@ fn speed_copies_move_that_much_faster_and_draw_log_uniform_factors() {
         bones: 0.0,
         limbs: 0.0,
         sites: 0.0,
+        holds: 0.0,
     };
     let (ds, clips) = augmented_dataset("speed", &aug, true);
     let copies: Vec<&dataset::ClipInfo> = ds
@@ -349,6 +351,7 @@ fn every_copy_is_seen_from_a_heading_of_its_own() {
         bones: 0.0,
         limbs: 0.0,
         sites: 0.0,
+        holds: 0.0,
     };
     for rotation in [true, false] {
         let (ds, clips) = augmented_dataset(&format!("rot{rotation}"), &aug, rotation);
@@ -409,6 +412,7 @@ fn eval_split_all_reads_every_clip_once() {
         bones: 0.0,
         limbs: 0.0,
         sites: 0.0,
+        holds: 0.0,
     };
     let (ds, clips) = augmented_dataset("all", &aug, true);
     let cond = Condition::default();
@@ -451,6 +455,7 @@ fn proportion_copies_scale_each_bone_group_by_its_drawn_factor() {
         bones: 0.2,
         limbs: 0.0,
         sites: 0.0,
+        holds: 0.0,
     };
     let (ds, clips) = augmented_dataset("bones", &aug, false);
     let copies = copies_of(&ds);
@@ -591,6 +596,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         bones: 0.0,
         limbs: 60.0,
         sites: 0.0,
+        holds: 0.5,
     };
     let (ds, clips) = augmented_dataset("limbs", &aug, false);
     let copies = copies_of(&ds);
@@ -606,6 +612,10 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         (fraction - 0.5).abs() <= 0.0625,
         "swung fraction {fraction}"
     );
+    // Each swing held with p = 1/2: about 512 of them (standard deviation of the fraction
+    // 0.022; 4 of them 0.088). The measurement below covers held and swinging limbs alike.
+    let held = swings.iter().filter(|s| s.hold).count() as f64 / swings.len() as f64;
+    assert!((held - 0.5).abs() <= 0.088, "held fraction {held}");
     let mean_amp = swings.iter().map(|s| s.amplitude_deg).sum::<f64>() / swings.len() as f64;
     assert!((mean_amp - 30.0).abs() <= 3.1, "mean amplitude {mean_amp}");
     for s in &swings {
@@ -716,6 +726,16 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         (without.mirrored, without.speed, &without.bones)
     );
     assert!(without.swings.is_empty());
+    // Without holds no swing holds; a manifest from before them reads as none.
+    let unheld = AugmentConfig {
+        holds: 0.0,
+        ..drawn.clone()
+    };
+    assert!((0..16).all(|c| unheld.draw(3, c).swings.iter().all(|s| !s.hold)));
+    let mut old = serde_json::to_value(&aug).unwrap();
+    old.as_object_mut().unwrap().remove("holds");
+    let old: AugmentConfig = serde_json::from_value(old).unwrap();
+    assert_eq!(old.holds, 0.0);
     // Bad amplitudes and swings are refused, naming the field or the clip.
     let e = AugmentConfig {
         limbs: 200.0,
@@ -726,12 +746,21 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("limbs = 200"), "{e}");
+    let e = AugmentConfig {
+        holds: 1.5,
+        ..aug.clone()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("holds = 1.5"), "{e}");
     let bad = augment::LimbSwing {
         limb: 0,
         axis: [1.0, 1.0, 0.0],
         amplitude_deg: 10.0,
         period_s: 2.0,
         phase: 0.0,
+        hold: false,
     };
     let e = augment::swing_limbs(&clips[0], &[bad])
         .unwrap_err()
@@ -746,6 +775,7 @@ fn limb_swings_turn_each_drawn_limb_about_its_root_by_the_drawn_angle() {
         amplitude_deg: 40.0,
         period_s: 2.0,
         phase: 1.0,
+        hold: false,
     };
     let mut holed = clips[0].clone();
     holed.joints[5][h36m::L_HIP] = holed.joints[5][h36m::R_HIP];
@@ -802,9 +832,10 @@ fn a_limb_swing_moves_a_hanging_leg_outward_by_the_closed_form_angle() {
         amplitude_deg: 90.0,
         period_s: 4.0,
         phase: std::f64::consts::PI,
+        hold: false,
     };
     assert_eq!(augment::SWING_LIMBS[0].1, h36m::R_HIP);
-    let c = augment::swing_limbs(&m, &[swing]).unwrap();
+    let c = augment::swing_limbs(&m, &[swing.clone()]).unwrap();
     let h = std::f32::consts::FRAC_1_SQRT_2;
     for (t, ankle, knee) in [
         (0, [-0.9, 0.0, 1.0], [-0.5, 0.0, 1.0]),
@@ -830,6 +861,26 @@ fn a_limb_swing_moves_a_hanging_leg_outward_by_the_closed_form_angle() {
             assert_eq!(c.joints[t][j], pose[j], "frame {t} joint {j}");
         }
     }
+    // Held, the leg stays at the amplitude (90 degrees: straight out) in every frame.
+    let held = augment::swing_limbs(
+        &m,
+        &[augment::LimbSwing {
+            hold: true,
+            phase: 0.0,
+            ..swing.clone()
+        }],
+    )
+    .unwrap();
+    for t in 0..2 {
+        let (a, k) = (held.joints[t][h36m::R_ANKLE], held.joints[t][h36m::R_KNEE]);
+        for (i, (want_a, want_k)) in [(-0.9f32, -0.5f32), (0.0, 0.0), (1.0, 1.0)]
+            .into_iter()
+            .enumerate()
+        {
+            assert!((a[i] - want_a).abs() <= 1e-5, "held frame {t}: ankle {a:?}");
+            assert!((k[i] - want_k).abs() <= 1e-5, "held frame {t}: knee {k:?}");
+        }
+    }
     // A swing whose period is not positive, or whose amplitude is not finite, is refused.
     for bad in [
         augment::LimbSwing {
@@ -853,6 +904,7 @@ fn swing_of(limb: usize) -> augment::LimbSwing {
         amplitude_deg: 30.0,
         period_s: 2.0,
         phase: 0.0,
+        hold: false,
     }
 }
 

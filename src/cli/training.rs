@@ -209,6 +209,12 @@ pub struct SynthArgs {
     /// (0: none, as the datasets before the evening of 2026-12-23).
     #[arg(long, default_value_t = 75.0, value_name = "DEG", value_parser = limb_swing)]
     pub limbs: f64,
+    /// Limb holds: the probability P that a swung limb holds its amplitude for the whole copy
+    /// (a constant turn: arms held out or raised, a leg lifted or bent) instead of swinging.
+    /// Held poses (a static calibration trial's arms out, a balance) are rare in recorded motion,
+    /// and a swing passes through them for a moment only (0: none, as every dataset before).
+    #[arg(long, default_value_t = 0.0, value_name = "P", value_parser = super::probability)]
+    pub holds: f64,
     /// Joint sites of each copy, as a fraction F of the full ranges: the nose moved forward by
     /// up to 1.2 head lengths, the head top by up to 0.6, the thorax up the trunk by up to 0.25
     /// trunk lengths, the pelvis and hips by up to 0.15, the spine up to all the way onto the
@@ -375,6 +381,7 @@ impl SynthArgs {
             bones: self.bones,
             limbs: self.limbs,
             sites: self.sites,
+            holds: self.holds,
         };
         aug.validate()?;
         let split = SplitConfig {

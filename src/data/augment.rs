@@ -152,6 +152,11 @@ pub struct AugmentConfig {
     /// none; manifests from before this field read as 0).
     #[serde(default)]
     pub sites: f64,
+    /// Limb holds: the probability that a swung limb holds its amplitude for the whole
+    /// copy instead of swinging (0: every swing swings; manifests from before this field
+    /// read as 0).
+    #[serde(default)]
+    pub holds: f64,
 }
 
 impl Default for AugmentConfig {
@@ -164,6 +169,7 @@ impl Default for AugmentConfig {
             bones: 0.0,
             limbs: 0.0,
             sites: 0.0,
+            holds: 0.0,
         }
     }
 }
@@ -186,7 +192,8 @@ pub struct JointSites {
 }
 
 /// One limb's swing in a copy: `theta(t) = amplitude (1 - cos(2 pi t / period + phase)) / 2`
-/// about `axis`, a unit vector in the body frame of [`body_frame`].
+/// about `axis`, a unit vector in the body frame of [`body_frame`]; a hold is the constant
+/// turn `theta(t) = amplitude` (a limb held out, raised or bent for the whole copy).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LimbSwing {
     /// Index into [`SWING_LIMBS`].
@@ -196,11 +203,17 @@ pub struct LimbSwing {
     pub amplitude_deg: f64,
     pub period_s: f64,
     pub phase: f64,
+    /// Held at the amplitude instead of swinging (swings from before holds read as false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub hold: bool,
 }
 
 impl LimbSwing {
     /// The angle at time `t` (seconds from the clip's first frame), radians.
     pub fn angle(&self, t: f64) -> f64 {
+        if self.hold {
+            return self.amplitude_deg.to_radians();
+        }
         let w = std::f64::consts::TAU * t / self.period_s + self.phase;
         self.amplitude_deg.to_radians() * (1.0 - w.cos()) / 2.0
     }
@@ -265,6 +278,12 @@ impl AugmentConfig {
                 self.limbs
             )));
         }
+        if !(self.holds.is_finite() && (0.0..=1.0).contains(&self.holds)) {
+            return Err(Error::Invalid(format!(
+                "augment holds = {}: a probability in [0, 1]",
+                self.holds
+            )));
+        }
         if !(self.sites.is_finite() && (0.0..=1.0).contains(&self.sites)) {
             return Err(Error::Invalid(format!(
                 "augment sites = {}: a fraction of the joint-site ranges in [0, 1]",
@@ -322,6 +341,8 @@ impl AugmentConfig {
                 let (lo, hi) = SWING_PERIOD_S;
                 let period_s = (lo.ln() + rng.random::<f64>() * (hi / lo).ln()).exp();
                 let phase = rng.random::<f64>() * std::f64::consts::TAU;
+                // Drawn only with holds, so datasets without them are the same as before.
+                let hold = self.holds > 0.0 && rng.random_bool(self.holds);
                 if swung {
                     swings.push(LimbSwing {
                         limb,
@@ -329,6 +350,7 @@ impl AugmentConfig {
                         amplitude_deg,
                         period_s,
                         phase,
+                        hold,
                     });
                 }
             }
@@ -516,7 +538,10 @@ pub fn swing_limbs(m: &Motion3d, swings: &[LimbSwing]) -> Result<Motion3d> {
     }
     let names: Vec<String> = swings
         .iter()
-        .map(|s| format!("{} up to {:.0} deg", SWING_LIMBS[s.limb].0, s.amplitude_deg))
+        .map(|s| {
+            let how = if s.hold { "held at" } else { "up to" };
+            format!("{} {how} {:.0} deg", SWING_LIMBS[s.limb].0, s.amplitude_deg)
+        })
         .collect();
     r.notes.push(format!("limbs swung: {}", names.join(", ")));
     Ok(r)
