@@ -809,11 +809,14 @@ fn three_percent_scene(clip: &str, seed: u64) -> ModelScene {
     drop_all_spikes(&mut as_read);
     // A lift that stays when the default model changes: these scenes pin what the
     // solver does with one lift's errors (the paper-rig model: this is the paper's
-    // rig, its cameras given in ring order).
+    // rig, its cameras given in ring order), run as when the scenes were chosen: one
+    // pass (`TestTime::Plain`), not the flip average lifts have by default since.
     let (device, _) = sta_tfm::Device::default_compute_device();
     let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("weights/sta-tfm-small-paper-rig.safetensors");
-    let model = sta_tfm::infer::Model::load(&weights, &device).unwrap();
+    let model = sta_tfm::infer::Model::load(&weights, &device)
+        .unwrap()
+        .with_test_time(sta_tfm::infer::TestTime::Plain);
     let lift = model.lift(&s.views).unwrap().poses;
     ModelScene {
         s,

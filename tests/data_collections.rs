@@ -835,7 +835,7 @@ fn a_limb_swing_moves_a_hanging_leg_outward_by_the_closed_form_angle() {
         hold: false,
     };
     assert_eq!(augment::SWING_LIMBS[0].1, h36m::R_HIP);
-    let c = augment::swing_limbs(&m, &[swing.clone()]).unwrap();
+    let c = augment::swing_limbs(&m, std::slice::from_ref(&swing)).unwrap();
     let h = std::f32::consts::FRAC_1_SQRT_2;
     for (t, ankle, knee) in [
         (0, [-0.9, 0.0, 1.0], [-0.5, 0.0, 1.0]),
