@@ -656,7 +656,7 @@ fn a_yaw_free_run_records_its_target_yaw_and_is_scored_after_each_windows_yaw() 
     let cfg = TrainConfig {
         epochs: 1,
         finetune_backbone: false,
-        target_yaw: TargetYaw::Free,
+        target_yaw: Some(TargetYaw::Free),
         ..quick_cfg("sta-tfm")
     };
     let r = run::train(&cfg, &ds, &out, &Device::Cpu, None, None).unwrap();
@@ -711,7 +711,7 @@ fn a_yaw_free_run_records_its_target_yaw_and_is_scored_after_each_windows_yaw() 
     // A monocular model has a stated yaw (its camera's frame): refused, saying why.
     let e = run::train(
         &TrainConfig {
-            target_yaw: TargetYaw::Free,
+            target_yaw: Some(TargetYaw::Free),
             ..quick_cfg("dstformer")
         },
         &ds,

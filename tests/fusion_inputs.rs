@@ -150,7 +150,7 @@ fn input_confidence_is_recorded_in_the_weights_and_kept_by_training() {
         max_train: Some(4),
         max_val: Some(2),
         input_confidence: c,
-        target_yaw: TargetYaw::Anchored,
+        target_yaw: Some(TargetYaw::Anchored),
         ..Default::default()
     };
     let out = dir.join("visible");

@@ -202,7 +202,7 @@ fn training_refuses_shared_slots_with_an_anchored_target_and_a_mismatched_file()
         max_train: Some(4),
         max_val: Some(2),
         view_slots: slots,
-        target_yaw: yaw,
+        target_yaw: Some(yaw),
         ..Default::default()
     };
     // shared + anchored: refused, saying why.
@@ -267,5 +267,23 @@ fn training_refuses_shared_slots_with_an_anchored_target_and_a_mismatched_file()
         e.contains("--view-slots per-slot") && e.contains("--init"),
         "{e}"
     );
+    // --init from it with no target yaw asked: the model's own (free) is kept, so the
+    // shared-slot model fine-tunes instead of being refused as anchored.
+    let tuned = dir.join("tuned");
+    run::train(
+        &TrainConfig {
+            init: Some(latest.clone()),
+            target_yaw: None,
+            ..tiny_run(None, TargetYaw::Free)
+        },
+        &ds,
+        &tuned,
+        &Device::Cpu,
+        None,
+        None,
+    )
+    .unwrap();
+    let file = sta_tfm::io::tensors::read(&tuned.join("latest.safetensors")).unwrap();
+    assert_eq!(file.metadata["target_yaw"], "free");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -526,9 +526,10 @@ pub struct TrainArgs {
     /// window's target is turned about Z onto the prediction before the loss, so the model
     /// learns no yaw and its output's horizontal axes point anywhere; docs/OUTPUTS.md).
     /// Recorded in the checkpoint; eval and validation score a free model after each window's
-    /// best yaw (the P- metrics are the same either way).
-    #[arg(long, value_enum, default_value_t = TargetYaw::Anchored)]
-    pub target_yaw: TargetYaw,
+    /// best yaw (the P- metrics are the same either way). Default: with --init, the init
+    /// model's own (from its weights); otherwise anchored.
+    #[arg(long, value_enum)]
+    pub target_yaw: Option<TargetYaw>,
     /// STA-TFM's fusion: per-slot (a learned embedding and mean weight per view slot, the
     /// preset's) or shared (no per-slot parameters: the model is the same for the views in
     /// any order; needs --target-yaw free, since it cannot tell which view is first).

@@ -68,7 +68,7 @@ pub fn save_checkpoint(
     );
     meta.insert("train_config".into(), to_json(cfg)?);
     // Beside the config, for readers of weights that do not parse it (eval, infer).
-    meta.insert(TARGET_YAW_KEY.into(), cfg.target_yaw.name().into());
+    meta.insert(TARGET_YAW_KEY.into(), cfg.target_yaw().name().into());
     meta.insert("adamw".into(), to_json(&opt.cfg)?);
     tensors::write(path, &refs, &meta)
 }

@@ -64,11 +64,13 @@ pub struct TrainConfig {
     /// which is the synthetic validation when a run has no other check).
     #[serde(default)]
     pub select_by: SelectBy,
-    /// The multi-view target's yaw: `anchored` (the first view's camera on +X; the
-    /// default, and every checkpoint from before it) or `free` (each window's target
-    /// turned about Z onto the prediction before the loss, see `model::batch::best_yaw`).
+    /// The multi-view target's yaw: `anchored` (the first view's camera on +X; every
+    /// checkpoint from before it) or `free` (each window's target turned about Z onto
+    /// the prediction before the loss, see `model::batch::best_yaw`). `None`: the one
+    /// recorded in the `init` model's weights, else anchored; a run's checkpoints hold
+    /// the value it resolved to ([`TrainConfig::target_yaw`]).
     #[serde(default)]
-    pub target_yaw: TargetYaw,
+    pub target_yaw: Option<TargetYaw>,
     /// STA-TFM's fusion parameters per view slot (`model::fusion::ViewSlots`) for a
     /// model created fresh; `None`: the preset's (`per-slot`). With `init` or a resumed
     /// checkpoint the weights' config rules, and a different value here is refused.
@@ -140,7 +142,7 @@ impl Default for TrainConfig {
             init: None,
             view_order: ViewOrder::Shuffle,
             select_by: SelectBy::default(),
-            target_yaw: TargetYaw::Anchored,
+            target_yaw: None,
             view_slots: None,
             input_confidence: None,
             skip_2d: None,
@@ -149,6 +151,13 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The target yaw the run trains with: the one asked for, or anchored. A fresh run
+    /// from `init` without one has it filled in from the init model's weights first
+    /// (`train::run`), so fine-tuning a yaw-free model keeps it yaw-free.
+    pub fn target_yaw(&self) -> TargetYaw {
+        self.target_yaw.unwrap_or(TargetYaw::Anchored)
+    }
+
     /// What a config must hold for the loop to run, as a sentence naming the field.
     ///
     /// # Errors
@@ -157,7 +166,7 @@ impl TrainConfig {
         if self.batch == 0 {
             return Err("batch 0: a batch holds at least 1 window".into());
         }
-        if self.view_slots == Some(ViewSlots::Shared) && self.target_yaw == TargetYaw::Anchored {
+        if self.view_slots == Some(ViewSlots::Shared) && self.target_yaw() == TargetYaw::Anchored {
             return Err("view_slots shared with target_yaw anchored: a shared-slot model cannot tell which view is first, so it cannot learn a target anchored to the first view's camera; use target_yaw free (--target-yaw free)".into());
         }
         Ok(())

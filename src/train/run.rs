@@ -351,6 +351,12 @@ fn fresh_start(
     frames: usize,
     device: &Device,
 ) -> Result<Checkpoint> {
+    let mut cfg = cfg.clone();
+    if let (None, Some(init)) = (cfg.target_yaw, &cfg.init) {
+        let file = crate::io::tensors::read(init)?;
+        cfg.target_yaw = Some(TargetYaw::from_metadata(&file.metadata, init)?);
+    }
+    let cfg = &cfg;
     cfg.check().map_err(Error::Invalid)?;
     let model = model_for(cfg, views, frames, device)?;
     let opt = AdamW::new(
@@ -417,7 +423,7 @@ pub fn train_with_checks(
         Some(p) => load_checkpoint(p, device)?,
         None => fresh_start(cfg, views, frames, device)?,
     };
-    if cfg.target_yaw == TargetYaw::Free && model.kind().is_monocular() {
+    if cfg.target_yaw() == TargetYaw::Free && model.kind().is_monocular() {
         return Err(Error::Invalid(format!(
             "--target-yaw free: {} is a monocular model, whose target is in its camera's frame (a stated yaw); the option is for multi-view models",
             cfg.arch
@@ -426,13 +432,13 @@ pub fn train_with_checks(
     if let Some(p) = resume {
         check_fresh_only_options(&asked, &model, &p.display().to_string(), "--resume")?;
     }
-    if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw == TargetYaw::Anchored {
+    if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw() == TargetYaw::Anchored {
         return Err(Error::Invalid(
             "view_slots shared needs --target-yaw free: a shared-slot model has no per-slot parameters, so it cannot tell which view is first, and an anchored target (the first view's camera on +X) cannot be learned by it".into(),
         ));
     }
     for c in checks.iter_mut() {
-        c.set_target_yaw(cfg.target_yaw);
+        c.set_target_yaw(cfg.target_yaw());
     }
     let _mixed = MixedGuard::new(cfg.precision, device)?;
     let mixed = cfg.precision == Precision::Mixed;
@@ -525,7 +531,7 @@ pub fn train_with_checks(
                 ViewOrder::Ring | ViewOrder::Shuffle => c.gather(idx, Some(&perms), views),
             });
             let (tape, loss, _, vars) =
-                forward_loss(&model, &b, rep, cfg.lambda, cfg.target_yaw, device)?;
+                forward_loss(&model, &b, rep, cfg.lambda, cfg.target_yaw(), device)?;
             let scaling = mixed.then_some(&mut scaler);
             backward_and_step(&tape, loss, &mut opt, &mut model.store, &vars, scaling)?;
             let l = tape.value(loss).to_vec()?[0]; // the one readback per step
@@ -557,7 +563,7 @@ pub fn train_with_checks(
                 frames,
                 cfg.batch,
                 cfg.lambda,
-                cfg.target_yaw,
+                cfg.target_yaw(),
             )?
         };
         let mut scores = Vec::new();
@@ -600,7 +606,7 @@ pub fn train_with_checks(
             checks: scores,
             score_mm: score_mm.is_finite().then_some(score_mm),
             best: is_best,
-            target_yaw: cfg.target_yaw,
+            target_yaw: cfg.target_yaw(),
         };
         let real: String = entry
             .checks
