@@ -10,6 +10,7 @@ use crate::autograd::{Tape, Var};
 use crate::data::dataset::{Dataset, Split};
 use crate::data::rig::Window;
 use crate::error::{Error, Result};
+use crate::io::{tensors, TensorFile};
 use crate::model::batch::yaw_aligned_targets;
 use crate::model::config::{MetaEnum, MetaValue};
 use crate::model::fusion::VIEW_SLOTS_KEY;
@@ -46,10 +47,12 @@ pub struct TrainResult {
     pub log: Vec<EpochLog>,
 }
 
-/// The model a fresh run starts from: `--init`'s, or the preset's (with
-/// `--backbone`'s weights when given), checked against the dataset's views.
+/// The model a fresh run starts from: `--init`'s (`init_file`, the file `cfg.init`
+/// names, read once by the caller), or the preset's (with `--backbone`'s weights when
+/// given), checked against the dataset's views.
 fn model_for(
     cfg: &TrainConfig,
+    init_file: Option<&TensorFile>,
     views: usize,
     frames: usize,
     device: &Device,
@@ -60,8 +63,8 @@ fn model_for(
         finetune_backbone: cfg.finetune_backbone,
         fresh: cfg.init.is_none(),
     };
-    if let Some(path) = &cfg.init {
-        let mut m = LoadedModel::load(path, device)?;
+    if let (Some(path), Some(file)) = (&cfg.init, init_file) {
+        let mut m = LoadedModel::from_file(file, path, device)?;
         if m.arch() != cfg.arch {
             return Err(Error::Invalid(format!(
                 "{}: --init holds a {} model; this run trains {}",
@@ -351,14 +354,14 @@ fn fresh_start(
     frames: usize,
     device: &Device,
 ) -> Result<Checkpoint> {
+    let init_file = cfg.init.as_deref().map(tensors::read).transpose()?;
     let mut cfg = cfg.clone();
-    if let (None, Some(init)) = (cfg.target_yaw, &cfg.init) {
-        let file = crate::io::tensors::read(init)?;
-        cfg.target_yaw = Some(TargetYaw::from_metadata(&file.metadata, init)?);
+    if let (None, Some(path), Some(file)) = (cfg.target_yaw, &cfg.init, &init_file) {
+        cfg.target_yaw = Some(TargetYaw::from_metadata(&file.metadata, path)?);
     }
     let cfg = &cfg;
     cfg.check().map_err(Error::Invalid)?;
-    let model = model_for(cfg, views, frames, device)?;
+    let model = model_for(cfg, init_file.as_ref(), views, frames, device)?;
     let opt = AdamW::new(
         AdamWConfig {
             lr: cfg.lr,
