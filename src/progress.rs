@@ -22,6 +22,8 @@ pub struct Progress {
     start: Instant,
     last: Option<Instant>,
     done: usize,
+    /// Steps done before this count started (a resumed run's): shown, not in the rate.
+    base: usize,
     tty: bool,
     /// Extra text shown after the counts (e.g. the current loss).
     pub info: String,
@@ -42,9 +44,18 @@ impl Progress {
             start: Instant::now(),
             last: None,
             done: 0,
+            base: 0,
             tty: std::io::stderr().is_terminal(),
             info: String::new(),
         }
+    }
+
+    /// The same count with `done` steps already done before it started (resumed
+    /// work): they show in the count, and the rate and time left come from the rest.
+    pub fn starting_at(mut self, done: usize) -> Progress {
+        self.base = done.min(self.total);
+        self.done = self.base;
+        self
     }
 
     /// Report `done` steps (the bar ends its line when `done` reaches the total).
@@ -88,8 +99,9 @@ impl Progress {
         let bar = "#".repeat(fill) + &".".repeat(width - fill);
         let mut s = format!("{} [{bar}] {done}/{total} {}", self.label, self.unit);
         let secs = elapsed.as_secs_f64();
-        if elapsed >= MIN_MEASURED && done > 0 {
-            let rate = done as f64 / secs;
+        let measured = done.saturating_sub(self.base);
+        if elapsed >= MIN_MEASURED && measured > 0 {
+            let rate = measured as f64 / secs;
             let one = self.unit.strip_suffix('s').unwrap_or(self.unit);
             if rate >= 100.0 {
                 s += &format!(", {rate:.0} {}/s", self.unit);
@@ -175,5 +187,23 @@ mod tests {
             "{l}"
         );
         assert_eq!(clock(3725.0), "1:02:05");
+    }
+
+    #[test]
+    fn resumed_work_is_counted_but_not_in_the_rate() {
+        // 100 of 200 done before a resume, 50 more in 10 s: 5 steps/s, so 50 left take 0:10.
+        let mut p = Progress::new("epoch 1/1", 200, "steps").starting_at(100);
+        p.done = 150;
+        let l = p.line(Duration::from_secs(10));
+        assert!(
+            l.ends_with("150/200 steps, 5.0 steps/s, 0:10 elapsed, 0:10 left"),
+            "{l}"
+        );
+        // Nothing new measured yet: no rate (not 100 steps in no time).
+        let p = Progress::new("epoch 1/1", 200, "steps").starting_at(100);
+        assert_eq!(
+            p.line(Duration::from_secs(3)),
+            "epoch 1/1 [##########..........] 100/200 steps"
+        );
     }
 }

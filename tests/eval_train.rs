@@ -295,6 +295,108 @@ fn resume_case(cfg: TrainConfig, tag: &str, rerun: bool) {
     let _ = std::fs::remove_dir_all(&base);
 }
 
+/// A run stopped inside an epoch (`stop_after`, as a kill between mid-epoch
+/// checkpoints leaves it: the last checkpoint is mid-epoch) and resumed gives the
+/// straight run's loss curve, epoch log and weights bit for bit; so does one stopped
+/// inside the second epoch, after checkpoints every 2 steps.
+#[test]
+fn resuming_inside_an_epoch_continues_bit_for_bit() {
+    use sta_tfm::train::checkpoint::load_checkpoint;
+    use sta_tfm::train::run::{MidEpoch, RunBudget};
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    // One window a batch, so an epoch has steps enough to stop between.
+    let cfg = TrainConfig {
+        mid_epoch: MidEpoch::Never,
+        batch: 1,
+        ..quick_cfg("sta-tfm")
+    };
+    let per_epoch = ds
+        .load(dataset::Split::Train)
+        .unwrap()
+        .len()
+        .div_ceil(cfg.batch) as u64;
+    assert!(
+        per_epoch >= 4,
+        "{per_epoch} steps an epoch: too few to stop inside one"
+    );
+    let base = std::env::temp_dir().join(format!("sta-resume-mid-{}", std::process::id()));
+    let straight = base.join("straight");
+    run::train(&cfg, &ds, &straight, &Device::Cpu, None, None).unwrap();
+    let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    for (tag, stop, every) in [
+        ("first", per_epoch / 2, MidEpoch::Never),
+        ("second", per_epoch + per_epoch / 2 + 1, MidEpoch::Steps(2)),
+    ] {
+        let dir = base.join(tag);
+        let stopped = TrainConfig {
+            stop_after: Some(RunBudget::Steps(stop)),
+            mid_epoch: every,
+            ..cfg.clone()
+        };
+        let r = run::train(&stopped, &ds, &dir, &Device::Cpu, None, None).unwrap();
+        let ck = load_checkpoint(&r.latest, &Device::Cpu).unwrap();
+        assert_eq!(ck.opt.step, stop, "{tag}: the checkpoint's step");
+        let w = ck.within.expect("a checkpoint inside the epoch");
+        assert_eq!(
+            (ck.epoch as u64, w.batches as u64),
+            (stop / per_epoch, stop % per_epoch),
+            "{tag}: where the checkpoint is"
+        );
+        assert!(w.seen > 0 && w.loss_sum > 0.0, "{tag}: {w:?}");
+        // A garbled position is refused by name, not read as the epoch's start.
+        let mut f = sta_tfm::io::tensors::read(&r.latest).unwrap();
+        f.metadata.insert("epoch_progress".into(), "7 x".into());
+        let refs: Vec<(String, Vec<usize>, &[f32])> = f
+            .tensors
+            .iter()
+            .map(|(k, t)| (k.clone(), t.shape.clone(), t.data.as_slice()))
+            .collect();
+        let bad = base.join(format!("{tag}-garbled.safetensors"));
+        sta_tfm::io::tensors::write(&bad, &refs, &f.metadata).unwrap();
+        let e = load_checkpoint(&bad, &Device::Cpu).unwrap_err().to_string();
+        assert!(
+            e.contains("garbled.safetensors") && e.contains("epoch_progress") && e.contains("7 x"),
+            "{e}"
+        );
+        assert_eq!(
+            read(&dir, "steps.csv").lines().count(),
+            stop as usize + 1,
+            "{tag}: steps.csv rows (a header, then a step per row)"
+        );
+        run::train(&cfg, &ds, &dir, &Device::Cpu, Some(&r.latest), None).unwrap();
+        assert_eq!(
+            read(&straight, "steps.csv"),
+            read(&dir, "steps.csv"),
+            "{tag}: the loss curve after resuming differs"
+        );
+        // The epoch log's train loss and validation match (its seconds do not).
+        let fields = |d: &Path| -> Vec<(f64, f64, f64)> {
+            read(d, "log.jsonl")
+                .lines()
+                .map(|l| {
+                    let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                    let f = |k: &str| v[k].as_f64().unwrap();
+                    (f("train_loss"), f("val_loss"), f("val_p_mpjpe_mm"))
+                })
+                .collect()
+        };
+        assert_eq!(fields(&straight), fields(&dir), "{tag}: log.jsonl");
+        let (wa, wb) = (
+            sta_tfm::io::tensors::read(&straight.join("latest.safetensors")).unwrap(),
+            sta_tfm::io::tensors::read(&dir.join("latest.safetensors")).unwrap(),
+        );
+        for (k, t) in &wa.tensors {
+            assert_eq!(t.data, wb.tensors[k].data, "{tag}: {k} differs");
+        }
+        assert!(
+            !wb.metadata.contains_key("epoch_progress"),
+            "{tag}: the finished run's checkpoint is still marked mid-epoch"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
+
 #[test]
 fn a_checkpoint_or_config_with_batch_0_is_refused_with_a_clear_error() {
     use sta_tfm::model::LoadedModel;

@@ -13,8 +13,8 @@ use crate::model::registry;
 use crate::model::test_time::TestTime;
 use crate::train::cache::CachePrecision;
 use crate::train::run::{
-    train_with_checks, InputConfidence, Precision, Skip2d, TargetYaw, TrainConfig, ViewOrder,
-    ViewSlots,
+    train_with_checks, InputConfidence, MidEpoch, Precision, RunBudget, Skip2d, TargetYaw,
+    TrainConfig, ViewOrder, ViewSlots,
 };
 use crate::train::select::{EpochCheck, SelectBy};
 use clap::Args;
@@ -33,6 +33,13 @@ fn positive_f32(s: &str) -> std::result::Result<f32, String> {
 
 fn non_negative_f32(s: &str) -> std::result::Result<f32, String> {
     non_negative(s).map(|v| v as f32)
+}
+
+fn positive_minutes(s: &str) -> std::result::Result<f64, String> {
+    match non_negative(s)? {
+        m if m > 0.0 => Ok(m),
+        _ => Err(format!("{s}: expected minutes above 0")),
+    }
 }
 
 /// How motion files are read.
@@ -553,6 +560,17 @@ pub struct TrainArgs {
     /// Mixed precision: the initial loss scale.
     #[arg(long, default_value_t = 4096.0, value_parser = positive_f32)]
     pub loss_scale: f32,
+    /// Also write latest.safetensors inside an epoch, after the first step that ends this
+    /// many minutes after the previous checkpoint, so a crash or a kill loses at most that
+    /// much work (--resume continues from that step, bit for bit). 0: only after every epoch.
+    #[arg(long, default_value_t = 10.0, value_name = "MINUTES", value_parser = non_negative)]
+    pub checkpoint_minutes: f64,
+    /// End this run early, with a checkpoint to --resume from, once this many minutes have
+    /// passed since it started (loading included; checked after every step: an epoch under
+    /// way is checkpointed where it is, one that ends on time gets its validation first):
+    /// a run time-boxed to a session or a machine lease.
+    #[arg(long, value_name = "MINUTES", value_parser = positive_minutes)]
+    pub stop_after: Option<f64>,
     /// A real calibrated multi-view sample to measure the model on after every epoch, beside
     /// the synthetic validation: the median error (mm, Procrustes-aligned, as
     /// compare-triangulation) of its lift against calibrated triangulation of the same 2D. DIR
@@ -609,6 +627,12 @@ impl TrainArgs {
             view_slots: self.view_slots,
             input_confidence: self.input_confidence,
             skip_2d: self.skip_2d,
+            mid_epoch: if self.checkpoint_minutes > 0.0 {
+                MidEpoch::Minutes(self.checkpoint_minutes)
+            } else {
+                MidEpoch::Never
+            },
+            stop_after: self.stop_after.map(RunBudget::Minutes),
             ..Default::default()
         };
         let mut samples = Vec::new();
@@ -661,10 +685,14 @@ impl TrainArgs {
             }
             text.push('\n');
         }
+        let best = if r.best.exists() {
+            r.best.display().to_string()
+        } else {
+            "none yet (no epoch has finished)".into()
+        };
         let _ = writeln!(
             text,
-            "best: {}\nlatest: {}\nlog: {}",
-            r.best.display(),
+            "best: {best}\nlatest: {}\nlog: {}",
             r.latest.display(),
             self.out.join("log.jsonl").display()
         );

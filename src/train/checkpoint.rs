@@ -1,6 +1,7 @@
 //! Training checkpoints: a model file (readable by anything that loads
 //! weights) that also carries the optimizer's moments under `optim.`, the step,
-//! the epochs done, the loss scale and the run's configs, written atomically.
+//! the epochs done (and, for one written inside an epoch, how far into the next
+//! it got), the loss scale and the run's configs, written atomically.
 //! This module alone knows those keys; the model loader only learns, from the
 //! file's `state_prefix`, which tensors are not the model's.
 
@@ -29,11 +30,51 @@ pub struct Checkpoint {
     pub opt: AdamW,
     /// Epochs done.
     pub epoch: usize,
+    /// For a checkpoint written inside an epoch: how far into epoch `epoch` (counted from 0) it got.
+    pub within: Option<EpochProgress>,
     pub cfg: TrainConfig,
     pub scaler: LossScaler,
 }
 
-/// Save a checkpoint: model, optimizer moments, step, epoch and configs (atomic).
+/// How far a run got into an epoch when a mid-epoch checkpoint was written.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpochProgress {
+    /// Batches of the epoch's order done (the resumed run starts at the next one).
+    pub batches: usize,
+    /// The sum over those batches of loss x windows, and the windows: the epoch's train loss so far.
+    pub loss_sum: f64,
+    pub seen: usize,
+    /// Seconds the epoch had run.
+    pub seconds: f64,
+}
+
+/// The metadata key of [`EpochProgress`]: "batches loss_sum seen seconds".
+const EPOCH_PROGRESS_KEY: &str = "epoch_progress";
+
+impl EpochProgress {
+    fn to_meta(self) -> String {
+        // f64's Display is the shortest string that parses back to the same value.
+        format!(
+            "{} {} {} {}",
+            self.batches, self.loss_sum, self.seen, self.seconds
+        )
+    }
+
+    fn from_meta(v: &str) -> Option<EpochProgress> {
+        let f: Vec<&str> = v.split(' ').collect();
+        match f[..] {
+            [b, l, n, t] => Some(EpochProgress {
+                batches: b.parse().ok()?,
+                loss_sum: l.parse().ok()?,
+                seen: n.parse().ok()?,
+                seconds: t.parse().ok()?,
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// Save a checkpoint after `epoch` epochs: model, optimizer moments, step, epoch and configs (atomic).
 ///
 /// # Errors
 /// On readback or write failures.
@@ -45,6 +86,22 @@ pub fn save_checkpoint(
     cfg: &TrainConfig,
     scaler: &LossScaler,
 ) -> Result<()> {
+    save_checkpoint_within(path, m, opt, (epoch, None), cfg, scaler)
+}
+
+/// [`save_checkpoint`] at `at` = (epochs done, how far into the next one; None: at its start).
+///
+/// # Errors
+/// As [`save_checkpoint`].
+pub fn save_checkpoint_within(
+    path: &Path,
+    m: &LoadedModel,
+    opt: &AdamW,
+    at: (usize, Option<EpochProgress>),
+    cfg: &TrainConfig,
+    scaler: &LossScaler,
+) -> Result<()> {
+    let (epoch, within) = at;
     let mut tensors = m.store.export()?;
     for (id, p) in m.store.iter() {
         if let (Some(mm), Some(vv)) = (&opt.m[id.0], &opt.v[id.0]) {
@@ -62,6 +119,9 @@ pub fn save_checkpoint(
     meta.insert(STATE_PREFIX_KEY.into(), STATE_PREFIX.into());
     meta.insert("step".into(), opt.step.to_string());
     meta.insert("epoch".into(), epoch.to_string());
+    if let Some(w) = within {
+        meta.insert(EPOCH_PROGRESS_KEY.into(), w.to_meta());
+    }
     meta.insert(
         "loss_scale".into(),
         format!("{} {} {}", scaler.scale, scaler.good_steps, scaler.skipped),
@@ -98,6 +158,15 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint> {
     let get = |k: &str| file.metadata.get(k).ok_or_else(|| missing(k));
     let step: u64 = get("step")?.parse().map_err(|_| missing("step"))?;
     let epoch: usize = get("epoch")?.parse().map_err(|_| missing("epoch"))?;
+    let within = match file.metadata.get(EPOCH_PROGRESS_KEY) {
+        None => None,
+        Some(v) => Some(EpochProgress::from_meta(v).ok_or_else(|| {
+            meta_err(
+                EPOCH_PROGRESS_KEY,
+                format!("{v:?}: expected \"batches loss_sum windows seconds\""),
+            )
+        })?),
+    };
     let cfg: TrainConfig =
         serde_json::from_str(get("train_config")?).map_err(|_| missing("train_config"))?;
     cfg.check().map_err(|msg| meta_err("train_config", msg))?;
@@ -135,6 +204,7 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint> {
         model,
         opt,
         epoch,
+        within,
         cfg,
         scaler,
     })

@@ -86,6 +86,45 @@ pub struct TrainConfig {
     /// tokens (`model::sta_tfm::Skip2d`); `None`: the preset's (`off`). As `view_slots`.
     #[serde(default)]
     pub skip_2d: Option<Skip2d>,
+    /// When the run also writes `latest.safetensors` inside an epoch, so a crash or a
+    /// kill loses at most that much work (`--resume` continues from the step it was
+    /// written at, bit for bit). Not part of the run's recipe: not saved in checkpoints,
+    /// and a resumed run uses the value it is given.
+    #[serde(skip)]
+    pub mid_epoch: MidEpoch,
+    /// End this invocation early, once this much of it has run, with a checkpoint
+    /// (`latest.safetensors`) to `--resume` from: a run time-boxed to a session or a
+    /// machine lease. Counted from this invocation's start; not saved in checkpoints.
+    #[serde(skip)]
+    pub stop_after: Option<RunBudget>,
+}
+
+/// An amount of one invocation's work.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RunBudget {
+    /// Wall-clock minutes (checked after every optimizer step).
+    Minutes(f64),
+    /// Optimizer steps.
+    Steps(u64),
+}
+
+/// Checkpoints written between a run's epoch-end checkpoints.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MidEpoch {
+    /// Only after every epoch.
+    Never,
+    /// After the first step that ends this many minutes after the previous checkpoint
+    /// (or the run's start).
+    Minutes(f64),
+    /// After every this many steps of an epoch (counted from the epoch's start).
+    Steps(usize),
+}
+
+impl Default for MidEpoch {
+    /// Every 10 minutes: an epoch of the shipped model's fine-tuning takes about 17 on 2 cores.
+    fn default() -> Self {
+        MidEpoch::Minutes(10.0)
+    }
 }
 
 /// Arithmetic of the training run.
@@ -146,6 +185,8 @@ impl Default for TrainConfig {
             view_slots: None,
             input_confidence: None,
             skip_2d: None,
+            mid_epoch: MidEpoch::default(),
+            stop_after: None,
         }
     }
 }

@@ -22,7 +22,9 @@ use crate::ops::adamw::AdamWConfig;
 use crate::progress::Progress;
 use crate::tensor::{Device, Tensor};
 use crate::train::cache::{build_rep_cache, RepCache};
-use crate::train::checkpoint::{load_checkpoint, save_checkpoint, Checkpoint};
+use crate::train::checkpoint::{
+    load_checkpoint, save_checkpoint, save_checkpoint_within, Checkpoint, EpochProgress,
+};
 use crate::train::log::{self, EpochLog, StepLog};
 use crate::train::precision::{backward_and_step, LossScaler, MixedGuard};
 use crate::train::schedule::Cosine;
@@ -36,7 +38,8 @@ use std::path::{Path, PathBuf};
 
 // The CLI's and the tests' paths to the run's settings.
 pub use crate::train::config::{
-    InputConfidence, Precision, Skip2d, TargetYaw, TrainConfig, ViewOrder, ViewSlots,
+    InputConfidence, MidEpoch, Precision, RunBudget, Skip2d, TargetYaw, TrainConfig, ViewOrder,
+    ViewSlots,
 };
 
 /// Where the run's files are.
@@ -375,6 +378,7 @@ fn fresh_start(
         model,
         opt,
         epoch: 0,
+        within: None,
         cfg: cfg.clone(),
         scaler: LossScaler::new(cfg.loss_scale),
     })
@@ -410,6 +414,7 @@ pub fn train_with_checks(
     stop_after: Option<usize>,
     checks: &mut [Box<dyn EpochCheck>],
 ) -> Result<TrainResult> {
+    let started = std::time::Instant::now();
     std::fs::create_dir_all(out).map_err(|err| Error::Io {
         path: out.to_path_buf(),
         err,
@@ -420,6 +425,7 @@ pub fn train_with_checks(
         mut model,
         mut opt,
         epoch: start_epoch,
+        mut within,
         cfg,
         mut scaler,
     } = match resume {
@@ -489,8 +495,25 @@ pub fn train_with_checks(
         None => None,
     };
     let end_epoch = stop_after.map_or(cfg.epochs, |s| (start_epoch + s).min(cfg.epochs));
+    // The run's own setting (a resumed run's config comes from its checkpoint, which has none).
+    let (mid_epoch, budget) = (asked.mid_epoch, asked.stop_after);
+    // Minutes from the invocation's start (loading and caching included), steps from the checkpoint's.
+    let first_step = opt.step;
+    let budget_spent = |step: u64| match budget {
+        None => false,
+        Some(RunBudget::Minutes(m)) => started.elapsed().as_secs_f64() >= m * 60.0,
+        Some(RunBudget::Steps(n)) => step - first_step >= n,
+    };
+    let mut last_save = std::time::Instant::now();
     for epoch in start_epoch..end_epoch {
         let t0 = std::time::Instant::now();
+        // Resumed inside this epoch: its first batches are done, their loss counted.
+        let done = within.take().unwrap_or(EpochProgress {
+            batches: 0,
+            loss_sum: 0.0,
+            seen: 0,
+            seconds: 0.0,
+        });
         let mut order: Vec<usize> = (0..train_ws.len()).collect();
         order.shuffle(&mut ChaCha8Rng::seed_from_u64(
             cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64),
@@ -499,8 +522,9 @@ pub fn train_with_checks(
             &format!("epoch {}/{}", epoch + 1, cfg.epochs),
             steps_per_epoch as usize,
             "steps",
-        );
-        let (mut loss_sum, mut seen) = (0.0f64, 0usize);
+        )
+        .starting_at(done.batches);
+        let (mut loss_sum, mut seen) = (done.loss_sum, done.seen);
         let mut view_rng = ChaCha8Rng::seed_from_u64(
             (cfg.seed ^ 0x5649_4557)
                 .wrapping_mul(1_000_003)
@@ -512,6 +536,11 @@ pub fn train_with_checks(
                 .iter()
                 .map(|_| cfg.view_order.draw(views, &mut view_rng))
                 .collect();
+            if k < done.batches {
+                // Done before the checkpoint: its view orders are drawn above, so the
+                // stream of orders goes on as it did.
+                continue;
+            }
             let reordered: Vec<Window> = match cfg.view_order {
                 ViewOrder::Given => vec![],
                 _ => idx
@@ -553,8 +582,38 @@ pub fn train_with_checks(
                 );
             }
             prog.set(k + 1);
+            let stop = budget_spent(opt.step);
+            let due = stop
+                || match mid_epoch {
+                    MidEpoch::Never => false,
+                    MidEpoch::Minutes(m) => last_save.elapsed().as_secs_f64() >= m * 60.0,
+                    MidEpoch::Steps(n) => n > 0 && (k + 1) % n == 0,
+                };
+            // The epoch's last batch is followed by its own checkpoint (and, when the
+            // budget is spent, by the epoch's validation before the run ends).
+            if due && k + 1 < steps_per_epoch as usize {
+                let at = EpochProgress {
+                    batches: k + 1,
+                    loss_sum,
+                    seen,
+                    seconds: done.seconds + t0.elapsed().as_secs_f64(),
+                };
+                save_checkpoint_within(&latest, &model, &opt, (epoch, Some(at)), &cfg, &scaler)?;
+                last_save = std::time::Instant::now();
+                if stop {
+                    eprintln!(
+                        "\nstopped at step {} ({} of epoch {}'s {} batches), as --stop-after asked; continue with --resume {}",
+                        opt.step,
+                        k + 1,
+                        epoch + 1,
+                        steps_per_epoch,
+                        latest.display()
+                    );
+                    return Ok(TrainResult { best, latest, log });
+                }
+            }
         }
-        let train_secs = t0.elapsed().as_secs_f64();
+        let train_secs = done.seconds + t0.elapsed().as_secs_f64();
         let (val_loss, summary) = if val_refs.is_empty() {
             (f64::NAN, Default::default())
         } else {
@@ -604,7 +663,7 @@ pub fn train_with_checks(
             val_p_mpjpe_mm: summary.p_mpjpe.mean,
             val_mpjpe_mm: summary.mpjpe.mean,
             lr: opt.cfg.lr,
-            seconds: t0.elapsed().as_secs_f64(),
+            seconds: done.seconds + t0.elapsed().as_secs_f64(),
             windows_per_second: seen as f64 / train_secs,
             checks: scores,
             score_mm: score_mm.is_finite().then_some(score_mm),
@@ -627,6 +686,7 @@ pub fn train_with_checks(
             if is_best { ", best" } else { "" }
         );
         save_checkpoint(&latest, &model, &opt, epoch + 1, &cfg, &scaler)?;
+        last_save = std::time::Instant::now();
         if is_best {
             if score_mm.is_finite() {
                 best_val = score_mm.min(best_val);
@@ -635,6 +695,15 @@ pub fn train_with_checks(
         }
         log.push(entry);
         log::write_epochs(out, &log)?;
+        if budget_spent(opt.step) && epoch + 1 < end_epoch {
+            eprintln!(
+                "stopped after epoch {} (step {}), as --stop-after asked; continue with --resume {}",
+                epoch + 1,
+                opt.step,
+                latest.display()
+            );
+            break;
+        }
     }
     Ok(TrainResult { best, latest, log })
 }
