@@ -1,6 +1,7 @@
 //! Pictures: a small RGB canvas with anti-aliased thick lines, discs and a
-//! 5x7 bitmap font, PNG output, skeleton drawing for 2D views and 3D poses, and
-//! line plots (loss curves). No external graphics stack.
+//! 5x7 bitmap font, PNG output, skeleton drawing for 2D views and 3D poses,
+//! line plots (loss curves) and grouped bar charts (the experiment grid). No
+//! external graphics stack.
 
 use crate::data::skeleton::{BONES, J, LEFT_RIGHT};
 use crate::error::{Error, Result};
@@ -419,6 +420,123 @@ pub fn line_plot(series: &[Series], w: usize, h: usize, title: &str, log_y: bool
     c
 }
 
+/// A bar chart's series: its legend label and RGB colour.
+pub type BarSeries<'a> = (&'a str, [u8; 3]);
+
+/// A bar chart's group: its label under the axis and one value per series (None: no bar,
+/// e.g. a model that was not run in that condition).
+pub type BarGroup = (String, Vec<Option<f64>>);
+
+/// A round gridline step for values up to `max`: 1, 2 or 5 times a power of ten, giving at
+/// most 6 steps (0 for a max that is not a positive number).
+pub fn round_step(max: f64) -> f64 {
+    if !(max.is_finite() && max > 0.0) {
+        return 0.0;
+    }
+    let raw = max / 6.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * mag)
+        .find(|&s| s >= raw * (1.0 - 1e-9))
+        .unwrap_or(10.0 * mag)
+}
+
+/// A grouped bar chart: one group per label along x, one bar per series in each, the y axis
+/// from 0 to a round maximum with gridlines at [`round_step`]s, each bar's value written above
+/// it where the bars are wide enough for it, and the legend under the title.
+pub fn bar_chart(
+    series: &[BarSeries],
+    groups: &[BarGroup],
+    w: usize,
+    h: usize,
+    title: &str,
+) -> Canvas {
+    let mut c = Canvas::new(w, h, WHITE);
+    let (l, r, t, b) = (50usize, 20usize, 56usize, 34usize);
+    c.text(l, 8, title, 2, BLACK);
+    let mut lx = l;
+    for (name, col) in series {
+        c.rect(lx, 32, 10, 8, *col);
+        c.text(lx + 14, 32, name, 1, BLACK);
+        lx += 14 + 6 * name.len() + 18;
+    }
+    let vmax = groups
+        .iter()
+        .flat_map(|g| g.1.iter().flatten())
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    if groups.is_empty() || series.is_empty() || w < l + r + groups.len() || h < t + b + 10 {
+        return c;
+    }
+    let step = round_step(vmax);
+    let (step, top) = if step > 0.0 {
+        (step, (vmax / step).ceil().max(1.0) * step)
+    } else {
+        (1.0, 1.0)
+    };
+    let (pw, ph) = ((w - l - r) as f64, (h - t - b) as f64);
+    let base = (h - b) as f64;
+    let my = |v: f64| base - v.clamp(0.0, top) / top * ph;
+    let mut k = 0.0;
+    while k <= top + step * 1e-9 {
+        let y = my(k).round() as usize;
+        c.rect(l, y, w - l - r, 1, LIGHT);
+        let label = if step >= 1.0 {
+            format!("{k:.0}")
+        } else {
+            format!("{k:.1}")
+        };
+        c.text(
+            l.saturating_sub(6 * label.len() + 6),
+            y.saturating_sub(3),
+            &label,
+            1,
+            BLACK,
+        );
+        k += step;
+    }
+    let gw = pw / groups.len() as f64;
+    let bw = (gw * 0.8 / series.len() as f64).floor().max(1.0);
+    for (gi, (label, values)) in groups.iter().enumerate() {
+        let gx = l as f64 + gi as f64 * gw + (gw - bw * series.len() as f64) / 2.0;
+        for (si, v) in values.iter().enumerate().take(series.len()) {
+            let Some(v) = v.filter(|v| v.is_finite()) else {
+                continue;
+            };
+            let x = (gx + si as f64 * bw).round() as usize;
+            let y = my(v).round() as usize;
+            let bh = (base.round() as usize).saturating_sub(y);
+            c.rect(x + 1, y, bw as usize - 1, bh, series[si].1);
+            let text = if v < 100.0 {
+                format!("{v:.1}")
+            } else {
+                format!("{v:.0}")
+            };
+            let tw = 6 * text.len() - 1;
+            if tw <= bw as usize + 2 {
+                let tx = (x + 1 + (bw as usize - 1) / 2).saturating_sub(tw / 2);
+                c.text(tx, y.saturating_sub(10), &text, 1, BLACK);
+            }
+        }
+        // The label under its group, on two lines where one is too long for the group.
+        let centre = l as f64 + (gi as f64 + 0.5) * gw;
+        let fits = |s: &str| (6 * s.len()) as f64 <= gw - 4.0;
+        let lines: Vec<&str> = match label.rsplit_once(' ') {
+            Some((a, z)) if !fits(label) => vec![a, z],
+            _ => vec![label.as_str()],
+        };
+        for (li, line) in lines.iter().enumerate() {
+            let x = (centre - (6 * line.len()) as f64 / 2.0).max(0.0) as usize;
+            c.text(x, h - b + 6 + 10 * li, line, 1, BLACK);
+        }
+    }
+    c.rect(l, base as usize, w - l - r, 1, BLACK);
+    c.rect(l, t, 1, h - t - b, BLACK);
+    c
+}
+
 /// 5x7 glyphs (rows top to bottom, 5 bits each, MSB left).
 fn glyph(ch: char) -> [u8; 7] {
     match ch {
@@ -472,5 +590,50 @@ fn glyph(ch: char) -> [u8; 7] {
         '%' => [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03],
         '#' => [0x0A, 0x0A, 0x1F, 0x0A, 0x1F, 0x0A, 0x0A],
         _ => [0x1F, 0x11, 0x11, 0x11, 0x11, 0x11, 0x1F],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(c: &Canvas, col: [u8; 3]) -> usize {
+        c.px.iter().filter(|&&p| p == col).count()
+    }
+
+    #[test]
+    fn round_steps_are_1_2_or_5_times_a_power_of_ten() {
+        assert_eq!(round_step(31.9), 10.0);
+        assert_eq!(round_step(88.0), 20.0);
+        assert_eq!(round_step(6.0), 1.0);
+        assert!((round_step(0.9) - 0.2).abs() < 1e-12);
+        assert_eq!(round_step(0.0), 0.0);
+        assert_eq!(round_step(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn bars_are_as_tall_as_their_values_and_a_missing_one_is_not_drawn() {
+        let series = [("a", BLUE), ("b", ORANGE)];
+        // The legend draws a 10x8 swatch of each colour.
+        let swatch = 80;
+        let groups = vec![("4 cams".to_string(), vec![Some(10.0), Some(20.0)])];
+        let c = bar_chart(&series, &groups, 400, 400, "T");
+        let (a, b) = (count(&c, BLUE) - swatch, count(&c, ORANGE) - swatch);
+        // Same width, heights rounded to the pixel: the ratio within 1%.
+        assert!(
+            a > 0 && ((b as f64 / a as f64) - 2.0).abs() < 0.02,
+            "{a} {b}"
+        );
+        // The axis tops at the round maximum 20, so the taller bar fills the plot's height.
+        let ph = 400 - 56 - 34;
+        assert_eq!(
+            b % ph,
+            0,
+            "{b} is not whole columns of the plot's {ph} rows"
+        );
+        let groups = vec![("x".to_string(), vec![Some(10.0), None])];
+        let c = bar_chart(&series, &groups, 400, 400, "T");
+        assert_eq!(count(&c, ORANGE), swatch, "a missing value drew a bar");
+        assert!(count(&c, BLUE) > swatch);
     }
 }

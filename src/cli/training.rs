@@ -801,11 +801,15 @@ impl EvalArgs {
 #[derive(Args, Debug)]
 pub struct ExperimentsArgs {
     /// JSON: {"data": DIR, "sta_tfm": W, "sta_tfm_mpjpe_only": W, "mpl": W, "dstformer": W, "windows": {"54": W}}.
-    #[arg(long)]
-    pub config: PathBuf,
+    #[arg(long, required_unless_present = "replot")]
+    pub config: Option<PathBuf>,
     /// Output folder: RESULTS.md, results.json and the plots.
     #[arg(long)]
     pub out: PathBuf,
+    /// Only redraw the plots of a finished grid in --out from its results.json (nothing is
+    /// evaluated again).
+    #[arg(long, conflicts_with = "config")]
+    pub replot: bool,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -814,8 +818,13 @@ impl ExperimentsArgs {
     /// # Errors
     /// When the configuration, the data or a model cannot be read.
     pub fn run(self) -> Result<Report> {
+        let Some(config) = self.config.filter(|_| !self.replot) else {
+            let files = crate::eval::experiments::replot(&self.out)?;
+            let list: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+            return Ok(format!("wrote {}\n", list.join(", ")).into());
+        };
         let dev = self.device.open()?;
-        let md = crate::eval::experiments::run_grid(&self.config, &self.out, &dev)?;
+        let md = crate::eval::experiments::run_grid(&config, &self.out, &dev)?;
         Ok(format!("{md}wrote {}\n", self.out.join("RESULTS.md").display()).into())
     }
 }

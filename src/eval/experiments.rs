@@ -70,6 +70,111 @@ impl Grid<'_> {
     }
 }
 
+/// The grid's sections that are plotted (titles as in RESULTS.md and results.json).
+pub const CAMERAS_SECTION: &str = "Number of cameras (ordered and random dropout)";
+pub const NOISE_SECTION: &str = "2D noise and keypoint dropout";
+
+/// `cameras.png` and `noise.png` in `out`: per condition a bar per method (STA-TFM, MPL,
+/// triangulation; those present), P-MPJPE above and P-MPJVE below.
+fn write_plots(cam_rows: &[Row], noise_rows: &[Row], out: &Path) -> Result<()> {
+    let methods = [
+        ("sta-tfm", crate::viz::BLUE),
+        ("mpl", crate::viz::ORANGE),
+        ("triangulation", crate::viz::GREEN),
+    ];
+    let plot = |rows: &[Row], title: &str, file: &str| -> Result<()> {
+        // Rows are named "MODEL [CONDITION]", in the grid's order of conditions.
+        let split = |r: &Row| -> Option<(String, String)> {
+            let (m, c) = r.model.rsplit_once(" [")?;
+            Some((m.to_string(), c.strip_suffix(']')?.to_string()))
+        };
+        let mut conds: Vec<String> = Vec::new();
+        for (_, c) in rows.iter().filter_map(split) {
+            if !conds.contains(&c) {
+                conds.push(c);
+            }
+        }
+        let present: Vec<(&str, [u8; 3])> = methods
+            .iter()
+            .copied()
+            .filter(|(m, _)| rows.iter().any(|r| r.model.starts_with(m)))
+            .collect();
+        let groups = |metric: fn(&Row) -> f64| -> Vec<crate::viz::BarGroup> {
+            conds
+                .iter()
+                .map(|c| {
+                    let vals = present
+                        .iter()
+                        .map(|(m, _)| {
+                            rows.iter()
+                                .find(|r| {
+                                    split(r).is_some_and(|(rm, rc)| rm.starts_with(m) && &rc == c)
+                                })
+                                .map(metric)
+                        })
+                        .collect();
+                    (c.replace(", ", " "), vals)
+                })
+                .collect()
+        };
+        let (w, h) = (900, 360);
+        let top = crate::viz::bar_chart(
+            &present,
+            &groups(|r| r.summary.p_mpjpe.mean),
+            w,
+            h,
+            &format!("{title}: P-MPJPE (MM)"),
+        );
+        let bottom = crate::viz::bar_chart(
+            &present,
+            &groups(|r| r.summary.p_mpjve.mean),
+            w,
+            h,
+            &format!("{title}: P-MPJVE (MM/FRAME)"),
+        );
+        let mut c = crate::viz::Canvas::new(w, 2 * h, crate::viz::WHITE);
+        c.paste(&top, 0, 0);
+        c.paste(&bottom, 0, h);
+        c.save_png(&out.join(file))
+    };
+    plot(cam_rows, "CAMERAS", "cameras.png")?;
+    plot(noise_rows, "2D NOISE AND KEYPOINTS DROPPED", "noise.png")?;
+    Ok(())
+}
+
+/// Redraw a finished grid's plots from its `results.json` (`experiments --replot`), e.g.
+/// after the plots change, without evaluating anything again. Returns the files written.
+///
+/// # Errors
+/// When `dir/results.json` cannot be read, does not parse, or lacks a plotted section.
+pub fn replot(dir: &Path) -> Result<Vec<PathBuf>> {
+    let path = dir.join("results.json");
+    let text = std::fs::read_to_string(&path).map_err(|err| Error::Io {
+        path: path.clone(),
+        err,
+    })?;
+    #[derive(serde::Deserialize)]
+    struct Section {
+        rows: Vec<Row>,
+    }
+    let all: BTreeMap<String, Section> = serde_json::from_str(&text).map_err(|e| Error::Parse {
+        path: path.clone(),
+        position: format!("line {}, column {}", e.line(), e.column()),
+        msg: e.to_string(),
+    })?;
+    let rows = |title: &str| {
+        all.get(title)
+            .map(|s| s.rows.as_slice())
+            .ok_or_else(|| Error::Parse {
+                path: path.clone(),
+                position: format!("section {title:?}"),
+                msg: "missing: not the results.json of an experiments run".into(),
+            })
+    };
+    write_plots(rows(CAMERAS_SECTION)?, rows(NOISE_SECTION)?, dir)?;
+    Ok(vec![dir.join("cameras.png"), dir.join("noise.png")])
+}
+
 /// Run the grid and write `DIR/RESULTS.md`, `DIR/results.json` and plots.
 ///
 /// # Errors
@@ -140,11 +245,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
             eprintln!("cameras: {v} {drop:?} done");
         }
     }
-    let cam_rows = section(
-        "Number of cameras (ordered and random dropout)",
-        cams,
-        &mut md,
-    );
+    let cam_rows = section(CAMERAS_SECTION, cams, &mut md);
     let mut noise = Vec::new();
     for n in [0.0, 0.01, 0.03, 0.05] {
         let c = Condition {
@@ -178,7 +279,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         ));
     }
     eprintln!("noise done");
-    let noise_rows = section("2D noise and keypoint dropout", noise, &mut md);
+    let noise_rows = section(NOISE_SECTION, noise, &mut md);
     let mut loss = Vec::new();
     if let Some(w) = cfg.sta_tfm_mpjpe_only.as_deref().map(abs) {
         let mut r = grid.eval(Some(&w), None, &[], Condition::default())?;
@@ -252,40 +353,7 @@ pub fn run_grid(config: &Path, out: &Path, dev: &Device) -> Result<String> {
         }
         section("Multi-view vs single view", rows, &mut md);
     }
-    // Plots.
-    let series_of = |rows: &[Row], model: &str, n: usize| -> Vec<(f64, f64)> {
-        rows.iter()
-            .filter(|r| r.model.starts_with(model))
-            .take(n)
-            .enumerate()
-            .map(|(i, r)| (i as f64, r.summary.p_mpjpe.mean))
-            .collect()
-    };
-    let colours = [
-        ("sta-tfm", crate::viz::BLUE),
-        ("mpl", crate::viz::ORANGE),
-        ("triangulation", crate::viz::GREEN),
-    ];
-    let plot = |rows: &[Row], n: usize, title: &str, file: &str| -> Result<()> {
-        let s: Vec<crate::viz::Series> = colours
-            .iter()
-            .map(|(m, c)| (*m, *c, series_of(rows, m, n)))
-            .filter(|s| !s.2.is_empty())
-            .collect();
-        crate::viz::line_plot(&s, 900, 450, title, false).save_png(&out.join(file))
-    };
-    plot(
-        &cam_rows,
-        6,
-        "P-MPJPE (MM) VS CONDITION: 4 3 2 CAMS ORDERED, THEN RANDOM",
-        "cameras.png",
-    )?;
-    plot(
-        &noise_rows,
-        7,
-        "P-MPJPE (MM): NOISE 0 1 3 5 PCT, THEN KP DROP 0-1 0-3 0-5",
-        "noise.png",
-    )?;
+    write_plots(&cam_rows, &noise_rows, out)?;
     md.insert_str(0, &format!("# Experiments\n\nDataset: {} (test split, non-overlapping windows). Plots: cameras.png, noise.png.\n", ds.dir.display()));
     crate::io::write_atomic(&out.join("RESULTS.md"), md.as_bytes())?;
     crate::io::write_atomic(

@@ -18,11 +18,27 @@ use std::collections::BTreeMap;
 /// AP thresholds in mm.
 pub const AP_K: [f64; 4] = [25.0, 50.0, 100.0, 150.0];
 
-/// Mean and standard deviation over sequences.
+/// Mean and standard deviation over sequences (NaN for none: `null` in JSON).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stat {
     pub mean: f64,
     pub std: f64,
+}
+
+impl<'de> serde::Deserialize<'de> for Stat {
+    /// As written: JSON has no NaN, so serde_json writes it as `null`, read back as NaN.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Stat, D::Error> {
+        #[derive(serde::Deserialize)]
+        struct Written {
+            mean: Option<f64>,
+            std: Option<f64>,
+        }
+        let w = Written::deserialize(d)?;
+        Ok(Stat {
+            mean: w.mean.unwrap_or(f64::NAN),
+            std: w.std.unwrap_or(f64::NAN),
+        })
+    }
 }
 
 impl Stat {
@@ -43,7 +59,7 @@ impl Stat {
 }
 
 /// All metrics of one method.
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct Summary {
     pub mpjpe: Stat,
     pub p_mpjpe: Stat,

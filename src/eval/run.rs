@@ -148,7 +148,7 @@ pub fn windows(
 }
 
 /// One method's scores.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Row {
     pub model: String,
     pub views: usize,
