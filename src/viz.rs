@@ -383,21 +383,31 @@ pub fn line_plot(series: &[Series], w: usize, h: usize, title: &str, log_y: bool
         1.0,
         BLACK,
     );
-    for k in 0..=4 {
-        let yv = y0 + (y1 - y0) * k as f64 / 4.0;
-        let yy = my(yv);
+    // Gridlines and labels at round values (a log axis: at its 5 even steps).
+    let y_ticks: Vec<(f64, String)> = if log_y {
+        (0..=4)
+            .map(|k| {
+                let yv = y0 + (y1 - y0) * k as f64 / 4.0;
+                (yv, format!("{:.3}", 10f64.powf(yv)))
+            })
+            .collect()
+    } else {
+        round_ticks(y0, y1, false)
+    };
+    for (yv, label) in &y_ticks {
+        let yy = my(*yv);
         c.line(l as f32 - 4.0, yy, (w - r) as f32, yy, 1.0, LIGHT);
-        let label = if log_y {
-            format!("{:.3}", 10f64.powf(yv))
-        } else {
-            format!("{yv:.3}")
-        };
-        c.text(2, yy as usize - 3, &label, 1, BLACK);
-        let xv = x0 + (x1 - x0) * k as f64 / 4.0;
+        c.text(2, (yy as usize).saturating_sub(3), label, 1, BLACK);
+    }
+    // Whole-number x data (epochs, steps) get whole-number ticks.
+    let whole = pts.iter().all(|p| p.0.fract() == 0.0);
+    for (xv, label) in round_ticks(x0, x1, whole) {
+        let x = mx(xv) as usize;
+        c.rect(x, h - b, 1, 4, BLACK);
         c.text(
-            mx(xv) as usize - 6,
+            x.saturating_sub(3 * label.len()),
             h - b + 8,
-            &format!("{xv:.0}"),
+            &label,
             1,
             BLACK,
         );
@@ -418,6 +428,32 @@ pub fn line_plot(series: &[Series], w: usize, h: usize, title: &str, log_y: bool
         c.text(w - r - 135, t + 10 + 14 * i, name, 1, BLACK);
     }
     c
+}
+
+/// Ticks at the multiples of [`round_step`] within [lo, hi], labelled with as many decimals
+/// as the step needs (`whole`: a step of at least 1, for whole-number data).
+fn round_ticks(lo: f64, hi: f64, whole: bool) -> Vec<(f64, String)> {
+    let mut step = round_step(hi - lo);
+    if whole {
+        step = step.max(1.0);
+    }
+    if step <= 0.0 || !lo.is_finite() || !hi.is_finite() {
+        return vec![];
+    }
+    let decimals = if step >= 1.0 {
+        0
+    } else {
+        (-step.log10().floor()) as usize
+    };
+    let mut v = (lo / step - 1e-9).ceil() * step;
+    let mut out = Vec::new();
+    while v <= hi + step * 1e-9 && out.len() < 50 {
+        // -0.0 prints as "-0".
+        let shown = if v.abs() < step * 1e-9 { 0.0 } else { v };
+        out.push((v, format!("{shown:.decimals$}")));
+        v += step;
+    }
+    out
 }
 
 /// A bar chart's series: its legend label and RGB colour.
@@ -609,6 +645,31 @@ mod tests {
         assert!((round_step(0.9) - 0.2).abs() < 1e-12);
         assert_eq!(round_step(0.0), 0.0);
         assert_eq!(round_step(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn ticks_sit_at_round_values() {
+        let labels = |lo, hi, whole| -> Vec<String> {
+            round_ticks(lo, hi, whole)
+                .into_iter()
+                .map(|t| t.1)
+                .collect()
+        };
+        // The validation curve of a 4-epoch run: 5 mm steps, and epochs as whole numbers.
+        assert_eq!(
+            labels(34.157, 56.295, false),
+            ["35", "40", "45", "50", "55"]
+        );
+        assert_eq!(labels(1.0, 4.0, true), ["1", "2", "3", "4"]);
+        assert_eq!(
+            labels(1.0, 4.0, false),
+            ["1.0", "1.5", "2.0", "2.5", "3.0", "3.5", "4.0"]
+        );
+        assert_eq!(
+            labels(-0.3, 0.3, false),
+            ["-0.3", "-0.2", "-0.1", "0.0", "0.1", "0.2", "0.3"]
+        );
+        assert!(labels(1.0, f64::NAN, false).is_empty());
     }
 
     #[test]
