@@ -445,15 +445,18 @@ fn round_ticks(lo: f64, hi: f64, whole: bool) -> Vec<(f64, String)> {
     } else {
         (-step.log10().floor()) as usize
     };
-    let mut v = (lo / step - 1e-9).ceil() * step;
-    let mut out = Vec::new();
-    while v <= hi + step * 1e-9 && out.len() < 50 {
-        // -0.0 prints as "-0".
-        let shown = if v.abs() < step * 1e-9 { 0.0 } else { v };
-        out.push((v, format!("{shown:.decimals$}")));
-        v += step;
-    }
-    out
+    // Multiples of the step (not a running sum, whose rounding drifts).
+    let first = (lo / step - 1e-9).ceil() as i64;
+    (first..)
+        .map(|k| k as f64 * step)
+        .take_while(|&v| v <= hi + step * 1e-9)
+        .take(50)
+        .map(|v| {
+            // -0.0 prints as "-0".
+            let shown = if v.abs() < step * 1e-9 { 0.0 } else { v };
+            (v, format!("{shown:.decimals$}"))
+        })
+        .collect()
 }
 
 /// A bar chart's series: its legend label and RGB colour.
@@ -506,24 +509,19 @@ pub fn bar_chart(
     if groups.is_empty() || series.is_empty() || w < l + r + groups.len() || h < t + b + 10 {
         return c;
     }
+    // The axis tops at a whole number of steps (at most 6, so its ticks have the same step).
     let step = round_step(vmax);
-    let (step, top) = if step > 0.0 {
-        (step, (vmax / step).ceil().max(1.0) * step)
+    let top = if step > 0.0 {
+        (vmax / step).ceil().max(1.0) * step
     } else {
-        (1.0, 1.0)
+        1.0
     };
     let (pw, ph) = ((w - l - r) as f64, (h - t - b) as f64);
     let base = (h - b) as f64;
     let my = |v: f64| base - v.clamp(0.0, top) / top * ph;
-    let mut k = 0.0;
-    while k <= top + step * 1e-9 {
+    for (k, label) in round_ticks(0.0, top, false) {
         let y = my(k).round() as usize;
         c.rect(l, y, w - l - r, 1, LIGHT);
-        let label = if step >= 1.0 {
-            format!("{k:.0}")
-        } else {
-            format!("{k:.1}")
-        };
         c.text(
             l.saturating_sub(6 * label.len() + 6),
             y.saturating_sub(3),
@@ -531,7 +529,6 @@ pub fn bar_chart(
             1,
             BLACK,
         );
-        k += step;
     }
     let gw = pw / groups.len() as f64;
     let bw = (gw * 0.8 / series.len() as f64).floor().max(1.0);

@@ -84,12 +84,15 @@ fn write_plots(cam_rows: &[Row], noise_rows: &[Row], out: &Path) -> Result<()> {
     ];
     let plot = |rows: &[Row], title: &str, file: &str| -> Result<()> {
         // Rows are named "MODEL [CONDITION]", in the grid's order of conditions.
-        let split = |r: &Row| -> Option<(String, String)> {
-            let (m, c) = r.model.rsplit_once(" [")?;
-            Some((m.to_string(), c.strip_suffix(']')?.to_string()))
-        };
-        let mut conds: Vec<String> = Vec::new();
-        for (_, c) in rows.iter().filter_map(split) {
+        let named: Vec<(&str, &str, &Row)> = rows
+            .iter()
+            .filter_map(|r| {
+                let (m, c) = r.model.rsplit_once(" [")?;
+                Some((m, c.strip_suffix(']')?, r))
+            })
+            .collect();
+        let mut conds: Vec<&str> = Vec::new();
+        for &(_, c, _) in &named {
             if !conds.contains(&c) {
                 conds.push(c);
             }
@@ -97,20 +100,19 @@ fn write_plots(cam_rows: &[Row], noise_rows: &[Row], out: &Path) -> Result<()> {
         let present: Vec<(&str, [u8; 3])> = methods
             .iter()
             .copied()
-            .filter(|(m, _)| rows.iter().any(|r| r.model.starts_with(m)))
+            .filter(|(m, _)| named.iter().any(|n| n.0.starts_with(m)))
             .collect();
         let groups = |metric: fn(&Row) -> f64| -> Vec<crate::viz::BarGroup> {
             conds
                 .iter()
-                .map(|c| {
+                .map(|&c| {
                     let vals = present
                         .iter()
                         .map(|(m, _)| {
-                            rows.iter()
-                                .find(|r| {
-                                    split(r).is_some_and(|(rm, rc)| rm.starts_with(m) && &rc == c)
-                                })
-                                .map(metric)
+                            named
+                                .iter()
+                                .find(|n| n.0.starts_with(m) && n.1 == c)
+                                .map(|n| metric(n.2))
                         })
                         .collect();
                     (c.replace(", ", " "), vals)

@@ -36,8 +36,8 @@ pub struct Checkpoint {
     pub scaler: LossScaler,
 }
 
-/// How far a run got into an epoch when a mid-epoch checkpoint was written.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// How far a run got into an epoch when a mid-epoch checkpoint was written (default: its start).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EpochProgress {
     /// Batches of the epoch's order done (the resumed run starts at the next one).
     pub batches: usize,

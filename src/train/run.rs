@@ -508,12 +508,7 @@ pub fn train_with_checks(
     for epoch in start_epoch..end_epoch {
         let t0 = std::time::Instant::now();
         // Resumed inside this epoch: its first batches are done, their loss counted.
-        let done = within.take().unwrap_or(EpochProgress {
-            batches: 0,
-            loss_sum: 0.0,
-            seen: 0,
-            seconds: 0.0,
-        });
+        let done = within.take().unwrap_or_default();
         let mut order: Vec<usize> = (0..train_ws.len()).collect();
         order.shuffle(&mut ChaCha8Rng::seed_from_u64(
             cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64),
