@@ -397,6 +397,103 @@ fn resuming_inside_an_epoch_continues_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&base);
 }
 
+/// `export` writes a checkpoint's model as a weights file: the model's tensors
+/// bit for bit, no optimizer state or resume-only metadata, the notes added;
+/// and refuses a file that is no checkpoint, a note on the model's config and
+/// writing over the checkpoint, each by name, leaving the files as they were.
+#[test]
+fn export_writes_the_model_of_a_checkpoint_without_its_training_state() {
+    use sta_tfm::model::LoadedModel;
+    use sta_tfm::train::checkpoint::{export_model, load_checkpoint};
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let dir = std::env::temp_dir().join(format!("sta-export-{}", std::process::id()));
+    let cfg = TrainConfig {
+        epochs: 1,
+        ..quick_cfg("sta-tfm")
+    };
+    run::train(&cfg, &ds, &dir, &Device::Cpu, None, None).unwrap();
+    let ckpt = dir.join("latest.safetensors");
+    let out = dir.join("model.safetensors");
+    let notes = vec![("trained_on".to_string(), "ten walk clips".to_string())];
+    let e = export_model(&ckpt, &out, &notes).unwrap();
+    let (src, dst) = (
+        sta_tfm::io::tensors::read(&ckpt).unwrap(),
+        sta_tfm::io::tensors::read(&out).unwrap(),
+    );
+    let model_names: Vec<&String> = src
+        .tensors
+        .keys()
+        .filter(|k| !k.starts_with("optim."))
+        .collect();
+    assert!(
+        e.dropped > 0 && e.dropped + e.tensors == src.tensors.len(),
+        "{e:?}"
+    );
+    assert_eq!(dst.tensors.keys().collect::<Vec<_>>(), model_names);
+    for (k, t) in &dst.tensors {
+        assert_eq!(t.shape, src.tensors[k].shape, "{k}");
+        assert!(
+            t.data
+                .iter()
+                .zip(&src.tensors[k].data)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{k} differs from the checkpoint's"
+        );
+    }
+    for k in ["checkpoint", "state_prefix", "adamw", "loss_scale"] {
+        assert!(
+            src.metadata.contains_key(k) && !dst.metadata.contains_key(k),
+            "{k}"
+        );
+    }
+    for k in ["arch", "train_config", "epoch", "step", "bottleneck"] {
+        assert_eq!(dst.metadata.get(k), src.metadata.get(k), "{k}");
+    }
+    assert_eq!(dst.metadata["trained_on"], "ten walk clips");
+    assert_eq!((e.epoch, e.within), (Some(1), None));
+    // It loads as a model, the same one the checkpoint holds.
+    let (m, c) = (
+        LoadedModel::load(&out, &Device::Cpu).unwrap(),
+        load_checkpoint(&ckpt, &Device::Cpu).unwrap(),
+    );
+    assert_eq!(m.store.export().unwrap(), c.model.store.export().unwrap());
+
+    let before = std::fs::read(&ckpt).unwrap();
+    let refused = |from: &Path, to: &Path, notes: &[(String, String)], want: &[&str]| {
+        let err = export_model(from, to, notes).unwrap_err().to_string();
+        for w in want {
+            assert!(err.contains(w), "{err:?} lacks {w:?}");
+        }
+    };
+    refused(
+        &out,
+        &dir.join("again.safetensors"),
+        &[],
+        &["model.safetensors", "not a training checkpoint"],
+    );
+    let config_note = [("bottleneck".to_string(), "8".to_string())];
+    refused(
+        &ckpt,
+        &dir.join("noted.safetensors"),
+        &config_note,
+        &["bottleneck", "configuration"],
+    );
+    refused(
+        &ckpt,
+        &ckpt,
+        &[],
+        &["latest.safetensors", "checkpoint itself"],
+    );
+    assert!(!dir.join("again.safetensors").exists() && !dir.join("noted.safetensors").exists());
+    assert_eq!(
+        std::fs::read(&ckpt).unwrap(),
+        before,
+        "a refused export changed the checkpoint"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_checkpoint_or_config_with_batch_0_is_refused_with_a_clear_error() {
     use sta_tfm::model::LoadedModel;

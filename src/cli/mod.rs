@@ -101,6 +101,8 @@ pub enum Command {
     Init(models::InitArgs),
     /// Describe a weights file: arch, config, parameter counts, tensors.
     Inspect(models::InspectArgs),
+    /// Write a training checkpoint's model as a weights file: optimizer state left out, notes added.
+    Export(models::ExportArgs),
     /// Run the model named in a weights file on the tensor `input` of a safetensors file.
     Forward(models::ForwardArgs),
     /// Check every kernel, forward and backward, on a device against the CPU reference (f64).
@@ -130,6 +132,7 @@ impl Command {
             Command::Experiments(a) => a.run(),
             Command::Init(a) => a.run(),
             Command::Inspect(a) => a.run(),
+            Command::Export(a) => a.run(),
             Command::Forward(a) => a.run(),
             Command::Selftest(a) => a.run(),
             Command::Devices => Ok(check::devices()),

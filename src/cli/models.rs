@@ -1,4 +1,4 @@
-//! Model files: `init`, `inspect`, `forward`.
+//! Model files: `init`, `inspect`, `export`, `forward`.
 
 use super::{DeviceArgs, Report};
 use crate::error::Result;
@@ -63,6 +63,55 @@ impl InspectArgs {
     pub fn run(self) -> Result<Report> {
         let m = LoadedModel::load(&self.weights, &Device::Cpu)?;
         Ok(run::describe(&m, !self.brief).into())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// A checkpoint written by `train` (its `latest.safetensors` or `best.safetensors`).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// The weights file to write: the model's tensors and metadata, without the optimizer state (about a third of the size).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A metadata entry to add, KEY=VALUE (repeatable): e.g. where the data came from and how the model was trained.
+    #[arg(long = "note", value_name = "KEY=VALUE", value_parser = parse_note)]
+    pub notes: Vec<(String, String)>,
+}
+
+fn parse_note(s: &str) -> std::result::Result<(String, String), String> {
+    match s.split_once('=') {
+        Some((k, v)) if !k.is_empty() => Ok((k.to_string(), v.to_string())),
+        _ => Err(format!("{s:?}: expected KEY=VALUE with a non-empty KEY")),
+    }
+}
+
+impl ExportArgs {
+    /// # Errors
+    /// As [`crate::train::checkpoint::export_model`].
+    pub fn run(self) -> Result<Report> {
+        let e = crate::train::checkpoint::export_model(&self.checkpoint, &self.out, &self.notes)?;
+        let mut text = format!(
+            "wrote {} ({}): {} model tensors; {} optimizer tensors left out",
+            self.out.display(),
+            e.arch,
+            e.tensors,
+            e.dropped
+        );
+        if let (Some(epoch), Some(step)) = (e.epoch, e.step) {
+            let _ = write!(text, "; {epoch} epochs done, step {step}");
+        }
+        text.push('\n');
+        let mut report: Report = text.into();
+        if let (Some(w), Some(epoch)) = (e.within, e.epoch) {
+            report.warnings.push(format!(
+                "{} was written inside epoch {} ({} batches into it): these are the weights of an unfinished epoch",
+                self.checkpoint.display(),
+                epoch + 1,
+                w.batches
+            ));
+        }
+        Ok(report)
     }
 }
 

@@ -209,3 +209,103 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint> {
         scaler,
     })
 }
+
+/// The metadata of a checkpoint that only a resumed run reads: [`export_model`] leaves it out.
+const RESUME_ONLY_KEYS: [&str; 5] = [
+    "checkpoint",
+    STATE_PREFIX_KEY,
+    "adamw",
+    "loss_scale",
+    EPOCH_PROGRESS_KEY,
+];
+
+/// What [`export_model`] wrote.
+#[derive(Debug)]
+pub struct Exported {
+    pub arch: &'static str,
+    /// Model tensors written.
+    pub tensors: usize,
+    /// Training-state tensors (the optimizer's moments) left out.
+    pub dropped: usize,
+    /// Epochs done and optimizer steps taken, as the checkpoint says.
+    pub epoch: Option<usize>,
+    pub step: Option<u64>,
+    /// For a checkpoint written inside an epoch: how far it got.
+    pub within: Option<EpochProgress>,
+}
+
+/// Write the model of the training checkpoint `checkpoint` to `out` as a plain
+/// weights file (atomically): the model's tensors bit for bit, the optimizer's
+/// moments and the resume-only metadata left out, the rest of the metadata
+/// (config, data and training record) kept, and each `notes` entry (key, value)
+/// added to it. A note may not touch the model's configuration.
+///
+/// # Errors
+/// When `checkpoint` cannot be read, is not a training checkpoint or not a
+/// loadable model, when `out` is `checkpoint` itself, for a note whose key is
+/// empty, part of the model's configuration or resume-only, or when `out`
+/// cannot be written.
+pub fn export_model(checkpoint: &Path, out: &Path, notes: &[(String, String)]) -> Result<Exported> {
+    if let (Ok(a), Ok(b)) = (
+        std::fs::canonicalize(checkpoint),
+        std::fs::canonicalize(out),
+    ) {
+        if a == b {
+            return Err(Error::Invalid(format!(
+                "--out {} is the checkpoint itself: exporting over it would lose its optimizer state",
+                out.display()
+            )));
+        }
+    }
+    let file = tensors::read(checkpoint)?;
+    let is_checkpoint = file.metadata.get("checkpoint").map(String::as_str) == Some("true")
+        || file.metadata.contains_key(STATE_PREFIX_KEY);
+    if !is_checkpoint {
+        return Err(Error::Parse {
+            path: checkpoint.to_path_buf(),
+            position: "metadata checkpoint".into(),
+            msg: "not a training checkpoint (no `checkpoint` or `state_prefix` entry): it already is a weights file".into(),
+        });
+    }
+    let model = LoadedModel::from_file(&file, checkpoint, &Device::Cpu)?;
+    let config = model.metadata();
+    for (k, _) in notes {
+        let why = if k.is_empty() {
+            Some("an empty key")
+        } else if config.contains_key(k) || k == TARGET_YAW_KEY {
+            Some("part of the model's configuration, which export does not change")
+        } else if RESUME_ONLY_KEYS.contains(&k.as_str()) {
+            Some("a checkpoint-only entry, which export leaves out")
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            return Err(Error::Invalid(format!("--note {k:?}: {why}")));
+        }
+    }
+    let out_tensors = model.store.export()?;
+    let refs: Vec<(String, Vec<usize>, &[f32])> = out_tensors
+        .iter()
+        .map(|(n, s, d)| (n.clone(), s.clone(), d.as_slice()))
+        .collect();
+    let mut meta = file.metadata.clone();
+    for k in RESUME_ONLY_KEYS {
+        meta.remove(k);
+    }
+    for (k, v) in notes {
+        meta.insert(k.clone(), v.clone());
+    }
+    tensors::write(out, &refs, &meta)?;
+    let within = file
+        .metadata
+        .get(EPOCH_PROGRESS_KEY)
+        .and_then(|v| EpochProgress::from_meta(v));
+    Ok(Exported {
+        arch: model.arch(),
+        tensors: out_tensors.len(),
+        dropped: file.tensors.len().saturating_sub(out_tensors.len()),
+        epoch: file.metadata.get("epoch").and_then(|v| v.parse().ok()),
+        step: file.metadata.get("step").and_then(|v| v.parse().ok()),
+        within,
+    })
+}
