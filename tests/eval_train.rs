@@ -397,6 +397,154 @@ fn resuming_inside_an_epoch_continues_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&base);
 }
 
+/// A run records its CPU time: each epoch's in log.jsonl and epochs.csv, the
+/// run's total in every checkpoint and in the model exported from one. A resumed
+/// run adds its own to its checkpoint's; one resumed from a checkpoint that
+/// records none records none, rather than a total that leaves part of the run
+/// out. Readings of the process's CPU clock around each call bound the figures
+/// from above (other tests' threads can only add to those readings).
+#[cfg(unix)]
+#[test]
+fn a_runs_cpu_time_is_recorded_and_carried_over_resumes() {
+    use sta_tfm::train::checkpoint::{export_model, load_checkpoint, CPU_SECONDS_KEY};
+    use sta_tfm::train::log::process_cpu_seconds;
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let cfg = quick_cfg("sta-tfm");
+    let base = std::env::temp_dir().join(format!("sta-cpu-time-{}", std::process::id()));
+    let clock = || process_cpu_seconds().expect("getrusage on unix");
+    // The checkpoint holds the total to the millisecond.
+    let ms = 1e-3;
+
+    let a0 = clock();
+    let fresh = base.join("fresh");
+    let r = run::train(&cfg, &ds, &fresh, &Device::Cpu, None, Some(1)).unwrap();
+    let a1 = clock();
+    let total = r.cpu_seconds.expect("a fresh run records its CPU time");
+    assert!(
+        total > 0.0 && total <= a1 - a0,
+        "{total} CPU-s, the clock moved {}",
+        a1 - a0
+    );
+    let epoch = r.log[0].cpu_seconds.expect("the epoch's CPU time");
+    assert!(epoch > 0.0 && epoch <= total, "epoch {epoch}, run {total}");
+    let ck = load_checkpoint(&r.latest, &Device::Cpu).unwrap();
+    let saved = ck.cpu_seconds.expect("the checkpoint's cpu_seconds");
+    // Written after the epoch, before the run's last logs and plots.
+    assert!(
+        saved >= epoch - ms && saved <= total + ms,
+        "checkpoint {saved}, epoch {epoch}, run {total}"
+    );
+    let csv = std::fs::read_to_string(fresh.join("epochs.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "cpu_seconds")
+        .expect("a cpu_seconds column");
+    let cell: f64 = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(col)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(cell, epoch, "epochs.csv against log.jsonl");
+    let model = base.join("model.safetensors");
+    let ex = export_model(&r.latest, &model, &[]).unwrap();
+    assert_eq!(ex.cpu_seconds, Some(saved), "export's report");
+    let exported = sta_tfm::io::tensors::read(&model).unwrap();
+    assert_eq!(
+        exported.metadata[CPU_SECONDS_KEY].parse::<f64>().unwrap(),
+        saved,
+        "the exported model keeps the training record's CPU time"
+    );
+
+    // A checkpoint said to hold a million CPU-seconds: the resumed run adds its own.
+    let rewrite = |name: &str, cpu: Option<&str>| {
+        let mut f = sta_tfm::io::tensors::read(&r.latest).unwrap();
+        match cpu {
+            Some(v) => f.metadata.insert(CPU_SECONDS_KEY.into(), v.into()),
+            None => f.metadata.remove(CPU_SECONDS_KEY),
+        };
+        let refs: Vec<(String, Vec<usize>, &[f32])> = f
+            .tensors
+            .iter()
+            .map(|(k, t)| (k.clone(), t.shape.clone(), t.data.as_slice()))
+            .collect();
+        let p = base.join(name);
+        sta_tfm::io::tensors::write(&p, &refs, &f.metadata).unwrap();
+        p
+    };
+    let million = rewrite("million.safetensors", Some("1000000"));
+    let b0 = clock();
+    let r2 = run::train(
+        &cfg,
+        &ds,
+        &base.join("million"),
+        &Device::Cpu,
+        Some(&million),
+        None,
+    )
+    .unwrap();
+    let b1 = clock();
+    let total2 = r2
+        .cpu_seconds
+        .expect("a run resumed from a recorded total records one");
+    assert!(
+        total2 > 1e6 && total2 - 1e6 <= b1 - b0,
+        "{total2} CPU-s after resuming from 1e6; the clock moved {}",
+        b1 - b0
+    );
+    let second = r2
+        .log
+        .last()
+        .and_then(|l| l.cpu_seconds)
+        .expect("epoch 2's CPU time");
+    assert!(
+        second > 0.0 && second <= total2 - 1e6,
+        "epoch 2 {second}, run {total2}"
+    );
+    let ck2 = load_checkpoint(&r2.latest, &Device::Cpu).unwrap();
+    let saved2 = ck2.cpu_seconds.unwrap();
+    assert!(
+        saved2 >= 1e6 + second - ms && saved2 <= total2 + ms,
+        "checkpoint {saved2}, epoch 2 {second}, run {total2}"
+    );
+
+    // No total recorded (a checkpoint from before): none is made up.
+    let unknown = rewrite("unknown.safetensors", None);
+    let r3 = run::train(
+        &cfg,
+        &ds,
+        &base.join("unknown"),
+        &Device::Cpu,
+        Some(&unknown),
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        r3.cpu_seconds, None,
+        "a total without the checkpoint's part"
+    );
+    let ck3 = sta_tfm::io::tensors::read(&r3.latest).unwrap();
+    assert!(!ck3.metadata.contains_key(CPU_SECONDS_KEY));
+    assert!(
+        r3.log.last().unwrap().cpu_seconds.is_some(),
+        "the epoch's own is still measured"
+    );
+
+    // A malformed total is refused by name.
+    let bad = rewrite("bad.safetensors", Some("-3"));
+    let e = load_checkpoint(&bad, &Device::Cpu).unwrap_err().to_string();
+    assert!(
+        e.contains("bad.safetensors") && e.contains(CPU_SECONDS_KEY) && e.contains("-3"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&base);
+}
+
 /// `export` writes a checkpoint's model as a weights file: the model's tensors
 /// bit for bit, no optimizer state or resume-only metadata, the notes added;
 /// and refuses a file that is no checkpoint, a note on the model's config and

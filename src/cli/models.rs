@@ -101,6 +101,9 @@ impl ExportArgs {
         if let (Some(epoch), Some(step)) = (e.epoch, e.step) {
             let _ = write!(text, "; {epoch} epochs done, step {step}");
         }
+        if let Some(c) = e.cpu_seconds {
+            let _ = write!(text, "; trained for {c:.0} CPU-seconds");
+        }
         text.push('\n');
         let mut report: Report = text.into();
         if let (Some(w), Some(epoch)) = (e.within, e.epoch) {

@@ -696,6 +696,12 @@ impl TrainArgs {
             r.latest.display(),
             self.out.join("log.jsonl").display()
         );
+        if let Some(c) = r.cpu_seconds {
+            let _ = writeln!(
+                text,
+                "CPU time: {c:.0} CPU-seconds (user + system, every invocation of this run; in latest's metadata as cpu_seconds)"
+            );
+        }
         Ok(text.into())
     }
 }

@@ -34,6 +34,25 @@ pub struct Checkpoint {
     pub within: Option<EpochProgress>,
     pub cfg: TrainConfig,
     pub scaler: LossScaler,
+    /// The CPU-seconds the run had used when the checkpoint was written, over
+    /// every invocation that led to it (loading and caching included); None for a
+    /// checkpoint from before this was recorded or from a platform that does not say.
+    pub cpu_seconds: Option<f64>,
+}
+
+/// The metadata key of [`Checkpoint::cpu_seconds`], kept in exported models as
+/// part of their training record.
+pub const CPU_SECONDS_KEY: &str = "cpu_seconds";
+
+/// Where a checkpoint stands in its run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunPoint {
+    /// Epochs done.
+    pub epoch: usize,
+    /// For a checkpoint written inside an epoch: how far into the next it got.
+    pub within: Option<EpochProgress>,
+    /// [`Checkpoint::cpu_seconds`] at this point; None writes none.
+    pub cpu_seconds: Option<f64>,
 }
 
 /// How far a run got into an epoch when a mid-epoch checkpoint was written (default: its start).
@@ -46,31 +65,40 @@ pub struct EpochProgress {
     pub seen: usize,
     /// Seconds the epoch had run.
     pub seconds: f64,
+    /// CPU-seconds the epoch had used (None: not measured, or a checkpoint from before).
+    pub cpu_seconds: Option<f64>,
 }
 
-/// The metadata key of [`EpochProgress`]: "batches loss_sum seen seconds".
+/// The metadata key of [`EpochProgress`]: "batches loss_sum seen seconds [cpu_seconds]".
 const EPOCH_PROGRESS_KEY: &str = "epoch_progress";
 
 impl EpochProgress {
     fn to_meta(self) -> String {
         // f64's Display is the shortest string that parses back to the same value.
-        format!(
+        let mut s = format!(
             "{} {} {} {}",
             self.batches, self.loss_sum, self.seen, self.seconds
-        )
+        );
+        if let Some(c) = self.cpu_seconds {
+            s.push_str(&format!(" {c}"));
+        }
+        s
     }
 
     fn from_meta(v: &str) -> Option<EpochProgress> {
         let f: Vec<&str> = v.split(' ').collect();
-        match f[..] {
-            [b, l, n, t] => Some(EpochProgress {
-                batches: b.parse().ok()?,
-                loss_sum: l.parse().ok()?,
-                seen: n.parse().ok()?,
-                seconds: t.parse().ok()?,
-            }),
-            _ => None,
-        }
+        let (b, l, n, t, c) = match f[..] {
+            [b, l, n, t] => (b, l, n, t, None),
+            [b, l, n, t, c] => (b, l, n, t, Some(c.parse().ok()?)),
+            _ => return None,
+        };
+        Some(EpochProgress {
+            batches: b.parse().ok()?,
+            loss_sum: l.parse().ok()?,
+            seen: n.parse().ok()?,
+            seconds: t.parse().ok()?,
+            cpu_seconds: c,
+        })
     }
 }
 
@@ -86,10 +114,15 @@ pub fn save_checkpoint(
     cfg: &TrainConfig,
     scaler: &LossScaler,
 ) -> Result<()> {
-    save_checkpoint_within(path, m, opt, (epoch, None), cfg, scaler)
+    let at = RunPoint {
+        epoch,
+        ..RunPoint::default()
+    };
+    save_checkpoint_within(path, m, opt, at, cfg, scaler)
 }
 
-/// [`save_checkpoint`] at `at` = (epochs done, how far into the next one; None: at its start).
+/// [`save_checkpoint`] at `at`: epochs done, how far into the next one (None: at
+/// its start) and the run's CPU-seconds so far.
 ///
 /// # Errors
 /// As [`save_checkpoint`].
@@ -97,11 +130,15 @@ pub fn save_checkpoint_within(
     path: &Path,
     m: &LoadedModel,
     opt: &AdamW,
-    at: (usize, Option<EpochProgress>),
+    at: RunPoint,
     cfg: &TrainConfig,
     scaler: &LossScaler,
 ) -> Result<()> {
-    let (epoch, within) = at;
+    let RunPoint {
+        epoch,
+        within,
+        cpu_seconds,
+    } = at;
     let mut tensors = m.store.export()?;
     for (id, p) in m.store.iter() {
         if let (Some(mm), Some(vv)) = (&opt.m[id.0], &opt.v[id.0]) {
@@ -121,6 +158,9 @@ pub fn save_checkpoint_within(
     meta.insert("epoch".into(), epoch.to_string());
     if let Some(w) = within {
         meta.insert(EPOCH_PROGRESS_KEY.into(), w.to_meta());
+    }
+    if let Some(c) = cpu_seconds {
+        meta.insert(CPU_SECONDS_KEY.into(), format!("{c:.3}"));
     }
     meta.insert(
         "loss_scale".into(),
@@ -163,9 +203,23 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint> {
         Some(v) => Some(EpochProgress::from_meta(v).ok_or_else(|| {
             meta_err(
                 EPOCH_PROGRESS_KEY,
-                format!("{v:?}: expected \"batches loss_sum windows seconds\""),
+                format!("{v:?}: expected \"batches loss_sum windows seconds [cpu_seconds]\""),
             )
         })?),
+    };
+    let cpu_seconds = match file.metadata.get(CPU_SECONDS_KEY) {
+        None => None,
+        Some(v) => Some(
+            v.parse::<f64>()
+                .ok()
+                .filter(|c| c.is_finite() && *c >= 0.0)
+                .ok_or_else(|| {
+                    meta_err(
+                        CPU_SECONDS_KEY,
+                        format!("{v:?}: expected a number of seconds, 0 or more"),
+                    )
+                })?,
+        ),
     };
     let cfg: TrainConfig =
         serde_json::from_str(get("train_config")?).map_err(|_| missing("train_config"))?;
@@ -207,6 +261,7 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<Checkpoint> {
         within,
         cfg,
         scaler,
+        cpu_seconds,
     })
 }
 
@@ -232,6 +287,8 @@ pub struct Exported {
     pub step: Option<u64>,
     /// For a checkpoint written inside an epoch: how far it got.
     pub within: Option<EpochProgress>,
+    /// The CPU-seconds of the run that trained it, when the checkpoint records them.
+    pub cpu_seconds: Option<f64>,
 }
 
 /// Write the model of the training checkpoint `checkpoint` to `out` as a plain
@@ -307,5 +364,9 @@ pub fn export_model(checkpoint: &Path, out: &Path, notes: &[(String, String)]) -
         epoch: file.metadata.get("epoch").and_then(|v| v.parse().ok()),
         step: file.metadata.get("step").and_then(|v| v.parse().ok()),
         within,
+        cpu_seconds: file
+            .metadata
+            .get(CPU_SECONDS_KEY)
+            .and_then(|v| v.parse().ok()),
     })
 }

@@ -22,6 +22,11 @@ pub struct EpochLog {
     pub val_mpjpe_mm: f64,
     pub lr: f32,
     pub seconds: f64,
+    /// The process's CPU time over the same span as `seconds` (user + system, all
+    /// threads; [`process_cpu_seconds`]); None where the platform does not say, and
+    /// in logs from before it was recorded.
+    #[serde(default)]
+    pub cpu_seconds: Option<f64>,
     pub windows_per_second: f64,
     /// The checks beside the synthetic validation (the real samples).
     #[serde(default)]
@@ -37,6 +42,29 @@ pub struct EpochLog {
     /// val_mpjpe_mm are after each window's best yaw (logs from before it: anchored).
     #[serde(default)]
     pub target_yaw: crate::model::batch::TargetYaw,
+}
+
+/// The CPU time this process has used so far, in seconds: user + system time
+/// of all its threads (`getrusage(RUSAGE_SELF)`), the figure a training budget
+/// is counted in on a shared machine, where wall time depends on what else runs.
+/// None on platforms without `getrusage`.
+pub fn process_cpu_seconds() -> Option<f64> {
+    #[cfg(unix)]
+    {
+        let mut u = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+        // SAFETY: getrusage writes a whole rusage into the pointer it is given.
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr()) } != 0 {
+            return None;
+        }
+        // SAFETY: initialised above (zeroed, then filled by a successful call).
+        let u = unsafe { u.assume_init() };
+        let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        Some(secs(u.ru_utime) + secs(u.ru_stime))
+    }
+    #[cfg(not(unix))]
+    {
+        None
+    }
 }
 
 /// `steps.csv`: step, epoch (from 1), loss, learning rate.
@@ -129,7 +157,7 @@ fn epochs_csv(log: &[EpochLog]) -> String {
     for n in &names {
         s.push_str(&format!(",{n}_mm"));
     }
-    s.push_str(",score_mm,best,seconds\n");
+    s.push_str(",score_mm,best,seconds,cpu_seconds\n");
     for l in log {
         s.push_str(&format!(
             "{},{},{},{},{},{}",
@@ -149,10 +177,11 @@ fn epochs_csv(log: &[EpochLog]) -> String {
             s.push_str(&format!(",{v}"));
         }
         s.push_str(&format!(
-            ",{},{},{}\n",
+            ",{},{},{},{}\n",
             l.score_mm.unwrap_or(f64::NAN),
             u8::from(l.best),
-            l.seconds
+            l.seconds,
+            l.cpu_seconds.unwrap_or(f64::NAN)
         ));
     }
     s

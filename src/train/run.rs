@@ -23,7 +23,7 @@ use crate::progress::Progress;
 use crate::tensor::{Device, Tensor};
 use crate::train::cache::{build_rep_cache, RepCache};
 use crate::train::checkpoint::{
-    load_checkpoint, save_checkpoint, save_checkpoint_within, Checkpoint, EpochProgress,
+    load_checkpoint, save_checkpoint_within, Checkpoint, EpochProgress, RunPoint,
 };
 use crate::train::log::{self, EpochLog, StepLog};
 use crate::train::precision::{backward_and_step, LossScaler, MixedGuard};
@@ -48,6 +48,9 @@ pub struct TrainResult {
     pub best: PathBuf,
     pub latest: PathBuf,
     pub log: Vec<EpochLog>,
+    /// The run's CPU-seconds at its end, every invocation's since the fresh start
+    /// (None when a checkpoint it resumed from did not record them).
+    pub cpu_seconds: Option<f64>,
 }
 
 /// The model a fresh run starts from: `--init`'s (`init_file`, the file `cfg.init`
@@ -381,7 +384,13 @@ fn fresh_start(
         within: None,
         cfg: cfg.clone(),
         scaler: LossScaler::new(cfg.loss_scale),
+        cpu_seconds: Some(0.0),
     })
+}
+
+/// CPU-seconds this process has used since `from` (a [`log::process_cpu_seconds`] reading) on top of `before`.
+fn cpu_since(before: Option<f64>, from: Option<f64>) -> Option<f64> {
+    Some(before? + log::process_cpu_seconds()? - from?)
 }
 
 /// Train; `resume` continues from a checkpoint (the run's config comes from
@@ -415,6 +424,7 @@ pub fn train_with_checks(
     checks: &mut [Box<dyn EpochCheck>],
 ) -> Result<TrainResult> {
     let started = std::time::Instant::now();
+    let started_cpu = log::process_cpu_seconds();
     std::fs::create_dir_all(out).map_err(|err| Error::Io {
         path: out.to_path_buf(),
         err,
@@ -428,6 +438,7 @@ pub fn train_with_checks(
         mut within,
         cfg,
         mut scaler,
+        cpu_seconds: cpu_before,
     } = match resume {
         Some(p) => load_checkpoint(p, device)?,
         None => fresh_start(cfg, views, frames, device)?,
@@ -505,10 +516,19 @@ pub fn train_with_checks(
         Some(RunBudget::Steps(n)) => step - first_step >= n,
     };
     let mut last_save = std::time::Instant::now();
+    // The run's CPU-seconds so far, every invocation's (None once any part is unknown).
+    let run_cpu = || cpu_since(cpu_before, started_cpu);
     for epoch in start_epoch..end_epoch {
         let t0 = std::time::Instant::now();
+        let t0_cpu = log::process_cpu_seconds();
         // Resumed inside this epoch: its first batches are done, their loss counted.
         let done = within.take().unwrap_or_default();
+        let done_cpu = if done.batches == 0 {
+            Some(0.0)
+        } else {
+            done.cpu_seconds
+        };
+        let epoch_cpu = || cpu_since(done_cpu, t0_cpu);
         let mut order: Vec<usize> = (0..train_ws.len()).collect();
         order.shuffle(&mut ChaCha8Rng::seed_from_u64(
             cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64),
@@ -592,8 +612,14 @@ pub fn train_with_checks(
                     loss_sum,
                     seen,
                     seconds: done.seconds + t0.elapsed().as_secs_f64(),
+                    cpu_seconds: epoch_cpu(),
                 };
-                save_checkpoint_within(&latest, &model, &opt, (epoch, Some(at)), &cfg, &scaler)?;
+                let point = RunPoint {
+                    epoch,
+                    within: Some(at),
+                    cpu_seconds: run_cpu(),
+                };
+                save_checkpoint_within(&latest, &model, &opt, point, &cfg, &scaler)?;
                 last_save = std::time::Instant::now();
                 if stop {
                     eprintln!(
@@ -604,7 +630,12 @@ pub fn train_with_checks(
                         steps_per_epoch,
                         latest.display()
                     );
-                    return Ok(TrainResult { best, latest, log });
+                    return Ok(TrainResult {
+                        best,
+                        latest,
+                        log,
+                        cpu_seconds: run_cpu(),
+                    });
                 }
             }
         }
@@ -659,6 +690,7 @@ pub fn train_with_checks(
             val_mpjpe_mm: summary.mpjpe.mean,
             lr: opt.cfg.lr,
             seconds: done.seconds + t0.elapsed().as_secs_f64(),
+            cpu_seconds: epoch_cpu(),
             windows_per_second: seen as f64 / train_secs,
             checks: scores,
             score_mm: score_mm.is_finite().then_some(score_mm),
@@ -670,8 +702,11 @@ pub fn train_with_checks(
             .iter()
             .map(|c| format!(", {} {:.1} mm ({:.1} s)", c.name, c.mm, c.seconds))
             .collect();
+        let cpu = entry
+            .cpu_seconds
+            .map_or(String::new(), |c| format!(", {c:.0} CPU-s"));
         eprintln!(
-            "epoch {}: train loss {:.4}, val loss {:.4}, val P-MPJPE {:.1} mm, val MPJPE {:.1} mm{real} ({:.0} s){}",
+            "epoch {}: train loss {:.4}, val loss {:.4}, val P-MPJPE {:.1} mm, val MPJPE {:.1} mm{real} ({:.0} s{cpu}){}",
             epoch + 1,
             entry.train_loss,
             entry.val_loss,
@@ -680,13 +715,18 @@ pub fn train_with_checks(
             entry.seconds,
             if is_best { ", best" } else { "" }
         );
-        save_checkpoint(&latest, &model, &opt, epoch + 1, &cfg, &scaler)?;
+        let point = RunPoint {
+            epoch: epoch + 1,
+            within: None,
+            cpu_seconds: run_cpu(),
+        };
+        save_checkpoint_within(&latest, &model, &opt, point, &cfg, &scaler)?;
         last_save = std::time::Instant::now();
         if is_best {
             if score_mm.is_finite() {
                 best_val = score_mm.min(best_val);
             }
-            save_checkpoint(&best, &model, &opt, epoch + 1, &cfg, &scaler)?;
+            save_checkpoint_within(&best, &model, &opt, point, &cfg, &scaler)?;
         }
         log.push(entry);
         log::write_epochs(out, &log)?;
@@ -700,7 +740,12 @@ pub fn train_with_checks(
             break;
         }
     }
-    Ok(TrainResult { best, latest, log })
+    Ok(TrainResult {
+        best,
+        latest,
+        log,
+        cpu_seconds: run_cpu(),
+    })
 }
 
 #[cfg(test)]
