@@ -545,6 +545,110 @@ fn a_runs_cpu_time_is_recorded_and_carried_over_resumes() {
     let _ = std::fs::remove_dir_all(&base);
 }
 
+/// `--epochs` with `--resume` lengthens a run: a finished 1-epoch run resumed
+/// for 2 goes on for one more epoch on the cosine over two epochs' steps (each
+/// step's rate in steps.csv is that schedule's, the first epoch's rows are kept),
+/// and its checkpoints hold the new length. A length shorter than the epochs a
+/// checkpoint has begun is refused by name; without one, the checkpoint's rules.
+#[test]
+fn epochs_with_resume_lengthens_the_run_on_the_new_schedule() {
+    use sta_tfm::train::checkpoint::load_checkpoint;
+    use sta_tfm::train::run::RunBudget;
+    let _serial = common::serial();
+    let ds = Dataset::open(&tiny_dataset()).unwrap();
+    let one = TrainConfig {
+        epochs: 1,
+        ..quick_cfg("sta-tfm")
+    };
+    let base = std::env::temp_dir().join(format!("sta-lengthen-{}", std::process::id()));
+    let dir = base.join("run");
+    let r = run::train(&one, &ds, &dir, &Device::Cpu, None, None).unwrap();
+    let per_epoch = load_checkpoint(&r.latest, &Device::Cpu).unwrap().opt.step;
+    let done = base.join("epoch1.safetensors");
+    std::fs::copy(&r.latest, &done).unwrap();
+    let rows = |d: &Path| -> Vec<(u64, usize, f32)> {
+        std::fs::read_to_string(d.join("steps.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (
+                    f[0].parse().unwrap(),
+                    f[1].parse().unwrap(),
+                    f[3].parse().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let first = rows(&dir);
+
+    // Without --epochs a finished run stays finished.
+    let same = run::train(&one, &ds, &dir, &Device::Cpu, Some(&done), None).unwrap();
+    assert_eq!(same.log.len(), 1, "no epoch added without --epochs");
+
+    let longer = TrainConfig {
+        resume_epochs: Some(2),
+        ..one.clone()
+    };
+    let r2 = run::train(&longer, &ds, &dir, &Device::Cpu, Some(&done), None).unwrap();
+    assert_eq!(r2.log.len(), 2, "one more epoch");
+    let ck = load_checkpoint(&r2.latest, &Device::Cpu).unwrap();
+    assert_eq!(
+        (ck.cfg.epochs, ck.epoch, ck.opt.step),
+        (2, 2, 2 * per_epoch)
+    );
+    let all = rows(&dir);
+    assert_eq!(all.len() as u64, 2 * per_epoch);
+    assert_eq!(
+        &all[..first.len()],
+        &first[..],
+        "the first epoch's rows are kept"
+    );
+    let sched = Cosine {
+        lr: one.lr,
+        min_lr: one.min_lr,
+        total_steps: 2 * per_epoch,
+    };
+    for &(step, epoch, lr) in &all[first.len()..] {
+        // Row `step` is written after the step, taken at the rate of step - 1.
+        assert_eq!(epoch, 2);
+        assert_eq!(lr, sched.at(step - 1), "the rate of step {step}");
+    }
+    // The first of them is above where the 1-epoch schedule had ended (0).
+    assert!(all[first.len()].2 > 0.0);
+
+    // Shorter than begun: refused, by file and numbers. A checkpoint inside epoch 2 of 3:
+    let three = TrainConfig {
+        epochs: 3,
+        stop_after: Some(RunBudget::Steps(per_epoch + 1)),
+        ..one.clone()
+    };
+    let inside = run::train(&three, &ds, &base.join("inside"), &Device::Cpu, None, None).unwrap();
+    let short = TrainConfig {
+        resume_epochs: Some(1),
+        ..one.clone()
+    };
+    let e = run::train(
+        &short,
+        &ds,
+        &base.join("inside"),
+        &Device::Cpu,
+        Some(&inside.latest),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--epochs 1")
+            && e.contains("latest.safetensors")
+            && e.contains("done 1 of its 3 epochs and part of the next")
+            && e.contains("at least 2"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&base);
+}
+
 /// `export` writes a checkpoint's model as a weights file: the model's tensors
 /// bit for bit, no optimizer state or resume-only metadata, the notes added;
 /// and refuses a file that is no checkpoint, a note on the model's config and

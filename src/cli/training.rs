@@ -471,9 +471,11 @@ pub struct TrainArgs {
     /// loss_curve.png, val_curve.png.
     #[arg(long)]
     pub out: PathBuf,
-    /// Passes over the training windows.
-    #[arg(long, default_value_t = 5, value_parser = at_least(1))]
-    pub epochs: usize,
+    /// Passes over the training windows [default: 5]. With --resume: the run's new
+    /// length, when it should differ from the checkpoint's (the cosine schedule is then
+    /// taken over the new total from the checkpoint's step on); not given, the checkpoint's.
+    #[arg(long, value_parser = at_least(1))]
+    pub epochs: Option<usize>,
     /// Windows per optimizer step.
     #[arg(long, default_value_t = 16, value_parser = at_least(1))]
     pub batch: usize,
@@ -605,7 +607,7 @@ impl TrainArgs {
         let cfg = TrainConfig {
             arch: self.arch,
             preset: self.preset,
-            epochs: self.epochs,
+            epochs: self.epochs.unwrap_or(5),
             batch: self.batch,
             lr: self.lr,
             lambda: self.lambda,
@@ -633,6 +635,7 @@ impl TrainArgs {
                 MidEpoch::Never
             },
             stop_after: self.stop_after.map(RunBudget::Minutes),
+            resume_epochs: self.epochs.filter(|_| self.resume.is_some()),
             ..Default::default()
         };
         let mut samples = Vec::new();

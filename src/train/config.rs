@@ -97,6 +97,13 @@ pub struct TrainConfig {
     /// machine lease. Counted from this invocation's start; not saved in checkpoints.
     #[serde(skip)]
     pub stop_after: Option<RunBudget>,
+    /// With `--resume`: the run's new length in epochs, when it should differ from
+    /// the checkpoint's (a run lengthened, or shortened to no less than it has done).
+    /// The cosine is then taken over the new total from the checkpoint's step on, so
+    /// the rate moves at once to the new curve's value there. Not saved: the
+    /// checkpoints written after it hold the new `epochs`.
+    #[serde(skip)]
+    pub resume_epochs: Option<usize>,
 }
 
 /// An amount of one invocation's work.
@@ -187,6 +194,7 @@ impl Default for TrainConfig {
             skip_2d: None,
             mid_epoch: MidEpoch::default(),
             stop_after: None,
+            resume_epochs: None,
         }
     }
 }

@@ -436,7 +436,7 @@ pub fn train_with_checks(
         mut opt,
         epoch: start_epoch,
         mut within,
-        cfg,
+        mut cfg,
         mut scaler,
         cpu_seconds: cpu_before,
     } = match resume {
@@ -452,6 +452,26 @@ pub fn train_with_checks(
     if let Some(p) = resume {
         check_fresh_only_options(&asked, &model, &p.display().to_string(), "--resume")?;
     }
+    // A resumed run given another length: the checkpoint's schedule is remade over it.
+    let lengthened = match (resume, asked.resume_epochs) {
+        (Some(p), Some(n)) if n != cfg.epochs => {
+            // Epochs begun: a run cannot end before the one it is inside.
+            let partial = within.is_some_and(|w| w.batches > 0);
+            let least = (start_epoch + usize::from(partial)).max(1);
+            if n < least {
+                return Err(Error::Invalid(format!(
+                    "--epochs {n} with --resume {}: the checkpoint has done {start_epoch} of its {} epochs{}, so the run cannot end at epoch {n}; give at least {least}",
+                    p.display(),
+                    cfg.epochs,
+                    if partial { " and part of the next" } else { "" },
+                )));
+            }
+            let was = cfg.epochs;
+            cfg.epochs = n;
+            Some(was)
+        }
+        _ => None,
+    };
     if view_slots_of(&model)? == ViewSlots::Shared && cfg.target_yaw() == TargetYaw::Anchored {
         return Err(Error::Invalid(
             "view_slots shared needs --target-yaw free: a shared-slot model has no per-slot parameters, so it cannot tell which view is first, and an anchored target (the first view's camera on +X) cannot be learned by it".into(),
@@ -482,6 +502,21 @@ pub fn train_with_checks(
         min_lr: cfg.min_lr,
         total_steps: steps_per_epoch * cfg.epochs as u64,
     };
+    if let Some(was) = lengthened {
+        let before = Cosine {
+            total_steps: steps_per_epoch * was as u64,
+            ..sched
+        };
+        eprintln!(
+            "note: the run goes on for {} epochs instead of its checkpoint's {was} (--epochs): the cosine now ends at step {} instead of {}; the rate at step {} goes from {:.4e} to {:.4e}",
+            cfg.epochs,
+            sched.total_steps,
+            before.total_steps,
+            opt.step,
+            before.at(opt.step),
+            sched.at(opt.step)
+        );
+    }
     let (best, latest) = (out.join("best.safetensors"), out.join("latest.safetensors"));
     let mut log = log::epochs_before(out, start_epoch);
     let mut best_val = log::best_score(&log, cfg.select_by);
