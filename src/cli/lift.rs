@@ -44,8 +44,9 @@ impl DemoArgs {
 
 #[derive(Args, Debug)]
 pub struct InferArgs {
-    /// One per camera, in their order around the subject: a folder of OpenPose-layout or MMPose
-    /// frame files, or an MMPose / COCO / AlphaPose / MediaPipe JSON or CSV file.
+    /// One per camera: a folder of OpenPose-layout or MMPose frame files, or an MMPose / COCO /
+    /// AlphaPose / MediaPipe JSON or CSV file. Any order for a model with shared view slots (the
+    /// default); a per-slot model (the paper-rig one) wants them in their order around the subject.
     #[arg(long = "view", required = true, value_name = "PATH")]
     pub views: Vec<PathBuf>,
     /// The views' file format.
